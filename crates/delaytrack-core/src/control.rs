@@ -103,18 +103,14 @@ impl TrackingLaw {
     /// (ξr, or its prediction ŵn) against the virtual robot `r`.
     #[inline(always)]
     pub fn errors(&self, body: &Pose, r: &RefPoint) -> Pose {
-        let (c, s) = match self.error {
-            ErrorDefinition::Paper => (r.cos_theta, r.sin_theta),
+        let (xrd, yrd) = match self.error {
+            ErrorDefinition::Paper => (r.body_x, r.body_y),
             ErrorDefinition::RobotFrame => {
                 let (s, c) = crate::fastmath::sin_cos(body[2]);
-                (c, s)
+                (c * r.x + s * r.y, -s * r.x + c * r.y)
             }
         };
-        [
-            c * r.x + s * r.y - body[0],
-            -s * r.x + c * r.y - body[1],
-            wrap_angle(r.theta - body[2]),
-        ]
+        [xrd - body[0], yrd - body[1], wrap_angle(r.theta - body[2])]
     }
 
     /// The command (37) for the body-frame state `body` against `r`, saturated
@@ -127,7 +123,12 @@ impl TrackingLaw {
         let (_, cos_e3, sinc_e3) = crate::fastmath::sin_cos_sinc(e[2]);
         let v = r.v * cos_e3 + k1 * e[0];
         let w = r.omega + k2 * r.v * sinc_e3 * e[1] + k3 * e[2];
-        self.limits.apply([v, w])
+        // Unlimited is the common case; skip the clamp's two min/max there.
+        if self.limits == CommandLimits::NONE {
+            [v, w]
+        } else {
+            self.limits.apply([v, w])
+        }
     }
 }
 
@@ -139,7 +140,7 @@ mod tests {
     fn reference() -> RefPoint {
         // A virtual robot at (1, 2) heading π/4, vd = 0.5, ωd = 0.1.
         let th = PI / 4.0;
-        RefPoint { x: 1.0, y: 2.0, theta: th, cos_theta: th.cos(), sin_theta: th.sin(), v: 0.5, omega: 0.1 }
+        RefPoint::with_heading(1.0, 2.0, th, th.cos(), th.sin(), 0.5, 0.1)
     }
 
     #[test]

@@ -218,6 +218,23 @@ fn atan_pos(x: f64) -> f64 {
     ATANHI[id] - ((x * (s1 + s2) - ATANLO[id]) - x)
 }
 
+/// Largest argument [`atan_small`] accepts.
+pub const ATAN_SMALL_MAX: f64 = 1.0 / 64.0;
+
+/// `atan(x)` for `|x| ≤ 1/64` ([`ATAN_SMALL_MAX`]): the Taylor series to
+/// `x¹¹`, whose remainder (below `x¹³/13`, relative `2⁻⁷²/13`) is far under
+/// half an ulp. For heading increments, which are this small.
+#[inline(always)]
+pub fn atan_small(x: f64) -> f64 {
+    let z = x * x;
+    let w = z * z;
+    // Estrin's scheme: the three pairs are independent.
+    let a = -1.0 / 3.0 + z * (1.0 / 5.0);
+    let b = -1.0 / 7.0 + z * (1.0 / 9.0);
+    let c = -1.0 / 11.0;
+    x + (x * z) * (a + w * (b + w * c))
+}
+
 const PI: f64 = std::f64::consts::PI;
 const PI_LO: f64 = 1.224_646_799_147_353_177_2e-16;
 
@@ -243,6 +260,14 @@ pub fn atan2(y: f64, x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn atan_small_matches_std() {
+        for i in -2000..=2000 {
+            let x = ATAN_SMALL_MAX * i as f64 / 2000.0;
+            assert!(ulps(atan_small(x).abs(), x.atan().abs()) <= 1, "x = {x}: {} vs {}", atan_small(x), x.atan());
+        }
+    }
 
     /// Distance in ulps between two finite doubles of the same sign region.
     fn ulps(a: f64, b: f64) -> u64 {

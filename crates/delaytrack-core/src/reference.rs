@@ -6,8 +6,8 @@
 //! `θd = atan2(ẏd, ẋd)`, `vd = √(ẋd² + ẏd²)`, `ωd = (ẋd ÿd − ẏd ẍd)/(ẋd² + ẏd²)`.
 
 /// The virtual robot at one instant: pose (m, m, rad), heading's cosine and
-/// sine, and inputs (m/s, rad/s).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// sine, its body-frame position (4), and inputs (m/s, rad/s).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RefPoint {
     pub x: f64,
     pub y: f64,
@@ -15,6 +15,11 @@ pub struct RefPoint {
     pub theta: f64,
     pub cos_theta: f64,
     pub sin_theta: f64,
+    /// `xrd = cos θd xd + sin θd yd`, the body-frame position (4) that the
+    /// paper's error (34) compares with, m.
+    pub body_x: f64,
+    /// `yrd = −sin θd xd + cos θd yd`, m.
+    pub body_y: f64,
     pub v: f64,
     pub omega: f64,
 }
@@ -28,17 +33,27 @@ impl RefPoint {
     pub fn from_path(x: f64, y: f64, dx: f64, dy: f64, ddx: f64, ddy: f64) -> Self {
         let speed_sq = dx * dx + dy * dy;
         if speed_sq == 0.0 {
-            return Self { x, y, theta: 0.0, cos_theta: 1.0, sin_theta: 0.0, v: 0.0, omega: 0.0 };
+            return Self::with_heading(x, y, 0.0, 1.0, 0.0, 0.0, 0.0);
         }
         let v = speed_sq.sqrt();
+        let omega = (dx * ddy - dy * ddx) / speed_sq;
+        Self::with_heading(x, y, crate::fastmath::atan2(dy, dx), dx / v, dy / v, v, omega)
+    }
+
+    /// The virtual robot at `(x, y)` heading `theta` (with its cosine and
+    /// sine) at speeds `(v, omega)`.
+    #[inline(always)]
+    pub fn with_heading(x: f64, y: f64, theta: f64, cos_theta: f64, sin_theta: f64, v: f64, omega: f64) -> Self {
         Self {
             x,
             y,
-            theta: crate::fastmath::atan2(dy, dx),
-            cos_theta: dx / v,
-            sin_theta: dy / v,
+            theta,
+            cos_theta,
+            sin_theta,
+            body_x: cos_theta * x + sin_theta * y,
+            body_y: -sin_theta * x + cos_theta * y,
             v,
-            omega: (dx * ddy - dy * ddx) / speed_sq,
+            omega,
         }
     }
 }
@@ -47,6 +62,16 @@ impl RefPoint {
 pub trait Reference {
     /// The virtual robot at time `t` (s).
     fn at(&self, t: f64) -> RefPoint;
+
+    /// The virtual robot at `t0 + k·dt` (s) for `k = 0..out.len()`: the
+    /// points of [`Reference::at`], to within rounding. The simulator asks
+    /// for its references in such blocks, so a path may override this with
+    /// something cheaper than one [`Reference::at`] per point.
+    fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.at(t0 + k as f64 * dt);
+        }
+    }
 }
 
 /// The lemniscate of the paper (§V): `xd = A cos(pt)`, `yd = B sin(2pt)`.
@@ -81,6 +106,55 @@ impl Reference for Lemniscate {
             -4.0 * self.b * p * p * s2,
         )
     }
+
+    /// The same points as [`Lemniscate::at`] without a sine or an arctangent
+    /// per point: `(sin pt, cos pt)` advances by the rotation through `p·dt`,
+    /// and the heading by the angle between successive unit tangents,
+    /// `atan(cross/dot)`, a small angle whose series is short. The block's
+    /// first point is exact, so rounding drifts only over one block (about
+    /// `len` ulp; a test bounds it). Where the turn per point is not small
+    /// the heading is computed afresh.
+    fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        use crate::fastmath::{atan_small, ATAN_SMALL_MAX};
+        use std::f64::consts::{PI, TAU};
+        let Some((first, rest)) = out.split_first_mut() else { return };
+        *first = self.at(t0);
+        let (sd, cd) = crate::fastmath::sin_cos(self.p * dt);
+        let (mut s1, mut c1) = crate::fastmath::sin_cos(self.p * t0);
+        let (a, b, p) = (self.a, self.b, self.p);
+        let mut prev = *first;
+        for o in rest {
+            (s1, c1) = (s1 * cd + c1 * sd, c1 * cd - s1 * sd);
+            let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
+            let (x, y) = (a * c1, b * s2);
+            let (dx, dy) = (-a * p * s1, 2.0 * b * p * c2);
+            let (ddx, ddy) = (-a * p * p * c1, -4.0 * b * p * p * s2);
+            let speed_sq = dx * dx + dy * dy;
+            // A stop (or a path through one) has no heading to advance.
+            if speed_sq == 0.0 || prev.v == 0.0 {
+                *o = RefPoint::from_path(x, y, dx, dy, ddx, ddy);
+            } else {
+                let v = speed_sq.sqrt();
+                let (c, s) = (dx / v, dy / v);
+                let cross = prev.cos_theta * s - prev.sin_theta * c;
+                let dot = prev.cos_theta * c + prev.sin_theta * s;
+                let theta = if dot > 0.0 && cross.abs() <= ATAN_SMALL_MAX * dot {
+                    let th = prev.theta + atan_small(cross / dot);
+                    if th > PI {
+                        th - TAU
+                    } else if th <= -PI {
+                        th + TAU
+                    } else {
+                        th
+                    }
+                } else {
+                    crate::fastmath::atan2(dy, dx)
+                };
+                *o = RefPoint::with_heading(x, y, theta, c, s, v, (dx * ddy - dy * ddx) / speed_sq);
+            }
+            prev = *o;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -99,6 +173,34 @@ mod tests {
         assert!((r.theta - PI / 2.0).abs() < 1e-15);
         assert!((r.v - 0.8 * p).abs() < 1e-15);
         assert!((r.omega - 0.7 * p / 0.8).abs() < 1e-15);
+    }
+
+    #[test]
+    fn lemniscate_blocks_match_pointwise() {
+        // Blocks of the simulator's size and a long one, half steps of
+        // 0.5 ms and coarse steps of 0.2 s (each turn then exceeds the small
+        // angle, so the heading is recomputed), over several laps.
+        let l = Lemniscate::PAPER;
+        for &(t0, dt, len) in &[(0.12, 5e-4, 129), (37.3, 5e-4, 129), (0.0, 5e-4, 20_001), (3.0, 0.2, 600)] {
+            let mut block = vec![RefPoint::default(); len];
+            l.sample(t0, dt, &mut block);
+            for (k, r) in block.iter().enumerate() {
+                let e = l.at(t0 + k as f64 * dt);
+                let th = crate::model::wrap_angle(r.theta - e.theta);
+                let worst = [r.x - e.x, r.y - e.y, th, r.cos_theta - e.cos_theta, r.body_x - e.body_x, r.v - e.v, r.omega - e.omega]
+                    .iter()
+                    .fold(0.0f64, |m, d| m.max(d.abs()));
+                assert!(worst < 1e-12, "t0 = {t0}, k = {k}: off by {worst}");
+                assert!(r.theta > -PI && r.theta <= PI);
+            }
+        }
+    }
+
+    #[test]
+    fn body_position_is_the_rotated_position() {
+        // (4) at t = 0: θd = π/2, so xrd = yd = 0 and yrd = −xd = −A.
+        let r = Lemniscate::PAPER.at(0.0);
+        assert!(r.body_x.abs() < 1e-15 && (r.body_y + 0.7).abs() < 1e-15);
     }
 
     #[test]

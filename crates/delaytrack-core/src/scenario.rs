@@ -27,6 +27,13 @@ impl Reference for ReferenceSpec {
             Self::Lemniscate(l) => l.at(t),
         }
     }
+
+    #[inline]
+    fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        match self {
+            Self::Lemniscate(l) => l.sample(t0, dt, out),
+        }
+    }
 }
 
 /// Which predictor feeds the law.

@@ -261,7 +261,12 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         jumps.push(usize::MAX);
         let mut next_jump = 0;
 
-        let mut r_grid = self.reference.at(horizon);
+        // The law's targets ξd(t + h) on the half-step grid, sampled a block
+        // of `REF_BLOCK` steps at a time: `refs[2s]` for step `i0 + s`,
+        // `refs[2s + 1]` for its midpoint, `refs[2s + 2]` for its end.
+        let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
+        self.reference.sample(horizon, half_dt, &mut refs);
+        let mut r_grid = refs[0];
         let mut r_mid_prev = r_grid;
         // The law's targets ξd(t_k + h) of the last `ahead` steps: the
         // reference at t_i for the observer, without evaluating it again.
@@ -316,8 +321,11 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                 break;
             }
 
-            let r_mid = self.reference.at(t + 0.5 * dt + horizon);
-            let r_end = self.reference.at(t + dt + horizon);
+            let s = i % REF_BLOCK;
+            if s == 0 && i > 0 {
+                self.reference.sample(t + horizon, half_dt, &mut refs);
+            }
+            let (r_mid, r_end) = (refs[2 * s + 1], refs[2 * s + 2]);
             axpy(v!(tmp), r!(y), half_dt, r!(k1));
             self.rates(meas, &store, delay, i, Sub::Mid, r!(tmp), &r_mid, v!(k2));
             axpy(v!(tmp), r!(y), half_dt, r!(k2));
@@ -348,6 +356,10 @@ fn axpy(out: &mut [f64], y: &[f64], a: f64, k: &[f64]) {
         *o = y + a * k;
     }
 }
+
+/// Steps per block of reference samples (a block of 2·64 + 1 points, 9 KB,
+/// stays in the L1 cache).
+const REF_BLOCK: usize = 64;
 
 /// States up to this length are kept on the stack.
 const STACK_DIM: usize = 24;
