@@ -1,16 +1,26 @@
 //! Runs the paper's scenario `N` times (default 20), prints the end pose and
 //! the fastest run's wall time: a target for profilers (`perf record`,
 //! `valgrind --tool=callgrind`) and a quick timing between criterion runs.
+//! `run_paper N summary` runs the summarised path (what sweeps use) instead
+//! of recording every row.
 
 fn main() {
-    let runs: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(20);
+    let mut args = std::env::args().skip(1);
+    let runs: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let summary = args.next().as_deref() == Some("summary");
     let scenario = delaytrack_core::Scenario::paper();
+    let options = delaytrack_core::SummaryOptions::default();
     let (mut last, mut best) = (0.0, f64::INFINITY);
     for _ in 0..runs {
         let start = std::time::Instant::now();
-        let tr = delaytrack_core::simulate(&scenario).expect("paper scenario runs");
+        last = if summary {
+            delaytrack_core::batch::run_one(&scenario, &options).expect("paper scenario runs").rms_position_error
+        } else {
+            let tr = delaytrack_core::simulate(&scenario).expect("paper scenario runs");
+            tr.pose[tr.pose.len() - 3]
+        };
         best = best.min(start.elapsed().as_secs_f64());
-        last = tr.pose[tr.pose.len() - 3];
     }
-    println!("x(60 s) = {last}; fastest of {runs} runs: {:.2} ms", best * 1e3);
+    let what = if summary { "RMS position error" } else { "x(60 s)" };
+    println!("{what} = {last}; fastest of {runs} runs: {:.2} ms", best * 1e3);
 }

@@ -275,7 +275,9 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
 
         for i in 0..=grid.steps {
             let t = i as f64 * dt;
-            store.w_row_mut(2 * i).copy_from_slice(&r!(y)[p..]);
+            if i == 0 {
+                store.w_row_mut(0).copy_from_slice(&r!(y)[p..]);
+            }
             let u_i = self.rates(meas, &store, delay, i, Sub::Start, r!(y), &r_grid, v!(k1));
             store.u_slots(i)[0] = u_i;
             targets[i & target_mask] = r_grid;
@@ -308,13 +310,19 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                 } else {
                     r!(k1)
                 };
-                let mid = v!(tmp);
-                for ((((m, &a), &da), &b), &db) in mid.iter_mut().zip(r!(y_prev)).zip(r!(d0_prev)).zip(r!(y)).zip(d1) {
-                    *m = hermite_mid(a, da, b, db, dt);
+                // The predictor's part is written straight into its row: a
+                // copy would read back, as vectors, numbers just stored one
+                // by one, which stalls the loads.
+                let (prev, slope0, now) = (r!(y_prev), r!(d0_prev), r!(y));
+                let mid_plant = &mut v!(tmp)[..p];
+                for (k, m) in mid_plant.iter_mut().enumerate() {
+                    *m = hermite_mid(prev[k], slope0[k], now[k], d1[k], dt);
                 }
-                store.w_row_mut(2 * i - 1).copy_from_slice(&mid[p..]);
-                let body = meas.measure(i - 1, &self.plant.body_pose(&mid[..p]));
-                let u_mid = self.law.command(&self.predictor.prediction(&body, &mid[p..]), &r_mid_prev);
+                for (k, m) in store.w_row_mut(2 * i - 1).iter_mut().enumerate() {
+                    *m = hermite_mid(prev[p + k], slope0[p + k], now[p + k], d1[p + k], dt);
+                }
+                let body = meas.measure(i - 1, &self.plant.body_pose(&r!(tmp)[..p]));
+                let u_mid = self.law.command(&self.predictor.prediction(&body, store.w_row(2 * i - 1)), &r_mid_prev);
                 store.u_slots(i - 1)[1] = u_mid;
             }
             if i == grid.steps {
@@ -333,10 +341,17 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
             axpy(v!(tmp), r!(y), dt, r!(k3));
             self.rates(meas, &store, delay, i, Sub::End, r!(tmp), &r_end, v!(k4));
             v!(y_prev).copy_from_slice(r!(y));
+            // The new state, its predictor part also written as the next
+            // grid row of the past (a copy out of y would stall as above).
             let mut finite = true;
-            for ((((y, a), b), c), e) in v!(y).iter_mut().zip(r!(k1)).zip(r!(k2)).zip(r!(k3)).zip(r!(k4)) {
-                *y += sixth_dt * (a + 2.0 * (b + c) + e);
+            let row = store.w_row_mut(2 * i + 2);
+            let (slopes1, slopes2, slopes3, slopes4) = (r!(k1), r!(k2), r!(k3), r!(k4));
+            for (k, y) in v!(y).iter_mut().enumerate() {
+                *y += sixth_dt * (slopes1[k] + 2.0 * (slopes2[k] + slopes3[k]) + slopes4[k]);
                 finite &= y.is_finite();
+                if k >= p {
+                    row[k - p] = *y;
+                }
             }
             if !finite {
                 return Err(SimError::Diverged { time: t + dt });
