@@ -229,12 +229,13 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         let ahead = grid.horizon_steps;
         let horizon = dt * ahead as f64;
 
-        // The state y, the four RK slopes, the previous grid point and its
-        // derivative (for the Hermite midpoint), the end derivative at a
-        // jump, a scratch state, and the copy handed to the observer (so
-        // that y itself never escapes and can stay in registers).
-        let [mut y, mut k1, mut k2, mut k3, mut k4, mut y_prev, mut d0_prev, mut d1, mut tmp, mut seen] =
-            std::array::from_fn::<B, 10, _>(|_| B::zeroed(d));
+        // Step i takes (y, k1) at t_i, with k1 = y'(t_i), to (y_next,
+        // k1_next) at t_{i+1}; the pairs then trade places, so neither is
+        // ever copied. k2..k4 are the other RK slopes, d1 the end slope at a
+        // jump, tmp a scratch state.
+        let [mut y_a, mut y_b, mut k1_a, mut k1_b, mut k2, mut k3, mut k4, mut d1, mut tmp] =
+            std::array::from_fn::<B, 9, _>(|_| B::zeroed(d));
+        let (mut y, mut y_next, mut k1, mut k1_next) = (&mut y_a, &mut y_b, &mut k1_a, &mut k1_b);
         // `v!(x)`, `r!(x)`: the first d numbers of buffer x.
         macro_rules! v {
             ($b:ident) => {
@@ -267,63 +268,31 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
         self.reference.sample(horizon, half_dt, &mut refs);
         let mut r_grid = refs[0];
-        let mut r_mid_prev = r_grid;
         // The law's targets ξd(t_k + h) of the last `ahead` steps: the
         // reference at t_i for the observer, without evaluating it again.
         let mut targets = vec![r_grid; (ahead + 1).next_power_of_two()];
         let target_mask = targets.len() - 1;
 
+        let mut u_i = self.rates(meas, &store, delay, 0, Sub::Start, r!(y), &r_grid, v!(k1));
+        store.u_slots(0)[0] = u_i;
         for i in 0..=grid.steps {
             let t = i as f64 * dt;
-            if i == 0 {
-                store.w_row_mut(0).copy_from_slice(&r!(y)[p..]);
-            }
-            let u_i = self.rates(meas, &store, delay, i, Sub::Start, r!(y), &r_grid, v!(k1));
-            store.u_slots(i)[0] = u_i;
             targets[i & target_mask] = r_grid;
             {
-                let seen = v!(seen);
-                seen.copy_from_slice(r!(y));
-                let body = self.plant.body_pose(&seen[..p]);
+                let y = r!(y);
+                let body = self.plant.body_pose(&y[..p]);
                 let measured = meas.measure(i, &body);
                 observer.observe(&Sample {
                     index: i,
                     t,
-                    plant_state: &seen[..p],
+                    plant_state: &y[..p],
                     body,
                     measured,
-                    predictor_state: &seen[p..],
-                    prediction: self.predictor.prediction(&measured, &seen[p..]),
+                    predictor_state: &y[p..],
+                    prediction: self.predictor.prediction(&measured, &y[p..]),
                     command: u_i,
                     reference: i.checked_sub(ahead).map(|k| &targets[k & target_mask]),
                 });
-            }
-
-            if i > 0 {
-                // Close the interval [t_{i−1}, t_i]: its end derivative, then
-                // the Hermite midpoint of y and the command there.
-                store.u_slots(i - 1)[2] = u_i;
-                let d1: &[f64] = if jumps[next_jump] == i {
-                    next_jump += 1;
-                    self.rates(meas, &store, delay, i - 1, Sub::End, r!(y), &r_grid, v!(d1));
-                    r!(d1)
-                } else {
-                    r!(k1)
-                };
-                // The predictor's part is written straight into its row: a
-                // copy would read back, as vectors, numbers just stored one
-                // by one, which stalls the loads.
-                let (prev, slope0, now) = (r!(y_prev), r!(d0_prev), r!(y));
-                let mid_plant = &mut v!(tmp)[..p];
-                for (k, m) in mid_plant.iter_mut().enumerate() {
-                    *m = hermite_mid(prev[k], slope0[k], now[k], d1[k], dt);
-                }
-                for (k, m) in store.w_row_mut(2 * i - 1).iter_mut().enumerate() {
-                    *m = hermite_mid(prev[p + k], slope0[p + k], now[p + k], d1[p + k], dt);
-                }
-                let body = meas.measure(i - 1, &self.plant.body_pose(&r!(tmp)[..p]));
-                let u_mid = self.law.command(&self.predictor.prediction(&body, store.w_row(2 * i - 1)), &r_mid_prev);
-                store.u_slots(i - 1)[1] = u_mid;
             }
             if i == grid.steps {
                 break;
@@ -340,25 +309,53 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
             self.rates(meas, &store, delay, i, Sub::Mid, r!(tmp), &r_mid, v!(k3));
             axpy(v!(tmp), r!(y), dt, r!(k3));
             self.rates(meas, &store, delay, i, Sub::End, r!(tmp), &r_end, v!(k4));
-            v!(y_prev).copy_from_slice(r!(y));
             // The new state, its predictor part also written as the next
-            // grid row of the past (a copy out of y would stall as above).
+            // grid row of the past (written where it is kept: a copy would
+            // read back, as vectors, numbers just stored one by one, and
+            // stall on store forwarding).
             let mut finite = true;
             let row = store.w_row_mut(2 * i + 2);
-            let (slopes1, slopes2, slopes3, slopes4) = (r!(k1), r!(k2), r!(k3), r!(k4));
-            for (k, y) in v!(y).iter_mut().enumerate() {
-                *y += sixth_dt * (slopes1[k] + 2.0 * (slopes2[k] + slopes3[k]) + slopes4[k]);
-                finite &= y.is_finite();
+            let (now, s1, s2, s3, s4) = (r!(y), r!(k1), r!(k2), r!(k3), r!(k4));
+            for (k, next) in v!(y_next).iter_mut().enumerate() {
+                *next = now[k] + sixth_dt * (s1[k] + 2.0 * (s2[k] + s3[k]) + s4[k]);
+                finite &= next.is_finite();
                 if k >= p {
-                    row[k - p] = *y;
+                    row[k - p] = *next;
                 }
             }
             if !finite {
                 return Err(SimError::Diverged { time: t + dt });
             }
-            v!(d0_prev).copy_from_slice(r!(k1));
+
+            // The next step's first slope and the command u(t_{i+1}); the
+            // latter is also this step's end value (its left limit).
+            let u_next = self.rates(meas, &store, delay, i + 1, Sub::Start, r!(y_next), &r_end, v!(k1_next));
+            store.u_slots(i + 1)[0] = u_next;
+            store.u_slots(i)[2] = u_next;
+            // Close [t_i, t_{i+1}]: the end slope (one-sided where it
+            // jumps), then the Hermite midpoint of y and the command there.
+            let end_slope: &[f64] = if jumps[next_jump] == i + 1 {
+                next_jump += 1;
+                self.rates(meas, &store, delay, i, Sub::End, r!(y_next), &r_end, v!(d1));
+                r!(d1)
+            } else {
+                r!(k1_next)
+            };
+            let (next, s1) = (r!(y_next), r!(k1));
+            for (k, m) in v!(tmp)[..p].iter_mut().enumerate() {
+                *m = hermite_mid(now[k], s1[k], next[k], end_slope[k], dt);
+            }
+            for (k, m) in store.w_row_mut(2 * i + 1).iter_mut().enumerate() {
+                *m = hermite_mid(now[p + k], s1[p + k], next[p + k], end_slope[p + k], dt);
+            }
+            let body = meas.measure(i, &self.plant.body_pose(&r!(tmp)[..p]));
+            let u_mid = self.law.command(&self.predictor.prediction(&body, store.w_row(2 * i + 1)), &r_mid);
+            store.u_slots(i)[1] = u_mid;
+
+            std::mem::swap(&mut y, &mut y_next);
+            std::mem::swap(&mut k1, &mut k1_next);
             r_grid = r_end;
-            r_mid_prev = r_mid;
+            u_i = u_next;
         }
         Ok(())
     }
