@@ -287,7 +287,11 @@ impl Observer for SummaryObserver<'_> {
             self.mark_diverged(s.t);
         }
         // Position error against the reference at t (squared: no root needed).
-        let [xd, yd] = reference_position(self.reference, s.t);
+        // The loop's own reference where it has one at hand (t ≥ h).
+        let [xd, yd] = match s.reference {
+            Some(r) => [r.x, r.y],
+            None => reference_position(self.reference, s.t),
+        };
         let p = body_to_world(&s.body);
         let d2 = (p[0] - xd).powi(2) + (p[1] - yd).powi(2);
         self.last_inside = d2 < self.settle_sq;
@@ -435,10 +439,7 @@ mod tests {
         assert!((sum.tail - 40.0).abs() < 1e-12);
         let tail = &dist[rows - 1 - 40_000..];
         let rms = (tail.iter().map(|d| d * d).sum::<f64>() / tail.len() as f64).sqrt();
-        // The recorded reference comes from the loop's block samples, the
-        // summary's from `Reference::at`: equal to ~1e-15 m (within 1e-12 by
-        // `reference::tests::lemniscate_blocks_match_pointwise`).
-        assert!((sum.rms_position_error - rms).abs() < 1e-12 * rms, "{} {rms}", sum.rms_position_error);
+        assert!((sum.rms_position_error - rms).abs() < 1e-15 * rms.max(1e-300) + 1e-18, "{} {rms}", sum.rms_position_error);
         let last_out = dist.iter().rposition(|d| *d >= 0.01).unwrap();
         assert!(last_out > 0 && last_out < rows - 1);
         assert_eq!(sum.settling_time, Some((last_out + 1) as f64 * 1e-3));

@@ -150,6 +150,11 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 /// `(sin x, cos x, sin(x)/x)` with `sinc(0) = 1`, for the tracking law
 /// (37), which needs all three of `e3`. For `|x| ≤ π/4` the quotient comes
 /// from the sine kernel itself, without a division.
+///
+/// A tracking error is mostly small, and for `|x| < 1/16` ([`SMALL`]) the
+/// Taylor series to `x⁹`/`x⁸` already leaves a remainder below `x¹⁰/10!`
+/// (relative `2⁻⁶²`), under half an ulp: a shorter evaluation, within an ulp
+/// of the kernels' (a test checks against `std`).
 #[inline(always)]
 pub fn sin_cos_sinc(x: f64) -> (f64, f64, f64) {
     let a = x.abs();
@@ -157,12 +162,21 @@ pub fn sin_cos_sinc(x: f64) -> (f64, f64, f64) {
         if a < TINY {
             return (x, 1.0, 1.0);
         }
+        if a < SMALL {
+            let z = x * x;
+            let q = 1.0 + z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362_880.0))));
+            let c = 1.0 + z * (-0.5 + z * (1.0 / 24.0 + z * (-1.0 / 720.0 + z * (1.0 / 40_320.0))));
+            return (x * q, c, q);
+        }
         let (s, q) = k_sin_sinc(x);
         return (s, k_cos(x, 0.0), q);
     }
     let (s, c) = sin_cos(x);
     (s, c, s / x)
 }
+
+/// Below this, [`sin_cos_sinc`] uses its short series.
+const SMALL: f64 = 1.0 / 16.0;
 
 // fdlibm's atan (musl src/math/atan.c).
 const ATANHI: [f64; 4] = [
@@ -389,9 +403,19 @@ mod tests {
         for u in uniform(200_000, 3) {
             let x = (2.0 * u - 1.0) * 3.2;
             let (s, c, q) = sin_cos_sinc(x);
-            assert_eq!((s, c), sin_cos(x));
+            if x.abs() >= SMALL {
+                assert_eq!((s, c), sin_cos(x));
+            }
+            assert!(ulps(s, x.sin()) <= 1 && ulps(c, x.cos()) <= 1, "x = {x:e}: ({s:e}, {c:e})");
             let exact = x.sin() / x;
             assert!(ulps(q, exact) <= 2, "x = {x:e}: {q:e} vs {exact:e}");
+        }
+        // Densely over the short series' range and across its edge.
+        for u in uniform(200_000, 4) {
+            let x = (2.0 * u - 1.0) * 1.1 * SMALL;
+            let (s, c, q) = sin_cos_sinc(x);
+            assert!(ulps(s, x.sin()) <= 1 && ulps(c, x.cos()) <= 1, "x = {x:e}: ({s:e}, {c:e})");
+            assert!(ulps(q, x.sin() / x) <= 2, "x = {x:e}: {q:e}");
         }
         assert_eq!(sin_cos_sinc(0.0), (0.0, 1.0, 1.0));
     }
