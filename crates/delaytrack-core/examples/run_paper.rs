@@ -1,5 +1,5 @@
 //! Runs the paper's scenario `N` times (default 20), prints the end pose and
-//! the fastest run's wall time: a target for profilers (`perf record`,
+//! the fastest and the median run's wall time: a target for profilers (`perf record`,
 //! `valgrind --tool=callgrind`) and a quick timing between criterion runs.
 //! `run_paper N summary` runs the summarised path (what sweeps use) instead
 //! of recording every row.
@@ -10,7 +10,7 @@ fn main() {
     let summary = args.next().as_deref() == Some("summary");
     let scenario = delaytrack_core::Scenario::paper();
     let options = delaytrack_core::SummaryOptions::default();
-    let (mut last, mut best) = (0.0, f64::INFINITY);
+    let (mut last, mut times) = (0.0, Vec::with_capacity(runs));
     for _ in 0..runs {
         let start = std::time::Instant::now();
         last = if summary {
@@ -19,8 +19,10 @@ fn main() {
             let tr = delaytrack_core::simulate(&scenario).expect("paper scenario runs");
             tr.pose[tr.pose.len() - 3]
         };
-        best = best.min(start.elapsed().as_secs_f64());
+        times.push(start.elapsed().as_secs_f64());
     }
     let what = if summary { "RMS position error" } else { "x(60 s)" };
-    println!("{what} = {last}; fastest of {runs} runs: {:.2} ms", best * 1e3);
+    times.sort_by(f64::total_cmp);
+    let (best, median) = (times[0], times[times.len() / 2]);
+    println!("{what} = {last}; fastest of {runs} runs: {:.2} ms, median {:.2} ms", best * 1e3, median * 1e3);
 }
