@@ -10,18 +10,26 @@ released, each run summarised, no trajectory kept), at two RK4 steps:
 * Δ = 1 ms, the scenario file's own step (end-state error ~1e-14).
 
 Also times one run on one thread (``RAYON_NUM_THREADS=1`` in a child
-process) for the time per step, against a floor estimated by counting the
-operations of a step:
+process) for the time per step, against a floor from counting the
+floating-point operations a step cannot do without (paper scenario, n = 3,
+summarised as a batch run is):
 
-    per RK4 step: 4 right-hand sides (law (37): ~25 flops + one sin/cos/sinc
-    kernel; plant (5): 5 flops; chain (10)-(12), n = 3: ~36 flops), 2
-    reference evaluations (sin/cos, atan2, sqrt, 2 divisions), the Hermite
-    midpoint of 12 states (~84 flops) and the law there, the RK4 sums
-    (~170 flops), the summary observer (~50 flops, one sin/cos)
-    ≈ 600 flops + 9 transcendental kernels (~40 cycles each)
-    ≈ 300 + 360 ≈ 660 cycles ≈ 0.3 µs per step at this machine's 2.1 GHz (the flops are
-    mostly one dependent chain per stage: ~2 per cycle, not the 16 a wide
-    SIMD unit could do).
+    4 right-hand sides of ~73 flops (law (37) ~30 with its short
+    sin/cos/sinc series, plant (5) ~4, chain (10)-(12) 3 x 13) and the law
+    at the midpoint (~30): ~320; the RK4 stage states and sum: 144; the
+    Hermite midpoint of 12 states: ~60; two reference samples (rotation
+    recurrence, sqrt, three divisions, heading increment): ~100; the
+    summary (world pose, distance, prediction errors): ~70
+    = ~700 flops, at most 3 scalar flops per cycle (two FMA ports and the
+    fast adder) plus ~25 cycles of divisions and square roots
+    = ~260 cycles a step.
+
+The clock comes from ``examples/fp_latency.rs`` (the latency of a dependent
+multiply, 4 cycles); at this machine's 2.4 GHz the floor is ~105 ns a step,
+6.4 ms a 60 s run. Packing the vector parts two to an SSE register would
+lower it to ~200 cycles; below that the formulation itself must change.
+``valgrind --tool=callgrind target/release/examples/run_paper 2 summary``
+counts the instructions the core actually executes (~2,230 a step).
 
 Writes bench/results/batch_throughput.json.
 
@@ -42,7 +50,20 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-FLOOR_NS_PER_STEP = 300.0  # the estimate above
+FLOOR_CYCLES_PER_STEP = 260.0  # the estimate above
+
+
+def clock_ghz() -> float | None:
+    """This machine's clock as examples/fp_latency.rs estimates it (None
+    without cargo)."""
+    try:
+        out = subprocess.run(
+            ["cargo", "run", "-q", "--release", "-p", "delaytrack-core", "--example", "fp_latency"],
+            cwd=ROOT, capture_output=True, text=True, check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return float(out.split("clock ≈ ")[1].split(" GHz")[0])
 
 
 def batch(step: float, runs: int, repeat: int) -> dict:
@@ -86,13 +107,17 @@ def main() -> None:
     child = subprocess.run([sys.executable, __file__, "--single"], env=env, capture_output=True, text=True, check=True)
     single = json.loads(child.stdout)
     ns_per_step = single["median_s"] / single["steps_per_run"] * 1e9
+    ghz = clock_ghz()
+    floor_ns = FLOOR_CYCLES_PER_STEP / ghz if ghz else None
     res = {
         "cpus": os.cpu_count(),
         "matched_accuracy_step_0p04": coarse,
         "scenario_step_0p001": fine,
         "single_run_one_thread_step_0p001_s": single["median_s"],
         "ns_per_step_one_thread": ns_per_step,
-        "floor_ns_per_step_estimate": FLOOR_NS_PER_STEP,
+        "floor_cycles_per_step_estimate": FLOOR_CYCLES_PER_STEP,
+        "clock_ghz": ghz,
+        "floor_ns_per_step_estimate": floor_ns,
         "target_runs_per_s": 1000,
     }
     out = ROOT / "bench" / "results"
@@ -104,10 +129,13 @@ def main() -> None:
             f"{name}: {r['runs']} runs of 60 s in {r['median_s']:.3f} s (median of {args.repeat}) = "
             f"{r['runs_per_s']:.0f} runs/s on {os.cpu_count()} CPUs ({verdict} the 1,000 runs/s target)"
         )
-    print(
-        f"one run, one thread, Δ = 1 ms: {single['median_s'] * 1e3:.1f} ms = {ns_per_step:.0f} ns/step "
-        f"against an estimated floor of ~{FLOOR_NS_PER_STEP:.0f} ns/step ({ns_per_step / FLOOR_NS_PER_STEP:.1f}x)"
-    )
+    line = f"one run, one thread, Δ = 1 ms: {single['median_s'] * 1e3:.1f} ms = {ns_per_step:.0f} ns/step"
+    if floor_ns:
+        line += (
+            f" against an estimated floor of ~{FLOOR_CYCLES_PER_STEP:.0f} cycles = {floor_ns:.0f} ns/step "
+            f"at {ghz:.2f} GHz ({ns_per_step / floor_ns:.1f}x)"
+        )
+    print(line)
 
 
 if __name__ == "__main__":
