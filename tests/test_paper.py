@@ -65,7 +65,7 @@ def test_long_delay_chain_tracks_and_no_predictor_does_not(rows):
 
 
 def test_exact_open_loop_predicts_exactly_and_noise_reaches_its_commands(rows):
-    exact = float(row(rows, 0.12, "open-loop", "exact")["final_prediction_error"])
+    exact = float(row(rows, 0.12, "open-loop", "exact")["prediction_miss"])
     assert exact < 1e-9
     # The observers filter the pose noise; the open-loop predictor passes it on.
     rough_open = float(row(rows, 0.12, "open-loop", "mocap noise")["omega_roughness"])
@@ -83,6 +83,25 @@ def test_table_numbers_come_from_the_runs(rows):
     for key in paper.METRICS:
         written = float(r[key])
         assert (math.isnan(written) and math.isnan(m[key])) or written == m[key], key
+
+
+def test_table_metrics_agree_with_the_core_summary():
+    # The table's RMS, settle time and peaks (numpy, over the recorded run)
+    # are the batch summary's (Rust, as the run goes): two routes, one
+    # definition. Delay mismatch and noise, so nothing lines up by luck.
+    import numpy as np
+
+    from delaytrack import _core
+
+    h = 0.12
+    method = next(m for m in paper.methods_for(h) if m.label == "chain n = 3")
+    s = paper.CONDITIONS["delay +10 %"](paper.base_scenario(h).with_(**method.changes)).with_(duration=60.0)
+    m = paper.metrics(simulate(s))
+    summary = _core.run_batch(s.to_core(), {"simulation.step": np.array([s.step])})
+    assert summary["rms_position_error"][0] == pytest.approx(m["rms_last_lap"], rel=1e-12)
+    assert summary["settling_time"][0] == pytest.approx(m["settle_time"], abs=1e-12)
+    assert summary["peak_linear_speed"][0] == m["peak_v"]
+    assert summary["peak_angular_speed"][0] == m["peak_omega"]
 
 
 def test_corollary1_gains_are_admissible():

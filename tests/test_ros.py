@@ -26,7 +26,6 @@ from delaytrack.ros import msgs  # noqa: E402
 from delaytrack.ros.log import read_log  # noqa: E402
 from delaytrack.ros.topics import dds_topic_name  # noqa: E402
 from delaytrack.sim_robot import truncate_command  # noqa: E402
-from delaytrack.node import reference_pose  # noqa: E402
 from delaytrack.scenario import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "turtlebot3.toml"
@@ -84,6 +83,14 @@ def test_commands_are_rounded_onto_the_robots_grid():
     # robot would read 0.56.
     assert truncate_command(0.0, 0.57)[1] == 0.56
     assert truncate_command(0.0, round_for_truncation(0.57, 0.01))[1] == 0.57
+
+
+def reference_pose(scenario, t: float) -> tuple[float, float, float]:
+    """The lemniscate's desired pose at t (DESIGN §1), computed here
+    independently of the core."""
+    A, B, p = scenario.reference.A, scenario.reference.B, scenario.reference.p
+    dx, dy = -A * p * math.sin(p * t), 2 * B * p * math.cos(2 * p * t)
+    return A * math.cos(p * t), B * math.sin(2 * p * t), math.atan2(dy, dx)
 
 
 def rms_last(log: dict, scenario, seconds: float) -> float:

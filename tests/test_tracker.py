@@ -35,6 +35,25 @@ def test_tracker_matches_the_sampled_simulation(paper):
     assert len(tr.stage_states) == 9
 
 
+@pytest.mark.parametrize("error", ["paper", "robot-frame"])
+def test_tracker_reference_and_tracking_error_by_hand(paper, error):
+    # The lemniscate (DESIGN §1) and es (34) written out with Python's math,
+    # independently of the core, at a few times and world poses.
+    s = paper.with_(error=error)
+    tr = delaytrack.Tracker(s, 0.01)
+    A, B, p = s.reference.A, s.reference.B, s.reference.p
+    for t, (x, y, th) in [(0.0, (0.7, -0.5, math.pi / 2)), (7.3, (0.1, 0.2, -2.5)), (33.0, (-0.6, 0.1, 4.0))]:
+        dx, dy = -A * p * math.sin(p * t), 2 * B * p * math.cos(2 * p * t)
+        xd, yd, thd = A * math.cos(p * t), B * math.sin(2 * p * t), math.atan2(dy, dx)
+        assert tr.reference(t) == pytest.approx((xd, yd, thd), abs=1e-14)
+        xr, yr = math.cos(th) * x + math.sin(th) * y, -math.sin(th) * x + math.cos(th) * y
+        rot = thd if error == "paper" else th
+        e1 = math.cos(rot) * xd + math.sin(rot) * yd - xr
+        e2 = -math.sin(rot) * xd + math.cos(rot) * yd - yr
+        e3 = math.atan2(math.sin(thd - th), math.cos(thd - th))
+        assert tr.tracking_error(t, (x, y, th)) == pytest.approx((e1, e2, e3), abs=1e-13)
+
+
 def test_bad_input_is_counted_and_never_a_nan(paper):
     tr = delaytrack.Tracker(paper, 0.01)
     assert tr.update(0.0) == (0.0, 0.0)  # before the first pose

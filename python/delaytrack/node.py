@@ -89,25 +89,6 @@ def round_for_truncation(x: float, q: float) -> float:
     return (k + math.copysign(1e-6, k)) * q if k != 0 else 0.0
 
 
-def reference_pose(scenario: Scenario, t: float) -> tuple[float, float, float]:
-    """The lemniscate's desired pose at t (DESIGN §1), m, m, rad."""
-    A, B, p = scenario.reference.A, scenario.reference.B, scenario.reference.p
-    dx, dy = -A * p * math.sin(p * t), 2 * B * p * math.cos(2 * p * t)
-    return A * math.cos(p * t), B * math.sin(2 * p * t), math.atan2(dy, dx)
-
-
-def tracking_error(scenario: Scenario, pose: tuple[float, float, float], ref: tuple[float, float, float]) -> tuple[float, float, float]:
-    """es (34) of a world pose against a desired pose, in the scenario's error
-    definition (DESIGN §1)."""
-    x, y, th = pose
-    xd, yd, thd = ref
-    xr, yr = math.cos(th) * x + math.sin(th) * y, -math.sin(th) * x + math.cos(th) * y
-    rot = thd if scenario.error == "paper" else th
-    e1 = math.cos(rot) * xd + math.sin(rot) * yd - xr
-    e2 = -math.sin(rot) * xd + math.cos(rot) * yd - yr
-    return e1, e2, math.atan2(math.sin(thd - th), math.cos(thd - th))
-
-
 @dataclass
 class Stats:
     poses: int = 0
@@ -257,8 +238,8 @@ class ControllerNode:
         xr, yr, th = self.tracker.prediction
         x, y = math.cos(th) * xr - math.sin(th) * yr, math.sin(th) * xr + math.cos(th) * yr
         self.log.write("/prediction", t=t, x=x, y=y, theta=th)
-        xd, yd, thd = reference_pose(self.config.scenario, t)
-        e = tracking_error(self.config.scenario, pose, (xd, yd, thd))
+        xd, yd, thd = self.tracker.reference(t)
+        e = self.tracker.tracking_error(t, pose)
         self.log.write("/tracking_error", t=t, e1=e[0], e2=e[1], e3=e[2], x_ref=xd, y_ref=yd, theta_ref=thd)
 
     # -- running ------------------------------------------------------------

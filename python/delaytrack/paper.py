@@ -118,8 +118,15 @@ def metrics(r: SimulationResult) -> dict[str, float]:
     (NaN if it never does). ``peak_v``, ``peak_omega``: max |v|, |ω|.
     ``omega_roughness``: RMS of the step-to-step change of ω over the last
     lap, rad/s (how much measurement noise reaches the wheels).
-    ``final_prediction_error``: distance between the prediction made at
-    T − h_actual and the pose reached at T, m (h_actual: the plant's delay).
+    ``prediction_miss``: distance between the pose predicted at T − h_actual
+    and the pose reached at T, m (h_actual: the plant's delay).
+
+    ``rms_last_lap``, ``settle_time``, ``peak_v`` and ``peak_omega`` are the
+    core's batch summary (``rms_position_error``, ``settling_time``,
+    ``peak_linear_speed``, ``peak_angular_speed``) by another route, and a
+    test holds them equal; the summary's ``final_prediction_error`` is a
+    different number (every stage, body frame, over the final second), so
+    this one is named apart.
     """
     s = r.scenario
     err = r.position_error()
@@ -145,7 +152,7 @@ def metrics(r: SimulationResult) -> dict[str, float]:
         "peak_v": float(np.abs(r.command[:, 0]).max()),
         "peak_omega": float(np.abs(r.command[:, 1]).max()),
         "omega_roughness": float(np.sqrt(np.mean(np.diff(r.command[last, 1]) ** 2))),
-        "final_prediction_error": float(np.hypot(*(pw - r.pose[-1, :2]))),
+        "prediction_miss": float(np.hypot(*(pw - r.pose[-1, :2]))),
     }
 
 
@@ -214,7 +221,7 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
     return written
 
 
-METRICS = ["rms_last_lap", "settle_time", "peak_v", "peak_omega", "omega_roughness", "final_prediction_error"]
+METRICS = ["rms_last_lap", "settle_time", "peak_v", "peak_omega", "omega_roughness", "prediction_miss"]
 COLUMNS = ["delay", "method", "condition", *METRICS, "gains", "note"]
 
 
@@ -243,9 +250,9 @@ def _write_md(rows: list[dict], path: Path) -> Path:
         f" {MISMATCH:g} h while the predictor is designed for h.",
         f"Runs of {TABLE_DURATION:g} s (three laps), from the paper's initial pose with the predictor started at zero.",
         "RMS over the last lap (40 s); settle: time after which the position error stays below 1 cm"
-        " (— never); ω roughness: RMS step-to-step change of ω over the last lap; final prediction error: distance between the prediction made at T − h and the pose at T.",
+        " (— never); ω roughness: RMS step-to-step change of ω over the last lap; prediction miss: distance between the pose predicted at T − h and the pose reached at T.",
         "",
-        "| h [s] | method | condition | RMS last lap [mm] | settle [s] | peak \\|v\\| [m/s] | peak \\|ω\\| [rad/s] | ω roughness [mrad/s] | final pred. err. [mm] | gains and their condition |",
+        "| h [s] | method | condition | RMS last lap [mm] | settle [s] | peak \\|v\\| [m/s] | peak \\|ω\\| [rad/s] | ω roughness [mrad/s] | prediction miss [mm] | gains and their condition |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -253,7 +260,7 @@ def _write_md(rows: list[dict], path: Path) -> Path:
         lines.append(
             f"| {r['delay']:g} | {r['method']} | {r['condition']}{note} | {_fmt(r['rms_last_lap'], 1e3)} | "
             f"{_fmt(r['settle_time'], 1, 4)} | {_fmt(r['peak_v'])} | {_fmt(r['peak_omega'])} | {_fmt(r['omega_roughness'], 1e3)} | "
-            f"{_fmt(r['final_prediction_error'], 1e3)} | {r['gains']} |"
+            f"{_fmt(r['prediction_miss'], 1e3)} | {r['gains']} |"
         )
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -13,7 +13,7 @@
 //! prediction errors (13) `w̃j(t − j h̄) = ξr(t) − ŵj(t − j h̄)` as soon as
 //! the true state they predicted is measured) and running sums.
 
-use std::panic::{self, AssertUnwindSafe};
+use std::ops::ControlFlow;
 
 use rayon::prelude::*;
 
@@ -116,9 +116,6 @@ pub struct BatchError {
     pub name: String,
     pub error: ConfigError,
 }
-
-/// The payload that unwinds out of a blown-up run (see [`run_one`]).
-struct Stop;
 
 /// An [`Observer`] that reduces a run to a [`RunSummary`] as it goes.
 pub struct SummaryObserver<'a> {
@@ -239,7 +236,7 @@ impl<'a> SummaryObserver<'a> {
 }
 
 impl Observer for SummaryObserver<'_> {
-    fn observe(&mut self, s: &Sample<'_>) {
+    fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
         let i = s.index;
         self.end_time = s.t;
         // The ring row of this sample (rows arrive in order, one per step).
@@ -302,8 +299,10 @@ impl Observer for SummaryObserver<'_> {
             self.sq_sum += d2;
             self.sq_count += 1;
         }
-        if self.diverged_at.is_some() && self.options.stop_on_blow_up && cfg!(panic = "unwind") {
-            panic::resume_unwind(Box::new(Stop));
+        if self.diverged_at.is_some() && self.options.stop_on_blow_up {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
         }
     }
 }
@@ -329,12 +328,8 @@ pub fn reference_position(reference: &ReferenceSpec, t: f64) -> [f64; 2] {
 
 /// Runs one scenario and summarises it.
 ///
-/// A blown-up run is cut short when `options.stop_on_blow_up`: the
-/// simulator gives an observer no way to stop a run, so the observer
-/// unwinds out of it with `resume_unwind` (which runs no panic hook and
-/// prints nothing) and this function catches exactly that payload. Built
-/// with `panic = "abort"` the run simply goes on to its end (or to a
-/// non-finite state).
+/// A blown-up run is cut short there when `options.stop_on_blow_up` (the
+/// observer ends it).
 pub fn run_one(scenario: &Scenario, options: &SummaryOptions) -> Result<RunSummary, ConfigError> {
     options.validate()?;
     let (grid, law) = scenario.validate()?;
@@ -360,16 +355,15 @@ impl LoopVisitor for Summarise<'_> {
         let reference = &scenario.reference;
         let mut obs = SummaryObserver::new(reference, grid, predictor.stages(), lag_steps, *options);
         let cl = ClosedLoop { plant, predictor, reference, law };
-        let outcome = panic::catch_unwind(AssertUnwindSafe(|| cl.run_measured(meas, &scenario.initial_pose, grid, &mut obs)));
-        match outcome {
-            Ok(Ok(())) => Ok(obs.summary(true)),
-            Ok(Err(SimError::Diverged { time })) => {
+        match cl.run_measured(meas, &scenario.initial_pose, grid, &mut obs) {
+            // A run the observer stopped has its blow-up marked, which
+            // the summary reads as not finished.
+            Ok(()) => Ok(obs.summary(true)),
+            Err(SimError::Diverged { time }) => {
                 obs.mark_diverged(time);
                 Ok(obs.summary(false))
             }
-            Ok(Err(SimError::Config(c))) => Err(c),
-            Err(payload) if payload.is::<Stop>() => Ok(obs.summary(false)),
-            Err(payload) => panic::resume_unwind(payload),
+            Err(SimError::Config(c)) => Err(c),
         }
     }
 }

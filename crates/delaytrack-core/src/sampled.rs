@@ -41,7 +41,7 @@ pub fn fixed_age(s: &Scenario) -> Result<Option<f64>, ConfigError> {
         _ => 1,
     };
     let mut age = (d.jitter / ts - 1e-9).ceil().max(1.0) as usize;
-    while (h + age) % n != 0 {
+    while !(h + age).is_multiple_of(n) {
         age += 1;
     }
     Ok(Some(age as f64 * ts))
@@ -87,7 +87,7 @@ fn run_plant<M: Measurement, Pl: Plant>(s: &Scenario, meas: &M, plant: &Pl) -> R
     let dt = ts / sub as f64;
     let plant_delay = match s.actual_delay {
         None => periods(s.delay, ts),
-        Some(a) if a == 0.0 => Some(0),
+        Some(0.0) => Some(0),
         Some(a) => periods(a, ts),
     }
     .ok_or_else(|| ConfigError::new("delay.actual", format!("is not a whole number of control periods of {ts} s")))?;

@@ -417,7 +417,7 @@ pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {
 /// `Some(k)` when `total ≈ k · step` for a whole `k ≥ 1` (relative 1e-9).
 fn whole_multiple(total: f64, step: f64) -> Option<usize> {
     let k = (total / step).round();
-    if k >= 1.0 && k < 1e12 && (k * step - total).abs() <= 1e-9 * total.abs() {
+    if (1.0..1e12).contains(&k) && (k * step - total).abs() <= 1e-9 * total.abs() {
         Some(k as usize)
     } else {
         None

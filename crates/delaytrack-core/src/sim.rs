@@ -14,6 +14,8 @@
 //! a jump takes the value from before the jump. Where a state's derivative
 //! jumps, the left derivative is evaluated separately for the interpolant.
 
+use std::ops::ControlFlow;
+
 use crate::control::TrackingLaw;
 use crate::error::SimError;
 use crate::history::hermite_mid;
@@ -63,7 +65,9 @@ pub struct Sample<'a> {
 
 /// Receives every grid row of a run, in order.
 pub trait Observer {
-    fn observe(&mut self, sample: &Sample<'_>);
+    /// Takes one row; `ControlFlow::Break(())` ends the run after it (the
+    /// run then returns `Ok`, as if it had reached its last step).
+    fn observe(&mut self, sample: &Sample<'_>) -> ControlFlow<()>;
 }
 
 /// Where in the current step an evaluation sits: the offset, in half
@@ -188,7 +192,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
     }
 
     /// Runs the loop from rest at `initial_pose` over `grid`, handing every
-    /// grid row (t = 0, Δ, …, steps·Δ) to `observer`.
+    /// grid row (t = 0, Δ, …, steps·Δ) to `observer`, until it asks to stop.
     ///
     /// The controller uses the reference `h` ahead: the command computed at
     /// t acts at t + h, so it is aimed at ξd(t + h).
@@ -282,7 +286,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                 let y = r!(y);
                 let body = self.plant.body_pose(&y[..p]);
                 let measured = meas.measure(i, &body);
-                observer.observe(&Sample {
+                let flow = observer.observe(&Sample {
                     index: i,
                     t,
                     plant_state: &y[..p],
@@ -293,6 +297,9 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                     command: u_i,
                     reference: i.checked_sub(ahead).map(|k| &targets[k & target_mask]),
                 });
+                if flow.is_break() {
+                    return Ok(());
+                }
             }
             if i == grid.steps {
                 break;

@@ -67,7 +67,7 @@ use crate::error::ConfigError;
 use crate::history::RingBuffer;
 use crate::model::{body_to_world, wrap_angle, world_to_body, Command, Pose};
 use crate::predictor::InitialPrediction;
-use crate::reference::Reference;
+use crate::reference::{RefPoint, Reference};
 use crate::scenario::{PredictorKind, ReferenceSpec, Scenario};
 
 /// Counts of what the tracker did with its input (see the module's rules).
@@ -145,7 +145,7 @@ impl TrackerConfig {
 /// `Some(k)` when `total ≈ k · step`, `k ≥ 1` whole (relative 1e-9).
 pub(crate) fn periods(total: f64, step: f64) -> Option<usize> {
     let k = (total / step).round();
-    if k >= 1.0 && k < 1e9 && (k * step - total).abs() <= 1e-9 * total.abs() {
+    if (1.0..1e9).contains(&k) && (k * step - total).abs() <= 1e-9 * total.abs() {
         Some(k as usize)
     } else {
         None
@@ -276,6 +276,20 @@ impl Tracker {
             let i = 3 * self.n - 3;
             [row[i], row[i + 1], row[i + 2]]
         }
+    }
+
+    /// The virtual robot (35) at time `t` (s): the desired pose the law
+    /// tracks, ξd(t), with its inputs.
+    pub fn reference(&self, t: f64) -> RefPoint {
+        self.cfg.reference.at(t)
+    }
+
+    /// The tracking error es(t) (34) of the world pose `pose` (m, m, rad)
+    /// against the virtual robot at `t`, in the law's error definition: the
+    /// error a log records beside the command (the law itself acts on the
+    /// prediction, not on this).
+    pub fn tracking_error(&self, t: f64, pose: &Pose) -> Pose {
+        self.cfg.law.errors(&world_to_body(pose), &self.reference(t))
     }
 
     /// The last command returned, (m/s, rad/s).

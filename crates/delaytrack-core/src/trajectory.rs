@@ -1,6 +1,8 @@
 //! The recorded run: every grid row of a closed loop, as flat row-major
 //! arrays (what the Python binding hands to numpy and the CSV writer prints).
 
+use std::ops::ControlFlow;
+
 use crate::control::TrackingLaw;
 use crate::model::body_to_world;
 use crate::reference::Reference;
@@ -89,7 +91,7 @@ impl<'a, R: Reference> Recorder<'a, R> {
 }
 
 impl<R: Reference> Observer for Recorder<'_, R> {
-    fn observe(&mut self, s: &Sample<'_>) {
+    fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
         let tr = &mut self.trajectory;
         let r = match s.reference {
             Some(r) if self.loop_reference => *r,
@@ -103,5 +105,6 @@ impl<R: Reference> Observer for Recorder<'_, R> {
         tr.stage_states.extend_from_slice(&s.predictor_state[..3 * tr.stages]);
         tr.prediction.extend_from_slice(&s.prediction);
         tr.tracking_error.extend_from_slice(&self.law.errors(&s.body, &r));
+        ControlFlow::Continue(())
     }
 }

@@ -99,6 +99,20 @@ impl Tracker {
         (p[0], p[1], p[2])
     }
 
+    /// The desired pose ξd(t) = (xd, yd, θd) at time `t` (s): m, m, rad,
+    /// θd in (−π, π].
+    fn reference(&self, t: f64) -> (f64, f64, f64) {
+        let r = self.inner.reference(t);
+        (r.x, r.y, r.theta)
+    }
+
+    /// The tracking error es(t) (34) = (e1, e2, e3) (m, m, rad) of the world
+    /// pose `(x, y, θ)` against ξd(t), in the scenario's error definition.
+    fn tracking_error(&self, t: f64, pose: (f64, f64, f64)) -> (f64, f64, f64) {
+        let e = self.inner.tracking_error(t, &[pose.0, pose.1, pose.2]);
+        (e[0], e[1], e[2])
+    }
+
     /// ŵ1..ŵn at the last tick, body frame, as a list of 3n floats.
     #[getter]
     fn stage_states(&self) -> Vec<f64> {
