@@ -73,18 +73,6 @@ def test_waffle_pi_truncation_and_limits():
     assert truncate_command(0.009, -0.009) == (0.0, 0.0)
 
 
-def test_commands_are_rounded_onto_the_robots_grid():
-    from delaytrack.node import round_for_truncation
-
-    for x, expected in [(0.129, 0.13), (0.1249, 0.12), (0.23, 0.23), (-0.23, -0.23), (0.004, 0.0), (-0.006, -0.01)]:
-        # What the robot reads after its own truncation is the nearest grid point.
-        assert truncate_command(round_for_truncation(x, 0.01), 0.0)[0] == pytest.approx(expected, abs=1e-12)
-    # 0.57 * 100 is 56.99999999999999 in doubles: without the nudge the
-    # robot would read 0.56.
-    assert truncate_command(0.0, 0.57)[1] == 0.56
-    assert truncate_command(0.0, round_for_truncation(0.57, 0.01))[1] == 0.57
-
-
 def reference_pose(scenario, t: float) -> tuple[float, float, float]:
     """The lemniscate's desired pose at t (DESIGN §1), computed here
     independently of the core."""
@@ -123,9 +111,11 @@ def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(tmp_path)
     data = read_log(log)
     scenario = load_scenario(SCENARIO)
     rms = rms_last(data, scenario, 10.0)
-    # Measured 2.1 mm here (18 mm when the node leaves the robot's int32(v·100)
-    # truncation to bias every command toward zero); pinned at 1 cm, under
-    # the issue's 2 cm, with room for a loaded machine's timing.
+    # Measured 1.4 mm here (two runs: 1.36, 1.41), with the tracker sending
+    # commands onto the robot's 0.01 grid and feeding its chain the grid
+    # value; 2.1 mm when only the sending was rounded, 18 mm when the robot's
+    # int32(v·100) truncation biased every command toward zero. Pinned at
+    # 1 cm, under the issue's 2 cm, with room for a loaded machine's timing.
     assert rms < 0.01, f"RMS over the last 10 s: {rms * 1e3:.1f} mm"
     assert len([p for p in data["/pose"] if p["valid"]]) > 2000  # 100 Hz for 30 s
     # Every command sent is in the log: the node's own count matches.

@@ -3,12 +3,16 @@ section, and the MuJoCo plant (mujoco is installed by the Makefile)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import delaytrack
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +56,30 @@ def test_tracker_reference_and_tracking_error_by_hand(paper, error):
         e2 = -math.sin(rot) * xd + math.cos(rot) * yd - yr
         e3 = math.atan2(math.sin(thd - th), math.cos(thd - th))
         assert tr.tracking_error(t, (x, y, th)) == pytest.approx((e1, e2, e3), abs=1e-13)
+
+
+def test_tracker_sends_what_a_truncating_robot_reads_as_the_nearest_grid_value():
+    # scenarios/turtlebot3.toml has plant.command_resolution = 0.01: every
+    # command the tracker sends reads back, through the robot's int32(100 u),
+    # as the grid value nearest the law's command.
+    from delaytrack.sim_robot import truncate_command
+
+    s = delaytrack.load_scenario(ROOT / "scenarios" / "turtlebot3.toml")
+    assert s.plant.command_resolution == 0.01
+    exact = delaytrack.Tracker(s.with_(plant=dataclasses.replace(s.plant, command_resolution=None)), 0.01)
+    grid = delaytrack.Tracker(s, 0.01)
+    pose = tuple(s.initial_pose)
+    for k in range(100):
+        t = 0.01 * k
+        u, g = exact.update(t, pose), grid.update(t, pose)
+        read = truncate_command(*g)
+        assert all(abs(r * 100 - round(r * 100)) < 1e-9 for r in read)
+        assert max(abs(g[0] - read[0]), abs(g[1] - read[1])) < 1e-7
+        if k == 0:  # same state so far: the nearest grid value of the same command
+            assert read == pytest.approx((round(u[0] * 100) / 100, round(u[1] * 100) / 100), abs=1e-12)
+        else:  # the chains then see different commands, but stay close
+            assert max(abs(u[0] - read[0]), abs(u[1] - read[1])) < 0.02
+        pose = (pose[0] + 0.001, pose[1], pose[2] + 0.002)
 
 
 def test_bad_input_is_counted_and_never_a_nan(paper):

@@ -212,7 +212,6 @@ def _node(args: argparse.Namespace) -> int:
             pose_timeout=args.pose_timeout,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
-            command_resolution=scenario.plant.command_resolution if scenario.plant else None,
         )
     except ValueError as e:
         raise UsageError(str(e)) from None

@@ -55,10 +55,6 @@ class NodeConfig:
     pose_timeout: float = 0.2
     max_linear_speed: float = WAFFLE_MAX_LINEAR
     max_angular_speed: float = WAFFLE_MAX_ANGULAR
-    #: The robot truncates commands to this grid (Turtlebot3: 0.01, it sends
-    #: int32(v·100)); the node then sends the nearest grid value, so the
-    #: truncation costs no systematic speed (None: send as computed).
-    command_resolution: float | None = None
 
     def __post_init__(self) -> None:
         if self.pose_type not in ("pose", "odom"):
@@ -78,15 +74,6 @@ def make_tracker(scenario: Scenario, period: float):
     from delaytrack import Tracker
 
     return Tracker(scenario, period)
-
-
-def round_for_truncation(x: float, q: float) -> float:
-    """The value that a robot truncating to the grid ``q`` (``int32(x/q)``)
-    reads as the grid point nearest ``x``: rounding instead of truncation
-    halves the worst error and removes its bias toward zero."""
-    k = round(x / q)
-    # Nudged away from zero by a millionth of a step so x/q lands just past k.
-    return (k + math.copysign(1e-6, k)) * q if k != 0 else 0.0
 
 
 @dataclass
@@ -219,8 +206,6 @@ class ControllerNode:
             return
         v = max(-self.config.max_linear_speed, min(self.config.max_linear_speed, v))
         w = max(-self.config.max_angular_speed, min(self.config.max_angular_speed, w))
-        if self.config.command_resolution:
-            v, w = round_for_truncation(v, self.config.command_resolution), round_for_truncation(w, self.config.command_resolution)
         self._log_state(t, pose)
         self._queue.append((arrival + self.config.inject_delay, v, w, stamp))
         now = time.monotonic()

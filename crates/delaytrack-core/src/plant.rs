@@ -105,6 +105,31 @@ impl Default for PlantSpec {
     }
 }
 
+/// `x` truncated toward zero to a whole multiple of `q`, as a robot that
+/// reads `int32(x/q)` does: `trunc(x·(1/q)) / (1/q)`.
+#[inline]
+pub fn truncated(x: f64, q: f64) -> f64 {
+    let inv = 1.0 / q;
+    (x * inv).trunc() / inv
+}
+
+/// What to send a robot that truncates to multiples of `q` ([`truncated`])
+/// so that it reads the multiple nearest `x`: `(sent, read)`, with `read`
+/// exactly `truncated(sent, q)`. Rounding instead of truncation halves the
+/// worst error and removes its bias toward zero. `sent` is nudged away from
+/// zero by a millionth of a step, since `k·q·(1/q)` may fall just short of
+/// `k` in doubles (0.57 · 100 = 56.99999999999999).
+#[inline]
+pub fn for_truncation(x: f64, q: f64) -> (f64, f64) {
+    let inv = 1.0 / q;
+    let k = (x * inv).round();
+    if k == 0.0 || !k.is_finite() {
+        return (0.0, 0.0);
+    }
+    let sent = (k + 1e-6f64.copysign(k)) / inv;
+    (sent, truncated(sent, q))
+}
+
 /// Turtlebot3 Waffle Pi wheel radius, m (ROBOTIS e-manual).
 pub const WAFFLE_PI_WHEEL_RADIUS: f64 = 0.033;
 /// Turtlebot3 Waffle Pi wheel separation, m (ROBOTIS e-manual).
@@ -145,8 +170,7 @@ impl PlantSpec {
     pub fn received(&self, u: Command) -> Command {
         let mut u = u;
         if let Some(q) = self.command_resolution {
-            let inv = 1.0 / q;
-            u = [(u[0] * inv).trunc() / inv, (u[1] * inv).trunc() / inv];
+            u = [truncated(u[0], q), truncated(u[1], q)];
         }
         if let Some(l) = self.max_linear_speed {
             u[0] = u[0].clamp(-l, l);
@@ -248,6 +272,21 @@ mod tests {
             let want = ((v * 100.0) as i32) as f64 / 100.0;
             assert_eq!(spec.received([v, -v]), [want, -want], "{v}");
         }
+    }
+
+    #[test]
+    fn sending_for_truncation_reads_back_the_nearest_grid_value() {
+        for (x, want) in [(0.129, 0.13), (0.1249, 0.12), (0.23, 0.23), (-0.23, -0.23), (0.004, 0.0), (-0.006, -0.01), (0.57, 0.57)] {
+            let (sent, read) = for_truncation(x, 0.01);
+            assert_eq!(read, truncated(sent, 0.01));
+            // turtlebot3_node's own conversion, int32(v·100)/100.
+            assert_eq!(read, ((sent * 100.0) as i32) as f64 / 100.0, "{x}");
+            assert!((read - want).abs() < 1e-12, "{x}: read {read}");
+            assert!((sent - read).abs() < 1e-7, "{x}: sent {sent}");
+        }
+        // Without the nudge 0.57 would read as 0.56.
+        assert_eq!(truncated(0.57, 0.01), 0.56);
+        assert_eq!(for_truncation(f64::NAN, 0.01), (0.0, 0.0));
     }
 
     #[test]

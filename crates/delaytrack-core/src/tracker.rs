@@ -66,6 +66,7 @@ use crate::control::TrackingLaw;
 use crate::error::ConfigError;
 use crate::history::RingBuffer;
 use crate::model::{body_to_world, wrap_angle, world_to_body, Command, Pose};
+use crate::plant::for_truncation;
 use crate::predictor::InitialPrediction;
 use crate::reference::{RefPoint, Reference};
 use crate::scenario::{PredictorKind, ReferenceSpec, Scenario};
@@ -112,6 +113,13 @@ pub struct TrackerConfig {
     pub reference: ReferenceSpec,
     /// Stop after this long without an accepted pose, s.
     pub timeout: f64,
+    /// The robot truncates commands to multiples of this (m/s and rad/s;
+    /// `plant.command_resolution`, Turtlebot3: 0.01). The tracker then
+    /// sends each command nudged to read as the nearest multiple
+    /// ([`crate::plant::for_truncation`]) and feeds its chain that multiple,
+    /// which is what the wheels get, so the chain's model stays exact.
+    /// None: commands are sent, and fed back, as computed.
+    pub command_resolution: Option<f64>,
 }
 
 impl TrackerConfig {
@@ -133,7 +141,17 @@ impl TrackerConfig {
                 ))
             }
         };
-        Ok(Self { period, delay: s.delay, pose_age, gains, initial: s.predictor.initial, law, reference: s.reference, timeout: 0.5 })
+        Ok(Self {
+            period,
+            delay: s.delay,
+            pose_age,
+            gains,
+            initial: s.predictor.initial,
+            law,
+            reference: s.reference,
+            timeout: 0.5,
+            command_resolution: s.deploy.plant.command_resolution,
+        })
     }
 
     /// The total delay the chain compensates, `H = h + D`, s.
@@ -197,6 +215,11 @@ impl Tracker {
         }
         if !(cfg.timeout.is_finite() && cfg.timeout > 0.0) {
             return Err(ConfigError::new("timeout", format!("{} must be a finite number > 0", cfg.timeout)));
+        }
+        if let Some(q) = cfg.command_resolution {
+            if !(q.is_finite() && q > 0.0) {
+                return Err(ConfigError::new("plant.command_resolution", format!("{q} must be a finite number > 0")));
+            }
         }
         let h_ticks = periods(cfg.delay, ts).ok_or_else(|| fit_error("delay.input", "h", cfg.delay, ts))?;
         let age_ticks = match cfg.pose_age {
@@ -422,7 +445,16 @@ impl Tracker {
             self.stats.stopped_ticks += 1;
             u = [0.0; 2];
         }
-        self.u_hist.row_mut(k).copy_from_slice(&u);
+        // The chain is fed what the wheels will get.
+        let applied = match self.cfg.command_resolution {
+            Some(q) => {
+                let ((v, v_read), (w, w_read)) = (for_truncation(u[0], q), for_truncation(u[1], q));
+                u = [v, w];
+                [v_read, w_read]
+            }
+            None => u,
+        };
+        self.u_hist.row_mut(k).copy_from_slice(&applied);
         if self.n > 0 {
             self.w_hist.row_mut(k).copy_from_slice(&self.w);
             self.advance(measured.as_ref());

@@ -112,3 +112,31 @@ fn jitter_within_the_margin_converges_to_a_pinned_bound() {
         assert!(rms < bound, "{mode:?}: {rms}");
     }
 }
+
+#[test]
+fn a_truncating_robot_is_predicted_exactly_when_the_tracker_knows_its_grid() {
+    // The Waffle Pi reads int32(100 u)/100. The tracker (told the grid by
+    // plant.command_resolution) sends each command nudged onto the nearest
+    // grid value and feeds its chain that value, which is what the wheels
+    // get: the chain's model is exact again, so after its transient the
+    // prediction ŵn(t_k) equals the state reached h later to rounding.
+    let mut s = sampled(0.01, 60.0);
+    s.deploy.plant = PlantSpec { command_resolution: Some(0.01), ..PlantSpec::default() };
+    let r = simulate(&s).unwrap();
+    let h = 12;
+    let mut worst: f64 = 0.0;
+    for k in (r.len() - 1000)..(r.len() - h) {
+        let p = &r.prediction[3 * k..3 * k + 3];
+        let b = &r.body[3 * (k + h)..3 * (k + h) + 3];
+        worst = p.iter().zip(b).fold(worst, |m, (p, b)| m.max((p - b).abs()));
+    }
+    let rms = tail_rms(&r, 50.0);
+    eprintln!("prediction error over the last 10 s: {worst:e}; tail RMS position error: {rms:e} m");
+    assert!(worst < 1e-9, "{worst:e}");
+    // Every command sent reads back as a grid value (the nudge is kept
+    // below a millionth of a step).
+    for c in &r.command {
+        let k = (c * 100.0).trunc();
+        assert!(*c == 0.0 || (c * 100.0 - k).abs() < 2e-6 && (c * 100.0 - k).abs() > 0.0, "{c}");
+    }
+}
