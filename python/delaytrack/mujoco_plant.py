@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -167,10 +167,15 @@ def track(scenario: Scenario, control_period: float = 0.01, duration: float | No
     """Runs :class:`delaytrack.Tracker` on the MuJoCo robot: every tick the
     pose is measured, the tracker computes (v, ω), and the command reaches
     the wheels ``scenario.delay`` later (a queue of whole ticks), held over
-    each tick."""
+    each tick. The tracker is told the firmware's command grid (as a
+    scenario's ``[plant] command_resolution`` tells it), so that it sends
+    what the robot reads as the nearest grid value and predicts with that."""
     duration = scenario.duration if duration is None else duration
-    tracker = delaytrack.Tracker(scenario, control_period)
     bot = MujocoRobot(scenario.initial_pose, **robot)
+    grid = bot.firmware.command_resolution
+    if grid and not scenario.plant.command_resolution:
+        scenario = scenario.with_(plant=replace(scenario.plant, command_resolution=grid))
+    tracker = delaytrack.Tracker(scenario, control_period)
     lag = round(scenario.plant_delay / control_period)
     queue: deque[tuple[float, float]] = deque([(0.0, 0.0)] * lag)
     ref = scenario.reference
