@@ -414,12 +414,16 @@ def main() -> None:
     ref = core_end(1e-4)
     print(f"reference: core RK4 at Δ = 1e-4 s ({time.perf_counter() - t0:.2f} s)", file=sys.stderr)
     results = {}
+    # Every worker on the same CPU: on a shared VM one virtual CPU can run a
+    # good deal slower than another (here vCPU 1 ran the core's run 1.5x
+    # slower than vCPU 0), and a ratio should compare like with like.
+    cpu = min(os.sched_getaffinity(0))
     for name in SOLVERS:
         budget = args.budget if name != "delaytrack" else 30.0
         proc = subprocess.run(
             [sys.executable, __file__, "--worker", name, "--reference", json.dumps(ref.tolist()),
              "--repeat", str(args.repeat), "--budget", str(budget)],
-            capture_output=True, text=True,
+            capture_output=True, text=True, preexec_fn=lambda: os.sched_setaffinity(0, {cpu}),
         )
         sys.stderr.write(proc.stderr[-4000:] if proc.returncode else "".join(
             line + "\n" for line in proc.stderr.splitlines() if line.startswith("  ")))
@@ -440,7 +444,7 @@ def main() -> None:
         "independent_check_solve_ivp_error": min(x["error"] for x in results["solve_ivp"]["ladder"]),
         "ddeint_matched": results["ddeint"]["matched"] is not None,
         "repeat": args.repeat,
-        "machine": f"{os.cpu_count()} CPUs, {os.uname().machine}",
+        "machine": f"{os.cpu_count()} CPUs, {os.uname().machine}; every solver pinned to CPU {cpu}",
         "solvers": results,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
