@@ -95,6 +95,25 @@ def test_random_sample_is_seeded(tmp_path):
     assert len(set(columns(t1)["rms_position_error"])) == 6
 
 
+def test_noise_overrides_in_one_batch_equal_runs_with_the_noise_set():
+    # noise.seed / position / heading are per-run columns of one batch; each
+    # row equals a run of the scenario with that noise written into it.
+    from delaytrack.scenario import Noise, paper_scenario
+
+    base = paper_scenario().with_(step=0.01, duration=5.0)
+    seeds = np.array([3, 17, 3, 900], dtype=np.int64)
+    position = np.array([1e-3, 1e-3, 2e-3, 1e-3])
+    batch = _core.run_batch(base.to_core(), {"noise.seed": seeds, "noise.position": position})
+    for i in range(len(seeds)):
+        one = base.with_(noise=Noise(position=float(position[i]), heading=0.0, seed=int(seeds[i])))
+        alone = _core.run_batch(one.to_core(), {})
+        for m in ("rms_position_error", "peak_angular_speed", "final_prediction_error"):
+            assert batch[m][i] == alone[m][0], (i, m)
+    assert batch["rms_position_error"][0] != batch["rms_position_error"][1]  # the seed matters
+    with pytest.raises(ScenarioError, match="noise.seed"):
+        _core.run_batch(base.to_core(), {"noise.seed": np.array([-1], dtype=np.int64)})
+
+
 def test_dask_cluster_gives_the_local_rows(tmp_path):
     distributed = pytest.importorskip("distributed")
     local = read_runs(run_sweep(parse_spec(GRID), tmp_path / "local.parquet"))

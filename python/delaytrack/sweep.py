@@ -89,9 +89,12 @@ BATCH_KEYS = {
     "predictor.gains": "triple",
     "controller.gains": "triple",
     "robot.initial_pose": "triple",
+    "noise.seed": "int",
+    "noise.position": "float",
+    "noise.heading": "float",
 }
 #: Other keys of known kind (the rest are taken as given and checked by the core).
-OTHER_KINDS = {"noise.seed": "int", "noise.position": "float", "noise.heading": "float", "delay.actual": "float",
+OTHER_KINDS = {"delay.actual": "float",
                "robot.max_linear_speed": "float", "robot.max_angular_speed": "float",
                "reference.A": "float", "reference.B": "float", "reference.p": "float"}
 METRICS = ("converged", "rms_position_error", "settling_time", "peak_linear_speed", "peak_angular_speed",

@@ -2,13 +2,18 @@
 //! the fastest and the median run's wall time: a target for profilers (`perf record`,
 //! `valgrind --tool=callgrind`) and a quick timing between criterion runs.
 //! `run_paper N summary` runs the summarised path (what sweeps use) instead
-//! of recording every row.
+//! of recording every row; `noisy` adds motion-capture pose noise.
 
 fn main() {
     let mut args = std::env::args().skip(1);
     let runs: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(20);
-    let summary = args.next().as_deref() == Some("summary");
-    let scenario = delaytrack_core::Scenario::paper();
+    let rest: Vec<String> = args.collect();
+    let summary = rest.iter().any(|a| a == "summary");
+    let mut scenario = delaytrack_core::Scenario::paper();
+    if rest.iter().any(|a| a == "noisy") {
+        // Motion-capture noise, as the paper table's "mocap noise" rows.
+        scenario.noise = Some(delaytrack_core::scenario::NoiseSpec { position: 1e-3, heading: 5e-3, seed: 1 });
+    }
     let options = delaytrack_core::SummaryOptions::default();
     let (mut last, mut times) = (0.0, Vec::with_capacity(runs));
     for _ in 0..runs {

@@ -6,8 +6,10 @@
 //! counter-based generator: the draw for step `k` depends only on the seed
 //! and `k`, so a run is reproducible bit for bit and needs no mutable state.
 
+use std::cell::Cell;
+
 use crate::error::ConfigError;
-use crate::model::{body_to_world, world_to_body, Pose};
+use crate::model::Pose;
 
 /// Turns the true body-frame state into the measured one.
 pub trait Measurement {
@@ -28,11 +30,28 @@ impl Measurement for Exact {
 
 /// Zero-mean Gaussian noise on the world pose: σ `position` (m) on x and y,
 /// σ `heading` (rad) on θ.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct PoseNoise {
     position: f64,
     heading: f64,
     seed: u64,
+    /// The noise of the last even and the last odd step: the simulator
+    /// measures several times per step (every RK stage), going back and
+    /// forth between a step and the next, and the draws are the same within
+    /// a step.
+    last: [Cell<Option<(usize, StepNoise)>>; 2],
+}
+
+/// One step's noise, in the form [`PoseNoise::measure`] applies it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct StepNoise {
+    /// World-frame position offset, m.
+    dx: f64,
+    dy: f64,
+    /// Heading offset, rad, with its cosine and sine.
+    dth: f64,
+    cos_dth: f64,
+    sin_dth: f64,
 }
 
 impl PoseNoise {
@@ -43,7 +62,7 @@ impl PoseNoise {
                 return Err(ConfigError::new(key, format!("{v} must be a finite number >= 0")));
             }
         }
-        Ok(Self { position, heading, seed })
+        Ok(Self { position, heading, seed, last: [Cell::new(None), Cell::new(None)] })
     }
 
     /// The three standard normal draws of step `step`.
@@ -55,12 +74,39 @@ impl PoseNoise {
     }
 }
 
+impl PoseNoise {
+    fn step_noise(&self, step: usize) -> StepNoise {
+        let slot = &self.last[step & 1];
+        if let Some((k, n)) = slot.get() {
+            if k == step {
+                return n;
+            }
+        }
+        let d = self.draws(step);
+        let dth = self.heading * d[2];
+        let (sin_dth, cos_dth) = crate::fastmath::sin_cos(dth);
+        let n = StepNoise { dx: self.position * d[0], dy: self.position * d[1], dth, cos_dth, sin_dth };
+        slot.set(Some((step, n)));
+        n
+    }
+}
+
 impl Measurement for PoseNoise {
+    /// The body-frame state (4) of the world pose `(x + dx, y + dy, θ + dθ)`,
+    /// formed without going through the world frame: with θ' = θ + dθ,
+    /// `ξr' = R(−dθ)(xr, yr) + R(−θ')(dx, dy)`, θ' (one sine and cosine a
+    /// call; the step's own come from the cache).
     #[inline]
     fn measure(&self, step: usize, body: &Pose) -> Pose {
-        let n = self.draws(step);
-        let w = body_to_world(body);
-        world_to_body(&[w[0] + self.position * n[0], w[1] + self.position * n[1], w[2] + self.heading * n[2]])
+        let n = self.step_noise(step);
+        let th = body[2] + n.dth;
+        let (s, c) = crate::fastmath::sin_cos(th);
+        let (xr, yr) = (body[0], body[1]);
+        [
+            n.cos_dth * xr + n.sin_dth * yr + c * n.dx + s * n.dy,
+            -n.sin_dth * xr + n.cos_dth * yr - s * n.dx + c * n.dy,
+            th,
+        ]
     }
 }
 
@@ -126,12 +172,16 @@ mod tests {
 
     #[test]
     fn measurement_perturbs_the_world_pose_by_sigma() {
+        // Through the world frame by hand: (4) there and back.
+        use crate::model::{body_to_world, world_to_body};
         let noise = PoseNoise::new(1e-3, 5e-3, 3).unwrap();
-        let body = world_to_body(&[0.3, -0.2, 1.0]);
-        let m = body_to_world(&noise.measure(10, &body));
-        let d = noise.draws(10);
-        assert!((m[0] - (0.3 + 1e-3 * d[0])).abs() < 1e-15);
-        assert!((m[2] - (1.0 + 5e-3 * d[2])).abs() < 1e-15);
+        for (k, world) in [(10, [0.3, -0.2, 1.0]), (11, [-0.7, 0.4, -2.9]), (10, [0.1, 0.5, 7.0])] {
+            let m = body_to_world(&noise.measure(k, &world_to_body(&world)));
+            let d = noise.draws(k);
+            assert!((m[0] - (world[0] + 1e-3 * d[0])).abs() < 1e-15, "{k}");
+            assert!((m[1] - (world[1] + 1e-3 * d[1])).abs() < 1e-15, "{k}");
+            assert!((m[2] - (world[2] + 5e-3 * d[2])).abs() < 1e-15, "{k}");
+        }
         assert!(PoseNoise::new(-1.0, 0.0, 0).is_err());
     }
 }

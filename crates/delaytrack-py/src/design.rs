@@ -104,6 +104,11 @@ fn map_bounds<'py>(
     Ok(d)
 }
 
+/// The scenario's noise, switched on (all zero) if it was off.
+fn noise(s: &mut core::Scenario) -> &mut core::scenario::NoiseSpec {
+    s.noise.get_or_insert(core::scenario::NoiseSpec { position: 0.0, heading: 0.0, seed: 0 })
+}
+
 /// One override column of `run_batch`.
 enum Column<'py> {
     Scalar(PyReadonlyArray1<'py, f64>),
@@ -125,8 +130,9 @@ impl Column<'_> {
 /// one summary per run, as arrays of length N in the rows' order.
 ///
 /// `overrides` maps scenario keys to columns of N values: `delay.input`,
-/// `simulation.step`, `simulation.duration` (float64 (N,)),
-/// `predictor.stages` (int64 (N,)), `predictor.gains`, `controller.gains`,
+/// `simulation.step`, `simulation.duration`, `noise.position`,
+/// `noise.heading` (float64 (N,)), `predictor.stages`, `noise.seed` (int64
+/// (N,)), `predictor.gains`, `controller.gains`,
 /// `robot.initial_pose` (float64 (N, 3)). The runs go on rayon's pool with
 /// the GIL released. Returns `converged` (bool), `final_prediction_error`,
 /// `prediction_error_trend`, `rms_position_error`, `tail`, `settling_time`,
@@ -150,8 +156,8 @@ fn run_batch<'py>(
     for (k, v) in overrides.iter() {
         let key: String = k.extract()?;
         let col = match key.as_str() {
-            "delay.input" | "simulation.step" | "simulation.duration" => v.extract().map(Column::Scalar),
-            "predictor.stages" => v.extract().map(Column::Int),
+            "delay.input" | "simulation.step" | "simulation.duration" | "noise.position" | "noise.heading" => v.extract().map(Column::Scalar),
+            "predictor.stages" | "noise.seed" => v.extract().map(Column::Int),
             "predictor.gains" | "controller.gains" | "robot.initial_pose" => v.extract().map(Column::Triple),
             other => return Err(scenario_error(py, other, "cannot be swept by run_batch")),
         }
@@ -174,6 +180,17 @@ fn run_batch<'py>(
                 ("delay.input", Column::Scalar(a)) => s.delay = a.as_array()[i],
                 ("simulation.step", Column::Scalar(a)) => s.step = a.as_array()[i],
                 ("simulation.duration", Column::Scalar(a)) => s.duration = a.as_array()[i],
+                // A noise key turns the noise on with the others at zero
+                // (as the sweep's spec does) unless the scenario sets them.
+                ("noise.position", Column::Scalar(a)) => noise(s).position = a.as_array()[i],
+                ("noise.heading", Column::Scalar(a)) => noise(s).heading = a.as_array()[i],
+                ("noise.seed", Column::Int(a)) => {
+                    let k = a.as_array()[i];
+                    if k < 0 {
+                        return Err(scenario_error(py, "noise.seed", &format!("{k} must be at least 0 (run {i})")));
+                    }
+                    noise(s).seed = k as u64;
+                }
                 ("predictor.stages", Column::Int(a)) => {
                     let k = a.as_array()[i];
                     if k < 1 {
