@@ -91,6 +91,24 @@ def batch(step: float, runs: int, repeat: int) -> dict:
     }
 
 
+def noisy_seeds(runs: int, repeat: int) -> dict:
+    """Paper-length runs at 1 ms under motion-capture noise (σ = 1 mm,
+    5 mrad), one seed per run, as a seed sweep runs them: one batch with a
+    ``noise.seed`` column."""
+    from delaytrack import _core, load_scenario
+    from delaytrack.scenario import Noise
+
+    s = load_scenario(ROOT / "scenarios" / "paper.toml").with_(noise=Noise(position=1e-3, heading=5e-3, seed=0))
+    cols = {"noise.seed": np.arange(runs, dtype=np.int64)}
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        _core.run_batch(s.to_core(), cols)
+        times.append(time.perf_counter() - t0)
+    med = statistics.median(times)
+    return {"step_s": 0.001, "runs": runs, "times_s": times, "median_s": med, "runs_per_s": runs / med}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=2000, help="runs per batch at Δ = 0.04 s (a fortieth of it at 1 ms)")
@@ -103,6 +121,7 @@ def main() -> None:
         return
     coarse = batch(0.04, args.runs, args.repeat)
     fine = batch(0.001, max(2, args.runs // 40), args.repeat)
+    noisy = noisy_seeds(max(2, args.runs // 40), args.repeat)
     env = dict(os.environ, RAYON_NUM_THREADS="1")
     child = subprocess.run([sys.executable, __file__, "--single"], env=env, capture_output=True, text=True, check=True)
     single = json.loads(child.stdout)
@@ -113,6 +132,7 @@ def main() -> None:
         "cpus": os.cpu_count(),
         "matched_accuracy_step_0p04": coarse,
         "scenario_step_0p001": fine,
+        "noisy_seed_sweep_step_0p001": noisy,
         "single_run_one_thread_step_0p001_s": single["median_s"],
         "ns_per_step_one_thread": ns_per_step,
         "floor_cycles_per_step_estimate": FLOOR_CYCLES_PER_STEP,
@@ -129,6 +149,10 @@ def main() -> None:
             f"{name}: {r['runs']} runs of 60 s in {r['median_s']:.3f} s (median of {args.repeat}) = "
             f"{r['runs_per_s']:.0f} runs/s on {os.cpu_count()} CPUs ({verdict} the 1,000 runs/s target)"
         )
+    print(
+        f"Δ = 1 ms under mocap noise, one seed per run (one batch): {noisy['runs']} runs in "
+        f"{noisy['median_s']:.3f} s = {noisy['runs_per_s']:.0f} runs/s"
+    )
     line = f"one run, one thread, Δ = 1 ms: {single['median_s'] * 1e3:.1f} ms = {ns_per_step:.0f} ns/step"
     if floor_ns:
         line += (
