@@ -167,14 +167,16 @@ def track(scenario: Scenario, control_period: float = 0.01, duration: float | No
     """Runs :class:`delaytrack.Tracker` on the MuJoCo robot: every tick the
     pose is measured, the tracker computes (v, ω), and the command reaches
     the wheels ``scenario.delay`` later (a queue of whole ticks), held over
-    each tick. The tracker is told the firmware's command grid (as a
-    scenario's ``[plant] command_resolution`` tells it), so that it sends
-    what the robot reads as the nearest grid value and predicts with that."""
+    each tick. The tracker is told the firmware's command grid and clamp
+    (as a scenario's ``[plant]`` tells it) where the scenario does not say,
+    so that it sends what the robot reads as the nearest grid value and
+    predicts with what the wheels get."""
     duration = scenario.duration if duration is None else duration
     bot = MujocoRobot(scenario.initial_pose, **robot)
-    grid = bot.firmware.command_resolution
-    if grid and not scenario.plant.command_resolution:
-        scenario = scenario.with_(plant=replace(scenario.plant, command_resolution=grid))
+    keys = ("command_resolution", "max_linear_speed", "max_angular_speed")
+    told = {k: getattr(bot.firmware, k) for k in keys if getattr(scenario.plant, k) is None}
+    if any(v is not None for v in told.values()):
+        scenario = scenario.with_(plant=replace(scenario.plant, **told))
     tracker = delaytrack.Tracker(scenario, control_period)
     lag = round(scenario.plant_delay / control_period)
     queue: deque[tuple[float, float]] = deque([(0.0, 0.0)] * lag)

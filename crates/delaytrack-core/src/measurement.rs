@@ -4,7 +4,9 @@
 //!
 //! Noise is drawn once per integration step and held over it, from a
 //! counter-based generator: the draw for step `k` depends only on the seed
-//! and `k`, so a run is reproducible bit for bit and needs no mutable state.
+//! and `k`, so a run is reproducible bit for bit. The only state is a cache
+//! of the last two steps' draws (the simulator asks several times a step),
+//! which changes no result.
 
 use std::cell::Cell;
 
@@ -13,6 +15,10 @@ use crate::model::Pose;
 
 /// Turns the true body-frame state into the measured one.
 pub trait Measurement {
+    /// Whether the measurement jumps at every grid point (noise drawn per
+    /// step and held over it): the simulator then evaluates the end of each
+    /// step one-sided, with that step's draw.
+    const STEPWISE: bool = false;
     /// The measurement during step `step` of the true body-frame state `body`.
     fn measure(&self, step: usize, body: &Pose) -> Pose;
 }
@@ -30,7 +36,7 @@ impl Measurement for Exact {
 
 /// Zero-mean Gaussian noise on the world pose: σ `position` (m) on x and y,
 /// σ `heading` (rad) on θ.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct PoseNoise {
     position: f64,
     heading: f64,
@@ -40,6 +46,14 @@ pub struct PoseNoise {
     /// forth between a step and the next, and the draws are the same within
     /// a step.
     last: [Cell<Option<(usize, StepNoise)>>; 2],
+}
+
+/// Two noise models are equal when they draw the same noise (the cache
+/// aside).
+impl PartialEq for PoseNoise {
+    fn eq(&self, other: &Self) -> bool {
+        (self.position, self.heading, self.seed) == (other.position, other.heading, other.seed)
+    }
 }
 
 /// One step's noise, in the form [`PoseNoise::measure`] applies it.
@@ -92,6 +106,8 @@ impl PoseNoise {
 }
 
 impl Measurement for PoseNoise {
+    const STEPWISE: bool = true;
+
     /// The body-frame state (4) of the world pose `(x + dx, y + dy, θ + dθ)`,
     /// formed without going through the world frame: with θ' = θ + dθ,
     /// `ξr' = R(−dθ)(xr, yr) + R(−θ')(dx, dy)`, θ' (one sine and cosine a

@@ -99,8 +99,9 @@ struct Store {
     /// Mask of the step ring.
     mask: usize,
     /// Commands per step k: u(t_k), u(t_k + Δ/2), and the left limit
-    /// u(t_{k+1}⁻), which differs from u(t_{k+1}) only at the jump t = 0.
-    /// Before t = 0, zero.
+    /// u(t_{k+1}⁻), which differs from u(t_{k+1}) where the measurement
+    /// jumps (held noise). Before t = 0, zero (so the left limit at t = 0
+    /// is too).
     u: Vec<[Command; 3]>,
 }
 
@@ -334,20 +335,23 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                 return Err(SimError::Diverged { time: t + dt });
             }
 
-            // The next step's first slope and the command u(t_{i+1}); the
-            // latter is also this step's end value (its left limit).
+            // The next step's first slope and the command u(t_{i+1}).
             let u_next = self.rates(meas, &store, delay, i + 1, Sub::Start, r!(y_next), &r_end, v!(k1_next));
             store.u_slots(i + 1)[0] = u_next;
-            store.u_slots(i)[2] = u_next;
-            // Close [t_i, t_{i+1}]: the end slope (one-sided where it
-            // jumps), then the Hermite midpoint of y and the command there.
-            let end_slope: &[f64] = if jumps[next_jump] == i + 1 {
-                next_jump += 1;
-                self.rates(meas, &store, delay, i, Sub::End, r!(y_next), &r_end, v!(d1));
-                r!(d1)
+            // Close [t_i, t_{i+1}]: the end slope and the command's left
+            // limit, which are the next step's first ones except where a
+            // delayed input jumps or the measurement does (held noise: every
+            // step); there they are evaluated one-sided. Then the Hermite
+            // midpoint of y and the command there.
+            let jump = jumps[next_jump] == i + 1;
+            next_jump += jump as usize;
+            let (end_slope, u_end): (&[f64], Command) = if jump || M::STEPWISE {
+                let u_end = self.rates(meas, &store, delay, i, Sub::End, r!(y_next), &r_end, v!(d1));
+                (r!(d1), u_end)
             } else {
-                r!(k1_next)
+                (r!(k1_next), u_next)
             };
+            store.u_slots(i)[2] = u_end;
             let (next, s1) = (r!(y_next), r!(k1));
             for (k, m) in v!(tmp)[..p].iter_mut().enumerate() {
                 *m = hermite_mid(now[k], s1[k], next[k], end_slope[k], dt);

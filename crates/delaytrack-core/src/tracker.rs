@@ -62,7 +62,7 @@
 //!
 //! No allocation happens after construction: every buffer is sized once.
 
-use crate::control::TrackingLaw;
+use crate::control::{CommandLimits, TrackingLaw};
 use crate::error::ConfigError;
 use crate::history::RingBuffer;
 use crate::model::{body_to_world, wrap_angle, world_to_body, Command, Pose};
@@ -120,6 +120,11 @@ pub struct TrackerConfig {
     /// which is what the wheels get, so the chain's model stays exact.
     /// None: commands are sent, and fed back, as computed.
     pub command_resolution: Option<f64>,
+    /// The robot's own clamp after its truncation (`plant.max_linear_speed`,
+    /// `plant.max_angular_speed`; Waffle Pi: 0.26 m/s, 1.82 rad/s): fed back
+    /// with the truncation, so the chain sees a saturated command as the
+    /// wheels get it. [`CommandLimits::NONE`] for none.
+    pub robot_limits: CommandLimits,
 }
 
 impl TrackerConfig {
@@ -151,6 +156,10 @@ impl TrackerConfig {
             reference: s.reference,
             timeout: 0.5,
             command_resolution: s.deploy.plant.command_resolution,
+            robot_limits: CommandLimits {
+                linear: s.deploy.plant.max_linear_speed.unwrap_or(f64::INFINITY),
+                angular: s.deploy.plant.max_angular_speed.unwrap_or(f64::INFINITY),
+            },
         })
     }
 
@@ -448,12 +457,14 @@ impl Tracker {
         // The chain is fed what the wheels will get.
         let applied = match self.cfg.command_resolution {
             Some(q) => {
-                let ((v, v_read), (w, w_read)) = (for_truncation(u[0], q), for_truncation(u[1], q));
+                let lim = self.cfg.law.limits;
+                let ((v, v_read), (w, w_read)) = (on_grid(u[0], q, lim.linear), on_grid(u[1], q, lim.angular));
                 u = [v, w];
                 [v_read, w_read]
             }
             None => u,
         };
+        let applied = self.cfg.robot_limits.apply(applied);
         self.u_hist.row_mut(k).copy_from_slice(&applied);
         if self.n > 0 {
             self.w_hist.row_mut(k).copy_from_slice(&self.w);
@@ -514,6 +525,17 @@ impl Tracker {
     }
 }
 
+/// [`for_truncation`] kept within `limit`: where the grid value nearest `x`
+/// lies past the law's limit, the one next to it toward zero.
+fn on_grid(x: f64, q: f64, limit: f64) -> (f64, f64) {
+    let (sent, read) = for_truncation(x, q);
+    if read.abs() <= limit {
+        (sent, read)
+    } else {
+        for_truncation(((limit / q).floor() * q).copysign(x), q)
+    }
+}
+
 /// The world pose of a body-frame state (re-exported for callers of
 /// [`Tracker::prediction`]).
 pub fn prediction_world(body: &Pose) -> Pose {
@@ -544,6 +566,18 @@ fn fit_error(key: &str, what: &str, total: f64, ts: f64) -> ConfigError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grid_commands_stay_within_the_laws_limit() {
+        // 0.2549 rounds to 0.25; 0.2551 would round to 0.26, past a limit of
+        // 0.255, so it goes to 0.25; a limit on the grid is reached exactly.
+        assert_eq!(on_grid(0.2549, 0.01, 0.255).1, 0.25);
+        assert_eq!(on_grid(0.2551, 0.01, 0.255).1, 0.25);
+        assert_eq!(on_grid(-0.2551, 0.01, 0.255).1, -0.25);
+        assert_eq!(on_grid(0.26, 0.01, 0.26).1, 0.26);
+        assert_eq!(on_grid(1.82, 0.01, 1.82).1, 1.82);
+        assert_eq!(on_grid(0.3, 0.01, f64::INFINITY).1, 0.3);
+    }
 
     fn paper_tracker(ts: f64) -> Tracker {
         Tracker::new(TrackerConfig::from_scenario(&Scenario::paper(), ts, None).unwrap()).unwrap()

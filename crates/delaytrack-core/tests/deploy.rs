@@ -123,7 +123,22 @@ fn a_truncating_robot_is_predicted_exactly_when_the_tracker_knows_its_grid() {
     let mut s = sampled(0.01, 60.0);
     s.deploy.plant = PlantSpec { command_resolution: Some(0.01), ..PlantSpec::default() };
     let r = simulate(&s).unwrap();
+    // With a firmware clamp too, tight enough (0.2 m/s, 0.4 rad/s) that the
+    // lemniscate's own turns saturate, which the tracker feeds back as well:
+    // started from the measured pose, the prediction is exact from the first
+    // tick on, saturated ticks included.
+    let mut clamped = s.clone();
+    clamped.deploy.plant = PlantSpec { max_linear_speed: Some(0.2), max_angular_speed: Some(0.4), ..s.deploy.plant };
+    clamped.predictor.initial = delaytrack_core::InitialPrediction::Measured;
+    let rc = simulate(&clamped).unwrap();
+    assert!(rc.command.chunks(2).filter(|c| c[1].abs() > 0.4).count() > 100, "the limit should be reached");
     let h = 12;
+    let mut worst_clamped: f64 = 0.0;
+    for k in 0..(rc.len() - h) {
+        let (p, b) = (&rc.prediction[3 * k..3 * k + 3], &rc.body[3 * (k + h)..3 * (k + h) + 3]);
+        worst_clamped = p.iter().zip(b).fold(worst_clamped, |m, (p, b)| m.max((p - b).abs()));
+    }
+    assert!(worst_clamped < 1e-9, "{worst_clamped:e}");
     let mut worst: f64 = 0.0;
     for k in (r.len() - 1000)..(r.len() - h) {
         let p = &r.prediction[3 * k..3 * k + 3];
