@@ -111,7 +111,7 @@ def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(tmp_path)
     data = read_log(log)
     scenario = load_scenario(SCENARIO)
     rms = rms_last(data, scenario, 10.0)
-    # Measured 1.4 mm here (two runs: 1.36, 1.41), with the tracker sending
+    # Measured 1.4 mm here (two runs: 1.46, 1.35), with the tracker sending
     # commands onto the robot's 0.01 grid and feeding its chain the grid
     # value; 2.1 mm when only the sending was rounded, 18 mm when the robot's
     # int32(v·100) truncation biased every command toward zero. Pinned at
