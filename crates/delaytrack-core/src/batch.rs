@@ -23,6 +23,7 @@ use crate::model::body_to_world;
 use crate::measurement::Measurement;
 use crate::plant::Plant;
 use crate::predictor::Predictor;
+use crate::reference::Reference;
 use crate::scenario::{LoopVisitor, ReferenceSpec, Scenario};
 use crate::sim::{ClosedLoop, Grid, Observer, Sample};
 
@@ -287,7 +288,10 @@ impl Observer for SummaryObserver<'_> {
         // The loop's own reference where it has one at hand (t ≥ h).
         let [xd, yd] = match s.reference {
             Some(r) => [r.x, r.y],
-            None => reference_position(self.reference, s.t),
+            None => {
+                let r = self.reference.at(s.t);
+                [r.x, r.y]
+            }
         };
         let p = body_to_world(&s.body);
         let d2 = (p[0] - xd).powi(2) + (p[1] - yd).powi(2);
@@ -311,18 +315,6 @@ impl Observer for SummaryObserver<'_> {
 pub fn reference_lap(reference: &ReferenceSpec) -> Option<f64> {
     match reference {
         ReferenceSpec::Lemniscate(l) => Some(std::f64::consts::TAU / l.p),
-    }
-}
-
-/// The desired position `(xd, yd)` at `t` (m): the path alone, without the
-/// heading and inputs [`crate::Reference::at`] derives.
-#[inline]
-pub fn reference_position(reference: &ReferenceSpec, t: f64) -> [f64; 2] {
-    match reference {
-        ReferenceSpec::Lemniscate(l) => {
-            let (s, c) = crate::fastmath::sin_cos(l.p * t);
-            [l.a * c, l.b * 2.0 * s * c]
-        }
     }
 }
 
@@ -383,17 +375,7 @@ pub fn run_batch(scenarios: &[Scenario], options: &SummaryOptions) -> Result<Vec
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::reference::Reference;
     use crate::scenario::simulate;
-
-    #[test]
-    fn reference_position_is_the_reference() {
-        let spec = Scenario::paper().reference;
-        for t in [0.0, 3.3, 17.0, 39.9] {
-            let (r, p) = (spec.at(t), reference_position(&spec, t));
-            assert!((r.x - p[0]).abs() < 1e-15 && (r.y - p[1]).abs() < 1e-15);
-        }
-    }
 
     fn short(lambda: f64, hbar: f64, duration: f64) -> Scenario {
         let mut s = Scenario::paper();
