@@ -19,8 +19,8 @@ use rayon::prelude::*;
 
 use crate::control::TrackingLaw;
 use crate::error::{ConfigError, SimError};
-use crate::model::body_to_world;
 use crate::measurement::Measurement;
+use crate::model::Pose;
 use crate::plant::Plant;
 use crate::predictor::Predictor;
 use crate::reference::Reference;
@@ -123,16 +123,12 @@ pub struct SummaryObserver<'a> {
     reference: &'a ReferenceSpec,
     options: SummaryOptions,
     step: f64,
-    /// `(lag in steps, offset in the ring row)` of each prediction checked.
-    checks: Vec<(usize, usize)>,
-    width: usize,
-    /// Rows of stage states (or of the prediction), `capacity × width`.
-    ring: Vec<f64>,
-    capacity: usize,
-    /// Whether the ring holds the predictor state (else the prediction).
+    /// One delay line per prediction checked: stage j's state (or the
+    /// prediction of a predictor without stages), kept until the state it
+    /// predicted is measured.
+    lines: Vec<DelayLine>,
+    /// Whether the lines hold stage states (else the prediction).
     store_state: bool,
-    /// The ring row of the next sample (samples arrive in order).
-    head: usize,
     final_from: usize,
     half: usize,
     three_quarters: usize,
@@ -161,12 +157,7 @@ impl<'a> SummaryObserver<'a> {
     pub fn new(reference: &'a ReferenceSpec, grid: Grid, stages: usize, lag_steps: usize, options: SummaryOptions) -> Self {
         let lap = reference_lap(reference);
         let steps = grid.steps;
-        let (checks, width, store_state) = if stages > 0 {
-            ((1..=stages).map(|j| (j * lag_steps, 3 * (j - 1))).collect::<Vec<_>>(), 3 * stages, true)
-        } else {
-            (vec![(lag_steps, 0)], 3, false)
-        };
-        let capacity = checks.iter().map(|c| c.0).max().unwrap_or(0) + 1;
+        let (lags, store_state) = if stages > 0 { ((1..=stages).map(|j| j * lag_steps).collect::<Vec<_>>(), true) } else { (vec![lag_steps], false) };
         let duration = steps as f64 * grid.step;
         let tail = options.tail.unwrap_or(match lap {
             Some(l) if l <= duration => l,
@@ -178,12 +169,8 @@ impl<'a> SummaryObserver<'a> {
             reference,
             options,
             step: grid.step,
-            checks,
-            width,
-            ring: vec![0.0; capacity * width],
-            capacity,
+            lines: lags.into_iter().map(DelayLine::new).collect(),
             store_state,
-            head: 0,
             final_from: from(options.final_window).min(steps.saturating_sub(1)),
             half: steps / 2,
             three_quarters: (3 * steps) / 4,
@@ -240,30 +227,21 @@ impl Observer for SummaryObserver<'_> {
     fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
         let i = s.index;
         self.end_time = s.t;
-        // The ring row of this sample (rows arrive in order, one per step).
-        let head = self.head;
-        debug_assert_eq!(head, i % self.capacity, "samples must arrive in order from index 0");
-        self.head = if head + 1 == self.capacity { 0 } else { head + 1 };
-        // Prediction errors whose true state is measured now.
+        // Prediction errors whose true state is measured now. (`x > err`
+        // rather than `max`: a NaN is passed over either way, and the
+        // comparison is one instruction.)
         let mut err = -1.0f64;
-        for &(lag, off) in &self.checks {
-            if lag <= i {
-                let back = if head >= lag { head - lag } else { head + self.capacity - lag };
-                let row = &self.ring[back * self.width + off..back * self.width + off + 3];
-                for (b, r) in s.body.iter().zip(row) {
-                    err = err.max((b - r).abs());
+        for (j, line) in self.lines.iter_mut().enumerate() {
+            let now = if self.store_state { s.predictor_state[3 * j..3 * j + 3].try_into().expect("3 numbers") } else { s.prediction };
+            let then = line.pass(now);
+            if i >= line.lag() {
+                for (b, r) in s.body.iter().zip(&then) {
+                    let e = (b - r).abs();
+                    if e > err {
+                        err = e;
+                    }
                 }
             }
-        }
-        let row = head * self.width;
-        let dst = &mut self.ring[row..row + self.width];
-        if self.store_state {
-            // Three at a time: a fixed-size copy, not a call to memmove.
-            for (d, x) in dst.chunks_exact_mut(3).zip(s.predictor_state.chunks_exact(3)) {
-                d.copy_from_slice(x);
-            }
-        } else {
-            dst.copy_from_slice(&s.prediction);
         }
         if err >= 0.0 {
             if i >= self.final_from {
@@ -277,24 +255,24 @@ impl Observer for SummaryObserver<'_> {
             }
         }
         let (v, w) = (s.command[0].abs(), s.command[1].abs());
-        self.peak_v = self.peak_v.max(v);
-        self.peak_w = self.peak_w.max(w);
+        if v > self.peak_v {
+            self.peak_v = v;
+        }
+        if w > self.peak_w {
+            self.peak_w = w;
+        }
         // `!(x <= b)` is also true for NaN.
         let big = self.options.blow_up;
         if !(err <= big && v <= big && w <= big) {
             self.mark_diverged(s.t);
         }
-        // Position error against the reference at t (squared: no root needed).
-        // The loop's own reference where it has one at hand (t ≥ h).
-        let [xd, yd] = match s.reference {
-            Some(r) => [r.x, r.y],
-            None => {
-                let r = self.reference.at(s.t);
-                [r.x, r.y]
-            }
+        // Position error against the reference at t (squared: no root
+        // needed), from the loop's own reference where it has one at hand
+        // (t ≥ h).
+        let d2 = match s.reference {
+            Some(r) => r.distance_sq(&s.body),
+            None => self.reference.at(s.t).distance_sq(&s.body),
         };
-        let p = body_to_world(&s.body);
-        let d2 = (p[0] - xd).powi(2) + (p[1] - yd).powi(2);
         self.last_inside = d2 < self.settle_sq;
         if !self.last_inside {
             self.last_outside = Some(i);
@@ -308,6 +286,38 @@ impl Observer for SummaryObserver<'_> {
         } else {
             ControlFlow::Continue(())
         }
+    }
+}
+
+/// A fixed delay of `lag` samples: each sample passed in comes back out
+/// `lag` samples later (at once for `lag = 0`). Samples must arrive one per
+/// step.
+#[derive(Debug, Clone)]
+struct DelayLine {
+    /// Slot `k mod lag` holds the sample of step `k`, until step `k + lag`.
+    slots: Vec<Pose>,
+    next: usize,
+}
+
+impl DelayLine {
+    fn new(lag: usize) -> Self {
+        Self { slots: vec![[0.0; 3]; lag], next: 0 }
+    }
+
+    fn lag(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Stores `now` and returns the sample of `lag` steps ago (zeros
+    /// before the line has filled).
+    #[inline]
+    fn pass(&mut self, now: Pose) -> Pose {
+        if self.slots.is_empty() {
+            return now;
+        }
+        let then = std::mem::replace(&mut self.slots[self.next], now);
+        self.next = if self.next + 1 == self.slots.len() { 0 } else { self.next + 1 };
+        then
     }
 }
 

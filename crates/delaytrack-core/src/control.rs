@@ -2,6 +2,7 @@
 //! the two error definitions of DESIGN §1.
 
 use crate::error::ConfigError;
+use crate::fastmath::{sin_cos_sinc_with, MulAdd, Unfused};
 use crate::model::{wrap_angle, Command, Pose};
 use crate::reference::RefPoint;
 
@@ -117,12 +118,21 @@ impl TrackingLaw {
     /// to the limits.
     #[inline(always)]
     pub fn command(&self, body: &Pose, r: &RefPoint) -> Command {
+        self.command_with::<Unfused>(body, r)
+    }
+
+    /// [`TrackingLaw::command`] with its multiply–adds formed as `A` says
+    /// ([`Unfused`] gives `command` bit for bit).
+    #[inline(always)]
+    pub(crate) fn command_with<A: MulAdd>(&self, body: &Pose, r: &RefPoint) -> Command {
         let e = self.errors(body, r);
         let [k1, k2, k3] = self.gains;
         // sinc(e3) straight from the sine's kernel (no division) near 0.
-        let (_, cos_e3, sinc_e3) = crate::fastmath::sin_cos_sinc(e[2]);
-        let v = r.v * cos_e3 + k1 * e[0];
-        let w = r.omega + k2 * r.v * sinc_e3 * e[1] + k3 * e[2];
+        let (_, cos_e3, sinc_e3) = sin_cos_sinc_with::<A>(e[2]);
+        // cos e3 and sinc e3 come last (the law sits on the integrator's
+        // critical path), so each enters one multiply–add.
+        let v = A::mul_add(r.v, cos_e3, k1 * e[0]);
+        let w = A::mul_add(k2 * r.v * e[1], sinc_e3, r.omega + k3 * e[2]);
         // Unlimited is the common case; skip the clamp's two min/max there.
         if self.limits == CommandLimits::NONE {
             [v, w]

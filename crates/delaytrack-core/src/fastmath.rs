@@ -154,20 +154,22 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 /// A tracking error is mostly small, and for `|x| < 1/16` ([`SMALL`]) the
 /// Taylor series to `x⁹`/`x⁸` already leaves a remainder below `x¹⁰/10!`
 /// (relative `2⁻⁶²`), under half an ulp: a shorter evaluation, within an ulp
-/// of the kernels' (a test checks against `std`).
+/// of the kernels' (a test checks against `std`). The series' multiply–adds
+/// are formed as `A` says: [`Unfused`] anywhere, [`Fused`] in code compiled
+/// with FMA.
 #[inline(always)]
-pub fn sin_cos_sinc(x: f64) -> (f64, f64, f64) {
+pub(crate) fn sin_cos_sinc_with<A: MulAdd>(x: f64) -> (f64, f64, f64) {
     let a = x.abs();
+    // The common case first. Below TINY the series gives (x, 1, 1)
+    // exactly, as the kernels' branch does.
+    if a < SMALL {
+        let z = x * x;
+        let ma = A::mul_add;
+        let q = ma(z, ma(z, ma(z, ma(z, 1.0 / 362_880.0, -1.0 / 5040.0), 1.0 / 120.0), -1.0 / 6.0), 1.0);
+        let c = ma(z, ma(z, ma(z, ma(z, 1.0 / 40_320.0, -1.0 / 720.0), 1.0 / 24.0), -0.5), 1.0);
+        return (x * q, c, q);
+    }
     if a <= PIO4 {
-        if a < TINY {
-            return (x, 1.0, 1.0);
-        }
-        if a < SMALL {
-            let z = x * x;
-            let q = 1.0 + z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362_880.0))));
-            let c = 1.0 + z * (-0.5 + z * (1.0 / 24.0 + z * (-1.0 / 720.0 + z * (1.0 / 40_320.0))));
-            return (x * q, c, q);
-        }
         let (s, q) = k_sin_sinc(x);
         return (s, k_cos(x, 0.0), q);
     }
@@ -175,7 +177,36 @@ pub fn sin_cos_sinc(x: f64) -> (f64, f64, f64) {
     (s, c, s / x)
 }
 
-/// Below this, [`sin_cos_sinc`] uses its short series.
+/// How `a·b + c` is formed.
+pub(crate) trait MulAdd {
+    fn mul_add(a: f64, b: f64, c: f64) -> f64;
+}
+
+/// A multiply, then an add (two roundings): for any CPU.
+pub(crate) struct Unfused;
+
+impl MulAdd for Unfused {
+    #[inline(always)]
+    fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+}
+
+/// A fused multiply–add (one rounding), in one instruction only in code
+/// compiled with FMA (elsewhere `f64::mul_add` is a slow library call):
+/// for the SIMD loop.
+#[cfg(target_arch = "x86_64")]
+pub(crate) struct Fused;
+
+#[cfg(target_arch = "x86_64")]
+impl MulAdd for Fused {
+    #[inline(always)]
+    fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
+}
+
+/// Below this, [`sin_cos_sinc_with`] uses its short series.
 const SMALL: f64 = 1.0 / 16.0;
 
 // fdlibm's atan (musl src/math/atan.c).
@@ -398,6 +429,10 @@ mod tests {
         assert!(sin_cos(f64::NAN).0.is_nan() && sin_cos(f64::INFINITY).1.is_nan());
     }
 
+    fn sin_cos_sinc(x: f64) -> (f64, f64, f64) {
+        sin_cos_sinc_with::<Unfused>(x)
+    }
+
     #[test]
     fn sinc_matches_quotient() {
         for u in uniform(200_000, 3) {
@@ -418,6 +453,26 @@ mod tests {
             assert!(ulps(q, x.sin() / x) <= 2, "x = {x:e}: {q:e}");
         }
         assert_eq!(sin_cos_sinc(0.0), (0.0, 1.0, 1.0));
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn fused_short_series_is_as_accurate() {
+        // The SIMD loop's form (here `f64::mul_add` may be a library call:
+        // the same numbers, slower). Below TINY both give (x, 1, 1).
+        for u in uniform(200_000, 5) {
+            let x = (2.0 * u - 1.0) * 1.1 * SMALL;
+            let (s, c, q) = sin_cos_sinc_with::<Fused>(x);
+            assert!(ulps(s, x.sin()) <= 1 && ulps(c, x.cos()) <= 1, "x = {x:e}: ({s:e}, {c:e})");
+            assert!(ulps(q, x.sin() / x) <= 2, "x = {x:e}: {q:e}");
+            if x.abs() >= SMALL {
+                assert_eq!((s, c, q), sin_cos_sinc(x));
+            }
+        }
+        for x in [0.0, 1e-300, TINY, -0.5 * TINY] {
+            assert_eq!(sin_cos_sinc_with::<Fused>(x), (x, 1.0, 1.0));
+            assert_eq!(sin_cos_sinc(x), (x, 1.0, 1.0));
+        }
     }
 
     #[test]

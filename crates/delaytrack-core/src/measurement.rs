@@ -19,6 +19,9 @@ pub trait Measurement {
     /// step and held over it): the simulator then evaluates the end of each
     /// step one-sided, with that step's draw.
     const STEPWISE: bool = false;
+    /// Whether this is [`Exact`] (the simulator then may run the loop in
+    /// SIMD lanes).
+    const EXACT: bool = false;
     /// The measurement during step `step` of the true body-frame state `body`.
     fn measure(&self, step: usize, body: &Pose) -> Pose;
 }
@@ -28,6 +31,8 @@ pub trait Measurement {
 pub struct Exact;
 
 impl Measurement for Exact {
+    const EXACT: bool = true;
+
     #[inline(always)]
     fn measure(&self, _step: usize, body: &Pose) -> Pose {
         *body

@@ -8,6 +8,9 @@ use crate::model::{body_rates, world_to_body, Command, Pose};
 
 /// The robot being driven.
 pub trait Plant {
+    /// Whether this is the kinematic unicycle integrated in the body frame,
+    /// [`KinematicUnicycle`] (the simulator then may run it in SIMD lanes).
+    const KINEMATIC_UNICYCLE: bool = false;
     /// Length of the plant's state vector.
     fn dim(&self) -> usize;
     /// The state at rest in the world pose `pose` (m, m, rad).
@@ -28,6 +31,8 @@ pub trait Plant {
 pub struct KinematicUnicycle;
 
 impl Plant for KinematicUnicycle {
+    const KINEMATIC_UNICYCLE: bool = true;
+
     fn dim(&self) -> usize {
         3
     }

@@ -62,6 +62,11 @@ pub trait Predictor {
     /// a delayed input reaches the command jump at t = 0). The simulator
     /// keeps a one-sided derivative there so interpolation stays exact.
     fn derivative_jumps(&self) -> Vec<usize>;
+    /// The chain (10)–(12) this predictor is, if it is one (the simulator
+    /// then may run it in SIMD lanes).
+    fn as_chain(&self) -> Option<&SubpredictorChain> {
+        None
+    }
 }
 
 /// No prediction: the law acts on the measured state, the delay ignored.
@@ -147,6 +152,11 @@ impl SubpredictorChain {
     pub fn gains(&self) -> &[[f64; 3]] {
         &self.gains
     }
+
+    /// h̄ in steps of the driving integrator or tracker.
+    pub fn steps_per_stage(&self) -> usize {
+        self.steps_per_stage
+    }
 }
 
 impl Predictor for SubpredictorChain {
@@ -188,6 +198,10 @@ impl Predictor for SubpredictorChain {
         // Stage j's input u(t − (n−j)h̄) jumps when t − (n−j)h̄ = 0.
         let n = self.gains.len();
         (1..n).map(|k| k * self.steps_per_stage).collect()
+    }
+
+    fn as_chain(&self) -> Option<&SubpredictorChain> {
+        Some(self)
     }
 }
 
@@ -269,5 +283,8 @@ impl<const N: usize> Predictor for FixedChain<N> {
     }
     fn derivative_jumps(&self) -> Vec<usize> {
         self.chain.derivative_jumps()
+    }
+    fn as_chain(&self) -> Option<&SubpredictorChain> {
+        Some(&self.chain)
     }
 }

@@ -5,6 +5,8 @@
 //! heading and inputs follow (DESIGN §1):
 //! `θd = atan2(ẏd, ẋd)`, `vd = √(ẋd² + ẏd²)`, `ωd = (ẋd ÿd − ẏd ẍd)/(ẋd² + ẏd²)`.
 
+use crate::model::Pose;
+
 /// The virtual robot at one instant: pose (m, m, rad), heading's cosine and
 /// sine, its body-frame position (4), and inputs (m/s, rad/s).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -55,6 +57,20 @@ impl RefPoint {
             v,
             omega,
         }
+    }
+
+    /// The squared distance (m²) from the robot, given by its body-frame
+    /// state `body` (4), to this point, without going back to the world
+    /// frame: `p − pd = R(θ)(ξ − R(θd − θ) (xrd, yrd))`, and a rotation keeps
+    /// lengths. The angle between the two headings is mostly small, where
+    /// its sine and cosine are short series.
+    #[inline(always)]
+    pub fn distance_sq(&self, body: &Pose) -> f64 {
+        let e = crate::model::wrap_angle(self.theta - body[2]);
+        let (s, c, _) = crate::fastmath::sin_cos_sinc_with::<crate::fastmath::Unfused>(e);
+        let dx = body[0] - (c * self.body_x - s * self.body_y);
+        let dy = body[1] - (s * self.body_x + c * self.body_y);
+        dx * dx + dy * dy
     }
 }
 
@@ -122,24 +138,30 @@ impl Reference for Lemniscate {
         let (sd, cd) = crate::fastmath::sin_cos(self.p * dt);
         let (mut s1, mut c1) = crate::fastmath::sin_cos(self.p * t0);
         let (a, b, p) = (self.a, self.b, self.p);
-        let mut prev = *first;
+        // The path's coefficients, once: x = A c1, y = B s2, and so on.
+        let (ap, bp2, app, bpp4) = (a * p, 2.0 * b * p, a * p * p, 4.0 * b * p * p);
+        // What the next point needs of the last: its heading (with cosine
+        // and sine) and whether it moved.
+        let (mut theta, mut cos_th, mut sin_th, mut moving) = (first.theta, first.cos_theta, first.sin_theta, first.v != 0.0);
         for o in rest {
             (s1, c1) = (s1 * cd + c1 * sd, c1 * cd - s1 * sd);
             let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
             let (x, y) = (a * c1, b * s2);
-            let (dx, dy) = (-a * p * s1, 2.0 * b * p * c2);
-            let (ddx, ddy) = (-a * p * p * c1, -4.0 * b * p * p * s2);
+            let (dx, dy) = (-ap * s1, bp2 * c2);
+            let (ddx, ddy) = (-app * c1, -bpp4 * s2);
             let speed_sq = dx * dx + dy * dy;
             // A stop (or a path through one) has no heading to advance.
-            if speed_sq == 0.0 || prev.v == 0.0 {
+            if speed_sq == 0.0 || !moving {
                 *o = RefPoint::from_path(x, y, dx, dy, ddx, ddy);
             } else {
                 let v = speed_sq.sqrt();
-                let (c, s) = (dx / v, dy / v);
-                let cross = prev.cos_theta * s - prev.sin_theta * c;
-                let dot = prev.cos_theta * c + prev.sin_theta * s;
-                let theta = if dot > 0.0 && cross.abs() <= ATAN_SMALL_MAX * dot {
-                    let th = prev.theta + atan_small(cross / dot);
+                // One division for the three quotients by v and v².
+                let inv = 1.0 / v;
+                let (c, s) = (dx * inv, dy * inv);
+                let cross = cos_th * s - sin_th * c;
+                let dot = cos_th * c + sin_th * s;
+                let th = if dot > 0.0 && cross.abs() <= ATAN_SMALL_MAX * dot {
+                    let th = theta + atan_small(cross / dot);
                     if th > PI {
                         th - TAU
                     } else if th <= -PI {
@@ -150,9 +172,9 @@ impl Reference for Lemniscate {
                 } else {
                     crate::fastmath::atan2(dy, dx)
                 };
-                *o = RefPoint::with_heading(x, y, theta, c, s, v, (dx * ddy - dy * ddx) / speed_sq);
+                *o = RefPoint::with_heading(x, y, th, c, s, v, (dx * ddy - dy * ddx) * (inv * inv));
             }
-            prev = *o;
+            (theta, cos_th, sin_th, moving) = (o.theta, o.cos_theta, o.sin_theta, o.v != 0.0);
         }
     }
 }

@@ -16,6 +16,9 @@
 
 use std::ops::ControlFlow;
 
+#[cfg(target_arch = "x86_64")]
+mod lanes;
+
 use crate::control::TrackingLaw;
 use crate::error::SimError;
 use crate::history::hermite_mid;
@@ -210,6 +213,16 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         grid: Grid,
         observer: &mut O,
     ) -> Result<(), SimError> {
+        // The paper's loop (the unicycle, measured exactly, and a chain)
+        // runs in SIMD lanes where the CPU has them.
+        #[cfg(target_arch = "x86_64")]
+        if Pl::KINEMATIC_UNICYCLE && M::EXACT && grid.delay_steps > 0 {
+            if let Some(chain) = self.predictor.as_chain().filter(|c| c.len() <= lanes::MAX_STAGES) {
+                if let Some(result) = lanes::run(self.law, self.reference, chain, initial_pose, grid, observer) {
+                    return result;
+                }
+            }
+        }
         // Small states live in stack arrays: with a plant and predictor of
         // fixed dimension the compiler then knows every vector's length.
         if self.plant.dim() + self.predictor.dim() <= STACK_DIM {
