@@ -263,21 +263,21 @@ fn atan_pos(x: f64) -> f64 {
     ATANHI[id] - ((x * (s1 + s2) - ATANLO[id]) - x)
 }
 
-/// Largest argument [`atan_small`] accepts.
-pub const ATAN_SMALL_MAX: f64 = 1.0 / 64.0;
+/// The largest argument [`asin_small`] takes.
+pub const ASIN_SMALL_MAX: f64 = 1.0 / 64.0;
 
-/// `atan(x)` for `|x| ≤ 1/64` ([`ATAN_SMALL_MAX`]): the Taylor series to
-/// `x¹¹`, whose remainder (below `x¹³/13`, relative `2⁻⁷²/13`) is far under
-/// half an ulp. For heading increments, which are this small.
+/// `asin(x)` for `|x| ≤ 1/64` ([`ASIN_SMALL_MAX`]): the Taylor series to
+/// `x⁹`, whose remainder (below `0.023 x¹¹`, relative `2⁻⁶⁵`) is far under
+/// half an ulp. For heading increments, the sine of the angle between two
+/// unit tangents (their cross product): no division, unlike `atan(cross/dot)`.
 #[inline(always)]
-pub fn atan_small(x: f64) -> f64 {
+pub fn asin_small(x: f64) -> f64 {
     let z = x * x;
     let w = z * z;
-    // Estrin's scheme: the three pairs are independent.
-    let a = -1.0 / 3.0 + z * (1.0 / 5.0);
-    let b = -1.0 / 7.0 + z * (1.0 / 9.0);
-    let c = -1.0 / 11.0;
-    x + (x * z) * (a + w * (b + w * c))
+    // Estrin's scheme: the pairs are independent.
+    let a = 1.0 / 6.0 + z * (3.0 / 40.0);
+    let b = 5.0 / 112.0 + z * (35.0 / 1152.0);
+    x + (x * z) * (a + w * b)
 }
 
 const PI: f64 = std::f64::consts::PI;
@@ -307,10 +307,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn atan_small_matches_std() {
+    fn asin_small_matches_std() {
         for i in -2000..=2000 {
-            let x = ATAN_SMALL_MAX * i as f64 / 2000.0;
-            assert!(ulps(atan_small(x).abs(), x.atan().abs()) <= 1, "x = {x}: {} vs {}", atan_small(x), x.atan());
+            let x = ASIN_SMALL_MAX * i as f64 / 2000.0;
+            assert!(ulps(asin_small(x).abs(), x.asin().abs()) <= 1, "x = {x}: {} vs {}", asin_small(x), x.asin());
         }
     }
 

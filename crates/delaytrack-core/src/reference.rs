@@ -126,12 +126,12 @@ impl Reference for Lemniscate {
     /// The same points as [`Lemniscate::at`] without a sine or an arctangent
     /// per point: `(sin pt, cos pt)` advances by the rotation through `p·dt`,
     /// and the heading by the angle between successive unit tangents,
-    /// `atan(cross/dot)`, a small angle whose series is short. The block's
+    /// `asin(cross)`, a small angle whose series is short. The block's
     /// first point is exact, so rounding drifts only over one block (about
     /// `len` ulp; a test bounds it). Where the turn per point is not small
     /// the heading is computed afresh.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        use crate::fastmath::{atan_small, ATAN_SMALL_MAX};
+        use crate::fastmath::{asin_small, ASIN_SMALL_MAX};
         use std::f64::consts::{PI, TAU};
         let Some((first, rest)) = out.split_first_mut() else { return };
         *first = self.at(t0);
@@ -160,8 +160,10 @@ impl Reference for Lemniscate {
                 let (c, s) = (dx * inv, dy * inv);
                 let cross = cos_th * s - sin_th * c;
                 let dot = cos_th * c + sin_th * s;
-                let th = if dot > 0.0 && cross.abs() <= ATAN_SMALL_MAX * dot {
-                    let th = theta + atan_small(cross / dot);
+                // Both tangents are unit vectors, so their cross product
+                // is the sine of the turn between them.
+                let th = if dot > 0.0 && cross.abs() <= ASIN_SMALL_MAX {
+                    let th = theta + asin_small(cross);
                     if th > PI {
                         th - TAU
                     } else if th <= -PI {

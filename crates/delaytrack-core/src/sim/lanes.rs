@@ -155,100 +155,134 @@ impl F4 {
     }
 }
 
-/// The loop's state: the lanes (plant and the first `n − 1` stages, in the
-/// body frame) and the last stage ŵn.
+/// The lanes' state: the plant and the first `n − 1` stages, in the body
+/// frame.
 #[derive(Clone, Copy)]
-struct State {
+struct Lanes {
     x: F4,
     y: F4,
     theta: F4,
-    last: Pose,
 }
 
-impl State {
+impl Lanes {
     /// `self + a·k`.
     #[inline(always)]
-    fn plus(&self, a: f64, k: &State) -> State {
+    fn plus(&self, a: f64, k: &Lanes) -> Lanes {
         let va = F4::splat(a);
-        State {
-            x: k.x.mul_add(va, self.x),
-            y: k.y.mul_add(va, self.y),
-            theta: k.theta.mul_add(va, self.theta),
-            last: std::array::from_fn(|c| k.last[c].mul_add(a, self.last[c])),
-        }
+        Lanes { x: k.x.mul_add(va, self.x), y: k.y.mul_add(va, self.y), theta: k.theta.mul_add(va, self.theta) }
     }
 
-    /// The RK4 update `self + Δ/6 (k1 + 2 (k2 + k3) + k4)`, with
-    /// `sixth = Δ/6`.
+    /// The RK4 update `self + Δ/6 (k1 + 2 (k2 + k3) + k4)`, `sixth = Δ/6`.
     #[inline(always)]
-    fn rk4(&self, sixth: f64, k1: &State, k2: &State, k3: &State, k4: &State) -> State {
+    fn rk4(&self, sixth: f64, k1: &Lanes, k2: &Lanes, k3: &Lanes, k4: &Lanes) -> Lanes {
         let (two, s) = (F4::splat(2.0), F4::splat(sixth));
         let lane = |y: F4, a: F4, b: F4, c: F4, d: F4| b.add(c).mul_add(two, a.add(d)).mul_add(s, y);
-        State {
+        Lanes {
             x: lane(self.x, k1.x, k2.x, k3.x, k4.x),
             y: lane(self.y, k1.y, k2.y, k3.y, k4.y),
             theta: lane(self.theta, k1.theta, k2.theta, k3.theta, k4.theta),
-            last: std::array::from_fn(|c| (k2.last[c] + k3.last[c]).mul_add(2.0, k1.last[c] + k4.last[c]).mul_add(sixth, self.last[c])),
         }
     }
 
     /// The cubic Hermite midpoint of a step of length `dt` from `(self,
     /// d0)` to `(end, d1)`: `(y0 + y1)/2 + dt (d0 − d1)/8`.
     #[inline(always)]
-    fn hermite_mid(&self, d0: &State, end: &State, d1: &State, dt: f64) -> State {
+    fn hermite_mid(&self, d0: &Lanes, end: &Lanes, d1: &Lanes, dt: f64) -> Lanes {
         let (half, eighth) = (F4::splat(0.5), F4::splat(0.125 * dt));
         let lane = |y0: F4, s0: F4, y1: F4, s1: F4| s0.sub(s1).mul_add(eighth, y0.add(y1).mul(half));
-        State {
+        Lanes {
             x: lane(self.x, d0.x, end.x, d1.x),
             y: lane(self.y, d0.y, end.y, d1.y),
             theta: lane(self.theta, d0.theta, end.theta, d1.theta),
-            last: std::array::from_fn(|c| (d0.last[c] - d1.last[c]).mul_add(0.125 * dt, 0.5 * (self.last[c] + end.last[c]))),
         }
     }
 
     #[inline(always)]
     fn is_finite(&self) -> bool {
-        self.x.all_finite() && self.y.all_finite() && self.theta.all_finite() && self.last.iter().all(|v| v.is_finite())
+        self.x.all_finite() && self.y.all_finite() && self.theta.all_finite()
+    }
+
+    /// Lane `j`'s pose.
+    #[inline(always)]
+    fn lane(&self, j: usize) -> Pose {
+        [self.x.to_array()[j], self.y.to_array()[j], self.theta.to_array()[j]]
     }
 }
 
-/// What one RK stage takes from the past (at the same offset into a step
-/// `h̄` or `h` earlier), folded into the terms that do not depend on the
-/// stage's state.
+/// The last stage's state and slope, ŵn: three scalars, with the same
+/// updates as [`Lanes`] (fused the same way).
+mod last {
+    use crate::model::Pose;
+
+    #[inline(always)]
+    pub(super) fn plus(w: &Pose, a: f64, k: &Pose) -> Pose {
+        std::array::from_fn(|c| k[c].mul_add(a, w[c]))
+    }
+
+    #[inline(always)]
+    pub(super) fn rk4(w: &Pose, sixth: f64, k1: &Pose, k2: &Pose, k3: &Pose, k4: &Pose) -> Pose {
+        std::array::from_fn(|c| (k2[c] + k3[c]).mul_add(2.0, k1[c] + k4[c]).mul_add(sixth, w[c]))
+    }
+
+    #[inline(always)]
+    pub(super) fn hermite_mid(w: &Pose, d0: &Pose, end: &Pose, d1: &Pose, dt: f64) -> Pose {
+        std::array::from_fn(|c| (d0[c] - d1[c]).mul_add(0.125 * dt, 0.5 * (w[c] + end[c])))
+    }
+}
+
+/// What one RK stage of the lanes takes from the past (at the same offset
+/// into a step `h̄` or `h` earlier), folded into the terms that do not
+/// depend on the stage's state: `u1 − λ1 x(t − h̄)`, `−λ2 y(t − h̄)`,
+/// `u2 − λ3 θ(t − h̄)`, and `u2`.
 #[derive(Clone, Copy)]
 struct Delayed {
-    /// Lanes: `u1 − λ1 x(t − h̄)`, `−λ2 y(t − h̄)`, `u2 − λ3 θ(t − h̄)`, and `u2`.
     x: F4,
     y: F4,
     theta: F4,
     omega: F4,
-    /// The last stage: `λ ŵn(t − h̄)`, per component.
-    last: Pose,
 }
 
-/// The stored past on the half-step grid, as in [`super::Store`]: state row
-/// `2k` at `t_k`, row `2k + 1` the Hermite midpoint of step k (before t = 0
-/// the state at 0); commands per step `u(t_k)`, `u(t_k + Δ/2)`,
-/// `u(t_{k+1}⁻)` (before t = 0 zero).
-struct Past {
-    half_mask: usize,
-    rows: Vec<State>,
+/// What the last stage reads of the lanes during one step: ŵ_{n−1} (ξr for
+/// n = 1) where the step evaluates its right-hand side, at `t + Δ/2` (twice),
+/// at `t + Δ` (the trial state), and the step's end state.
+#[derive(Clone, Copy, Default)]
+struct Feed {
+    mid1: Pose,
+    mid2: Pose,
+    trial: Pose,
+    end: Pose,
+}
+
+/// A ring of `T`s indexed by an absolute (wrapping) index.
+struct Ring<T> {
+    /// `slots.len() − 1`, the length a power of two (fixed at creation).
     mask: usize,
-    u: Vec<[Command; 3]>,
+    slots: Box<[T]>,
 }
 
-impl Past {
+impl<T: Copy> Ring<T> {
+    /// At least `len` slots, all `fill`.
+    fn new(len: usize, fill: T) -> Self {
+        let len = len.max(1).next_power_of_two();
+        Self { mask: len - 1, slots: vec![fill; len].into_boxed_slice() }
+    }
+
     #[inline(always)]
-    fn row(&self, half_step: usize) -> &State {
-        &self.rows[half_step & self.half_mask]
+    fn at(&self, k: usize) -> &T {
+        // SAFETY: `k & mask ≤ mask < slots.len()` (the length is `mask + 1`
+        // and never changes). Bounds checks here were a tenth of the loop.
+        unsafe { self.slots.get_unchecked(k & self.mask) }
+    }
+
+    #[inline(always)]
+    fn at_mut(&mut self, k: usize) -> &mut T {
+        // SAFETY: as in `at`.
+        unsafe { self.slots.get_unchecked_mut(k & self.mask) }
     }
 }
 
 /// The loop's constants.
-struct Lanes<'a> {
-    law: &'a TrackingLaw,
-    /// Stages n.
-    n: usize,
+struct Wiring {
     /// h̄ in steps.
     m: usize,
     /// Each lane's input delay in steps: the plant's `h`, stage j's
@@ -261,49 +295,65 @@ struct Lanes<'a> {
     last_gains: [f64; 3],
 }
 
-impl Lanes<'_> {
-    /// The past that the RK stage at offset `sub` (0, ½, 1 in half steps)
-    /// into step `piece` reads: a lag of `L` steps reads step `piece − L`
-    /// at the same offset (its end slot being the left limit, so the last
-    /// stage of a step that ends on a jump takes the value from before it).
+impl Wiring {
+    /// The past that the lanes' RK stage at offset `sub` (0, ½, 1 in half
+    /// steps) into step `piece` reads: a lag of `L` steps reads step
+    /// `piece − L` at the same offset, its end slot being the left limit (so
+    /// the last stage of a step that ends on a jump takes the value from
+    /// before it). Rows are on the half-step grid: `2k` at `t_k`, `2k + 1`
+    /// the midpoint of step k.
     #[inline(always)]
-    fn delayed(&self, past: &Past, piece: usize, sub: usize) -> Delayed {
+    fn delayed(&self, u: &Ring<[Command; 3]>, rows: &Ring<Lanes>, piece: usize, sub: usize) -> Delayed {
         // Wrapping: a step before t = 0 lands in the zero-filled slots.
-        let u = |lane: usize| &past.u[piece.wrapping_sub(self.lags[lane]) & past.mask][sub];
-        let (v, omega) = F4::deinterleave(u(0), u(1), u(2), u(3));
+        let cmd = |lane: usize| &u.at(piece.wrapping_sub(self.lags[lane]))[sub];
+        let (v, omega) = F4::deinterleave(cmd(0), cmd(1), cmd(2), cmd(3));
         // Wrapping, then masked: before t = 0 this lands in the rows that
         // hold the state at 0.
-        let w = past.row(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub));
+        let w = rows.at(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub));
         let [l1, l2, l3] = self.gains;
-        Delayed {
-            x: l1.neg_mul_add(w.x, v),
-            y: l2.neg_mul_add(w.y, F4::splat(0.0)),
-            theta: l3.neg_mul_add(w.theta, omega),
-            omega,
-            last: std::array::from_fn(|c| self.last_gains[c] * w.last[c]),
+        Delayed { x: l1.neg_mul_add(w.x, v), y: l2.neg_mul_add(w.y, F4::splat(0.0)), theta: l3.neg_mul_add(w.theta, omega), omega }
+    }
+
+    /// The lanes' right-hand side at `s` with the past `d`.
+    #[inline(always)]
+    fn rates(&self, s: &Lanes, d: &Delayed) -> Lanes {
+        let [l1, l2, l3] = self.gains;
+        Lanes {
+            x: d.omega.mul_add(s.y, l1.mul_add(s.x.from_left(), d.x)),
+            y: d.omega.neg_mul_add(s.x, l2.mul_add(s.y.from_left(), d.y)),
+            theta: l3.mul_add(s.theta.from_left(), d.theta),
         }
     }
 
-    /// The loop's right-hand side at state `s`, with the past `d` and the
-    /// law's target `r`; returns the command computed from `s`.
+    /// The last stage's own past at `t − h̄`, times its gains.
     #[inline(always)]
-    fn rates(&self, s: &State, d: &Delayed, r: &RefPoint, out: &mut State) -> Command {
-        let [l1, l2, l3] = self.gains;
-        out.x = d.omega.mul_add(s.y, l1.mul_add(s.x.from_left(), d.x));
-        out.y = d.omega.neg_mul_add(s.x, l2.mul_add(s.y.from_left(), d.y));
-        out.theta = l3.mul_add(s.theta.from_left(), d.theta);
-        // The last stage: driven by the command now, fed by lane n − 1.
-        let j = self.n - 1;
-        let prev = [s.x.to_array()[j], s.y.to_array()[j], s.theta.to_array()[j]];
-        let inj: Pose = std::array::from_fn(|c| self.last_gains[c].mul_add(prev[c], -d.last[c]));
-        let w = s.last;
-        let u = self.law.command_with::<Fused>(&w, r);
-        out.last = [u[1].mul_add(w[1], u[0] + inj[0]), (-u[1]).mul_add(w[0], inj[1]), u[1] + inj[2]];
-        u
+    fn last_delayed(&self, rows: &Ring<Pose>, piece: usize, sub: usize) -> Pose {
+        let w = rows.at(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub));
+        std::array::from_fn(|c| self.last_gains[c] * w[c])
+    }
+
+    /// The last stage's right-hand side (10)–(12) at `w` under the command
+    /// `u` just computed, fed by `r` = ŵ_{n−1}, with `lwd` its gains times
+    /// its state h̄ ago.
+    #[inline(always)]
+    fn last_rates(&self, w: &Pose, u: Command, r: &Pose, lwd: &Pose) -> Pose {
+        let inj: Pose = std::array::from_fn(|c| self.last_gains[c].mul_add(r[c], -lwd[c]));
+        [u[1].mul_add(w[1], u[0] + inj[0]), (-u[1]).mul_add(w[0], inj[1]), u[1] + inj[2]]
     }
 }
 
-/// [`run`]'s loop.
+/// The longest stretch of steps the lanes run ahead of the last stage.
+const MAX_BLOCK: usize = 64;
+
+/// [`run`]'s loop, in two passes per block of steps.
+///
+/// Neither the plant nor the first `n − 1` stages depend on the command
+/// being computed: their inputs are delayed by at least `B = min(h, h̄)`
+/// (in steps; `h` alone for n = 1). So the lanes run `B` steps ahead, then
+/// the last stage and the law follow over the same steps, reading what they
+/// need of the lanes from a [`Feed`] per step: the same arithmetic as one
+/// interleaved pass, number for number, in two loops that each keep their
+/// state in registers.
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
@@ -332,14 +382,8 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
             g[j] = chain.gains()[j - 1][c];
         }
     }
-    let lanes = Lanes {
-        law,
-        n,
-        m,
-        lags,
-        gains: lane_gains.map(|g| F4::from_array(g)),
-        last_gains: chain.gains()[n - 1],
-    };
+    let block = lags[..n].iter().copied().min().unwrap_or(delay).clamp(1, MAX_BLOCK);
+    let wiring = Wiring { m, lags, gains: lane_gains.map(|g| F4::from_array(g)), last_gains: chain.gains()[n - 1] };
 
     // The plant from rest at `initial_pose`, every stage from the chain's
     // initial state, the spare lanes copies of the plant.
@@ -354,10 +398,19 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         }
     }
     let [x, y, theta] = lane_state.map(|l| F4::from_array(l));
-    let mut y_now = State { x, y, theta, last: [w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]] };
+    let lanes0 = Lanes { x, y, theta };
+    let last0: Pose = [w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]];
 
-    let steps = (delay.max(chain.max_lag()) + 2).next_power_of_two();
-    let mut past = Past { half_mask: 2 * steps - 1, rows: vec![y_now; 2 * steps], mask: steps - 1, u: vec![[[0.0; 2]; 3]; steps] };
+    // The stored past (before t = 0: the state at 0, zero commands), deep
+    // enough for the longest lag read while the lanes are a block ahead.
+    let max_lag = delay.max(chain.max_lag());
+    let span = max_lag + block + 3;
+    let mut lane_rows = Ring::new(2 * span, lanes0);
+    let mut last_rows = Ring::new(2 * span, last0);
+    let mut u: Ring<[Command; 3]> = Ring::new(span, [[0.0; 2]; 3]);
+    let mut feeds = Ring::new(block, Feed::default());
+    // Where a lane's delayed input reaches the jump at t = 0 (ends with a
+    // sentinel).
     let mut jumps = chain.derivative_jumps();
     jumps.push(delay);
     jumps.sort_unstable();
@@ -371,21 +424,68 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
     let mut targets = vec![r_grid; (ahead + 1).next_power_of_two()];
     let target_mask = targets.len() - 1;
 
-    let mut k1 = y_now;
-    let mut u_i = lanes.rates(&y_now, &lanes.delayed(&past, 0, 0), &r_grid, &mut k1);
-    past.u[0][0] = u_i;
-    let (mut k2, mut k3, mut k4, mut k1_next, mut d1) = (k1, k1, k1, k1, k1);
+    // The first slopes and u(0).
+    let mut lanes = lanes0;
+    let mut lanes_k1 = wiring.rates(&lanes0, &wiring.delayed(&u, &lane_rows, 0, 0));
+    let mut w = last0;
+    let mut u_i = law.command_with::<Fused>(&w, &refs[0]);
+    let mut w_k1 = wiring.last_rates(&w, u_i, &lanes0.lane(n - 1), &wiring.last_delayed(&last_rows, 0, 0));
+    u.at_mut(0)[0] = u_i;
+
     // The observer's row: the plant's state, then ŵ1..ŵn.
     let mut row = [0.0; 3 + 3 * MAX_STAGES];
+    let mut lanes_done = 0;
+    // The first step whose end the lanes could not reach (non-finite).
+    let mut lanes_blew_up = usize::MAX;
     for i in 0..=grid.steps {
+        // The lanes, a block ahead (all their inputs are stored by now).
+        if i == lanes_done && i < grid.steps && lanes_blew_up == usize::MAX {
+            let until = (i + block).min(grid.steps);
+            for k in i..until {
+                let (d_mid, d_end) = (wiring.delayed(&u, &lane_rows, k, 1), wiring.delayed(&u, &lane_rows, k, 2));
+                let t2 = lanes.plus(half_dt, &lanes_k1);
+                let k2 = wiring.rates(&t2, &d_mid);
+                let t3 = lanes.plus(half_dt, &k2);
+                let k3 = wiring.rates(&t3, &d_mid);
+                let t4 = lanes.plus(dt, &k3);
+                let k4 = wiring.rates(&t4, &d_end);
+                let next = lanes.rk4(sixth_dt, &lanes_k1, &k2, &k3, &k4);
+                if !next.is_finite() {
+                    lanes_blew_up = k + 1;
+                    break;
+                }
+                *lane_rows.at_mut(2 * k + 2) = next;
+                // The next step's past at its start is this one's at its
+                // end, except where a delayed input jumps (a lag reaching
+                // t = 0 reads the command's left limit, zero, at this end
+                // and u(0) at the next start); there the end slope is
+                // evaluated one-sided.
+                let jump = jumps[next_jump] == k + 1;
+                next_jump += jump as usize;
+                let (k1_next, end_slope) = if jump {
+                    (wiring.rates(&next, &wiring.delayed(&u, &lane_rows, k + 1, 0)), wiring.rates(&next, &d_end))
+                } else {
+                    let k1_next = wiring.rates(&next, &d_end);
+                    (k1_next, k1_next)
+                };
+                *lane_rows.at_mut(2 * k + 1) = lanes.hermite_mid(&lanes_k1, &next, &end_slope, dt);
+                let j = n - 1;
+                *feeds.at_mut(k) = Feed { mid1: t2.lane(j), mid2: t3.lane(j), trial: t4.lane(j), end: next.lane(j) };
+                lanes = next;
+                lanes_k1 = k1_next;
+            }
+            lanes_done = until;
+        }
+
         let t = i as f64 * dt;
         targets[i & target_mask] = r_grid;
         {
-            let (xs, ys, ths) = (y_now.x.to_array(), y_now.y.to_array(), y_now.theta.to_array());
+            let now = lane_rows.at(2 * i);
+            let (xs, ys, ths) = (now.x.to_array(), now.y.to_array(), now.theta.to_array());
             for j in 0..n {
                 row[3 * j..3 * j + 3].copy_from_slice(&[xs[j], ys[j], ths[j]]);
             }
-            row[3 * n..3 * n + 3].copy_from_slice(&y_now.last);
+            row[3 * n..3 * n + 3].copy_from_slice(&w);
             let body = [xs[0], ys[0], ths[0]];
             let flow = observer.observe(&Sample {
                 index: i,
@@ -394,7 +494,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
                 body,
                 measured: body,
                 predictor_state: &row[3..3 + 3 * n],
-                prediction: y_now.last,
+                prediction: w,
                 command: u_i,
                 reference: i.checked_sub(ahead).map(|k| &targets[k & target_mask]),
             });
@@ -405,48 +505,46 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         if i == grid.steps {
             break;
         }
+        if i + 1 >= lanes_blew_up {
+            return Err(SimError::Diverged { time: t + dt });
+        }
 
+        // The last stage and the law over step i.
         let s = i % REF_BLOCK;
         if s == 0 && i > 0 {
             reference.sample(t + horizon, half_dt, &mut refs);
         }
         let (r_mid, r_end) = (&refs[2 * s + 1], &refs[2 * s + 2]);
-        let (d_mid, d_end) = (lanes.delayed(&past, i, 1), lanes.delayed(&past, i, 2));
-        lanes.rates(&y_now.plus(half_dt, &k1), &d_mid, r_mid, &mut k2);
-        lanes.rates(&y_now.plus(half_dt, &k2), &d_mid, r_mid, &mut k3);
-        lanes.rates(&y_now.plus(dt, &k3), &d_end, r_end, &mut k4);
-        let y_next = y_now.rk4(sixth_dt, &k1, &k2, &k3, &k4);
-        if !y_next.is_finite() {
+        let feed = feeds.at(i);
+        let (lwd_mid, lwd_end) = (wiring.last_delayed(&last_rows, i, 1), wiring.last_delayed(&last_rows, i, 2));
+        let t2 = last::plus(&w, half_dt, &w_k1);
+        let k2 = wiring.last_rates(&t2, law.command_with::<Fused>(&t2, r_mid), &feed.mid1, &lwd_mid);
+        let t3 = last::plus(&w, half_dt, &k2);
+        let k3 = wiring.last_rates(&t3, law.command_with::<Fused>(&t3, r_mid), &feed.mid2, &lwd_mid);
+        let t4 = last::plus(&w, dt, &k3);
+        let k4 = wiring.last_rates(&t4, law.command_with::<Fused>(&t4, r_end), &feed.trial, &lwd_end);
+        let w_next = last::rk4(&w, sixth_dt, &w_k1, &k2, &k3, &k4);
+        if !w_next.iter().all(|v| v.is_finite()) {
             return Err(SimError::Diverged { time: t + dt });
         }
-        past.rows[(2 * i + 2) & past.half_mask] = y_next;
+        *last_rows.at_mut(2 * i + 2) = w_next;
+        // The command at t_{i+1}. The last stage's input is that command
+        // itself, with no lag, so its slope there has no one-sided value:
+        // the next step's first slope closes this step, and the command's
+        // left limit is the command.
+        let u_next = law.command_with::<Fused>(&w_next, r_end);
+        let k1_next = wiring.last_rates(&w_next, u_next, &feed.end, &lwd_end);
+        let mid = last::hermite_mid(&w, &w_k1, &w_next, &k1_next, dt);
+        *last_rows.at_mut(2 * i + 1) = mid;
+        let slots = u.at_mut(i);
+        slots[1] = law.command_with::<Fused>(&mid, r_mid);
+        slots[2] = u_next;
+        u.at_mut(i + 1)[0] = u_next;
 
-        // The next step's first slope and u(t_{i+1}); then close [t_i,
-        // t_{i+1}] as the general loop does: one-sided where a delayed
-        // input jumps, the Hermite midpoint and the command there.
-        // The next step's past at its start is this one's at its end,
-        // except where a delayed input jumps (a lag reaching t = 0 reads
-        // the command's left limit there, zero, and u(0) at the next start).
-        let jump = jumps[next_jump] == i + 1;
-        next_jump += jump as usize;
-        let d_next = if jump { lanes.delayed(&past, i + 1, 0) } else { d_end };
-        let u_next = lanes.rates(&y_next, &d_next, r_end, &mut k1_next);
-        past.u[(i + 1) & past.mask][0] = u_next;
-        let (end_slope, u_end) = if jump {
-            let u_end = lanes.rates(&y_next, &d_end, r_end, &mut d1);
-            (&d1, u_end)
-        } else {
-            (&k1_next, u_next)
-        };
-        past.u[i & past.mask][2] = u_end;
-        let mid = y_now.hermite_mid(&k1, &y_next, end_slope, dt);
-        past.rows[(2 * i + 1) & past.half_mask] = mid;
-        past.u[i & past.mask][1] = law.command_with::<Fused>(&mid.last, r_mid);
-
-        y_now = y_next;
-        std::mem::swap(&mut k1, &mut k1_next);
-        r_grid = *r_end;
+        w = w_next;
+        w_k1 = k1_next;
         u_i = u_next;
+        r_grid = *r_end;
     }
     Ok(())
 }
