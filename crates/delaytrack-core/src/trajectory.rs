@@ -102,7 +102,10 @@ impl<R: Reference> Observer for Recorder<'_, R> {
         tr.body.extend_from_slice(&s.body);
         tr.command.extend_from_slice(&s.command);
         tr.reference.extend_from_slice(&[r.x, r.y, r.theta]);
-        tr.stage_states.extend_from_slice(&s.predictor_state[..3 * tr.stages]);
+        // Three at a time: fixed-size copies, not a call to memmove per row.
+        for stage in s.predictor_state[..3 * tr.stages].chunks_exact(3) {
+            tr.stage_states.extend_from_slice(&[stage[0], stage[1], stage[2]]);
+        }
         tr.prediction.extend_from_slice(&s.prediction);
         tr.tracking_error.extend_from_slice(&self.law.errors(&s.body, &r));
         ControlFlow::Continue(())

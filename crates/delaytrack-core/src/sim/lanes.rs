@@ -342,6 +342,66 @@ impl Wiring {
     }
 }
 
+/// The lanes' integration, run ahead of the last stage.
+struct LanePass {
+    state: Lanes,
+    /// The slope at the start of the next step.
+    k1: Lanes,
+    /// The stored past (half-step grid).
+    rows: Ring<Lanes>,
+    /// One [`Feed`] per step, for the last stage.
+    feeds: Ring<Feed>,
+    /// Steps where a lane's delayed input jumps, ascending, then a sentinel.
+    jumps: Vec<usize>,
+    next_jump: usize,
+    /// The first step whose end the lanes could not reach (a non-finite
+    /// state); `usize::MAX` while they can.
+    blew_up: usize,
+    /// Δ, Δ/2, Δ/6.
+    steps: (f64, f64, f64),
+    /// The lane the last stage reads (n − 1).
+    feed_lane: usize,
+}
+
+impl LanePass {
+    /// Step `k` (steps come in order; every command it reads is stored).
+    #[inline(always)]
+    fn step(&mut self, wiring: &Wiring, u: &Ring<[Command; 3]>, k: usize) {
+        let (dt, half_dt, sixth_dt) = self.steps;
+        let (d_mid, d_end) = (wiring.delayed(u, &self.rows, k, 1), wiring.delayed(u, &self.rows, k, 2));
+        let y = self.state;
+        let t2 = y.plus(half_dt, &self.k1);
+        let k2 = wiring.rates(&t2, &d_mid);
+        let t3 = y.plus(half_dt, &k2);
+        let k3 = wiring.rates(&t3, &d_mid);
+        let t4 = y.plus(dt, &k3);
+        let k4 = wiring.rates(&t4, &d_end);
+        let next = y.rk4(sixth_dt, &self.k1, &k2, &k3, &k4);
+        if !next.is_finite() {
+            self.blew_up = k + 1;
+            return;
+        }
+        *self.rows.at_mut(2 * k + 2) = next;
+        // The next step's past at its start is this one's at its end,
+        // except where a delayed input jumps (a lag reaching t = 0 reads the
+        // command's left limit, zero, at this end and u(0) at the next
+        // start); there the end slope is evaluated one-sided.
+        let jump = self.jumps[self.next_jump] == k + 1;
+        self.next_jump += jump as usize;
+        let (k1_next, end_slope) = if jump {
+            (wiring.rates(&next, &wiring.delayed(u, &self.rows, k + 1, 0)), wiring.rates(&next, &d_end))
+        } else {
+            let k1_next = wiring.rates(&next, &d_end);
+            (k1_next, k1_next)
+        };
+        *self.rows.at_mut(2 * k + 1) = y.hermite_mid(&self.k1, &next, &end_slope, dt);
+        let j = self.feed_lane;
+        *self.feeds.at_mut(k) = Feed { mid1: t2.lane(j), mid2: t3.lane(j), trial: t4.lane(j), end: next.lane(j) };
+        self.state = next;
+        self.k1 = k1_next;
+    }
+}
+
 /// The longest stretch of steps the lanes run ahead of the last stage.
 const MAX_BLOCK: usize = 64;
 
@@ -405,10 +465,9 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
     // enough for the longest lag read while the lanes are a block ahead.
     let max_lag = delay.max(chain.max_lag());
     let span = max_lag + block + 3;
-    let mut lane_rows = Ring::new(2 * span, lanes0);
+    let lane_rows = Ring::new(2 * span, lanes0);
     let mut last_rows = Ring::new(2 * span, last0);
     let mut u: Ring<[Command; 3]> = Ring::new(span, [[0.0; 2]; 3]);
-    let mut feeds = Ring::new(block, Feed::default());
     // Where a lane's delayed input reaches the jump at t = 0 (ends with a
     // sentinel).
     let mut jumps = chain.derivative_jumps();
@@ -416,7 +475,6 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
     jumps.sort_unstable();
     jumps.dedup();
     jumps.push(usize::MAX);
-    let mut next_jump = 0;
 
     let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
     reference.sample(horizon, half_dt, &mut refs);
@@ -425,8 +483,18 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
     let target_mask = targets.len() - 1;
 
     // The first slopes and u(0).
-    let mut lanes = lanes0;
-    let mut lanes_k1 = wiring.rates(&lanes0, &wiring.delayed(&u, &lane_rows, 0, 0));
+    let k1 = wiring.rates(&lanes0, &wiring.delayed(&u, &lane_rows, 0, 0));
+    let mut pass = LanePass {
+        state: lanes0,
+        k1,
+        rows: lane_rows,
+        feeds: Ring::new(block, Feed::default()),
+        jumps,
+        next_jump: 0,
+        blew_up: usize::MAX,
+        steps: (dt, half_dt, sixth_dt),
+        feed_lane: n - 1,
+    };
     let mut w = last0;
     let mut u_i = law.command_with::<Fused>(&w, &refs[0]);
     let mut w_k1 = wiring.last_rates(&w, u_i, &lanes0.lane(n - 1), &wiring.last_delayed(&last_rows, 0, 0));
@@ -434,53 +502,23 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
 
     // The observer's row: the plant's state, then ŵ1..ŵn.
     let mut row = [0.0; 3 + 3 * MAX_STAGES];
-    let mut lanes_done = 0;
-    // The first step whose end the lanes could not reach (non-finite).
-    let mut lanes_blew_up = usize::MAX;
+    // The lanes run `lead` steps ahead of the last stage: far enough that
+    // a lanes step and a last-stage step in the same iteration are
+    // independent (the processor overlaps them), near enough that every
+    // input the lanes read is stored.
+    let lead = block - 1;
+    for k in 0..lead.min(grid.steps) {
+        pass.step(&wiring, &u, k);
+    }
     for i in 0..=grid.steps {
-        // The lanes, a block ahead (all their inputs are stored by now).
-        if i == lanes_done && i < grid.steps && lanes_blew_up == usize::MAX {
-            let until = (i + block).min(grid.steps);
-            for k in i..until {
-                let (d_mid, d_end) = (wiring.delayed(&u, &lane_rows, k, 1), wiring.delayed(&u, &lane_rows, k, 2));
-                let t2 = lanes.plus(half_dt, &lanes_k1);
-                let k2 = wiring.rates(&t2, &d_mid);
-                let t3 = lanes.plus(half_dt, &k2);
-                let k3 = wiring.rates(&t3, &d_mid);
-                let t4 = lanes.plus(dt, &k3);
-                let k4 = wiring.rates(&t4, &d_end);
-                let next = lanes.rk4(sixth_dt, &lanes_k1, &k2, &k3, &k4);
-                if !next.is_finite() {
-                    lanes_blew_up = k + 1;
-                    break;
-                }
-                *lane_rows.at_mut(2 * k + 2) = next;
-                // The next step's past at its start is this one's at its
-                // end, except where a delayed input jumps (a lag reaching
-                // t = 0 reads the command's left limit, zero, at this end
-                // and u(0) at the next start); there the end slope is
-                // evaluated one-sided.
-                let jump = jumps[next_jump] == k + 1;
-                next_jump += jump as usize;
-                let (k1_next, end_slope) = if jump {
-                    (wiring.rates(&next, &wiring.delayed(&u, &lane_rows, k + 1, 0)), wiring.rates(&next, &d_end))
-                } else {
-                    let k1_next = wiring.rates(&next, &d_end);
-                    (k1_next, k1_next)
-                };
-                *lane_rows.at_mut(2 * k + 1) = lanes.hermite_mid(&lanes_k1, &next, &end_slope, dt);
-                let j = n - 1;
-                *feeds.at_mut(k) = Feed { mid1: t2.lane(j), mid2: t3.lane(j), trial: t4.lane(j), end: next.lane(j) };
-                lanes = next;
-                lanes_k1 = k1_next;
-            }
-            lanes_done = until;
+        if i + lead < grid.steps && pass.blew_up == usize::MAX {
+            pass.step(&wiring, &u, i + lead);
         }
 
         let t = i as f64 * dt;
         targets[i & target_mask] = r_grid;
         {
-            let now = lane_rows.at(2 * i);
+            let now = pass.rows.at(2 * i);
             let (xs, ys, ths) = (now.x.to_array(), now.y.to_array(), now.theta.to_array());
             for j in 0..n {
                 row[3 * j..3 * j + 3].copy_from_slice(&[xs[j], ys[j], ths[j]]);
@@ -505,7 +543,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         if i == grid.steps {
             break;
         }
-        if i + 1 >= lanes_blew_up {
+        if i + 1 >= pass.blew_up {
             return Err(SimError::Diverged { time: t + dt });
         }
 
@@ -515,7 +553,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
             reference.sample(t + horizon, half_dt, &mut refs);
         }
         let (r_mid, r_end) = (&refs[2 * s + 1], &refs[2 * s + 2]);
-        let feed = feeds.at(i);
+        let feed = pass.feeds.at(i);
         let (lwd_mid, lwd_end) = (wiring.last_delayed(&last_rows, i, 1), wiring.last_delayed(&last_rows, i, 2));
         let t2 = last::plus(&w, half_dt, &w_k1);
         let k2 = wiring.last_rates(&t2, law.command_with::<Fused>(&t2, r_mid), &feed.mid1, &lwd_mid);
