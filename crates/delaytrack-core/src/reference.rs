@@ -130,9 +130,15 @@ impl Reference for Lemniscate {
     /// first point is exact, so rounding drifts only over one block (about
     /// `len` ulp; a test bounds it). Where the turn per point is not small
     /// the heading is computed afresh.
+    ///
+    /// In chunks, three passes each: the phases (a recurrence), then
+    /// everything that needs no earlier point (independent from point to
+    /// point, so the compiler evaluates two at a time, square roots and
+    /// divisions included), then the headings (a recurrence again).
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         use crate::fastmath::{asin_small, ASIN_SMALL_MAX};
         use std::f64::consts::{PI, TAU};
+        const CHUNK: usize = 32;
         let Some((first, rest)) = out.split_first_mut() else { return };
         *first = self.at(t0);
         let (sd, cd) = crate::fastmath::sin_cos(self.p * dt);
@@ -143,40 +149,62 @@ impl Reference for Lemniscate {
         // What the next point needs of the last: its heading (with cosine
         // and sine) and whether it moved.
         let (mut theta, mut cos_th, mut sin_th, mut moving) = (first.theta, first.cos_theta, first.sin_theta, first.v != 0.0);
-        for o in rest {
-            (s1, c1) = (s1 * cd + c1 * sd, c1 * cd - s1 * sd);
-            let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
-            let (x, y) = (a * c1, b * s2);
-            let (dx, dy) = (-ap * s1, bp2 * c2);
-            let (ddx, ddy) = (-app * c1, -bpp4 * s2);
-            let speed_sq = dx * dx + dy * dy;
-            // A stop (or a path through one) has no heading to advance.
-            if speed_sq == 0.0 || !moving {
-                *o = RefPoint::from_path(x, y, dx, dy, ddx, ddy);
-            } else {
-                let v = speed_sq.sqrt();
-                // One division for the three quotients by v and v².
-                let inv = 1.0 / v;
-                let (c, s) = (dx * inv, dy * inv);
-                let cross = cos_th * s - sin_th * c;
-                let dot = cos_th * c + sin_th * s;
-                // Both tangents are unit vectors, so their cross product
-                // is the sine of the turn between them.
-                let th = if dot > 0.0 && cross.abs() <= ASIN_SMALL_MAX {
-                    let th = theta + asin_small(cross);
-                    if th > PI {
-                        th - TAU
-                    } else if th <= -PI {
-                        th + TAU
-                    } else {
-                        th
-                    }
-                } else {
-                    crate::fastmath::atan2(dy, dx)
-                };
-                *o = RefPoint::with_heading(x, y, th, c, s, v, (dx * ddy - dy * ddx) * (inv * inv));
+        let [mut sin1, mut cos1, mut x, mut y, mut c, mut s, mut v, mut omega, mut speed_sq, mut turn] = [[0.0f64; CHUNK]; 10];
+        let mut small_turn = [false; CHUNK];
+        for chunk in rest.chunks_mut(CHUNK) {
+            let len = chunk.len();
+            for (sk, ck) in sin1[..len].iter_mut().zip(&mut cos1[..len]) {
+                (s1, c1) = (s1 * cd + c1 * sd, c1 * cd - s1 * sd);
+                (*sk, *ck) = (s1, c1);
             }
-            (theta, cos_th, sin_th, moving) = (o.theta, o.cos_theta, o.sin_theta, o.v != 0.0);
+            for k in 0..len {
+                let (s1, c1) = (sin1[k], cos1[k]);
+                let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
+                let (dx, dy) = (-ap * s1, bp2 * c2);
+                let (ddx, ddy) = (-app * c1, -bpp4 * s2);
+                let q = dx * dx + dy * dy;
+                let speed = q.sqrt();
+                // One division for the three quotients by v and v² (at a
+                // stop these are not finite, and not used).
+                let inv = 1.0 / speed;
+                (x[k], y[k], c[k], s[k], v[k], speed_sq[k]) = (a * c1, b * s2, dx * inv, dy * inv, speed, q);
+                omega[k] = (dx * ddy - dy * ddx) * (inv * inv);
+            }
+            // The turn from the point before: both tangents are unit
+            // vectors, so their cross product is its sine.
+            for k in 0..len {
+                let (cp, sp) = if k == 0 { (cos_th, sin_th) } else { (c[k - 1], s[k - 1]) };
+                let cross = cp * s[k] - sp * c[k];
+                let dot = cp * c[k] + sp * s[k];
+                small_turn[k] = dot > 0.0 && cross.abs() <= ASIN_SMALL_MAX;
+                turn[k] = asin_small(cross);
+            }
+            for (k, o) in chunk.iter_mut().enumerate() {
+                // A stop (or a path through one) has no heading to advance.
+                if speed_sq[k] == 0.0 || !moving {
+                    let (s1, c1) = (sin1[k], cos1[k]);
+                    let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
+                    *o = RefPoint::from_path(x[k], y[k], -ap * s1, bp2 * c2, -app * c1, -bpp4 * s2);
+                } else {
+                    let th = if small_turn[k] {
+                        let th = theta + turn[k];
+                        if th > PI {
+                            th - TAU
+                        } else if th <= -PI {
+                            th + TAU
+                        } else {
+                            th
+                        }
+                    } else {
+                        crate::fastmath::atan2(s[k], c[k])
+                    };
+                    *o = RefPoint::with_heading(x[k], y[k], th, c[k], s[k], v[k], omega[k]);
+                }
+                (theta, moving) = (o.theta, o.v != 0.0);
+            }
+            // What the next chunk's first point turns from.
+            let last = &chunk[len - 1];
+            (cos_th, sin_th) = (last.cos_theta, last.sin_theta);
         }
     }
 }
