@@ -1,6 +1,6 @@
 //! Baseline predictors to compare the chain with (issue "Reproduce the
 //! paper"): the open-loop predictor most robot stacks use, and the
-//! predictor-observer of the paper's reference [25].
+//! predictor-observer of the paper's reference \[25\].
 //!
 //! Both estimate ξr(t + h) for the design delay `h` and plug into the same
 //! law (37), so that only the prediction differs between methods.
@@ -76,7 +76,7 @@ impl Predictor for OpenLoopPredictor {
     }
 }
 
-/// The predictor-observer of the paper's reference [25] (Alvarez-Aguirre,
+/// The predictor-observer of the paper's reference \[25\] (Alvarez-Aguirre,
 /// van de Wouw, Oguchi, Nijmeijer, IEEE TCST 22(6), 2014), as reconstructed
 /// here: the anticipating-synchronization predictor of Oguchi and Nijmeijer
 /// applied to the unicycle (1) in world coordinates, one stage over the
@@ -88,11 +88,11 @@ impl Predictor for OpenLoopPredictor {
 /// θ̂' = ω(t)       + kθ (θ(t) − θ̂(t − h))
 /// ```
 ///
-/// Assumptions (the text of [25] was not at hand in full): the injection is
+/// Assumptions (the text of \[25\] was not at hand in full): the injection is
 /// the delayed own estimate against the current measurement, as in
 /// Oguchi–Nijmeijer, with constant diagonal gains; the states are world
 /// coordinates, which is why its convergence depends on the robot's speed
-/// (Remark 2 of the paper) where the chain's body-frame form does not. [25]'s
+/// (Remark 2 of the paper) where the chain's body-frame form does not. \[25\]'s
 /// own cascaded tracking controller is not reproduced: the same law (37)
 /// acts on every predictor.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -9,9 +9,10 @@
 //! acting on that estimate. Equation numbers in this crate are the paper's.
 //!
 //! Pure Rust: no I/O, no Python. Modules, one concept each:
-//! [`model`] (1), (3)–(5); [`reference`] (35); [`predictor`] (10)–(12);
-//! [`control`] (34), (36)–(37); [`history`] (ring buffers, Hermite);
-//! [`plant`]; [`sim`] (closed-loop RK4); [`trajectory`]; [`scenario`];
+//! [`model`] (1), (3)–(5); [`reference`](mod@reference) (35);
+//! [`predictor`] (10)–(12); [`control`] (34), (36)–(37); [`history`] (ring
+//! buffers, Hermite); [`plant`]; [`sim`] (closed-loop RK4, the paper's loop
+//! in SIMD lanes where the CPU has AVX2); [`trajectory`]; [`scenario`];
 //! [`stability`] (Theorem 1 (24), Corollary 1 (31), the exact margins);
 //! [`batch`] (many runs on rayon, summarised); [`tracker`] (the deployable
 //! discrete tracker); [`sampled`] (the tracker driving the plant through a

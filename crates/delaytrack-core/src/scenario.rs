@@ -46,7 +46,7 @@ pub enum PredictorKind {
     /// The measured pose carried forward over the last h of commands
     /// ([`crate::baselines::OpenLoopPredictor`]).
     OpenLoop,
-    /// The predictor-observer of the paper's reference [25]
+    /// The predictor-observer of the paper's reference \[25\]
     /// ([`crate::baselines::AlvarezAguirrePredictor`]).
     AlvarezAguirre,
 }

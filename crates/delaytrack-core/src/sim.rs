@@ -223,6 +223,19 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                 }
             }
         }
+        self.run_portable(measurement, initial_pose, grid, observer)
+    }
+
+    /// [`ClosedLoop::run_measured`] through the portable integrator alone,
+    /// whatever the CPU and the loop: what the SIMD lanes are tested and
+    /// timed against.
+    pub fn run_portable<M: Measurement, O: Observer>(
+        &self,
+        measurement: &M,
+        initial_pose: &Pose,
+        grid: Grid,
+        observer: &mut O,
+    ) -> Result<(), SimError> {
         // Small states live in stack arrays: with a plant and predictor of
         // fixed dimension the compiler then knows every vector's length.
         if self.plant.dim() + self.predictor.dim() <= STACK_DIM {

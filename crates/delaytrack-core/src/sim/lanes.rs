@@ -16,14 +16,20 @@
 //! exact measurement): the lane to the left. One lane shift then wires the
 //! whole chain, and one fused multiply–add per term evaluates all lanes.
 //!
-//! It is the integrator of [`ClosedLoop::run`](super::ClosedLoop::run) step
-//! for step: RK4, the same stored past (grid points and Hermite midpoints),
-//! the same one-sided evaluations where a delayed input jumps; only the
+//! Neither the plant nor those stages depend on the command being computed
+//! (their inputs are delayed by at least `min(h, h̄)`), so the lanes run
+//! ahead of the last stage, which reads what it needs of them from a
+//! [`Feed`] per step: two streams of work that do not wait on each other.
+//!
+//! It is the portable integrator
+//! ([`ClosedLoop::run_portable`](super::ClosedLoop::run_portable)) step for
+//! step: RK4, the same stored past (grid points and Hermite midpoints), the
+//! same one-sided evaluations where a delayed input jumps; only the
 //! arithmetic differs (fused multiply–adds, sums in another order), so the
-//! two agree to rounding (tested). [`super::ClosedLoop`] takes it for the
-//! kinematic unicycle with exact measurement and a chain of up to four
-//! stages on x86-64 CPUs with AVX2 and FMA; everything else runs the
-//! general loop.
+//! two agree to rounding (tested: 4e-15 over 20 s). [`super::ClosedLoop`]
+//! takes it for the kinematic unicycle with exact measurement and a chain of
+//! up to four stages on x86-64 CPUs with AVX2 and FMA; everything else runs
+//! the portable integrator.
 
 use std::arch::x86_64::*;
 
@@ -139,7 +145,7 @@ impl F4 {
     /// Each lane takes its left neighbour's value (lane 0 keeps its own):
     /// stage j's reference signal is stage j − 1's state.
     #[inline(always)]
-    fn from_left(self) -> Self {
+    fn left_neighbours(self) -> Self {
         // SAFETY: see `F4`.
         Self(unsafe { _mm256_permute4x64_pd::<0b10_01_00_00>(self.0) })
     }
@@ -319,9 +325,9 @@ impl Wiring {
     fn rates(&self, s: &Lanes, d: &Delayed) -> Lanes {
         let [l1, l2, l3] = self.gains;
         Lanes {
-            x: d.omega.mul_add(s.y, l1.mul_add(s.x.from_left(), d.x)),
-            y: d.omega.neg_mul_add(s.x, l2.mul_add(s.y.from_left(), d.y)),
-            theta: l3.mul_add(s.theta.from_left(), d.theta),
+            x: d.omega.mul_add(s.y, l1.mul_add(s.x.left_neighbours(), d.x)),
+            y: d.omega.neg_mul_add(s.x, l2.mul_add(s.y.left_neighbours(), d.y)),
+            theta: l3.mul_add(s.theta.left_neighbours(), d.theta),
         }
     }
 
@@ -443,7 +449,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         }
     }
     let block = lags[..n].iter().copied().min().unwrap_or(delay).clamp(1, MAX_BLOCK);
-    let wiring = Wiring { m, lags, gains: lane_gains.map(|g| F4::from_array(g)), last_gains: chain.gains()[n - 1] };
+    let wiring = Wiring { m, lags, gains: lane_gains.map(F4::from_array), last_gains: chain.gains()[n - 1] };
 
     // The plant from rest at `initial_pose`, every stage from the chain's
     // initial state, the spare lanes copies of the plant.
@@ -457,7 +463,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
             l[j] = w0[3 * (j - 1) + c];
         }
     }
-    let [x, y, theta] = lane_state.map(|l| F4::from_array(l));
+    let [x, y, theta] = lane_state.map(F4::from_array);
     let lanes0 = Lanes { x, y, theta };
     let last0: Pose = [w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]];
 
@@ -622,6 +628,9 @@ mod tests {
         }
     }
 
+    /// A run's rows and its result.
+    type Outcome = (Rows, Result<(), SimError>);
+
     struct Case {
         stages: usize,
         /// h̄ in steps.
@@ -652,7 +661,7 @@ mod tests {
 
         /// (the lanes' rows and result, the general loop's), or `None`
         /// where this CPU has no lanes.
-        fn run_both(&self, stop_at: Option<usize>) -> Option<((Rows, Result<(), SimError>), (Rows, Result<(), SimError>))> {
+        fn run_both(&self, stop_at: Option<usize>) -> Option<(Outcome, Outcome)> {
             let chain = SubpredictorChain::new(vec![self.gains; self.stages], self.initial, self.m).unwrap();
             let law = TrackingLaw::new([1.0, 5.0, 2.0], self.error, self.limits).unwrap();
             let grid = Grid { step: 1e-3, steps: self.steps, delay_steps: self.delay_steps, horizon_steps: self.stages * self.m };
@@ -662,7 +671,7 @@ mod tests {
             let lanes_result = run(&law, &reference, &chain, &pose, grid, &mut lanes)?;
             let cl = ClosedLoop { plant: &KinematicUnicycle, predictor: &chain, reference: &reference, law: &law };
             let mut general = Rows { stop_at, ..Rows::default() };
-            let general_result = cl.run_in::<Vec<f64>, Exact, Rows>(&Exact, &pose, grid, &mut general);
+            let general_result = cl.run_portable(&Exact, &pose, grid, &mut general);
             Some(((lanes, lanes_result), (general, general_result)))
         }
     }
