@@ -48,13 +48,13 @@ pub fn body_rates(body: &Pose, u: Command) -> Pose {
 /// Wraps an angle into `(−π, π]`.
 #[inline]
 pub fn wrap_angle(a: f64) -> f64 {
-    // Fast path, bitwise the same as the formula below: for |a| < 3,
+    // Fast path, bitwise the same as the general formula: for |a| < 3,
     // (a + π)/2π lies in (0, 1), so the floor is 0 and r = a.
     if a.abs() < 3.0 {
         return a;
     }
     // One turn off (a continuous heading against a wrapped one that has
-    // crossed ±π, the usual case past the fast path): the formula below
+    // crossed ±π, the usual case past the fast path): the general formula
     // with its floor at ±1, without the division. `a − 2π` stays above −π
     // for every double `a > π` (and symmetrically), so it needs no fix-up.
     if a > PI && a < 3.0 * PI {
@@ -63,6 +63,13 @@ pub fn wrap_angle(a: f64) -> f64 {
     if a < -PI && a > -3.0 * PI {
         return a + TAU;
     }
+    wrap_angle_general(a)
+}
+
+/// [`wrap_angle`] by its general formula, `a − 2π ⌊(a + π)/2π⌋` into
+/// `(−π, π]`.
+#[inline]
+fn wrap_angle_general(a: f64) -> f64 {
     let r = a - TAU * floor((a + PI) / TAU);
     // `r` is in [−π, π) up to rounding; the interval is closed at +π.
     if r <= -PI {
@@ -147,24 +154,14 @@ mod tests {
 
     #[test]
     fn wrap_angle_one_turn_off_matches_the_general_formula() {
-        // The shortcut for |a| in (π, 3π) against the floor formula, and
-        // the result in (−π, π], densely and at the edges.
-        let general = |a: f64| {
-            let r = a - TAU * floor((a + PI) / TAU);
-            if r <= -PI {
-                r + TAU
-            } else if r > PI {
-                r - TAU
-            } else {
-                r
-            }
-        };
+        // The shortcut for |a| in (π, 3π) against the general floor
+        // formula, and the result in (−π, π], densely and at the edges.
         let edges = [PI, 3.0 * PI, f64::from_bits(PI.to_bits() + 1), f64::from_bits((3.0 * PI).to_bits() - 1), 3.0, 9.0];
         let dense = (0..=100_000).map(|k| 3.0 + (3.0 * PI - 3.0) * k as f64 / 100_000.0);
         for a in dense.chain(edges) {
             for a in [a, -a] {
                 let w = wrap_angle(a);
-                assert_eq!(w, general(a), "{a}");
+                assert_eq!(w, wrap_angle_general(a), "{a}");
                 assert!(w > -PI && w <= PI, "{a} -> {w}");
             }
         }
