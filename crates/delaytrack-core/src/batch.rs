@@ -231,8 +231,7 @@ impl Observer for SummaryObserver<'_> {
         // rather than `max`: a NaN is passed over either way, and the
         // comparison is one instruction.)
         let mut err = -1.0f64;
-        for (j, line) in self.lines.iter_mut().enumerate() {
-            let now = if self.store_state { s.predictor_state[3 * j..3 * j + 3].try_into().expect("3 numbers") } else { s.prediction };
+        let mut check = |line: &mut DelayLine, now: Pose| {
             let then = line.pass(now);
             if i >= line.lag() {
                 for (b, r) in s.body.iter().zip(&then) {
@@ -242,6 +241,13 @@ impl Observer for SummaryObserver<'_> {
                     }
                 }
             }
+        };
+        if self.store_state {
+            for (line, now) in self.lines.iter_mut().zip(s.predictor_state.chunks_exact(3)) {
+                check(line, [now[0], now[1], now[2]]);
+            }
+        } else if let Some(line) = self.lines.first_mut() {
+            check(line, s.prediction);
         }
         if err >= 0.0 {
             if i >= self.final_from {
