@@ -283,14 +283,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         self.predictor.initial_state(&body0, &mut v!(y)[p..]);
 
         let mut store = Store::new(q, delay.max(self.predictor.max_lag()) + 2, &r!(y)[p..]);
-        let mut jumps = self.predictor.derivative_jumps();
-        if delay > 0 {
-            jumps.push(delay);
-        }
-        jumps.sort_unstable();
-        jumps.dedup();
-        // Ends with a sentinel so the per-step check needs no length test.
-        jumps.push(usize::MAX);
+        let jumps = jump_schedule(self.predictor.derivative_jumps(), delay);
         let mut next_jump = 0;
 
         // The law's targets ξd(t + h) on the half-step grid, sampled a block
@@ -396,6 +389,20 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         }
         Ok(())
     }
+}
+
+/// The steps at which a delayed input reaches the command's jump at t = 0:
+/// the predictor's `derivative_jumps` and the plant's delay (none for a
+/// delay of 0), ascending, then a sentinel so that a per-step check needs
+/// no length test.
+fn jump_schedule(mut jumps: Vec<usize>, delay: usize) -> Vec<usize> {
+    if delay > 0 {
+        jumps.push(delay);
+    }
+    jumps.sort_unstable();
+    jumps.dedup();
+    jumps.push(usize::MAX);
+    jumps
 }
 
 /// `out = y + a·k`, elementwise.

@@ -33,7 +33,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{Grid, Observer, Sample, REF_BLOCK};
+use super::{jump_schedule, Grid, Observer, Sample, REF_BLOCK};
 use crate::control::TrackingLaw;
 use crate::error::SimError;
 use crate::fastmath::Fused;
@@ -474,13 +474,8 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
     let lane_rows = Ring::new(2 * span, lanes0);
     let mut last_rows = Ring::new(2 * span, last0);
     let mut u: Ring<[Command; 3]> = Ring::new(span, [[0.0; 2]; 3]);
-    // Where a lane's delayed input reaches the jump at t = 0 (ends with a
-    // sentinel).
-    let mut jumps = chain.derivative_jumps();
-    jumps.push(delay);
-    jumps.sort_unstable();
-    jumps.dedup();
-    jumps.push(usize::MAX);
+    // Where a lane's delayed input reaches the jump at t = 0.
+    let jumps = jump_schedule(chain.derivative_jumps(), delay);
 
     let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
     reference.sample(horizon, half_dt, &mut refs);
