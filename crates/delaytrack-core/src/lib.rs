@@ -21,6 +21,7 @@
 pub mod baselines;
 pub mod batch;
 pub mod control;
+mod cpu;
 pub mod error;
 mod fastmath;
 pub mod history;

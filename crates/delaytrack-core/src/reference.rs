@@ -39,7 +39,7 @@ impl RefPoint {
         }
         let v = speed_sq.sqrt();
         let omega = (dx * ddy - dy * ddx) / speed_sq;
-        Self::with_heading(x, y, crate::fastmath::atan2(dy, dx), dx / v, dy / v, v, omega)
+        Self::with_heading(x, y, heading(dy, dx), dx / v, dy / v, v, omega)
     }
 
     /// The virtual robot at `(x, y)` heading `theta` (with its cosine and
@@ -71,6 +71,19 @@ impl RefPoint {
         let dx = body[0] - (c * self.body_x - s * self.body_y);
         let dy = body[1] - (s * self.body_x + c * self.body_y);
         dx * dx + dy * dy
+    }
+}
+
+/// The heading of the direction `(dx, dy)`, in `(−π, π]` as doubles:
+/// `atan2`, whose result may round to `−π` itself (for a direction just
+/// below the negative x axis), which is taken as `π`.
+#[inline]
+fn heading(dy: f64, dx: f64) -> f64 {
+    let th = crate::fastmath::atan2(dy, dx);
+    if th <= -std::f64::consts::PI {
+        std::f64::consts::PI
+    } else {
+        th
     }
 }
 
@@ -124,39 +137,91 @@ impl Reference for Lemniscate {
     }
 
     /// The same points as [`Lemniscate::at`] without a sine or an arctangent
-    /// per point: `(sin pt, cos pt)` advances by the rotation through `p·dt`,
-    /// and the heading by the angle between successive unit tangents,
-    /// `asin(cross)`, a small angle whose series is short. The block's
-    /// first point is exact, so rounding drifts only over one block (about
-    /// `len` ulp; a test bounds it). Where the turn per point is not small
-    /// the heading is computed afresh.
+    /// per point: `(sin pt, cos pt)` advances by a rotation, and the heading
+    /// by the angle between successive unit tangents, `asin(cross)`, a small
+    /// angle whose series is short. Where the turn per point is not small,
+    /// or the path stops, the heading is computed afresh.
     ///
-    /// In chunks, three passes each: the phases (a recurrence), then
-    /// everything that needs no earlier point (independent from point to
-    /// point, so the compiler evaluates two at a time, square roots and
-    /// divisions included), then the headings (a recurrence again).
+    /// On x86-64 CPUs with AVX2 and FMA the same code is compiled for them
+    /// (four points per instruction; no fused multiply–adds, so the points
+    /// are the same to the bit).
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        use crate::fastmath::{asin_small, ASIN_SMALL_MAX};
+        #[cfg(target_arch = "x86_64")]
+        if crate::cpu::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (just checked).
+            return unsafe { self.sample_avx2(t0, dt, out) };
+        }
+        self.sample_points(t0, dt, out)
+    }
+}
+
+/// Points per chunk of [`Lemniscate::sample_points`] (a multiple of
+/// [`PHASE_CHAINS`]).
+const CHUNK: usize = 32;
+
+/// Independent phase rotations in [`Lemniscate::sample_points`]: point
+/// `k` advances from point `k − PHASE_CHAINS`.
+const PHASE_CHAINS: usize = 4;
+
+impl Lemniscate {
+    /// [`Reference::sample`] compiled for AVX2 and FMA.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn sample_avx2(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        self.sample_points(t0, dt, out)
+    }
+
+    /// [`Reference::sample`]'s points, in chunks of four passes, three of
+    /// them independent from point to point (so the compiler evaluates
+    /// several points per instruction, square roots and divisions included):
+    ///
+    /// 1. the phases `(sin pt, cos pt)`: [`PHASE_CHAINS`] interleaved
+    ///    rotations by `PHASE_CHAINS·p·dt`, each started exactly at the
+    ///    block's start, so rounding drifts over `len/PHASE_CHAINS` rotations
+    ///    at most (a test bounds it);
+    /// 2. each point's position, unit tangent, speed, turn rate (35) and
+    ///    body-frame position (4);
+    /// 3. the turn from the point before, the arcsine of the cross product of
+    ///    the two unit tangents, and whether every turn in the chunk is small
+    ///    and the path moves throughout;
+    /// 4. the headings, a running sum of the turns (the recurrence), written
+    ///    out with the rest; or, in a chunk with a stop or a large turn, each
+    ///    point on its own as in [`Lemniscate::at`].
+    #[inline(always)]
+    fn sample_points(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        use crate::fastmath::{asin_small, sin_cos, ASIN_SMALL_MAX};
         use std::f64::consts::{PI, TAU};
-        const CHUNK: usize = 32;
         let Some((first, rest)) = out.split_first_mut() else { return };
         *first = self.at(t0);
-        let (sd, cd) = crate::fastmath::sin_cos(self.p * dt);
-        let (mut s1, mut c1) = crate::fastmath::sin_cos(self.p * t0);
         let (a, b, p) = (self.a, self.b, self.p);
         // The path's coefficients, once: x = A c1, y = B s2, and so on.
         let (ap, bp2, app, bpp4) = (a * p, 2.0 * b * p, a * p * p, 4.0 * b * p * p);
-        // What the next point needs of the last: its heading (with cosine
-        // and sine) and whether it moved.
-        let (mut theta, mut cos_th, mut sin_th, mut moving) = (first.theta, first.cos_theta, first.sin_theta, first.v != 0.0);
-        let [mut sin1, mut cos1, mut x, mut y, mut c, mut s, mut v, mut omega, mut speed_sq, mut turn] = [[0.0f64; CHUNK]; 10];
-        let mut small_turn = [false; CHUNK];
+        let (sd, cd) = sin_cos(PHASE_CHAINS as f64 * p * dt);
+        // The phases of the next PHASE_CHAINS points.
+        let (mut ps, mut pc) = ([0.0f64; PHASE_CHAINS], [0.0f64; PHASE_CHAINS]);
+        for l in 0..PHASE_CHAINS {
+            (ps[l], pc[l]) = sin_cos(p * (t0 + (l + 1) as f64 * dt));
+        }
+        let [mut sin1, mut cos1, mut x, mut y, mut v, mut omega, mut speed_sq, mut body_x, mut body_y, mut turn] = [[0.0f64; CHUNK]; 10];
+        // The unit tangents, slot 0 the point before the chunk's.
+        let (mut c, mut s) = ([0.0f64; CHUNK + 1], [0.0f64; CHUNK + 1]);
+        (c[0], s[0]) = (first.cos_theta, first.sin_theta);
+        // The heading of the point before, and whether it moved.
+        let (mut theta, mut moving) = (first.theta, first.v != 0.0);
         for chunk in rest.chunks_mut(CHUNK) {
             let len = chunk.len();
-            for (sk, ck) in sin1[..len].iter_mut().zip(&mut cos1[..len]) {
-                (s1, c1) = (s1 * cd + c1 * sd, c1 * cd - s1 * sd);
-                (*sk, *ck) = (s1, c1);
+            // 1. Only the last chunk may be short; a group past its end is
+            // computed and not used.
+            for g in 0..len.div_ceil(PHASE_CHAINS) {
+                for l in 0..PHASE_CHAINS {
+                    (sin1[PHASE_CHAINS * g + l], cos1[PHASE_CHAINS * g + l]) = (ps[l], pc[l]);
+                    (ps[l], pc[l]) = (ps[l] * cd + pc[l] * sd, pc[l] * cd - ps[l] * sd);
+                }
             }
+            // 2.
             for k in 0..len {
                 let (s1, c1) = (sin1[k], cos1[k]);
                 let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
@@ -167,44 +232,48 @@ impl Reference for Lemniscate {
                 // One division for the three quotients by v and v² (at a
                 // stop these are not finite, and not used).
                 let inv = 1.0 / speed;
-                (x[k], y[k], c[k], s[k], v[k], speed_sq[k]) = (a * c1, b * s2, dx * inv, dy * inv, speed, q);
+                let (xk, yk, ck, sk) = (a * c1, b * s2, dx * inv, dy * inv);
+                (x[k], y[k], c[k + 1], s[k + 1], v[k], speed_sq[k]) = (xk, yk, ck, sk, speed, q);
                 omega[k] = (dx * ddy - dy * ddx) * (inv * inv);
+                (body_x[k], body_y[k]) = (ck * xk + sk * yk, -sk * xk + ck * yk);
             }
-            // The turn from the point before: both tangents are unit
-            // vectors, so their cross product is its sine.
+            // 3. (`&`, not `&&`: no branch per point.)
+            let mut ordinary = moving;
             for k in 0..len {
-                let (cp, sp) = if k == 0 { (cos_th, sin_th) } else { (c[k - 1], s[k - 1]) };
-                let cross = cp * s[k] - sp * c[k];
-                let dot = cp * c[k] + sp * s[k];
-                small_turn[k] = dot > 0.0 && cross.abs() <= ASIN_SMALL_MAX;
+                let cross = c[k] * s[k + 1] - s[k] * c[k + 1];
+                let dot = c[k] * c[k + 1] + s[k] * s[k + 1];
+                ordinary &= (dot > 0.0) & (cross.abs() <= ASIN_SMALL_MAX) & (speed_sq[k] != 0.0);
                 turn[k] = asin_small(cross);
             }
-            for (k, o) in chunk.iter_mut().enumerate() {
-                // A stop (or a path through one) has no heading to advance.
-                if speed_sq[k] == 0.0 || !moving {
-                    let (s1, c1) = (sin1[k], cos1[k]);
-                    let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
-                    *o = RefPoint::from_path(x[k], y[k], -ap * s1, bp2 * c2, -app * c1, -bpp4 * s2);
-                } else {
-                    let th = if small_turn[k] {
-                        let th = theta + turn[k];
-                        if th > PI {
-                            th - TAU
-                        } else if th <= -PI {
-                            th + TAU
-                        } else {
-                            th
-                        }
+            // 4.
+            if ordinary {
+                for (k, o) in chunk.iter_mut().enumerate() {
+                    let th = theta + turn[k];
+                    theta = if th > PI {
+                        th - TAU
+                    } else if th <= -PI {
+                        th + TAU
                     } else {
-                        crate::fastmath::atan2(s[k], c[k])
+                        th
                     };
-                    *o = RefPoint::with_heading(x[k], y[k], th, c[k], s[k], v[k], omega[k]);
+                    *o = RefPoint { x: x[k], y: y[k], theta, cos_theta: c[k + 1], sin_theta: s[k + 1], body_x: body_x[k], body_y: body_y[k], v: v[k], omega: omega[k] };
                 }
-                (theta, moving) = (o.theta, o.v != 0.0);
+            } else {
+                for (k, o) in chunk.iter_mut().enumerate() {
+                    let small_turn = c[k] * c[k + 1] + s[k] * s[k + 1] > 0.0 && (c[k] * s[k + 1] - s[k] * c[k + 1]).abs() <= ASIN_SMALL_MAX;
+                    *o = if speed_sq[k] == 0.0 || !moving {
+                        // A stop (or a path through one) has no heading to advance.
+                        let (s1, c1) = (sin1[k], cos1[k]);
+                        let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
+                        RefPoint::from_path(x[k], y[k], -ap * s1, bp2 * c2, -app * c1, -bpp4 * s2)
+                    } else {
+                        let th = if small_turn { crate::model::wrap_angle(theta + turn[k]) } else { heading(s[k + 1], c[k + 1]) };
+                        RefPoint::with_heading(x[k], y[k], th, c[k + 1], s[k + 1], v[k], omega[k])
+                    };
+                    (theta, moving) = (o.theta, o.v != 0.0);
+                }
             }
-            // What the next chunk's first point turns from.
-            let last = &chunk[len - 1];
-            (cos_th, sin_th) = (last.cos_theta, last.sin_theta);
+            (c[0], s[0]) = (c[len], s[len]);
         }
     }
 }
@@ -243,7 +312,24 @@ mod tests {
                     .iter()
                     .fold(0.0f64, |m, d| m.max(d.abs()));
                 assert!(worst < 1e-12, "t0 = {t0}, k = {k}: off by {worst}");
-                assert!(r.theta > -PI && r.theta <= PI);
+                assert!(r.theta > -PI && r.theta <= PI, "t0 = {t0}, k = {k}: {} vs {}", r.theta, e.theta);
+            }
+        }
+    }
+
+    #[test]
+    fn blocks_compiled_for_avx2_are_the_portable_ones_to_the_bit() {
+        // `sample` takes the AVX2 build where the CPU has it; without FMA
+        // contraction both builds round alike. (On a CPU without AVX2 both
+        // calls run the portable build.)
+        let l = Lemniscate::PAPER;
+        for &(t0, dt, len) in &[(0.12, 5e-4, 129), (3.0, 0.2, 600), (1.0, 1e-3, 37)] {
+            let (mut fast, mut portable) = (vec![RefPoint::default(); len], vec![RefPoint::default(); len]);
+            l.sample(t0, dt, &mut fast);
+            l.sample_points(t0, dt, &mut portable);
+            for (f, p) in fast.iter().zip(&portable) {
+                let bits = |r: &RefPoint| [r.x, r.y, r.theta, r.cos_theta, r.sin_theta, r.body_x, r.body_y, r.v, r.omega].map(f64::to_bits);
+                assert_eq!(bits(f), bits(p));
             }
         }
     }

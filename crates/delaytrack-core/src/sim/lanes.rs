@@ -47,7 +47,7 @@ pub(super) const MAX_STAGES: usize = 4;
 
 /// Whether this CPU runs the lanes (AVX2 and FMA).
 pub(super) fn available() -> bool {
-    is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
+    crate::cpu::has_avx2_fma()
 }
 
 /// Runs the loop of the kinematic unicycle, measured exactly, with `chain`
