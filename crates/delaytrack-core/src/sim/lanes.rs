@@ -1,7 +1,8 @@
 //! The paper's closed loop in SIMD lanes: the kinematic unicycle (5) and the
 //! first `n − 1` stages of the chain (10)–(12) side by side in the four
 //! lanes of AVX registers; the last stage, the one the law (37) reads and
-//! the only one driven by the command being computed, in scalars.
+//! the only one driven by the command being computed, in a register of its
+//! own, `[x, y, θ, 0]` (the law itself in scalars).
 //!
 //! In the body frame the plant and every stage share one right-hand side,
 //!
@@ -142,6 +143,84 @@ impl F4 {
         Self(unsafe { _mm256_fnmadd_pd(self.0, a.0, b.0) })
     }
 
+    /// `self·a − b`, rounded once.
+    #[inline(always)]
+    fn mul_sub(self, a: Self, b: Self) -> Self {
+        // SAFETY: see `F4`.
+        Self(unsafe { _mm256_fmsub_pd(self.0, a.0, b.0) })
+    }
+
+    /// A pose in lanes 0–2, lane 3 zero.
+    #[inline(always)]
+    fn from_pose(p: &Pose) -> Self {
+        Self::from_array([p[0], p[1], p[2], 0.0])
+    }
+
+    /// Lanes 0–2.
+    #[inline(always)]
+    fn pose(self) -> Pose {
+        // SAFETY: see `F4`.
+        unsafe {
+            let lo = _mm256_castpd256_pd128(self.0);
+            [_mm_cvtsd_f64(lo), _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo)), _mm_cvtsd_f64(_mm256_extractf128_pd::<1>(self.0))]
+        }
+    }
+
+    /// Every lane the value of lane `j`, for `pick` = [`F4::lane_picker`]`(j)`.
+    #[inline(always)]
+    fn broadcast_lane(self, pick: __m256i) -> Self {
+        // SAFETY: see `F4`.
+        Self(unsafe { _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(self.0), pick)) })
+    }
+
+    /// The index vector for [`F4::broadcast_lane`] of lane `j < 4`.
+    #[inline(always)]
+    fn lane_picker(j: usize) -> __m256i {
+        let (a, b) = (2 * j as i32, 2 * j as i32 + 1);
+        // SAFETY: see `F4`.
+        unsafe { _mm256_setr_epi32(a, b, a, b, a, b, a, b) }
+    }
+
+    /// Lanes where `MASK` has a bit from `b`, the others from `self`.
+    #[inline(always)]
+    fn blend<const MASK: i32>(self, b: Self) -> Self {
+        // SAFETY: see `F4`.
+        Self(unsafe { _mm256_blend_pd::<MASK>(self.0, b.0) })
+    }
+
+    /// `[y, −x, 1, 0]` of a pose `[x, y, θ, 0]`: the unicycle's coupling,
+    /// `ẋ = u1 + u2 y`, `ẏ = −u2 x`, `θ̇ = u2`, is then one multiply–add by
+    /// u2.
+    #[inline(always)]
+    fn coupling(self) -> Self {
+        // SAFETY: see `F4`.
+        let swapped = Self(unsafe { _mm256_permute_pd::<0b0001>(self.0) });
+        swapped.mul_add(Self::from_array([1.0, -1.0, 0.0, 0.0]), Self::from_array([0.0, 0.0, 1.0, 0.0]))
+    }
+
+    /// Whether lanes 0–2 are finite.
+    #[inline(always)]
+    fn pose_finite(self) -> bool {
+        // SAFETY: see `F4`.
+        unsafe {
+            let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0);
+            _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, _mm256_set1_pd(f64::INFINITY))) & 0b0111 == 0b0111
+        }
+    }
+
+    /// `self + Δ/6 (k1 + 2 (k2 + k3) + k4)` (the RK4 update), `sixth = Δ/6`.
+    #[inline(always)]
+    fn rk4(self, sixth: f64, k1: Self, k2: Self, k3: Self, k4: Self) -> Self {
+        k2.add(k3).mul_add(Self::splat(2.0), k1.add(k4)).mul_add(Self::splat(sixth), self)
+    }
+
+    /// The cubic Hermite midpoint of a step of length `dt` from `(self,
+    /// d0)` to `(end, d1)`: `(y0 + y1)/2 + dt (d0 − d1)/8`.
+    #[inline(always)]
+    fn hermite_mid(self, d0: Self, end: Self, d1: Self, dt: f64) -> Self {
+        d0.sub(d1).mul_add(Self::splat(0.125 * dt), self.add(end).mul(Self::splat(0.5)))
+    }
+
     /// Each lane takes its left neighbour's value (lane 0 keeps its own):
     /// stage j's reference signal is stage j − 1's state.
     #[inline(always)]
@@ -181,12 +260,10 @@ impl Lanes {
     /// The RK4 update `self + Δ/6 (k1 + 2 (k2 + k3) + k4)`, `sixth = Δ/6`.
     #[inline(always)]
     fn rk4(&self, sixth: f64, k1: &Lanes, k2: &Lanes, k3: &Lanes, k4: &Lanes) -> Lanes {
-        let (two, s) = (F4::splat(2.0), F4::splat(sixth));
-        let lane = |y: F4, a: F4, b: F4, c: F4, d: F4| b.add(c).mul_add(two, a.add(d)).mul_add(s, y);
         Lanes {
-            x: lane(self.x, k1.x, k2.x, k3.x, k4.x),
-            y: lane(self.y, k1.y, k2.y, k3.y, k4.y),
-            theta: lane(self.theta, k1.theta, k2.theta, k3.theta, k4.theta),
+            x: self.x.rk4(sixth, k1.x, k2.x, k3.x, k4.x),
+            y: self.y.rk4(sixth, k1.y, k2.y, k3.y, k4.y),
+            theta: self.theta.rk4(sixth, k1.theta, k2.theta, k3.theta, k4.theta),
         }
     }
 
@@ -194,12 +271,10 @@ impl Lanes {
     /// d0)` to `(end, d1)`: `(y0 + y1)/2 + dt (d0 − d1)/8`.
     #[inline(always)]
     fn hermite_mid(&self, d0: &Lanes, end: &Lanes, d1: &Lanes, dt: f64) -> Lanes {
-        let (half, eighth) = (F4::splat(0.5), F4::splat(0.125 * dt));
-        let lane = |y0: F4, s0: F4, y1: F4, s1: F4| s0.sub(s1).mul_add(eighth, y0.add(y1).mul(half));
         Lanes {
-            x: lane(self.x, d0.x, end.x, d1.x),
-            y: lane(self.y, d0.y, end.y, d1.y),
-            theta: lane(self.theta, d0.theta, end.theta, d1.theta),
+            x: self.x.hermite_mid(d0.x, end.x, d1.x, dt),
+            y: self.y.hermite_mid(d0.y, end.y, d1.y, dt),
+            theta: self.theta.hermite_mid(d0.theta, end.theta, d1.theta, dt),
         }
     }
 
@@ -208,31 +283,12 @@ impl Lanes {
         self.x.all_finite() && self.y.all_finite() && self.theta.all_finite()
     }
 
-    /// Lane `j`'s pose.
+    /// Lane `j`'s pose `[x, y, θ, θ]`, for `pick` = [`F4::lane_picker`]`(j)`
+    /// (lane 3 a copy, so that it stays finite).
     #[inline(always)]
-    fn lane(&self, j: usize) -> Pose {
-        [self.x.to_array()[j], self.y.to_array()[j], self.theta.to_array()[j]]
-    }
-}
-
-/// The last stage's state and slope, ŵn: three scalars, with the same
-/// updates as [`Lanes`] (fused the same way).
-mod last {
-    use crate::model::Pose;
-
-    #[inline(always)]
-    pub(super) fn plus(w: &Pose, a: f64, k: &Pose) -> Pose {
-        std::array::from_fn(|c| k[c].mul_add(a, w[c]))
-    }
-
-    #[inline(always)]
-    pub(super) fn rk4(w: &Pose, sixth: f64, k1: &Pose, k2: &Pose, k3: &Pose, k4: &Pose) -> Pose {
-        std::array::from_fn(|c| (k2[c] + k3[c]).mul_add(2.0, k1[c] + k4[c]).mul_add(sixth, w[c]))
-    }
-
-    #[inline(always)]
-    pub(super) fn hermite_mid(w: &Pose, d0: &Pose, end: &Pose, d1: &Pose, dt: f64) -> Pose {
-        std::array::from_fn(|c| (d0[c] - d1[c]).mul_add(0.125 * dt, 0.5 * (w[c] + end[c])))
+    fn pose_of(&self, pick: __m256i) -> F4 {
+        let (x, y, theta) = (self.x.broadcast_lane(pick), self.y.broadcast_lane(pick), self.theta.broadcast_lane(pick));
+        x.blend::<0b0010>(y).blend::<0b1100>(theta)
     }
 }
 
@@ -251,12 +307,13 @@ struct Delayed {
 /// What the last stage reads of the lanes during one step: ŵ_{n−1} (ξr for
 /// n = 1) where the step evaluates its right-hand side, at `t + Δ/2` (twice),
 /// at `t + Δ` (the trial state), and the step's end state.
-#[derive(Clone, Copy, Default)]
+/// Each a pose as [`Lanes::pose_of`] gives it.
+#[derive(Clone, Copy)]
 struct Feed {
-    mid1: Pose,
-    mid2: Pose,
-    trial: Pose,
-    end: Pose,
+    mid1: F4,
+    mid2: F4,
+    trial: F4,
+    end: F4,
 }
 
 /// A ring of `T`s indexed by an absolute (wrapping) index.
@@ -297,8 +354,8 @@ struct Wiring {
     lags: [usize; 4],
     /// The lanes' gains λ1, λ2, λ3 (zero for the plant and the spare lanes).
     gains: [F4; 3],
-    /// The last stage's gains.
-    last_gains: [f64; 3],
+    /// The last stage's gains (lane 3 zero).
+    last_gains: F4,
 }
 
 impl Wiring {
@@ -333,18 +390,20 @@ impl Wiring {
 
     /// The last stage's own past at `t − h̄`, times its gains.
     #[inline(always)]
-    fn last_delayed(&self, rows: &Ring<Pose>, piece: usize, sub: usize) -> Pose {
-        let w = rows.at(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub));
-        std::array::from_fn(|c| self.last_gains[c] * w[c])
+    fn last_delayed(&self, rows: &Ring<F4>, piece: usize, sub: usize) -> F4 {
+        self.last_gains.mul(*rows.at(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub)))
     }
 
     /// The last stage's right-hand side (10)–(12) at `w` under the command
     /// `u` just computed, fed by `r` = ŵ_{n−1}, with `lwd` its gains times
-    /// its state h̄ ago.
+    /// its state h̄ ago: in lanes 0–2 (lane 3 stays zero).
     #[inline(always)]
-    fn last_rates(&self, w: &Pose, u: Command, r: &Pose, lwd: &Pose) -> Pose {
-        let inj: Pose = std::array::from_fn(|c| self.last_gains[c].mul_add(r[c], -lwd[c]));
-        [u[1].mul_add(w[1], u[0] + inj[0]), (-u[1]).mul_add(w[0], inj[1]), u[1] + inj[2]]
+    fn last_rates(&self, w: F4, u: Command, r: F4, lwd: F4) -> F4 {
+        let inj = self.last_gains.mul_sub(r, lwd);
+        // `u1·[1, 0, 0, 0] + inj`: u1 added to lane 0 alone, in one
+        // instruction once broadcast.
+        let driven = F4::splat(u[0]).mul_add(F4::from_array([1.0, 0.0, 0.0, 0.0]), inj);
+        F4::splat(u[1]).mul_add(w.coupling(), driven)
     }
 }
 
@@ -365,8 +424,8 @@ struct LanePass {
     blew_up: usize,
     /// Δ, Δ/2, Δ/6.
     steps: (f64, f64, f64),
-    /// The lane the last stage reads (n − 1).
-    feed_lane: usize,
+    /// [`F4::lane_picker`] of the lane the last stage reads (n − 1).
+    feed_lane: __m256i,
 }
 
 impl LanePass {
@@ -402,7 +461,7 @@ impl LanePass {
         };
         *self.rows.at_mut(2 * k + 1) = y.hermite_mid(&self.k1, &next, &end_slope, dt);
         let j = self.feed_lane;
-        *self.feeds.at_mut(k) = Feed { mid1: t2.lane(j), mid2: t3.lane(j), trial: t4.lane(j), end: next.lane(j) };
+        *self.feeds.at_mut(k) = Feed { mid1: t2.pose_of(j), mid2: t3.pose_of(j), trial: t4.pose_of(j), end: next.pose_of(j) };
         self.state = next;
         self.k1 = k1_next;
     }
@@ -449,7 +508,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         }
     }
     let block = lags[..n].iter().copied().min().unwrap_or(delay).clamp(1, MAX_BLOCK);
-    let wiring = Wiring { m, lags, gains: lane_gains.map(F4::from_array), last_gains: chain.gains()[n - 1] };
+    let wiring = Wiring { m, lags, gains: lane_gains.map(F4::from_array), last_gains: F4::from_pose(&chain.gains()[n - 1]) };
 
     // The plant from rest at `initial_pose`, every stage from the chain's
     // initial state, the spare lanes copies of the plant.
@@ -465,7 +524,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
     }
     let [x, y, theta] = lane_state.map(F4::from_array);
     let lanes0 = Lanes { x, y, theta };
-    let last0: Pose = [w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]];
+    let last0 = F4::from_pose(&[w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]]);
 
     // The stored past (before t = 0: the state at 0, zero commands), deep
     // enough for the longest lag read while the lanes are a block ahead.
@@ -489,16 +548,16 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         state: lanes0,
         k1,
         rows: lane_rows,
-        feeds: Ring::new(block, Feed::default()),
+        feeds: Ring::new(block, Feed { mid1: last0, mid2: last0, trial: last0, end: last0 }),
         jumps,
         next_jump: 0,
         blew_up: usize::MAX,
         steps: (dt, half_dt, sixth_dt),
-        feed_lane: n - 1,
+        feed_lane: F4::lane_picker(n - 1),
     };
     let mut w = last0;
-    let mut u_i = law.command_with::<Fused>(&w, &refs[0]);
-    let mut w_k1 = wiring.last_rates(&w, u_i, &lanes0.lane(n - 1), &wiring.last_delayed(&last_rows, 0, 0));
+    let mut u_i = law.command_with::<Fused>(&w.pose(), &refs[0]);
+    let mut w_k1 = wiring.last_rates(w, u_i, lanes0.pose_of(pass.feed_lane), wiring.last_delayed(&last_rows, 0, 0));
     u.at_mut(0)[0] = u_i;
 
     // The observer's row: the plant's state, then ŵ1..ŵn.
@@ -524,7 +583,8 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
             for j in 0..n {
                 row[3 * j..3 * j + 3].copy_from_slice(&[xs[j], ys[j], ths[j]]);
             }
-            row[3 * n..3 * n + 3].copy_from_slice(&w);
+            let prediction = w.pose();
+            row[3 * n..3 * n + 3].copy_from_slice(&prediction);
             let body = [xs[0], ys[0], ths[0]];
             let flow = observer.observe(&Sample {
                 index: i,
@@ -533,7 +593,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
                 body,
                 measured: body,
                 predictor_state: &row[3..3 + 3 * n],
-                prediction: w,
+                prediction,
                 command: u_i,
                 reference: i.checked_sub(ahead).map(|k| &targets[k & target_mask]),
             });
@@ -556,14 +616,15 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         let (r_mid, r_end) = (&refs[2 * s + 1], &refs[2 * s + 2]);
         let feed = pass.feeds.at(i);
         let (lwd_mid, lwd_end) = (wiring.last_delayed(&last_rows, i, 1), wiring.last_delayed(&last_rows, i, 2));
-        let t2 = last::plus(&w, half_dt, &w_k1);
-        let k2 = wiring.last_rates(&t2, law.command_with::<Fused>(&t2, r_mid), &feed.mid1, &lwd_mid);
-        let t3 = last::plus(&w, half_dt, &k2);
-        let k3 = wiring.last_rates(&t3, law.command_with::<Fused>(&t3, r_mid), &feed.mid2, &lwd_mid);
-        let t4 = last::plus(&w, dt, &k3);
-        let k4 = wiring.last_rates(&t4, law.command_with::<Fused>(&t4, r_end), &feed.trial, &lwd_end);
-        let w_next = last::rk4(&w, sixth_dt, &w_k1, &k2, &k3, &k4);
-        if !w_next.iter().all(|v| v.is_finite()) {
+        let command = |w: F4, r: &RefPoint| law.command_with::<Fused>(&w.pose(), r);
+        let t2 = w_k1.mul_add(F4::splat(half_dt), w);
+        let k2 = wiring.last_rates(t2, command(t2, r_mid), feed.mid1, lwd_mid);
+        let t3 = k2.mul_add(F4::splat(half_dt), w);
+        let k3 = wiring.last_rates(t3, command(t3, r_mid), feed.mid2, lwd_mid);
+        let t4 = k3.mul_add(F4::splat(dt), w);
+        let k4 = wiring.last_rates(t4, command(t4, r_end), feed.trial, lwd_end);
+        let w_next = w.rk4(sixth_dt, w_k1, k2, k3, k4);
+        if !w_next.pose_finite() {
             return Err(SimError::Diverged { time: t + dt });
         }
         *last_rows.at_mut(2 * i + 2) = w_next;
@@ -571,12 +632,12 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         // itself, with no lag, so its slope there has no one-sided value:
         // the next step's first slope closes this step, and the command's
         // left limit is the command.
-        let u_next = law.command_with::<Fused>(&w_next, r_end);
-        let k1_next = wiring.last_rates(&w_next, u_next, &feed.end, &lwd_end);
-        let mid = last::hermite_mid(&w, &w_k1, &w_next, &k1_next, dt);
+        let u_next = command(w_next, r_end);
+        let k1_next = wiring.last_rates(w_next, u_next, feed.end, lwd_end);
+        let mid = w.hermite_mid(w_k1, w_next, k1_next, dt);
         *last_rows.at_mut(2 * i + 1) = mid;
         let slots = u.at_mut(i);
-        slots[1] = law.command_with::<Fused>(&mid, r_mid);
+        slots[1] = command(mid, r_mid);
         slots[2] = u_next;
         u.at_mut(i + 1)[0] = u_next;
 
