@@ -123,11 +123,13 @@ pub struct SummaryObserver<'a> {
     reference: &'a ReferenceSpec,
     options: SummaryOptions,
     step: f64,
-    /// One delay line per prediction checked: stage j's state (or the
-    /// prediction of a predictor without stages), kept until the state it
-    /// predicted is measured.
-    lines: Vec<DelayLine>,
-    /// Whether the lines hold stage states (else the prediction).
+    /// What is checked, kept until the state it predicted is measured:
+    /// the stage states (or the prediction of a predictor without stages).
+    past: PastRows,
+    /// How many steps ahead each stage (or the prediction) predicts,
+    /// ascending.
+    lags: Vec<usize>,
+    /// Whether the rows hold stage states (else the prediction).
     store_state: bool,
     final_from: usize,
     half: usize,
@@ -169,7 +171,8 @@ impl<'a> SummaryObserver<'a> {
             reference,
             options,
             step: grid.step,
-            lines: lags.into_iter().map(DelayLine::new).collect(),
+            past: PastRows::new(lags.len(), lags.last().map_or(0, |l| l + 1)),
+            lags,
             store_state,
             final_from: from(options.final_window).min(steps.saturating_sub(1)),
             half: steps / 2,
@@ -230,24 +233,17 @@ impl Observer for SummaryObserver<'_> {
         // Prediction errors whose true state is measured now. (`x > err`
         // rather than `max`: a NaN is passed over either way, and the
         // comparison is one instruction.)
+        self.past.store(i, if self.store_state { s.predictor_state } else { &s.prediction });
         let mut err = -1.0f64;
-        let mut check = |line: &mut DelayLine, now: Pose| {
-            let then = line.pass(now);
-            if i >= line.lag() {
-                for (b, r) in s.body.iter().zip(&then) {
-                    let e = (b - r).abs();
-                    if e > err {
-                        err = e;
-                    }
-                }
+        for (j, &lag) in self.lags.iter().enumerate() {
+            if i < lag {
+                break;
             }
-        };
-        if self.store_state {
-            for (line, now) in self.lines.iter_mut().zip(s.predictor_state.chunks_exact(3)) {
-                check(line, [now[0], now[1], now[2]]);
+            let then = self.past.get(i - lag, j);
+            for (b, r) in s.body.iter().zip(then) {
+                let e = (b - r).abs();
+                err = if e > err { e } else { err };
             }
-        } else if let Some(line) = self.lines.first_mut() {
-            check(line, s.prediction);
         }
         if err >= 0.0 {
             if i >= self.final_from {
@@ -295,35 +291,38 @@ impl Observer for SummaryObserver<'_> {
     }
 }
 
-/// A fixed delay of `lag` samples: each sample passed in comes back out
-/// `lag` samples later (at once for `lag = 0`). Samples must arrive one per
-/// step.
+/// The rows of the last steps, `width` triples each (one per stage): row
+/// `k mod capacity` holds step `k` until it is overwritten, `capacity` (a
+/// power of two) steps later.
 #[derive(Debug, Clone)]
-struct DelayLine {
-    /// Slot `k mod lag` holds the sample of step `k`, until step `k + lag`.
-    slots: Vec<Pose>,
-    next: usize,
+struct PastRows {
+    rows: Vec<Pose>,
+    width: usize,
+    mask: usize,
 }
 
-impl DelayLine {
-    fn new(lag: usize) -> Self {
-        Self { slots: vec![[0.0; 3]; lag], next: 0 }
+impl PastRows {
+    /// Room for at least `steps` rows (zeros).
+    fn new(width: usize, steps: usize) -> Self {
+        let capacity = steps.max(1).next_power_of_two();
+        Self { rows: vec![[0.0; 3]; width * capacity], width, mask: capacity - 1 }
     }
 
-    fn lag(&self) -> usize {
-        self.slots.len()
-    }
-
-    /// Stores `now` and returns the sample of `lag` steps ago (zeros
-    /// before the line has filled).
-    #[inline]
-    fn pass(&mut self, now: Pose) -> Pose {
-        if self.slots.is_empty() {
-            return now;
+    /// Stores step `k`'s row, `row` read as triples (as many as fit; the
+    /// rest of the row keeps what it held).
+    #[inline(always)]
+    fn store(&mut self, k: usize, row: &[f64]) {
+        let at = (k & self.mask) * self.width;
+        for (slot, t) in self.rows[at..at + self.width].iter_mut().zip(row.chunks_exact(3)) {
+            *slot = [t[0], t[1], t[2]];
         }
-        let then = std::mem::replace(&mut self.slots[self.next], now);
-        self.next = if self.next + 1 == self.slots.len() { 0 } else { self.next + 1 };
-        then
+    }
+
+    /// Triple `j` of step `k`'s row (step `k` at most `capacity − 1` steps
+    /// back).
+    #[inline(always)]
+    fn get(&self, k: usize, j: usize) -> &Pose {
+        &self.rows[(k & self.mask) * self.width + j]
     }
 }
 

@@ -34,10 +34,12 @@
 
 use std::arch::x86_64::*;
 
+mod slope;
+
 use super::{jump_schedule, Grid, Observer, Sample, REF_BLOCK};
+use slope::{AnyLaw, LastStageLaw, PaperLaw};
 use crate::control::TrackingLaw;
 use crate::error::SimError;
-use crate::fastmath::Fused;
 use crate::model::{Command, Pose};
 use crate::predictor::{Predictor, SubpredictorChain};
 use crate::reference::{RefPoint, Reference};
@@ -66,8 +68,11 @@ pub(super) fn run<R: Reference, O: Observer>(
     if !available() {
         return None;
     }
-    // SAFETY: the CPU has AVX2 and FMA (checked just above).
-    Some(unsafe { run_avx2(law, reference, chain, initial_pose, grid, observer) })
+    // SAFETY (both): the CPU has AVX2 and FMA (checked just above).
+    Some(match PaperLaw::of(law) {
+        Some(paper) => unsafe { run_avx2(&paper, reference, chain, initial_pose, grid, observer) },
+        None => unsafe { run_avx2(&AnyLaw(law), reference, chain, initial_pose, grid, observer) },
+    })
 }
 
 /// Four f64 lanes. Lane 0 is the plant, lane j the chain's stage j.
@@ -143,13 +148,6 @@ impl F4 {
         Self(unsafe { _mm256_fnmadd_pd(self.0, a.0, b.0) })
     }
 
-    /// `self·a − b`, rounded once.
-    #[inline(always)]
-    fn mul_sub(self, a: Self, b: Self) -> Self {
-        // SAFETY: see `F4`.
-        Self(unsafe { _mm256_fmsub_pd(self.0, a.0, b.0) })
-    }
-
     /// A pose in lanes 0–2, lane 3 zero.
     #[inline(always)]
     fn from_pose(p: &Pose) -> Self {
@@ -186,26 +184,6 @@ impl F4 {
     fn blend<const MASK: i32>(self, b: Self) -> Self {
         // SAFETY: see `F4`.
         Self(unsafe { _mm256_blend_pd::<MASK>(self.0, b.0) })
-    }
-
-    /// `[y, −x, 1, 0]` of a pose `[x, y, θ, 0]`: the unicycle's coupling,
-    /// `ẋ = u1 + u2 y`, `ẏ = −u2 x`, `θ̇ = u2`, is then one multiply–add by
-    /// u2.
-    #[inline(always)]
-    fn coupling(self) -> Self {
-        // SAFETY: see `F4`.
-        let swapped = Self(unsafe { _mm256_permute_pd::<0b0001>(self.0) });
-        swapped.mul_add(Self::from_array([1.0, -1.0, 0.0, 0.0]), Self::from_array([0.0, 0.0, 1.0, 0.0]))
-    }
-
-    /// Whether lanes 0–2 are finite.
-    #[inline(always)]
-    fn pose_finite(self) -> bool {
-        // SAFETY: see `F4`.
-        unsafe {
-            let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0);
-            _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, _mm256_set1_pd(f64::INFINITY))) & 0b0111 == 0b0111
-        }
     }
 
     /// `self + Δ/6 (k1 + 2 (k2 + k3) + k4)` (the RK4 update), `sixth = Δ/6`.
@@ -354,8 +332,8 @@ struct Wiring {
     lags: [usize; 4],
     /// The lanes' gains λ1, λ2, λ3 (zero for the plant and the spare lanes).
     gains: [F4; 3],
-    /// The last stage's gains (lane 3 zero).
-    last_gains: F4,
+    /// The last stage's gains.
+    last_gains: [f64; 3],
 }
 
 impl Wiring {
@@ -390,20 +368,17 @@ impl Wiring {
 
     /// The last stage's own past at `t − h̄`, times its gains.
     #[inline(always)]
-    fn last_delayed(&self, rows: &Ring<F4>, piece: usize, sub: usize) -> F4 {
-        self.last_gains.mul(*rows.at(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub)))
+    fn last_delayed(&self, rows: &Ring<Pose>, piece: usize, sub: usize) -> Pose {
+        let w = rows.at(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub));
+        std::array::from_fn(|c| self.last_gains[c] * w[c])
     }
 
-    /// The last stage's right-hand side (10)–(12) at `w` under the command
-    /// `u` just computed, fed by `r` = ŵ_{n−1}, with `lwd` its gains times
-    /// its state h̄ ago: in lanes 0–2 (lane 3 stays zero).
+    /// The last stage's injection `λn ⊙ r − lwd`, fed by `r` = ŵ_{n−1}
+    /// (from a [`Feed`]), with `lwd` its gains times its state h̄ ago.
     #[inline(always)]
-    fn last_rates(&self, w: F4, u: Command, r: F4, lwd: F4) -> F4 {
-        let inj = self.last_gains.mul_sub(r, lwd);
-        // `u1·[1, 0, 0, 0] + inj`: u1 added to lane 0 alone, in one
-        // instruction once broadcast.
-        let driven = F4::splat(u[0]).mul_add(F4::from_array([1.0, 0.0, 0.0, 0.0]), inj);
-        F4::splat(u[1]).mul_add(w.coupling(), driven)
+    fn last_injection(&self, r: F4, lwd: &Pose) -> Pose {
+        let r = r.pose();
+        std::array::from_fn(|c| self.last_gains[c].mul_add(r[c], -lwd[c]))
     }
 }
 
@@ -483,8 +458,8 @@ const MAX_BLOCK: usize = 64;
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<R: Reference, O: Observer>(
-    law: &TrackingLaw,
+unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
+    stage_law: &L,
     reference: &R,
     chain: &SubpredictorChain,
     initial_pose: &Pose,
@@ -495,6 +470,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
     let m = chain.steps_per_stage();
     let dt = grid.step;
     let (half_dt, sixth_dt) = (0.5 * dt, dt / 6.0);
+    let third_dt = 2.0 * sixth_dt;
     let delay = grid.delay_steps;
     let ahead = grid.horizon_steps;
     let horizon = dt * ahead as f64;
@@ -508,7 +484,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         }
     }
     let block = lags[..n].iter().copied().min().unwrap_or(delay).clamp(1, MAX_BLOCK);
-    let wiring = Wiring { m, lags, gains: lane_gains.map(F4::from_array), last_gains: F4::from_pose(&chain.gains()[n - 1]) };
+    let wiring = Wiring { m, lags, gains: lane_gains.map(F4::from_array), last_gains: chain.gains()[n - 1] };
 
     // The plant from rest at `initial_pose`, every stage from the chain's
     // initial state, the spare lanes copies of the plant.
@@ -524,7 +500,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
     }
     let [x, y, theta] = lane_state.map(F4::from_array);
     let lanes0 = Lanes { x, y, theta };
-    let last0 = F4::from_pose(&[w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]]);
+    let last0: Pose = [w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]];
 
     // The stored past (before t = 0: the state at 0, zero commands), deep
     // enough for the longest lag read while the lanes are a block ahead.
@@ -548,7 +524,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         state: lanes0,
         k1,
         rows: lane_rows,
-        feeds: Ring::new(block, Feed { mid1: last0, mid2: last0, trial: last0, end: last0 }),
+        feeds: Ring::new(block, Feed { mid1: F4::from_pose(&last0), mid2: F4::from_pose(&last0), trial: F4::from_pose(&last0), end: F4::from_pose(&last0) }),
         jumps,
         next_jump: 0,
         blew_up: usize::MAX,
@@ -556,8 +532,8 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         feed_lane: F4::lane_picker(n - 1),
     };
     let mut w = last0;
-    let mut u_i = law.command_with::<Fused>(&w.pose(), &refs[0]);
-    let mut w_k1 = wiring.last_rates(w, u_i, lanes0.pose_of(pass.feed_lane), wiring.last_delayed(&last_rows, 0, 0));
+    let mut u_i = stage_law.command(&w, &refs[0]);
+    let mut w_k1 = stage_law.slope(&w, 0.0, &[0.0; 3], &refs[0], &wiring.last_injection(lanes0.pose_of(pass.feed_lane), &wiring.last_delayed(&last_rows, 0, 0))).1;
     u.at_mut(0)[0] = u_i;
 
     // The observer's row: the plant's state, then ŵ1..ŵn.
@@ -583,8 +559,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
             for j in 0..n {
                 row[3 * j..3 * j + 3].copy_from_slice(&[xs[j], ys[j], ths[j]]);
             }
-            let prediction = w.pose();
-            row[3 * n..3 * n + 3].copy_from_slice(&prediction);
+            row[3 * n..3 * n + 3].copy_from_slice(&w);
             let body = [xs[0], ys[0], ths[0]];
             let flow = observer.observe(&Sample {
                 index: i,
@@ -593,7 +568,7 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
                 body,
                 measured: body,
                 predictor_state: &row[3..3 + 3 * n],
-                prediction,
+                prediction: w,
                 command: u_i,
                 reference: i.checked_sub(ahead).map(|k| &targets[k & target_mask]),
             });
@@ -616,28 +591,26 @@ unsafe fn run_avx2<R: Reference, O: Observer>(
         let (r_mid, r_end) = (&refs[2 * s + 1], &refs[2 * s + 2]);
         let feed = pass.feeds.at(i);
         let (lwd_mid, lwd_end) = (wiring.last_delayed(&last_rows, i, 1), wiring.last_delayed(&last_rows, i, 2));
-        let command = |w: F4, r: &RefPoint| law.command_with::<Fused>(&w.pose(), r);
-        let t2 = w_k1.mul_add(F4::splat(half_dt), w);
-        let k2 = wiring.last_rates(t2, command(t2, r_mid), feed.mid1, lwd_mid);
-        let t3 = k2.mul_add(F4::splat(half_dt), w);
-        let k3 = wiring.last_rates(t3, command(t3, r_mid), feed.mid2, lwd_mid);
-        let t4 = k3.mul_add(F4::splat(dt), w);
-        let k4 = wiring.last_rates(t4, command(t4, r_end), feed.trial, lwd_end);
-        let w_next = w.rk4(sixth_dt, w_k1, k2, k3, k4);
-        if !w_next.pose_finite() {
-            return Err(SimError::Diverged { time: t + dt });
-        }
-        *last_rows.at_mut(2 * i + 2) = w_next;
-        // The command at t_{i+1}. The last stage's input is that command
+        let inj = |r: F4, lwd: &Pose| wiring.last_injection(r, lwd);
+        let (_, k2, _) = stage_law.slope(&w, half_dt, &w_k1, r_mid, &inj(feed.mid1, &lwd_mid));
+        let (_, k3, _) = stage_law.slope(&w, half_dt, &k2, r_mid, &inj(feed.mid2, &lwd_mid));
+        let (_, k4, _) = stage_law.slope(&w, dt, &k3, r_end, &inj(feed.trial, &lwd_end));
+        // The RK4 update as `P + Δ/6 k4`: the slope at the new state then
+        // forms its errors from P, one multiply–add after k4. The command
+        // at t_{i+1} comes with it. The last stage's input is that command
         // itself, with no lag, so its slope there has no one-sided value:
         // the next step's first slope closes this step, and the command's
         // left limit is the command.
-        let u_next = command(w_next, r_end);
-        let k1_next = wiring.last_rates(w_next, u_next, feed.end, lwd_end);
-        let mid = w.hermite_mid(w_k1, w_next, k1_next, dt);
+        let p: Pose = std::array::from_fn(|c| (k2[c] + k3[c]).mul_add(third_dt, w_k1[c].mul_add(sixth_dt, w[c])));
+        let (w_next, k1_next, u_next) = stage_law.slope(&p, sixth_dt, &k4, r_end, &inj(feed.end, &lwd_end));
+        if !w_next.iter().all(|v| v.is_finite()) {
+            return Err(SimError::Diverged { time: t + dt });
+        }
+        *last_rows.at_mut(2 * i + 2) = w_next;
+        let mid: Pose = std::array::from_fn(|c| (w_k1[c] - k1_next[c]).mul_add(0.125 * dt, 0.5 * (w[c] + w_next[c])));
         *last_rows.at_mut(2 * i + 1) = mid;
         let slots = u.at_mut(i);
-        slots[1] = command(mid, r_mid);
+        slots[1] = stage_law.command(&mid, r_mid);
         slots[2] = u_next;
         u.at_mut(i + 1)[0] = u_next;
 
