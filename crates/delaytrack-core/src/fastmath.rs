@@ -165,8 +165,13 @@ pub(crate) fn sin_cos_sinc_with<A: MulAdd>(x: f64) -> (f64, f64, f64) {
     if a < SMALL {
         let z = x * x;
         let ma = A::mul_add;
-        let q = ma(z, ma(z, ma(z, ma(z, 1.0 / 362_880.0, -1.0 / 5040.0), 1.0 / 120.0), -1.0 / 6.0), 1.0);
-        let c = ma(z, ma(z, ma(z, ma(z, 1.0 / 40_320.0, -1.0 / 720.0), 1.0 / 24.0), -0.5), 1.0);
+        // Estrin's scheme, `(c0 + c1 z) + z²((c2 + c3 z) + z² c4)`: the
+        // pairs are independent, so the series is three multiply–adds deep
+        // after z (Horner's is four), and the law sits on the integrator's
+        // critical path.
+        let z2 = z * z;
+        let q = ma(z2, ma(z2, 1.0 / 362_880.0, ma(z, -1.0 / 5040.0, 1.0 / 120.0)), ma(z, -1.0 / 6.0, 1.0));
+        let c = ma(z2, ma(z2, 1.0 / 40_320.0, ma(z, -1.0 / 720.0, 1.0 / 24.0)), ma(z, -0.5, 1.0));
         return (x * q, c, q);
     }
     if a <= PIO4 {
