@@ -227,6 +227,9 @@ impl<'a> SummaryObserver<'a> {
 }
 
 impl Observer for SummaryObserver<'_> {
+    // Inlined into the loop, where it then needs no `Sample` in memory (and
+    // compiles for the loop's CPU features).
+    #[inline]
     fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
         let i = s.index;
         self.end_time = s.t;
