@@ -393,7 +393,9 @@ struct LanePass {
     feeds: Ring<Feed>,
     /// Steps where a lane's delayed input jumps, ascending, then a sentinel.
     jumps: Vec<usize>,
+    /// The index in `jumps` of the next jump, and its step.
     next_jump: usize,
+    next_jump_at: usize,
     /// The first step whose end the lanes could not reach (a non-finite
     /// state); `usize::MAX` while they can.
     blew_up: usize,
@@ -426,9 +428,9 @@ impl LanePass {
         // except where a delayed input jumps (a lag reaching t = 0 reads the
         // command's left limit, zero, at this end and u(0) at the next
         // start); there the end slope is evaluated one-sided.
-        let jump = self.jumps[self.next_jump] == k + 1;
-        self.next_jump += jump as usize;
-        let (k1_next, end_slope) = if jump {
+        let (k1_next, end_slope) = if self.next_jump_at == k + 1 {
+            self.next_jump += 1;
+            self.next_jump_at = self.jumps[self.next_jump];
             (wiring.rates(&next, &wiring.delayed(u, &self.rows, k + 1, 0)), wiring.rates(&next, &d_end))
         } else {
             let k1_next = wiring.rates(&next, &d_end);
@@ -514,8 +516,9 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
 
     let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
     reference.sample(horizon, half_dt, &mut refs);
-    let mut r_grid = refs[0];
-    let mut targets = vec![r_grid; (ahead + 1).next_power_of_two()];
+    // The law's targets ξd(t_k + h) of the last `ahead` steps: the
+    // observer's reference at t_i, written as the step to t_k ends.
+    let mut targets = vec![refs[0]; (ahead + 1).next_power_of_two()];
     let target_mask = targets.len() - 1;
 
     // The first slopes and u(0).
@@ -525,6 +528,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         k1,
         rows: lane_rows,
         feeds: Ring::new(block, Feed { mid1: F4::from_pose(&last0), mid2: F4::from_pose(&last0), trial: F4::from_pose(&last0), end: F4::from_pose(&last0) }),
+        next_jump_at: jumps[0],
         jumps,
         next_jump: 0,
         blew_up: usize::MAX,
@@ -552,7 +556,6 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         }
 
         let t = i as f64 * dt;
-        targets[i & target_mask] = r_grid;
         {
             let now = pass.rows.at(2 * i);
             let (xs, ys, ths) = (now.x.to_array(), now.y.to_array(), now.theta.to_array());
@@ -617,7 +620,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         w = w_next;
         w_k1 = k1_next;
         u_i = u_next;
-        r_grid = *r_end;
+        targets[(i + 1) & target_mask] = *r_end;
     }
     Ok(())
 }
