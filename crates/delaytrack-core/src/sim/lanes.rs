@@ -447,15 +447,14 @@ impl LanePass {
 /// The longest stretch of steps the lanes run ahead of the last stage.
 const MAX_BLOCK: usize = 64;
 
-/// [`run`]'s loop, in two passes per block of steps.
+/// [`run`]'s loop.
 ///
 /// Neither the plant nor the first `n − 1` stages depend on the command
 /// being computed: their inputs are delayed by at least `B = min(h, h̄)`
-/// (in steps; `h` alone for n = 1). So the lanes run `B` steps ahead, then
-/// the last stage and the law follow over the same steps, reading what they
-/// need of the lanes from a [`Feed`] per step: the same arithmetic as one
-/// interleaved pass, number for number, in two loops that each keep their
-/// state in registers.
+/// (in steps; `h` alone for n = 1). So the lanes run `B − 1` steps ahead of
+/// the last stage and the law, which read what they need of the lanes from
+/// a [`Feed`] per step; each iteration holds one step of each, independent
+/// of each other, which the processor overlaps.
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
