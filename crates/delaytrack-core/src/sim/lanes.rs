@@ -26,8 +26,10 @@
 //! ([`ClosedLoop::run_portable`](super::ClosedLoop::run_portable)) step for
 //! step: RK4, the same stored past (grid points and Hermite midpoints), the
 //! same one-sided evaluations where a delayed input jumps; only the
-//! arithmetic differs (fused multiply–adds, sums in another order), so the
-//! two agree to rounding (tested: 4e-15 over 20 s). [`super::ClosedLoop`]
+//! arithmetic differs (fused multiply–adds, sums in another order, and for
+//! the paper's law the last stage's errors formed from each RK stage's base
+//! state, [`slope`]), so the two agree to rounding (tested: 3e-14 over
+//! 20 s). [`super::ClosedLoop`]
 //! takes it for the kinematic unicycle with exact measurement and a chain of
 //! up to four stages on x86-64 CPUs with AVX2 and FMA; everything else runs
 //! the portable integrator.
