@@ -228,8 +228,9 @@ impl<'a> SummaryObserver<'a> {
 
 impl Observer for SummaryObserver<'_> {
     // Inlined into the loop, where it then needs no `Sample` in memory (and
-    // compiles for the loop's CPU features).
-    #[inline]
+    // compiles for the loop's CPU features); left to itself the compiler
+    // declines (the loop is large).
+    #[inline(always)]
     fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
         let i = s.index;
         self.end_time = s.t;
