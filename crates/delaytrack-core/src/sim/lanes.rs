@@ -39,7 +39,7 @@ use std::arch::x86_64::*;
 mod slope;
 
 use super::{jump_schedule, Grid, Observer, Sample, REF_BLOCK};
-use slope::{AnyLaw, LastStageLaw, PaperLaw};
+use slope::{AnyLaw, LastStageLaw, PaperLaw, Slope};
 use crate::control::TrackingLaw;
 use crate::error::SimError;
 use crate::model::{Command, Pose};
@@ -148,6 +148,23 @@ impl F4 {
     fn neg_mul_add(self, a: Self, b: Self) -> Self {
         // SAFETY: see `F4`.
         Self(unsafe { _mm256_fnmadd_pd(self.0, a.0, b.0) })
+    }
+
+    /// `self·a − b`, rounded once.
+    #[inline(always)]
+    fn mul_sub(self, a: Self, b: Self) -> Self {
+        // SAFETY: see `F4`.
+        Self(unsafe { _mm256_fmsub_pd(self.0, a.0, b.0) })
+    }
+
+    /// Whether lanes 0–2 are finite.
+    #[inline(always)]
+    fn pose_finite(self) -> bool {
+        // SAFETY: see `F4`.
+        unsafe {
+            let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0);
+            _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, _mm256_set1_pd(f64::INFINITY))) & 0b0111 == 0b0111
+        }
     }
 
     /// A pose in lanes 0–2, lane 3 zero.
@@ -334,8 +351,8 @@ struct Wiring {
     lags: [usize; 4],
     /// The lanes' gains λ1, λ2, λ3 (zero for the plant and the spare lanes).
     gains: [F4; 3],
-    /// The last stage's gains.
-    last_gains: [f64; 3],
+    /// The last stage's gains (lane 3 zero).
+    last_gains: F4,
 }
 
 impl Wiring {
@@ -370,17 +387,15 @@ impl Wiring {
 
     /// The last stage's own past at `t − h̄`, times its gains.
     #[inline(always)]
-    fn last_delayed(&self, rows: &Ring<Pose>, piece: usize, sub: usize) -> Pose {
-        let w = rows.at(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub));
-        std::array::from_fn(|c| self.last_gains[c] * w[c])
+    fn last_delayed(&self, rows: &Ring<F4>, piece: usize, sub: usize) -> F4 {
+        self.last_gains.mul(*rows.at(piece.wrapping_sub(self.m).wrapping_mul(2).wrapping_add(sub)))
     }
 
     /// The last stage's injection `λn ⊙ r − lwd`, fed by `r` = ŵ_{n−1}
     /// (from a [`Feed`]), with `lwd` its gains times its state h̄ ago.
     #[inline(always)]
-    fn last_injection(&self, r: F4, lwd: &Pose) -> Pose {
-        let r = r.pose();
-        std::array::from_fn(|c| self.last_gains[c].mul_add(r[c], -lwd[c]))
+    fn last_injection(&self, r: F4, lwd: F4) -> F4 {
+        self.last_gains.mul_sub(r, lwd)
     }
 }
 
@@ -487,7 +502,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         }
     }
     let block = lags[..n].iter().copied().min().unwrap_or(delay).clamp(1, MAX_BLOCK);
-    let wiring = Wiring { m, lags, gains: lane_gains.map(F4::from_array), last_gains: chain.gains()[n - 1] };
+    let wiring = Wiring { m, lags, gains: lane_gains.map(F4::from_array), last_gains: F4::from_pose(&chain.gains()[n - 1]) };
 
     // The plant from rest at `initial_pose`, every stage from the chain's
     // initial state, the spare lanes copies of the plant.
@@ -503,7 +518,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
     }
     let [x, y, theta] = lane_state.map(F4::from_array);
     let lanes0 = Lanes { x, y, theta };
-    let last0: Pose = [w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]];
+    let last0 = F4::from_pose(&[w0[3 * n - 3], w0[3 * n - 2], w0[3 * n - 1]]);
 
     // The stored past (before t = 0: the state at 0, zero commands), deep
     // enough for the longest lag read while the lanes are a block ahead.
@@ -528,7 +543,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         state: lanes0,
         k1,
         rows: lane_rows,
-        feeds: Ring::new(block, Feed { mid1: F4::from_pose(&last0), mid2: F4::from_pose(&last0), trial: F4::from_pose(&last0), end: F4::from_pose(&last0) }),
+        feeds: Ring::new(block, Feed { mid1: last0, mid2: last0, trial: last0, end: last0 }),
         next_jump_at: jumps[0],
         jumps,
         next_jump: 0,
@@ -537,8 +552,9 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         feed_lane: F4::lane_picker(n - 1),
     };
     let mut w = last0;
-    let mut u_i = stage_law.command(&w, &refs[0]);
-    let mut w_k1 = stage_law.slope(&w, 0.0, &[0.0; 3], &refs[0], &wiring.last_injection(lanes0.pose_of(pass.feed_lane), &wiring.last_delayed(&last_rows, 0, 0))).1;
+    let mut u_i = stage_law.command(w, &refs[0]);
+    let inj0 = wiring.last_injection(lanes0.pose_of(pass.feed_lane), wiring.last_delayed(&last_rows, 0, 0));
+    let mut w_k1 = stage_law.slope(w, 0.0, &Slope { rate: F4::splat(0.0), theta: 0.0 }, &refs[0], inj0).1;
     u.at_mut(0)[0] = u_i;
 
     // The observer's row: the plant's state, then ŵ1..ŵn.
@@ -563,7 +579,8 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
             for j in 0..n {
                 row[3 * j..3 * j + 3].copy_from_slice(&[xs[j], ys[j], ths[j]]);
             }
-            row[3 * n..3 * n + 3].copy_from_slice(&w);
+            let prediction = w.pose();
+            row[3 * n..3 * n + 3].copy_from_slice(&prediction);
             let body = [xs[0], ys[0], ths[0]];
             let flow = observer.observe(&Sample {
                 index: i,
@@ -572,7 +589,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
                 body,
                 measured: body,
                 predictor_state: &row[3..3 + 3 * n],
-                prediction: w,
+                prediction,
                 command: u_i,
                 reference: i.checked_sub(ahead).map(|k| &targets[k & target_mask]),
             });
@@ -595,26 +612,26 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         let (r_mid, r_end) = (&refs[2 * s + 1], &refs[2 * s + 2]);
         let feed = pass.feeds.at(i);
         let (lwd_mid, lwd_end) = (wiring.last_delayed(&last_rows, i, 1), wiring.last_delayed(&last_rows, i, 2));
-        let inj = |r: F4, lwd: &Pose| wiring.last_injection(r, lwd);
-        let (_, k2, _) = stage_law.slope(&w, half_dt, &w_k1, r_mid, &inj(feed.mid1, &lwd_mid));
-        let (_, k3, _) = stage_law.slope(&w, half_dt, &k2, r_mid, &inj(feed.mid2, &lwd_mid));
-        let (_, k4, _) = stage_law.slope(&w, dt, &k3, r_end, &inj(feed.trial, &lwd_end));
+        let inj = |r: F4, lwd: F4| wiring.last_injection(r, lwd);
+        let (_, k2, _) = stage_law.slope(w, half_dt, &w_k1, r_mid, inj(feed.mid1, lwd_mid));
+        let (_, k3, _) = stage_law.slope(w, half_dt, &k2, r_mid, inj(feed.mid2, lwd_mid));
+        let (_, k4, _) = stage_law.slope(w, dt, &k3, r_end, inj(feed.trial, lwd_end));
         // The RK4 update as `P + Δ/6 k4`: the slope at the new state then
         // forms its errors from P, one multiply–add after k4. The command
         // at t_{i+1} comes with it. The last stage's input is that command
         // itself, with no lag, so its slope there has no one-sided value:
         // the next step's first slope closes this step, and the command's
         // left limit is the command.
-        let p: Pose = std::array::from_fn(|c| (k2[c] + k3[c]).mul_add(third_dt, w_k1[c].mul_add(sixth_dt, w[c])));
-        let (w_next, k1_next, u_next) = stage_law.slope(&p, sixth_dt, &k4, r_end, &inj(feed.end, &lwd_end));
-        if !w_next.iter().all(|v| v.is_finite()) {
+        let p = k2.rate.add(k3.rate).mul_add(F4::splat(third_dt), w_k1.rate.mul_add(F4::splat(sixth_dt), w));
+        let (w_next, k1_next, u_next) = stage_law.slope(p, sixth_dt, &k4, r_end, inj(feed.end, lwd_end));
+        if !w_next.pose_finite() {
             return Err(SimError::Diverged { time: t + dt });
         }
         *last_rows.at_mut(2 * i + 2) = w_next;
-        let mid: Pose = std::array::from_fn(|c| (w_k1[c] - k1_next[c]).mul_add(0.125 * dt, 0.5 * (w[c] + w_next[c])));
+        let mid = w.hermite_mid(w_k1.rate, w_next, k1_next.rate, dt);
         *last_rows.at_mut(2 * i + 1) = mid;
         let slots = u.at_mut(i);
-        slots[1] = stage_law.command(&mid, r_mid);
+        slots[1] = stage_law.command(mid, r_mid);
         slots[2] = u_next;
         u.at_mut(i + 1)[0] = u_next;
 
