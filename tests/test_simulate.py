@@ -100,9 +100,12 @@ def test_saturation_limits_the_commands():
 
 
 def test_divergence_is_a_typed_error():
-    # λ = 40 with h̄ = 0.04: λ h̄ = 1.6 > π/2, the delayed injection loop of
-    # (23b) is unstable (the scalar bound), so the run must blow up.
-    s = delaytrack.paper_scenario().with_(predictor_gains=((40.0, 40.0, 40.0),), duration=60.0)
+    # λ = 45 with h̄ = 0.04: λ h̄ = 1.8 > π/2, the delayed injection loop of
+    # (23b) is unstable (the scalar bound), so the run must blow up (at
+    # 2.4 s). Just past the bound (λ h̄ = 1.6) the growth is slow and the
+    # blow-up time sensitive: 84.7, 85.7 and 87.3 s at steps of 1, 0.5 and
+    # 0.25 ms.
+    s = delaytrack.paper_scenario().with_(predictor_gains=((45.0, 45.0, 45.0),), duration=60.0)
     with pytest.raises(delaytrack.SimulationError) as info:
         delaytrack.simulate(s)
     assert 0 < info.value.time <= 60.0

@@ -6,6 +6,11 @@
 //! points (stored exactly) and at step midpoints (cubic Hermite from the
 //! stored values and derivatives: O(Δ⁴), so the method stays fourth order).
 //!
+//! The command at a step's midpoint is the cubic through the four grid
+//! commands about it ([`mid_command`], also O(Δ⁴)), except where those are
+//! not smooth (the first two steps, noise held over each step): there the
+//! law is evaluated at the Hermite midpoint of the state.
+//!
 //! Jumps. Before t = 0 the command is zero; at t = 0 it jumps to the law's
 //! value, so every delayed copy `u(t − k h̄)` jumps at `t = k h̄`, a grid
 //! point. Delayed values are looked up *per step*: on the step `[t_i,
@@ -372,14 +377,19 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
             };
             store.u_slots(i)[2] = u_end;
             let (next, s1) = (r!(y_next), r!(k1));
-            for (k, m) in v!(tmp)[..p].iter_mut().enumerate() {
-                *m = hermite_mid(now[k], s1[k], next[k], end_slope[k], dt);
-            }
             for (k, m) in store.w_row_mut(2 * i + 1).iter_mut().enumerate() {
                 *m = hermite_mid(now[p + k], s1[p + k], next[p + k], end_slope[p + k], dt);
             }
-            let body = meas.measure(i, &self.plant.body_pose(&r!(tmp)[..p]));
-            let u_mid = self.law.command(&self.predictor.prediction(&body, store.w_row(2 * i + 1)), &r_mid);
+            let u_mid = if interpolates_mid_command::<M>(i) {
+                let u = |k: usize| store.u[k & store.mask][0];
+                mid_command(u(i - 2), u(i - 1), u(i), u_next)
+            } else {
+                for (k, m) in v!(tmp)[..p].iter_mut().enumerate() {
+                    *m = hermite_mid(now[k], s1[k], next[k], end_slope[k], dt);
+                }
+                let body = meas.measure(i, &self.plant.body_pose(&r!(tmp)[..p]));
+                self.law.command(&self.predictor.prediction(&body, store.w_row(2 * i + 1)), &r_mid)
+            };
             store.u_slots(i)[1] = u_mid;
 
             std::mem::swap(&mut y, &mut y_next);
@@ -403,6 +413,27 @@ fn jump_schedule(mut jumps: Vec<usize>, delay: usize) -> Vec<usize> {
     jumps.dedup();
     jumps.push(usize::MAX);
     jumps
+}
+
+/// Whether the command at the midpoint of step `i` comes from
+/// [`mid_command`]: where the commands about it are smooth, that is with the
+/// measurement exact (noise held over a step makes the command jump at
+/// every step) and from step 2 on (the stencil then starts at t = 0, past
+/// the jump from the zero history). Elsewhere the law is evaluated at the
+/// Hermite midpoint of the state.
+#[inline(always)]
+fn interpolates_mid_command<M: Measurement>(i: usize) -> bool {
+    !M::STEPWISE && i >= 2
+}
+
+/// The command at the midpoint of step `i` from the grid commands `u_{i−2}`,
+/// `u_{i−1}`, `u_i`, `u_{i+1}`: the cubic through them at `t_i + Δ/2`,
+/// `(u_{i−2} − 5 u_{i−1} + 15 u_i + 5 u_{i+1})/16`, accurate to O(Δ⁴), so
+/// the method stays fourth order (tested), without evaluating the law there
+/// (each evaluation sits on the loop's hot path).
+#[inline(always)]
+fn mid_command(u_m2: Command, u_m1: Command, u_0: Command, u_p1: Command) -> Command {
+    std::array::from_fn(|c| (u_m2[c] - 5.0 * u_m1[c] + 15.0 * u_0[c] + 5.0 * u_p1[c]) * (1.0 / 16.0))
 }
 
 /// `out = y + a·k`, elementwise.

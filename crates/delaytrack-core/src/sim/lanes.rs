@@ -38,7 +38,8 @@ use std::arch::x86_64::*;
 
 mod slope;
 
-use super::{jump_schedule, Grid, Observer, Sample, REF_BLOCK};
+use super::{interpolates_mid_command, jump_schedule, mid_command, Grid, Observer, Sample, REF_BLOCK};
+use crate::measurement::Exact;
 use slope::{AnyLaw, LastStageLaw, PaperLaw, Slope};
 use crate::control::TrackingLaw;
 use crate::error::SimError;
@@ -630,8 +631,14 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         *last_rows.at_mut(2 * i + 2) = w_next;
         let mid = w.hermite_mid(w_k1.rate, w_next, k1_next.rate, dt);
         *last_rows.at_mut(2 * i + 1) = mid;
+        let u_mid = if interpolates_mid_command::<Exact>(i) {
+            let grid_u = |k: usize| u.at(k)[0];
+            mid_command(grid_u(i - 2), grid_u(i - 1), grid_u(i), u_next)
+        } else {
+            stage_law.command(mid, r_mid)
+        };
         let slots = u.at_mut(i);
-        slots[1] = stage_law.command(mid, r_mid);
+        slots[1] = u_mid;
         slots[2] = u_next;
         u.at_mut(i + 1)[0] = u_next;
 
