@@ -2,7 +2,7 @@
 //! first `n − 1` stages of the chain (10)–(12) side by side in the four
 //! lanes of AVX registers; the last stage, the one the law (37) reads and
 //! the only one driven by the command being computed, in a register of its
-//! own, `[x, y, θ, 0]` (the law itself in scalars).
+//! own, `[x, y, θ, ·]` (the law itself in scalars).
 //!
 //! In the body frame the plant and every stage share one right-hand side,
 //!
@@ -166,6 +166,14 @@ impl F4 {
             let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0);
             _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, _mm256_set1_pd(f64::INFINITY))) & 0b0111 == 0b0111
         }
+    }
+
+    /// A pose in lanes 0–2, lane 3 a copy of θ: what is in lane 3 is never
+    /// read, and a copy, unlike a zero, needs no instruction of its own
+    /// (nor one that valgrind 3.19 cannot decode).
+    #[inline(always)]
+    fn from_pose_spread(p: &Pose) -> Self {
+        Self::from_array([p[0], p[1], p[2], p[2]])
     }
 
     /// A pose in lanes 0–2, lane 3 zero.

@@ -16,7 +16,7 @@
 //!
 //! Both are the same law and right-hand side to rounding (tested).
 //!
-//! States and slopes are poses `[x, y, θ, 0]` in one register ([`F4`]),
+//! States and slopes are poses `[x, y, θ, ·]` in one register ([`F4`]; lane 3 unused),
 //! which keeps the loop's many live values in few registers; the arithmetic
 //! of one slope is in scalars, and a slope's heading component is handed
 //! on as a scalar too, so that the heading's path never goes through a
@@ -28,7 +28,7 @@ use crate::fastmath::{sin_cos_sinc_with, Fused};
 use crate::model::{wrap_angle, Command, Pose};
 use crate::reference::RefPoint;
 
-/// A slope of the last stage: the pose `[ẋ, ẏ, θ̇, 0]`, and `θ̇` apart.
+/// A slope of the last stage: the pose `[ẋ, ẏ, θ̇, θ̇]`, and `θ̇` apart.
 #[derive(Clone, Copy)]
 pub(super) struct Slope {
     pub(super) rate: F4,
@@ -39,7 +39,7 @@ impl Slope {
     /// From its three components.
     #[inline(always)]
     fn of(rate: &Pose) -> Self {
-        Self { rate: F4::from_pose(rate), theta: rate[2] }
+        Self { rate: F4::from_pose_spread(rate), theta: rate[2] }
     }
 }
 
@@ -163,7 +163,7 @@ mod tests {
             let (ta, ra, ua) = AnyLaw(&law).slope(base, a, &k, &r, inj);
             assert_eq!(tp.to_array(), ta.to_array());
             assert_eq!((rp.theta, ra.theta), (rp.rate.pose()[2], ra.rate.pose()[2]));
-            assert_eq!((rp.rate.to_array()[3], ra.rate.to_array()[3]), (0.0, 0.0));
+            assert_eq!((rp.rate.to_array()[3], ra.rate.to_array()[3]), (rp.theta, ra.theta));
             // The unfused law, from t as the portable integrator forms it.
             let u = law.command(&ta.pose(), &r);
             for (x, y) in rp.rate.pose().iter().zip(&ra.rate.pose()).chain(up.iter().zip(&ua)).chain(up.iter().zip(&u)) {
