@@ -7,7 +7,7 @@
 //! stored values and derivatives: O(Δ⁴), so the method stays fourth order).
 //!
 //! The command at a step's midpoint is the cubic through the four grid
-//! commands about it ([`mid_command`], also O(Δ⁴)), except where those are
+//! commands about it (`mid_command`, also O(Δ⁴)), except where those are
 //! not smooth (the first two steps, noise held over each step): there the
 //! law is evaluated at the Hermite midpoint of the state.
 //!
