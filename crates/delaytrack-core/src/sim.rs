@@ -296,17 +296,12 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         // `refs[2s + 1]` for its midpoint, `refs[2s + 2]` for its end.
         let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
         self.reference.sample(horizon, half_dt, &mut refs);
-        let mut r_grid = refs[0];
-        // The law's targets ξd(t_k + h) of the last `ahead` steps: the
-        // reference at t_i for the observer, without evaluating it again.
-        let mut targets = vec![r_grid; (ahead + 1).next_power_of_two()];
-        let target_mask = targets.len() - 1;
+        let mut targets = PastTargets::new(refs[0], ahead);
 
-        let mut u_i = self.rates(meas, &store, delay, 0, Sub::Start, r!(y), &r_grid, v!(k1));
+        let mut u_i = self.rates(meas, &store, delay, 0, Sub::Start, r!(y), &refs[0], v!(k1));
         store.u_slots(0)[0] = u_i;
         for i in 0..=grid.steps {
             let t = i as f64 * dt;
-            targets[i & target_mask] = r_grid;
             {
                 let y = r!(y);
                 let body = self.plant.body_pose(&y[..p]);
@@ -320,7 +315,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                     predictor_state: &y[p..],
                     prediction: self.predictor.prediction(&measured, &y[p..]),
                     command: u_i,
-                    reference: i.checked_sub(ahead).map(|k| &targets[k & target_mask]),
+                    reference: targets.reference_at(i),
                 });
                 if flow.is_break() {
                     return Ok(());
@@ -394,7 +389,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
 
             std::mem::swap(&mut y, &mut y_next);
             std::mem::swap(&mut k1, &mut k1_next);
-            r_grid = r_end;
+            targets.record(i + 1, &r_end);
             u_i = u_next;
         }
         Ok(())
@@ -413,6 +408,37 @@ fn jump_schedule(mut jumps: Vec<usize>, delay: usize) -> Vec<usize> {
     jumps.dedup();
     jumps.push(usize::MAX);
     jumps
+}
+
+/// The law's targets ξd(t_k + h) of the last `ahead` steps: the observer's
+/// reference at t_i is step `i − ahead`'s target, so it need not be
+/// evaluated again.
+pub(crate) struct PastTargets {
+    /// Step k's target in slot `k & mask` (a power of two above `ahead`).
+    ring: Vec<RefPoint>,
+    mask: usize,
+    ahead: usize,
+}
+
+impl PastTargets {
+    /// With step 0's target `first`, for a horizon of `ahead` steps.
+    pub(crate) fn new(first: RefPoint, ahead: usize) -> Self {
+        let ring = vec![first; (ahead + 1).next_power_of_two()];
+        Self { mask: ring.len() - 1, ring, ahead }
+    }
+
+    /// Step `k`'s target, recorded as the step before it ends (after its
+    /// row's [`PastTargets::reference_at`]).
+    #[inline(always)]
+    pub(crate) fn record(&mut self, k: usize, r: &RefPoint) {
+        self.ring[k & self.mask] = *r;
+    }
+
+    /// The reference at t_i, where the loop has it (t_i ≥ h).
+    #[inline(always)]
+    pub(crate) fn reference_at(&self, i: usize) -> Option<&RefPoint> {
+        i.checked_sub(self.ahead).map(|k| &self.ring[k & self.mask])
+    }
 }
 
 /// Whether the command at the midpoint of step `i` comes from

@@ -38,7 +38,7 @@ use std::arch::x86_64::*;
 
 mod slope;
 
-use super::{interpolates_mid_command, jump_schedule, mid_command, Grid, Observer, Sample, REF_BLOCK};
+use super::{interpolates_mid_command, jump_schedule, mid_command, Grid, Observer, PastTargets, Sample, REF_BLOCK};
 use crate::measurement::Exact;
 use slope::{AnyLaw, LastStageLaw, PaperLaw, Slope};
 use crate::control::TrackingLaw;
@@ -541,10 +541,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
 
     let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
     reference.sample(horizon, half_dt, &mut refs);
-    // The law's targets ξd(t_k + h) of the last `ahead` steps: the
-    // observer's reference at t_i, written as the step to t_k ends.
-    let mut targets = vec![refs[0]; (ahead + 1).next_power_of_two()];
-    let target_mask = targets.len() - 1;
+    let mut targets = PastTargets::new(refs[0], ahead);
 
     // The first slopes and u(0).
     let k1 = wiring.rates(&lanes0, &wiring.delayed(&u, &lane_rows, 0, 0));
@@ -600,7 +597,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
                 predictor_state: &row[3..3 + 3 * n],
                 prediction,
                 command: u_i,
-                reference: i.checked_sub(ahead).map(|k| &targets[k & target_mask]),
+                reference: targets.reference_at(i),
             });
             if flow.is_break() {
                 return Ok(());
@@ -653,7 +650,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         w = w_next;
         w_k1 = k1_next;
         u_i = u_next;
-        targets[(i + 1) & target_mask] = *r_end;
+        targets.record(i + 1, r_end);
     }
     Ok(())
 }
