@@ -172,14 +172,8 @@ impl F4 {
     /// read, and a copy, unlike a zero, needs no instruction of its own
     /// (nor one that valgrind 3.19 cannot decode).
     #[inline(always)]
-    fn from_pose_spread(p: &Pose) -> Self {
-        Self::from_array([p[0], p[1], p[2], p[2]])
-    }
-
-    /// A pose in lanes 0–2, lane 3 zero.
-    #[inline(always)]
     fn from_pose(p: &Pose) -> Self {
-        Self::from_array([p[0], p[1], p[2], 0.0])
+        Self::from_array([p[0], p[1], p[2], p[2]])
     }
 
     /// Lanes 0–2.
@@ -360,7 +354,7 @@ struct Wiring {
     lags: [usize; 4],
     /// The lanes' gains λ1, λ2, λ3 (zero for the plant and the spare lanes).
     gains: [F4; 3],
-    /// The last stage's gains (lane 3 zero).
+    /// The last stage's gains (as a pose: lane 3 unused).
     last_gains: F4,
 }
 

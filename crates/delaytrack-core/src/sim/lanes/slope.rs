@@ -39,7 +39,7 @@ impl Slope {
     /// From its three components.
     #[inline(always)]
     fn of(rate: &Pose) -> Self {
-        Self { rate: F4::from_pose_spread(rate), theta: rate[2] }
+        Self { rate: F4::from_pose(rate), theta: rate[2] }
     }
 }
 
