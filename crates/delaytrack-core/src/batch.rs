@@ -234,9 +234,11 @@ impl Observer for SummaryObserver<'_> {
     fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
         let i = s.index;
         self.end_time = s.t;
-        // Prediction errors whose true state is measured now. (`x > err`
-        // rather than `max`: a NaN is passed over either way, and the
-        // comparison is one instruction.)
+        // Prediction errors whose true state is measured now: this step's
+        // row is stored first (a row outlives the longest lag), then the
+        // rows the stages predicted it from are read. (`x > err` rather
+        // than `max`: a NaN is passed over either way, and the comparison
+        // is one instruction.)
         self.past.store(i, if self.store_state { s.predictor_state } else { &s.prediction });
         let mut err = -1.0f64;
         for (j, &lag) in self.lags.iter().enumerate() {
@@ -297,7 +299,9 @@ impl Observer for SummaryObserver<'_> {
 
 /// The rows of the last steps, `width` triples each (one per stage): row
 /// `k mod capacity` holds step `k` until it is overwritten, `capacity` (a
-/// power of two) steps later.
+/// power of two) steps later. [`crate::history::RingBuffer`] with rows of
+/// triples: its rows of any length cost the summarised run ~5 % here (their
+/// copies become `memcpy` calls).
 #[derive(Debug, Clone)]
 struct PastRows {
     rows: Vec<Pose>,
