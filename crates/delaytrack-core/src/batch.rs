@@ -300,8 +300,8 @@ impl Observer for SummaryObserver<'_> {
 /// The rows of the last steps, `width` triples each (one per stage): row
 /// `k mod capacity` holds step `k` until it is overwritten, `capacity` (a
 /// power of two) steps later. [`crate::history::RingBuffer`] with rows of
-/// triples: its rows of any length cost the summarised run ~5 % here (their
-/// copies become `memcpy` calls).
+/// triples: its rows of any length made the summarised run slower
+/// (0.95×, median of 10 alternating pairs).
 #[derive(Debug, Clone)]
 struct PastRows {
     rows: Vec<Pose>,
