@@ -94,6 +94,19 @@ def start(args: list[str], domain: int) -> subprocess.Popen:
     return subprocess.Popen([*EXE, *args], env=env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def finish(proc: subprocess.Popen, timeout: float) -> tuple[int, str, str]:
+    """Waits for a process started by `start`, reading its pipes as it goes
+    (a child blocked on a full pipe never exits); one that outlives
+    `timeout` is killed and the test fails with what it printed."""
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"{proc.args[len(EXE):]} still running after {timeout} s; stdout: {out!r}; stderr: {err!r}") from None
+    return proc.returncode, out, err
+
+
 def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(tmp_path):
     domain = domain_for("lemniscate")
     log = tmp_path / "run.mcap"
@@ -106,7 +119,7 @@ def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(tmp_path)
         )
     finally:
         robot.send_signal(signal.SIGINT)
-        robot.wait(timeout=10)
+        finish(robot, 10)
     assert node.returncode == 0, node.stderr
     data = read_log(log)
     scenario = load_scenario(SCENARIO)
@@ -129,8 +142,8 @@ def test_pose_stream_stopped_gives_zero_command_within_two_timeouts(tmp_path):
     log = tmp_path / "stop.mcap"
     robot = start(["sim-robot", "--initial-pose", "0.7,0.0,1.5707963267948966", "--duration", "4"], domain)
     node = start(["node", "--scenario", str(SCENARIO), "--rate", "50", "--duration", "7", "--log", str(log)], domain)
-    node.wait(timeout=60)
-    robot.wait(timeout=30)
+    finish(node, 60)
+    finish(robot, 30)
     assert node.returncode == 0, node.stderr.read()
     data = read_log(log)
     last_pose = max(p["t"] for p in data["/pose"] if p["valid"])
@@ -149,11 +162,17 @@ def test_sigterm_stops_the_robot_and_closes_the_log(tmp_path):
     log = tmp_path / "term.mcap"
     robot = start(["sim-robot", "--initial-pose", "0.7,0.0,1.5707963267948966", "--duration", "20"], domain)
     node = start(["node", "--scenario", str(SCENARIO), "--log", str(log)], domain)
-    time.sleep(4.0)
+    # The node opens its log just before it takes SIGTERM over; wait for
+    # that (a loaded machine starts Python slowly), then let it track.
+    deadline = time.monotonic() + 60
+    while not log.exists() and time.monotonic() < deadline and node.poll() is None:
+        time.sleep(0.1)
+    time.sleep(3.0)
     node.send_signal(signal.SIGTERM)
-    assert node.wait(timeout=20) == 0
+    rc, _, err = finish(node, 30)
+    assert rc == 0, err
     robot.send_signal(signal.SIGINT)
-    robot.wait(timeout=10)
+    finish(robot, 10)
     data = read_log(log)
     assert data["/cmd_vel"][-1]["reason"] == "shutdown" and data["/cmd_vel"][-1]["v"] == 0.0
     assert data["/event"][-1]["message"] == "shutdown"
@@ -194,7 +213,7 @@ def test_mujoco_sim_robot_obeys_cmd_vel(tmp_path):
         )
     finally:
         robot.send_signal(signal.SIGINT)
-        robot.wait(timeout=10)
+        finish(robot, 10)
     assert node.returncode == 0, node.stderr
     poses = [p for p in read_log(log)["/pose"] if p["valid"]]
     assert len(poses) > 300
