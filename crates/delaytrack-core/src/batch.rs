@@ -240,17 +240,7 @@ impl Observer for SummaryObserver<'_> {
         // than `max`: a NaN is passed over either way, and the comparison
         // is one instruction.)
         self.past.store(i, if self.store_state { s.predictor_state } else { &s.prediction });
-        let mut err = -1.0f64;
-        for (j, &lag) in self.lags.iter().enumerate() {
-            if i < lag {
-                break;
-            }
-            let then = self.past.get(i - lag, j);
-            for (b, r) in s.body.iter().zip(then) {
-                let e = (b - r).abs();
-                err = if e > err { e } else { err };
-            }
-        }
+        let err = self.past.largest_miss(i, &self.lags, &s.body);
         if err >= 0.0 {
             if i >= self.final_from {
                 self.final_max = self.final_max.max(err);
@@ -297,14 +287,16 @@ impl Observer for SummaryObserver<'_> {
     }
 }
 
-/// The rows of the last steps, `width` triples each (one per stage): row
-/// `k mod capacity` holds step `k` until it is overwritten, `capacity` (a
-/// power of two) steps later. [`crate::history::RingBuffer`] with rows of
-/// triples: its rows of any length made the summarised run slower
-/// (0.95×, median of 10 alternating pairs).
+/// The rows of the last steps, `width` poses each (one per stage), each
+/// pose as four numbers `[x, y, θ, θ]` (the heading twice, so that a pose
+/// fills a vector register): row `k mod capacity` holds step `k` until it
+/// is overwritten, `capacity` (a power of two) steps later. What
+/// [`crate::history::RingBuffer`] does, with rows of fixed-size poses: on
+/// its rows of any length the summarised run was slower (0.95×, median of
+/// 10 alternating pairs).
 #[derive(Debug, Clone)]
 struct PastRows {
-    rows: Vec<Pose>,
+    rows: Vec<[f64; 4]>,
     width: usize,
     mask: usize,
 }
@@ -313,7 +305,7 @@ impl PastRows {
     /// Room for at least `steps` rows (zeros).
     fn new(width: usize, steps: usize) -> Self {
         let capacity = steps.max(1).next_power_of_two();
-        Self { rows: vec![[0.0; 3]; width * capacity], width, mask: capacity - 1 }
+        Self { rows: vec![[0.0; 4]; width * capacity], width, mask: capacity - 1 }
     }
 
     /// Stores step `k`'s row, `row` read as triples (as many as fit; the
@@ -322,15 +314,31 @@ impl PastRows {
     fn store(&mut self, k: usize, row: &[f64]) {
         let at = (k & self.mask) * self.width;
         for (slot, t) in self.rows[at..at + self.width].iter_mut().zip(row.chunks_exact(3)) {
-            *slot = [t[0], t[1], t[2]];
+            *slot = [t[0], t[1], t[2], t[2]];
         }
     }
 
-    /// Triple `j` of step `k`'s row (step `k` at most `capacity − 1` steps
-    /// back).
+    /// `max_j ‖body − pose j of step k − lags[j]‖∞` over the poses whose
+    /// step is stored (`k ≥ lags[j]`; `lags` ascending, each below the
+    /// capacity), or −1 if none is. A NaN difference is passed over.
     #[inline(always)]
-    fn get(&self, k: usize, j: usize) -> &Pose {
-        &self.rows[(k & self.mask) * self.width + j]
+    fn largest_miss(&self, k: usize, lags: &[usize], body: &Pose) -> f64 {
+        let now = [body[0], body[1], body[2], body[2]];
+        // Lane by lane (`e > m`, one vector maximum where the loop has
+        // vectors), then across the lanes.
+        let mut m = [-1.0f64; 4];
+        for (j, &lag) in lags.iter().enumerate() {
+            if k < lag {
+                break;
+            }
+            let then = &self.rows[((k - lag) & self.mask) * self.width + j];
+            for c in 0..4 {
+                let e = (now[c] - then[c]).abs();
+                m[c] = if e > m[c] { e } else { m[c] };
+            }
+        }
+        let (a, b) = (if m[1] > m[0] { m[1] } else { m[0] }, if m[3] > m[2] { m[3] } else { m[2] });
+        if b > a { b } else { a }
     }
 }
 
