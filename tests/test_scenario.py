@@ -125,3 +125,15 @@ def test_noise_and_actual_delay_are_read(tmp_path):
     a = delaytrack.simulate(s.with_(duration=2.0))
     b = delaytrack.simulate(s.with_(duration=2.0, noise=None))
     assert not (a.pose == b.pose).all()
+
+
+def test_plant_received_truncates_then_clamps():
+    # By hand: 0.123 / 0.05 = 2.46 truncates to 2 (0.1); -2.46 to -2.
+    from delaytrack.scenario import WAFFLE_PI, Plant
+
+    assert Plant(command_resolution=0.05).received(0.123, -0.123) == (0.1, -0.1)
+    assert Plant().received(0.123, -7.0) == (0.123, -7.0)
+    assert Plant(max_linear_speed=0.2, max_angular_speed=1.0).received(-0.5, 1.5) == (-0.2, 1.0)
+    # The Waffle Pi: int32(100 u) / 100, then 0.26 m/s and 1.82 rad/s.
+    assert WAFFLE_PI.received(0.2599, 1.8299) == (0.25, 1.82)
+    assert WAFFLE_PI.received(0.3, -2.0) == (0.26, -1.82)

@@ -103,21 +103,10 @@ class MujocoRobot:
         """Total mass, kg."""
         return float(self.model.body_mass.sum())
 
-    def received(self, v: float, omega: float) -> tuple[float, float]:
-        """The command after the firmware's truncation and clamp (m/s, rad/s)."""
-        f = self.firmware
-        if f.command_resolution:
-            inv = 1.0 / f.command_resolution
-            v, omega = math.trunc(v * inv) / inv, math.trunc(omega * inv) / inv
-        if f.max_linear_speed:
-            v = min(max(v, -f.max_linear_speed), f.max_linear_speed)
-        if f.max_angular_speed:
-            omega = min(max(omega, -f.max_angular_speed), f.max_angular_speed)
-        return v, omega
-
     def command(self, v: float, omega: float) -> None:
-        """Sets the wheel speed set-points for the body command ``(v, ω)``."""
-        v, omega = self.received(v, omega)
+        """Sets the wheel speed set-points for the body command ``(v, ω)``,
+        as the firmware receives it (:meth:`Plant.received`)."""
+        v, omega = self.firmware.received(v, omega)
         half = WHEEL_SEPARATION / 2
         self.data.ctrl[0] = (v - omega * half) / WHEEL_RADIUS  # left
         self.data.ctrl[1] = (v + omega * half) / WHEEL_RADIUS  # right

@@ -102,6 +102,20 @@ class Plant:
     drop_rate: float = 0.0
     drop_seed: int = 0
 
+    def received(self, v: float, omega: float) -> tuple[float, float]:
+        """The command ``(v, ω)`` (m/s, rad/s) as the robot's firmware leaves
+        it: truncated toward zero to ``command_resolution`` (as a C cast of
+        ``v / resolution`` does), then clamped to the speed limits; the
+        core's ``PlantSpec::received``, for the Python robots."""
+        if self.command_resolution:
+            inv = 1.0 / self.command_resolution
+            v, omega = math.trunc(v * inv) / inv, math.trunc(omega * inv) / inv
+        if self.max_linear_speed:
+            v = min(max(v, -self.max_linear_speed), self.max_linear_speed)
+        if self.max_angular_speed:
+            omega = min(max(omega, -self.max_angular_speed), self.max_angular_speed)
+        return v, omega
+
 
 WAFFLE_PI = Plant(command_resolution=0.01, max_linear_speed=0.26, max_angular_speed=1.82)
 """The Turtlebot3 Waffle Pi's firmware limits and command truncation."""

@@ -25,17 +25,16 @@ from dataclasses import dataclass
 
 from delaytrack.ros import msgs
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
+from delaytrack.scenario import WAFFLE_PI
 
-WAFFLE_MAX_LINEAR = 0.26
-WAFFLE_MAX_ANGULAR = 1.82
+WAFFLE_MAX_LINEAR = WAFFLE_PI.max_linear_speed
+WAFFLE_MAX_ANGULAR = WAFFLE_PI.max_angular_speed
 
 
-def truncate_command(v: float, omega: float, vmax: float = WAFFLE_MAX_LINEAR, wmax: float = WAFFLE_MAX_ANGULAR) -> tuple[float, float]:
-    """The Waffle Pi's handling of a command: limits, then int32(x·100)/100
-    (truncation toward zero, as a C cast does)."""
-    v = max(-vmax, min(vmax, v))
-    omega = max(-wmax, min(wmax, omega))
-    return math.trunc(v * 100.0) / 100.0, math.trunc(omega * 100.0) / 100.0
+def truncate_command(v: float, omega: float) -> tuple[float, float]:
+    """The Waffle Pi's handling of a command: int32(x·100)/100 (truncation
+    toward zero, as a C cast does), then its limits."""
+    return WAFFLE_PI.received(v, omega)
 
 
 @dataclass
