@@ -142,9 +142,9 @@ def test_pose_stream_stopped_gives_zero_command_within_two_timeouts(tmp_path):
     log = tmp_path / "stop.mcap"
     robot = start(["sim-robot", "--initial-pose", "0.7,0.0,1.5707963267948966", "--duration", "4"], domain)
     node = start(["node", "--scenario", str(SCENARIO), "--rate", "50", "--duration", "7", "--log", str(log)], domain)
-    finish(node, 60)
+    rc, _, err = finish(node, 60)
     finish(robot, 30)
-    assert node.returncode == 0, node.stderr.read()
+    assert rc == 0, err
     data = read_log(log)
     last_pose = max(p["t"] for p in data["/pose"] if p["valid"])
     stops = [c for c in data["/cmd_vel"] if c["reason"].startswith("no pose")]
