@@ -37,6 +37,38 @@ fn rk4_is_fourth_order_on_the_paper_scenario() {
     }
 }
 
+#[test]
+fn rk4_is_fourth_order_over_the_transient() {
+    // The first second, where the delayed inputs jump (t = 0, h̄, 2h̄, h)
+    // and the stages' derivatives kink: the largest error over every row of
+    // the plant and the stages, against a run at 0.125 ms. The end state
+    // alone would not show an error made here (the loop damps it by 60 s);
+    // the midpoint command's cubic (`sim::mid_command`) spans those kinks.
+    // Measured: 15.8, 15.9× per halving.
+    let run = |step: f64| simulate(&Scenario { step, duration: 1.0, ..Scenario::paper() }).unwrap();
+    let fine_step = 0.04 / 320.0;
+    let fine = run(fine_step);
+    let n = fine.stages;
+    let states = |tr: &Trajectory, i: usize| -> Vec<f64> {
+        let mut v = Trajectory::row(&tr.body, 3, i).to_vec();
+        v.extend_from_slice(Trajectory::row(&tr.stage_states, 3 * n, i));
+        v
+    };
+    let errors: Vec<f64> = [0.04 / 4.0, 0.04 / 8.0, 0.04 / 16.0]
+        .iter()
+        .map(|&dt| {
+            let tr = run(dt);
+            let stride = (dt / fine_step).round() as usize;
+            (0..tr.len()).map(|i| max_diff(&states(&tr, i), &states(&fine, i * stride))).fold(0.0, f64::max)
+        })
+        .collect();
+    eprintln!("largest errors over [0, 1] s: {errors:?}");
+    for pair in errors.windows(2) {
+        let ratio = pair[0] / pair[1];
+        assert!(ratio >= 12.0, "halving the step cut the error only {ratio:.2}× ({errors:?})");
+    }
+}
+
 /// Steps per h̄ of a run of the paper scenario with step `dt`.
 fn steps_per_stage(s: &Scenario) -> usize {
     (s.delay / s.predictor.stages as f64 / s.step).round() as usize
