@@ -554,7 +554,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
     let mut w = last0;
     let mut u_i = stage_law.command(w, &refs[0]);
     let inj0 = wiring.last_injection(lanes0.pose_of(pass.feed_lane), wiring.last_delayed(&last_rows, 0, 0));
-    let mut w_k1 = stage_law.slope(w, 0.0, &Slope { rate: F4::splat(0.0), theta: 0.0 }, &refs[0], inj0).1;
+    let mut w_k1 = stage_law.slope(w, 0.0, &Slope::zero(), &refs[0], inj0).1;
     u.at_mut(0)[0] = u_i;
 
     // The observer's row: the plant's state, then ŵ1..ŵn.

@@ -41,6 +41,13 @@ impl Slope {
     fn of(rate: &Pose) -> Self {
         Self { rate: F4::from_pose(rate), theta: rate[2] }
     }
+
+    /// The zero slope: with `a = 0`, [`LastStageLaw::slope`] at the base
+    /// state itself.
+    #[inline(always)]
+    pub(super) fn zero() -> Self {
+        Self::of(&[0.0; 3])
+    }
 }
 
 /// The law (37) and the last stage's right-hand side at one RK stage.
@@ -122,7 +129,7 @@ impl LastStageLaw for PaperLaw {
 
     #[inline(always)]
     fn command(&self, w: F4, r: &RefPoint) -> Command {
-        self.slope(w, 0.0, &Slope::of(&[0.0; 3]), r, F4::splat(0.0)).2
+        self.slope(w, 0.0, &Slope::zero(), r, F4::splat(0.0)).2
     }
 }
 
