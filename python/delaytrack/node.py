@@ -35,8 +35,7 @@ from typing import Any
 
 from delaytrack.ros import msgs
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
-from delaytrack.scenario import Scenario
-from delaytrack.sim_robot import WAFFLE_MAX_ANGULAR, WAFFLE_MAX_LINEAR
+from delaytrack.scenario import WAFFLE_PI, Scenario
 
 
 @dataclass
@@ -53,8 +52,8 @@ class NodeConfig:
     log: Path | None = None
     duration: float | None = None
     pose_timeout: float = 0.2
-    max_linear_speed: float = WAFFLE_MAX_LINEAR
-    max_angular_speed: float = WAFFLE_MAX_ANGULAR
+    max_linear_speed: float = WAFFLE_PI.max_linear_speed
+    max_angular_speed: float = WAFFLE_PI.max_angular_speed
 
     def __post_init__(self) -> None:
         if self.pose_type not in ("pose", "odom"):

@@ -27,9 +27,6 @@ from delaytrack.ros import msgs
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
 from delaytrack.scenario import WAFFLE_PI
 
-WAFFLE_MAX_LINEAR = WAFFLE_PI.max_linear_speed
-WAFFLE_MAX_ANGULAR = WAFFLE_PI.max_angular_speed
-
 
 def truncate_command(v: float, omega: float) -> tuple[float, float]:
     """The Waffle Pi's handling of a command: int32(x·100)/100 (truncation
