@@ -102,9 +102,10 @@ def test_saturation_limits_the_commands():
 def test_divergence_is_a_typed_error():
     # λ = 45 with h̄ = 0.04: λ h̄ = 1.8 > π/2, the delayed injection loop of
     # (23b) is unstable (the scalar bound), so the run must blow up (at
-    # 2.4 s). Just past the bound (λ h̄ = 1.6) the growth is slow and the
-    # blow-up time sensitive: 84.7, 85.7 and 87.3 s at steps of 1, 0.5 and
-    # 0.25 ms.
+    # 5.0 s; 5–14 s at steps of 1 to 0.125 ms, the unstable mode growing
+    # from truncation and rounding). Just past the bound (λ h̄ = 1.6) the
+    # growth is slow and the blow-up time sensitive: 84.1, 85.4 and 87.4 s
+    # at steps of 1, 0.5 and 0.25 ms.
     s = delaytrack.paper_scenario().with_(predictor_gains=((45.0, 45.0, 45.0),), duration=60.0)
     with pytest.raises(delaytrack.SimulationError) as info:
         delaytrack.simulate(s)

@@ -8,8 +8,9 @@
 //!
 //! The command at a step's midpoint is the cubic through the four grid
 //! commands about it (`mid_command`, also O(Δ⁴)), except where those are
-//! not smooth (the first two steps, noise held over each step): there the
-//! law is evaluated at the Hermite midpoint of the state.
+//! not smooth (the first two steps, noise held over each step, the steps
+//! about a kink of the command's first or second derivative: `CubicSteps`):
+//! there the law is evaluated at the Hermite midpoint of the state.
 //!
 //! Jumps. Before t = 0 the command is zero; at t = 0 it jumps to the law's
 //! value, so every delayed copy `u(t − k h̄)` jumps at `t = k h̄`, a grid
@@ -290,6 +291,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         let mut store = Store::new(q, delay.max(self.predictor.max_lag()) + 2, &r!(y)[p..]);
         let jumps = jump_schedule(self.predictor.derivative_jumps(), delay);
         let mut next_jump = 0;
+        let mut cubic = CubicSteps::new::<M>(&jumps, self.predictor.max_lag());
 
         // The law's targets ξd(t + h) on the half-step grid, sampled a block
         // of `REF_BLOCK` steps at a time: `refs[2s]` for step `i0 + s`,
@@ -375,7 +377,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
             for (k, m) in store.w_row_mut(2 * i + 1).iter_mut().enumerate() {
                 *m = hermite_mid(now[p + k], s1[p + k], next[p + k], end_slope[p + k], dt);
             }
-            let u_mid = if interpolates_mid_command::<M>(i) {
+            let u_mid = if cubic.interpolates(i) {
                 let u = |k: usize| store.u[k & store.mask][0];
                 mid_command(u(i - 2), u(i - 1), u(i), u_next)
             } else {
@@ -441,15 +443,69 @@ impl PastTargets {
     }
 }
 
-/// Whether the command at the midpoint of step `i` comes from
-/// [`mid_command`]: where the commands about it are smooth, that is with the
-/// measurement exact (noise held over a step makes the command jump at
-/// every step) and from step 2 on (the stencil then starts at t = 0, past
-/// the jump from the zero history). Elsewhere the law is evaluated at the
-/// Hermite midpoint of the state.
-#[inline(always)]
-fn interpolates_mid_command<M: Measurement>(i: usize) -> bool {
-    !M::STEPWISE && i >= 2
+/// Which steps take their midpoint command from [`mid_command`]: those
+/// whose four grid commands lie on one smooth piece of `u`. The cubic is
+/// O(Δ⁴) only there; across a jump in `u`'s first or second derivative at an
+/// inner node of its stencil `t_{i−2} … t_{i+1}` it is off by O(Δ²), which
+/// enters two RK stages of a step for a few steps and makes the method
+/// third order (measured: 7.7× per halving for n = 1). So the law is
+/// evaluated at the Hermite midpoint of the state instead:
+///
+/// - in the first two steps (the stencil would reach before t = 0, past
+///   the command's jump there);
+/// - with noise held over each step ([`Measurement::STEPWISE`]: the command
+///   jumps at every step);
+/// - in the two steps about each `L` and `2L`, for `L` a point of the jump
+///   schedule (where a delayed input reaches t = 0 and so a first
+///   derivative jumps) or the predictor's largest lag (where a delayed state
+///   does, its derivative jumping at t = 0 from the constant history). Fed
+///   through a loop that reads it without a lag, such a kink reaches the
+///   command's second derivative one lag later, hence `2L`. For the chain
+///   the command's second derivative jumps at h̄ (its last stage reads its
+///   own state h̄ ago and the stage before, whose input u(t − h̄) jumps at
+///   h̄), and for n = 1 also at h (the stage reads ξr); without a predictor
+///   its first derivative jumps at h and its second at 2h. A step too many
+///   costs one evaluation of the law.
+struct CubicSteps {
+    /// The steps refused (0 and 1 among them), ascending, then a sentinel.
+    refused: Vec<usize>,
+    /// The index in `refused` of the next refused step, and that step.
+    next: usize,
+    next_at: usize,
+    stepwise: bool,
+}
+
+impl CubicSteps {
+    /// For a loop measured by `M`, with `jumps` from [`jump_schedule`] and
+    /// the predictor's largest lag `max_lag` (steps).
+    fn new<M: Measurement>(jumps: &[usize], max_lag: usize) -> Self {
+        let kinks = jumps.iter().copied().filter(|&k| k != usize::MAX).chain(std::iter::once(max_lag)).filter(|&k| k > 0);
+        let mut refused: Vec<usize> = kinks.flat_map(|k| [k, k + 1, 2 * k, 2 * k + 1]).chain([0, 1, usize::MAX]).collect();
+        refused.sort_unstable();
+        refused.dedup();
+        Self { next_at: refused[0], refused, next: 0, stepwise: M::STEPWISE }
+    }
+
+    /// Whether step `i` interpolates its midpoint command; asked once per
+    /// step, in order from step 0.
+    #[inline(always)]
+    fn interpolates(&mut self, i: usize) -> bool {
+        if i == self.next_at {
+            self.advance();
+            return false;
+        }
+        !self.stepwise
+    }
+
+    /// Past the refused step `next_at`. Out of line: a few steps of a run
+    /// take it, and inlined it cost the summarised loop 1 % more
+    /// instructions a step (callgrind).
+    #[cold]
+    #[inline(never)]
+    fn advance(&mut self) {
+        self.next += 1;
+        self.next_at = self.refused[self.next];
+    }
 }
 
 /// The command at the midpoint of step `i` from the grid commands `u_{i−2}`,

@@ -37,16 +37,14 @@ fn rk4_is_fourth_order_on_the_paper_scenario() {
     }
 }
 
-#[test]
-fn rk4_is_fourth_order_over_the_transient() {
-    // The first second, where the delayed inputs jump (t = 0, h̄, 2h̄, h)
-    // and the stages' derivatives kink: the largest error over every row of
-    // the plant and the stages, against a run at 0.125 ms. The end state
-    // alone would not show an error made here (the loop damps it by 60 s);
-    // the midpoint command's cubic (`sim::mid_command`) spans those kinks.
-    // Measured: 15.8, 15.9× per halving.
-    let run = |step: f64| simulate(&Scenario { step, duration: 1.0, ..Scenario::paper() }).unwrap();
-    let fine_step = 0.04 / 320.0;
+/// The largest error over every row of the plant and the stages on the
+/// first second of `scenario` (to the next whole h̄, h̄ = h/n), at steps of
+/// h̄/8, h̄/16, h̄/32, against a run at h̄/640.
+fn transient_errors(scenario: &Scenario) -> Vec<f64> {
+    let hbar = scenario.delay / scenario.predictor.stages as f64;
+    let duration = (1.0 / hbar - 1e-9).ceil() * hbar;
+    let run = |step: f64| simulate(&Scenario { step, duration, ..scenario.clone() }).unwrap();
+    let fine_step = hbar / 640.0;
     let fine = run(fine_step);
     let n = fine.stages;
     let states = |tr: &Trajectory, i: usize| -> Vec<f64> {
@@ -54,18 +52,43 @@ fn rk4_is_fourth_order_over_the_transient() {
         v.extend_from_slice(Trajectory::row(&tr.stage_states, 3 * n, i));
         v
     };
-    let errors: Vec<f64> = [0.04 / 4.0, 0.04 / 8.0, 0.04 / 16.0]
+    [hbar / 8.0, hbar / 16.0, hbar / 32.0]
         .iter()
         .map(|&dt| {
             let tr = run(dt);
             let stride = (dt / fine_step).round() as usize;
             (0..tr.len()).map(|i| max_diff(&states(&tr, i), &states(&fine, i * stride))).fold(0.0, f64::max)
         })
-        .collect();
-    eprintln!("largest errors over [0, 1] s: {errors:?}");
-    for pair in errors.windows(2) {
-        let ratio = pair[0] / pair[1];
-        assert!(ratio >= 12.0, "halving the step cut the error only {ratio:.2}× ({errors:?})");
+        .collect()
+}
+
+#[test]
+fn rk4_is_fourth_order_over_the_transient() {
+    // The first second or so, where the delayed inputs jump (t = 0, h̄, 2h̄, h)
+    // and the derivatives of the stages and of the command kink: the
+    // midpoint command's cubic (`sim::mid_command`) must not span a kink of
+    // the command's second derivative (at h̄, and at h for n = 1), or the
+    // method drops to third order there. The end state alone would not show
+    // an error made here (the loop damps it by 60 s). The paper's case, one
+    // and two stages, and three stages with a longer delay. Measured: 14.0,
+    // 15.0 (paper); 14.9, 15.4 (n = 1, which gave 7.7, 8.0 while the cubic
+    // spanned the kinks); 14.8, 15.4 (n = 2); 13.6, 14.9 (n = 3, h = 0.48);
+    // 15.4–15.7 at the next halving.
+    let mut cases = vec![Scenario::paper()];
+    for (stages, delay) in [(1, 0.12), (2, 0.12), (3, 0.48)] {
+        let mut s = Scenario::paper();
+        s.predictor.stages = stages;
+        s.predictor.gains = vec![[4.0; 3]; stages];
+        s.delay = delay;
+        cases.push(s);
+    }
+    for s in &cases {
+        let errors = transient_errors(s);
+        eprintln!("n = {}, h = {}: largest errors over the first second: {errors:?}", s.predictor.stages, s.delay);
+        for pair in errors.windows(2) {
+            let ratio = pair[0] / pair[1];
+            assert!(ratio >= 12.0, "n = {}, h = {}: halving the step cut the error only {ratio:.2}× ({errors:?})", s.predictor.stages, s.delay);
+        }
     }
 }
 

@@ -38,7 +38,7 @@ use std::arch::x86_64::*;
 
 mod slope;
 
-use super::{interpolates_mid_command, jump_schedule, mid_command, Grid, Observer, PastTargets, Sample, REF_BLOCK};
+use super::{jump_schedule, CubicSteps, mid_command, Grid, Observer, PastTargets, Sample, REF_BLOCK};
 use crate::measurement::Exact;
 use slope::{AnyLaw, LastStageLaw, PaperLaw, Slope};
 use crate::control::TrackingLaw;
@@ -532,6 +532,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
     let mut u: Ring<[Command; 3]> = Ring::new(span, [[0.0; 2]; 3]);
     // Where a lane's delayed input reaches the jump at t = 0.
     let jumps = jump_schedule(chain.derivative_jumps(), delay);
+    let mut cubic = CubicSteps::new::<Exact>(&jumps, chain.max_lag());
 
     let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
     reference.sample(horizon, half_dt, &mut refs);
@@ -630,7 +631,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         *last_rows.at_mut(2 * i + 2) = w_next;
         let mid = w.hermite_mid(w_k1.rate, w_next, k1_next.rate, dt);
         *last_rows.at_mut(2 * i + 1) = mid;
-        let u_mid = if interpolates_mid_command::<Exact>(i) {
+        let u_mid = if cubic.interpolates(i) {
             let grid_u = |k: usize| u.at(k)[0];
             mid_command(grid_u(i - 2), grid_u(i - 1), grid_u(i), u_next)
         } else {
