@@ -193,14 +193,18 @@ impl Scenario {
 
     /// The per-stage gain triples (a single triple repeated n times).
     pub fn stage_gains(&self) -> Result<Vec<[f64; 3]>, ConfigError> {
+        self.check_gain_count()?;
+        let n = self.predictor.stages;
+        Ok(if self.predictor.gains.len() == 1 { vec![self.predictor.gains[0]; n] } else { self.predictor.gains.clone() })
+    }
+
+    /// One gain triple for all stages or one per stage.
+    fn check_gain_count(&self) -> Result<(), ConfigError> {
         let n = self.predictor.stages;
         match self.predictor.gains.len() {
-            1 => Ok(vec![self.predictor.gains[0]; n]),
-            k if k == n => Ok(self.predictor.gains.clone()),
-            k => Err(ConfigError::new(
-                "predictor.gains",
-                format!("has {k} triples; give one for all stages or one per stage ({n})"),
-            )),
+            1 => Ok(()),
+            k if k == n => Ok(()),
+            k => Err(ConfigError::new("predictor.gains", format!("has {k} triples; give one for all stages or one per stage ({n})"))),
         }
     }
 
@@ -212,6 +216,18 @@ impl Scenario {
         positive("delay.input", self.delay)?;
         positive("simulation.step", self.step)?;
         positive("simulation.duration", self.duration)?;
+        // Sizes first, before anything is allocated by them: the run's
+        // steps, the delay's (every history holds h/Δ rows) and one step at
+        // least per stage.
+        for (key, span) in [("simulation.duration", self.duration), ("delay.input", self.delay)] {
+            let steps = span / self.step;
+            if steps > MAX_STEPS as f64 {
+                return Err(ConfigError::new(
+                    key,
+                    format!("{span:e} s is {steps:.3e} steps of {:e} s; a run takes at most {MAX_STEPS:.0e} steps (use a coarser step)", self.step),
+                ));
+            }
+        }
         match self.reference {
             ReferenceSpec::Lemniscate(l) => {
                 finite_scalar("reference.A", l.a)?;
@@ -235,11 +251,17 @@ impl Scenario {
                 }
             }
         }
-        self.stage_gains()?;
         let n = match self.predictor.kind {
             PredictorKind::Subpredictor => self.predictor.stages,
             _ => 1,
         };
+        if n as f64 * self.step > self.delay * (1.0 + 1e-9) {
+            return Err(ConfigError::new(
+                "predictor.stages",
+                format!("{n} stages make h/n shorter than one step of {} s (h = {} s)", self.step, self.delay),
+            ));
+        }
+        self.check_gain_count()?;
         let per_stage = self.delay / n as f64;
         self.validate_deploy()?;
         let m = if self.deploy.mode == SimulationMode::Sampled {
@@ -405,9 +427,30 @@ impl LoopVisitor for RecordRun<'_> {
     }
 }
 
+/// The most steps a run takes: 10⁸ (28 hours at 1 ms; a few minutes of
+/// computing), so that a mistyped step or duration is an error rather than
+/// a run that never ends or an allocation that fails.
+pub const MAX_STEPS: usize = 100_000_000;
+
+/// The most rows [`simulate`] records: 2·10⁷ (5.5 hours at 1 ms, 4.3 GB of
+/// [`Trajectory`]); longer runs are summarised ([`crate::batch`]).
+pub const MAX_RECORDED_ROWS: usize = 20_000_000;
+
 /// Runs a scenario and records every step.
 pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {
     let (grid, law) = scenario.validate()?;
+    if grid.steps >= MAX_RECORDED_ROWS {
+        return Err(ConfigError::new(
+            "simulation.duration",
+            format!(
+                "{} s at steps of {} s is {} rows to record; a recorded run keeps at most {MAX_RECORDED_ROWS:.0e} (use a coarser step, or summarise it: delaytrack sweep)",
+                scenario.duration,
+                scenario.step,
+                grid.steps + 1
+            ),
+        )
+        .into());
+    }
     if scenario.deploy.mode == SimulationMode::Sampled {
         return crate::sampled::simulate_sampled(scenario);
     }
@@ -445,5 +488,57 @@ pub(crate) fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
         Ok(())
     } else {
         Err(ConfigError::new(key, format!("{v} must be a finite number > 0")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The key a scenario is refused for (it must be refused).
+    fn refused_key(s: &Scenario) -> String {
+        match simulate(s) {
+            Err(SimError::Config(e)) => e.key,
+            other => panic!("expected a refusal, got {:?}", other.map(|t| t.len())),
+        }
+    }
+
+    #[test]
+    fn sizes_beyond_any_run_are_refused_before_anything_is_allocated() {
+        // Each would ask for terabytes (or overflow a capacity) if it got as
+        // far as building the loop: refused by name instead, at once.
+        let paper = Scenario::paper();
+        let mut s = paper.clone();
+        s.predictor.stages = 1 << 40;
+        assert_eq!(refused_key(&s), "predictor.stages");
+        s.predictor.stages = usize::MAX;
+        assert_eq!(refused_key(&s), "predictor.stages");
+        // Without a chain the count is not used (and nothing is allocated by it).
+        let none = Scenario { predictor: PredictorSpec { kind: PredictorKind::None, stages: 1 << 40, ..paper.predictor.clone() }, ..paper.clone() };
+        assert!(simulate(&Scenario { duration: 1.0, ..none }).is_ok());
+        assert_eq!(refused_key(&Scenario { step: 1e-12, duration: 0.5, ..paper.clone() }), "simulation.duration");
+        assert_eq!(refused_key(&Scenario { duration: 1e6, ..paper.clone() }), "simulation.duration");
+        assert_eq!(refused_key(&Scenario { duration: 1e12, ..paper.clone() }), "simulation.duration");
+        assert_eq!(refused_key(&Scenario { delay: 2e5, duration: 1.0, ..paper.clone() }), "delay.input");
+        // One step per stage at least: 120 stages of 1 ms make h = 0.12 s.
+        s.predictor.stages = 120;
+        s.predictor.gains = vec![[4.0; 3]];
+        assert!(s.validate().is_ok());
+        s.predictor.stages = 121;
+        assert_eq!(s.validate().unwrap_err().key, "predictor.stages");
+    }
+
+    #[test]
+    fn a_run_too_long_to_record_is_refused_and_still_summarised() {
+        // 2e7 steps fit MAX_STEPS but not MAX_RECORDED_ROWS.
+        let s = Scenario { duration: 2e4, ..Scenario::paper() };
+        assert_eq!(s.validate().unwrap().0.steps, 20_000_000);
+        match simulate(&s) {
+            Err(SimError::Config(e)) => {
+                assert_eq!(e.key, "simulation.duration");
+                assert!(e.problem.contains("rows to record"), "{}", e.problem);
+            }
+            other => panic!("expected a refusal, got {:?}", other.map(|t| t.len())),
+        }
     }
 }
