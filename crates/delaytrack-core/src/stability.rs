@@ -159,11 +159,12 @@ impl Lemma2Extremes {
 /// (The paper's closed form writes the `z2, z3` rotation as
 /// `cos(2ω*(t))`; for a time-varying ω the angle is `2∫ω`. The numerical
 /// solution needs neither.)
-pub fn lemma2_extremes<W: Fn(f64) -> f64>(omega: &W, t0: f64, alpha: f64, eta: f64, p0: [f64; 3], horizon: f64) -> Lemma2Extremes {
-    let span = horizon.min(20.0 / alpha);
-    // A step resolving both the decay (2α Δ ≤ 0.05: RK4's relative error
-    // stays below 1e-7) and the reference (Δ ≤ 50 ms against a 40 s lap).
-    let steps = ((span / (0.025 / alpha).min(0.05)).ceil() as usize).max(1);
+///
+/// `alpha` and `horizon` must be finite and > 0, and the integration at
+/// most [`LEMMA2_MAX_STEPS`] steps long; otherwise a [`ConfigError`] naming
+/// them.
+pub fn lemma2_extremes<W: Fn(f64) -> f64>(omega: &W, t0: f64, alpha: f64, eta: f64, p0: [f64; 3], horizon: f64) -> Result<Lemma2Extremes, ConfigError> {
+    let (steps, span) = lemma2_grid(alpha, horizon)?;
     let dt = span / steps as f64;
     let rates = |w: f64, p: &[f64; 3]| -> [f64; 3] {
         [
@@ -198,7 +199,30 @@ pub fn lemma2_extremes<W: Fn(f64) -> f64>(omega: &W, t0: f64, alpha: f64, eta: f
         lo = lo.min(l);
         w_start = w_end;
     }
-    Lemma2Extremes { max_eigenvalue: hi, min_eigenvalue: lo, last: p, horizon: span }
+    Ok(Lemma2Extremes { max_eigenvalue: hi, min_eigenvalue: lo, last: p, horizon: span })
+}
+
+/// The most RK4 steps one integration of (18) takes: 10⁷ (a second or so).
+/// A small α over a long horizon would otherwise run for hours.
+pub const LEMMA2_MAX_STEPS: usize = 10_000_000;
+
+/// [`lemma2_extremes`]'s grid for `alpha` over `horizon`: (steps, span).
+/// The span stops once the transient is below `e^{−40}` of its start
+/// (`20/α`); the step resolves both the decay (2α Δ ≤ 0.05: RK4's
+/// relative error stays below 1e-7) and the reference (Δ ≤ 50 ms against
+/// a 40 s lap).
+fn lemma2_grid(alpha: f64, horizon: f64) -> Result<(usize, f64), ConfigError> {
+    check_positive("alpha", alpha)?;
+    check_positive("horizon", horizon)?;
+    let span = horizon.min(20.0 / alpha);
+    let steps = (span / (0.025 / alpha).min(0.05)).ceil();
+    if steps > LEMMA2_MAX_STEPS as f64 {
+        return Err(ConfigError::new(
+            "horizon",
+            format!("{horizon:e} s with α = {alpha:e} 1/s is {steps:.3e} steps of (18), more than {LEMMA2_MAX_STEPS:.0e}: shorten the horizon"),
+        ));
+    }
+    Ok(((steps as usize).max(1), span))
 }
 
 /// The first term of (24), `(1/α) ln(√(ε(η − ε)) / (λj p̄))`, s; `None`
@@ -313,8 +337,14 @@ pub fn theorem1_hbar_max<W: Fn(f64) -> f64>(gains: &StageGains, omega: &W, horiz
         )
     };
     // For one α: (best first term, β, ε, p̄), P integrated once.
+    // The α grid below starts at λ/100, where (18) takes the most steps
+    // (their number falls as α grows): one check for the whole search.
+    lemma2_grid(lam * 1e-2 * (1.0 - 1e-9), horizon)?;
     let at_alpha = |alpha: f64| -> (f64, f64, f64, f64) {
-        let ext = lemma2_extremes(omega, 0.0, alpha, eta, [0.0; 3], horizon);
+        let Ok(ext) = lemma2_extremes(omega, 0.0, alpha, eta, [0.0; 3], horizon) else {
+            // Not reached: every α searched is at least the one checked.
+            return (f64::NEG_INFINITY, f64::NAN, f64::NAN, f64::NAN);
+        };
         let beta_of = |ls: f64| eta / (2.0 * alpha) * (1.0 + ls.exp());
         let (ls, _) = golden_max(|ls| best_eps(alpha, beta_of(ls), ext.p_bar(beta_of(ls))).1, (1e-10f64).ln(), (1e4f64).ln(), GOLDEN_ITERS);
         let beta = beta_of(ls);
@@ -502,11 +532,25 @@ mod tests {
     }
 
     #[test]
+    fn lemma2_refuses_what_it_cannot_integrate() {
+        for (alpha, horizon) in [(0.0, 1.0), (-1.0, 1.0), (f64::NAN, 1.0), (1.0, f64::INFINITY), (1.0, 0.0)] {
+            assert!(lemma2_extremes(&lemniscate_omega, 0.0, alpha, 1.0, [0.0; 3], horizon).is_err(), "α = {alpha}, horizon = {horizon}");
+        }
+        // λ = 1e-6: the α grid reaches 1e-8, where 1e9 s would take 2e10
+        // steps of 50 ms; refused (at once) rather than run for hours.
+        let tiny = [1e-6; 3];
+        let e = theorem1_hbar_max(&tiny, &lemniscate_omega, 1e9).unwrap_err();
+        assert_eq!(e.key, "horizon");
+        // The same gains over one lap: 800 steps an α, computed.
+        assert!(theorem1_hbar_max(&tiny, &lemniscate_omega, 40.0).is_ok());
+    }
+
+    #[test]
     fn lemma2_from_zero_is_scalar_for_any_omega() {
         // z(0) = 0 ⇒ P(t) = z1(t) I, z1 = −η/(2α)(1 − e^{−2αt}), whatever ω is.
         let (alpha, eta) = (3.0, 1.0);
         for w in [lemniscate_omega as fn(f64) -> f64, |t: f64| 5.0 * (2.0 * t).sin(), |_| -3.0] {
-            let e = lemma2_extremes(&w, 0.0, alpha, eta, [0.0; 3], 1.0);
+            let e = lemma2_extremes(&w, 0.0, alpha, eta, [0.0; 3], 1.0).unwrap();
             let z1 = -eta / (2.0 * alpha) * (1.0 - (-2.0 * alpha * e.horizon).exp());
             assert_eq!(e.last[1], 0.0);
             assert!((e.last[0] - z1).abs() < 1e-9 && (e.last[2] - z1).abs() < 1e-9, "{:?} vs {z1}", e.last);
@@ -526,7 +570,7 @@ mod tests {
         let p0 = [0.3, -0.2, 0.1];
         let z0 = [(p0[0] + p0[2]) / 2.0, (p0[0] - p0[2]) / 2.0, p0[1]];
         let t = 0.7;
-        let e = lemma2_extremes(&|_| w, 0.0, alpha, eta, p0, t);
+        let e = lemma2_extremes(&|_| w, 0.0, alpha, eta, p0, t).unwrap();
         let d = (-2.0 * alpha * t).exp();
         let z1 = z0[0] * d - eta / (2.0 * alpha) * (1.0 - d);
         let (c, s) = ((2.0 * w * t).cos(), (2.0 * w * t).sin());
@@ -568,7 +612,7 @@ mod tests {
         // With P ≡ −η/(2α) I (a solution of (18) too), p̄ = β − η/(2α) → 0.
         let (alpha, eta, lam) = (4.0 * E, 1.0, 4.0);
         let p = -eta / (2.0 * alpha);
-        let e = lemma2_extremes(&lemniscate_omega, 0.0, alpha, eta, [p, 0.0, p], 40.0);
+        let e = lemma2_extremes(&lemniscate_omega, 0.0, alpha, eta, [p, 0.0, p], 40.0).unwrap();
         let beta = eta / (2.0 * alpha) * (1.0 + 1e-9);
         let pb = e.p_bar(beta);
         assert!(pb < 1e-9, "{pb}");
