@@ -43,8 +43,15 @@ impl RingBuffer {
         &mut self.data[i..i + self.width]
     }
 
-    /// Sets every row to `value`.
+    /// Sets every row to `value` (a buffer of width 0 has nothing to set).
+    ///
+    /// # Panics
+    /// If `value` is not one row long (`width` numbers).
     pub fn fill_rows(&mut self, value: &[f64]) {
+        assert_eq!(value.len(), self.width, "a row of this buffer has {} numbers", self.width);
+        if self.width == 0 {
+            return;
+        }
         for row in self.data.chunks_exact_mut(self.width) {
             row.copy_from_slice(value);
         }
@@ -86,6 +93,12 @@ mod tests {
         }
         assert_eq!(b.row(6), &[6.0, -6.0]);
         assert_eq!(b.row(4), &[4.0, -4.0]);
+        b.fill_rows(&[1.5, 2.5]);
+        assert!((0..b.capacity()).all(|k| b.row(k) == [1.5, 2.5]));
+        // A buffer of width 0 holds nothing and fills without complaint.
+        let mut empty = RingBuffer::new(0, 3);
+        empty.fill_rows(&[]);
+        assert_eq!(empty.row(5), &[] as &[f64]);
     }
 
     #[test]

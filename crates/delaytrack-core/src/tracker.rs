@@ -483,9 +483,7 @@ impl Tracker {
         for s in self.w.chunks_exact_mut(3) {
             s.copy_from_slice(&w0);
         }
-        if self.n > 0 {
-            self.w_hist.fill_rows(&self.w);
-        }
+        self.w_hist.fill_rows(&self.w);
         self.u_hist.fill_rows(&[0.0, 0.0]);
         self.k = 0;
         self.started = true;
