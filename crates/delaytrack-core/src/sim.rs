@@ -26,7 +26,7 @@ use std::ops::ControlFlow;
 mod lanes;
 
 use crate::control::TrackingLaw;
-use crate::error::SimError;
+use crate::error::{ConfigError, SimError};
 use crate::history::hermite_mid;
 use crate::measurement::{Exact, Measurement};
 use crate::model::{Command, Pose};
@@ -47,6 +47,27 @@ pub struct Grid {
     /// the reference this far ahead. Equal to `delay_steps` unless the run
     /// studies a delay mismatch.
     pub horizon_steps: usize,
+}
+
+impl Grid {
+    /// Whether the grid can drive `predictor`: a finite step > 0, and for
+    /// the chain, `n` stages of its `h̄` spanning the horizon (`n·m =
+    /// horizon_steps`: the law aims where the chain predicts).
+    fn check<P: Predictor>(&self, predictor: &P) -> Result<(), ConfigError> {
+        if !(self.step.is_finite() && self.step > 0.0) {
+            return Err(ConfigError::new("grid.step", format!("{} must be a finite number > 0", self.step)));
+        }
+        if let Some(chain) = predictor.as_chain() {
+            let span = chain.len() * chain.steps_per_stage();
+            if span != self.horizon_steps {
+                return Err(ConfigError::new(
+                    "grid.horizon_steps",
+                    format!("{} steps, but the chain's {} stages of {} steps span {span}", self.horizon_steps, chain.len(), chain.steps_per_stage()),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// One row of a run, at grid time `t = index·Δ`, handed to an [`Observer`].
@@ -219,6 +240,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         grid: Grid,
         observer: &mut O,
     ) -> Result<(), SimError> {
+        grid.check(self.predictor)?;
         // The paper's loop (the unicycle, measured exactly, and a chain)
         // runs in SIMD lanes where the CPU has them.
         #[cfg(target_arch = "x86_64")]
@@ -242,6 +264,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         grid: Grid,
         observer: &mut O,
     ) -> Result<(), SimError> {
+        grid.check(self.predictor)?;
         // Small states live in stack arrays: with a plant and predictor of
         // fixed dimension the compiler then knows every vector's length.
         if self.plant.dim() + self.predictor.dim() <= STACK_DIM {
@@ -562,5 +585,49 @@ impl StateBuf for Vec<f64> {
     }
     fn as_mut_slice(&mut self) -> &mut [f64] {
         self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{CommandLimits, ErrorDefinition};
+    use crate::plant::KinematicUnicycle;
+    use crate::predictor::{InitialPrediction, SubpredictorChain};
+    use crate::reference::Lemniscate;
+
+    struct Count(usize);
+
+    impl Observer for Count {
+        fn observe(&mut self, _: &Sample<'_>) -> ControlFlow<()> {
+            self.0 += 1;
+            ControlFlow::Continue(())
+        }
+    }
+
+    #[test]
+    fn a_grid_that_cannot_drive_the_chain_is_refused() {
+        // Three stages of 40 steps span 120: a grid aiming elsewhere, or
+        // with no step, would run and return rows that mean nothing.
+        let chain = SubpredictorChain::new(vec![[4.0; 3]; 3], InitialPrediction::Zero, 40).unwrap();
+        let law = TrackingLaw::new([1.0, 5.0, 2.0], ErrorDefinition::Paper, CommandLimits::NONE).unwrap();
+        let cl = ClosedLoop { plant: &KinematicUnicycle, predictor: &chain, reference: &Lemniscate::PAPER, law: &law };
+        let pose = [0.7, -0.5, 1.5];
+        let good = Grid { step: 1e-3, steps: 100, delay_steps: 120, horizon_steps: 120 };
+        let mut rows = Count(0);
+        cl.run(&pose, good, &mut rows).unwrap();
+        assert_eq!(rows.0, 101);
+        for (bad, key) in [
+            (Grid { horizon_steps: 100, ..good }, "grid.horizon_steps"),
+            (Grid { step: 0.0, ..good }, "grid.step"),
+            (Grid { step: f64::NAN, ..good }, "grid.step"),
+        ] {
+            for result in [cl.run(&pose, bad, &mut Count(0)), cl.run_portable(&Exact, &pose, bad, &mut Count(0))] {
+                match result {
+                    Err(SimError::Config(e)) => assert_eq!(e.key, key),
+                    other => panic!("{bad:?}: expected a refusal, got {other:?}"),
+                }
+            }
+        }
     }
 }
