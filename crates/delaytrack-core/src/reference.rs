@@ -350,7 +350,9 @@ mod tests {
             let r = l.at(t);
             let vx = (r1.x - r0.x) / (2.0 * dt);
             let vy = (r1.y - r0.y) / (2.0 * dt);
-            assert!((vx * vx + vy * vy).sqrt() - r.v < 1e-8);
+            // Central differences: error ~ dt² |x‴| ≈ 1e-11, rounding
+            // ~ 1e-16/dt = 1e-11.
+            assert!(((vx * vx + vy * vy).sqrt() - r.v).abs() < 1e-8, "t={t}: {} vs {}", (vx * vx + vy * vy).sqrt(), r.v);
             let dth = crate::model::wrap_angle(r1.theta - r0.theta) / (2.0 * dt);
             assert!((dth - r.omega).abs() < 1e-7, "t={t}: {dth} vs {}", r.omega);
         }
