@@ -85,6 +85,27 @@ def test_empirical_bound_grows_with_the_horizon_towards_the_margin():
     assert short < long < math.pi / 8
 
 
+@pytest.mark.parametrize("option", [["--duration", "0.001"], ["--tolerance", "1e-300"]])
+def test_design_stops_when_no_hbar_converges(option):
+    # Nothing converges: the bisection used to halve h̄ towards 0 forever
+    # (each halving doubling a run's cost). In a process, so a hang fails.
+    argv = ["design", "--delay", "0.12", "--gains", "4,4,4", "--simulate", *option]
+    p = subprocess.run([*EXE, *argv, "--json"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["hbar_max_empirical"] is None and d["n_min_empirical"] is None
+    # 40 grid points, then at most ceil(log2(1/1e-3)) + 1 = 11 halvings.
+    assert 40 < d["simulation"]["runs"] <= 51
+    p = subprocess.run([*EXE, *argv], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and "no h̄ converged" in p.stdout and "try a longer --duration" in p.stdout, p.stderr
+
+
+@pytest.mark.parametrize("kw,key", [({"resolution": 0.0}, "resolution"), ({"resolution": 1.0}, "resolution"), ({"points": 0}, "points")])
+def test_empirical_bound_refuses_a_search_that_cannot_end(kw, key):
+    with pytest.raises(delaytrack.ScenarioError, match=f"^{key}"):
+        empirical_hbar_max((4.0, 4.0, 4.0), duration=1.0, **kw)
+
+
 # --- the batch runner ----------------------------------------------------------
 
 

@@ -348,7 +348,10 @@ def empirical_hbar_max(
     ``(0, upper]``, then by bisection between the last delay below which
     every run converged and the first that did not, to a relative
     ``resolution``. Each run's step is the largest one ≤ ``step`` that
-    divides h̄.
+    divides h̄. The bisection makes at most ``ceil(log2(1/resolution)) + 1``
+    runs: enough for the resolution whenever a grid delay converged; when
+    none did, it tries delays down to about ``resolution·upper/points`` s
+    and stops.
 
     Returns
     -------
@@ -359,6 +362,14 @@ def empirical_hbar_max(
     gains = _gains(gains)
     base = _base(scenario)
     upper = 1.5 * math.pi / (2 * max(gains)) if upper is None else _positive("upper", upper)
+    duration = _positive("duration", duration)
+    step = _positive("step", step)
+    tolerance = _positive("tolerance", tolerance)
+    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 1:
+        raise scenario_error("points", f"must be an integer >= 1, not {points!r}")
+    resolution = _positive("resolution", resolution)
+    if resolution >= 1:
+        raise scenario_error("resolution", f"must be below 1 (a relative width), not {resolution!r}")
 
     def run(hbars: np.ndarray) -> np.ndarray:
         n = len(hbars)
@@ -383,7 +394,12 @@ def empirical_hbar_max(
         return {"hbar_max": float(grid[-1]), "hbar_fail": None, "runs": runs}
     k = int(bad[0])
     lo, hi = (float(grid[k - 1]) if k > 0 else 0.0), float(grid[k])
-    while hi - lo > resolution * hi:
+    # With lo = 0 (not even the smallest grid delay converged) the relative
+    # width never shrinks, and every halving of h̄ doubles a run's steps: cap
+    # the halvings. The cap never binds when lo > 0 (hi >= grid[0] there).
+    for _ in range(math.ceil(math.log2(1 / resolution)) + 1):
+        if hi - lo <= resolution * hi:
+            break
         mid = 0.5 * (lo + hi)
         runs += 1
         if run(np.array([mid]))[0]:
