@@ -71,3 +71,26 @@ def test_not_toml_exits_2(tmp_path):
     bad.write_text("this is [not toml")
     p = run("simulate", str(bad), "--out", str(tmp_path))
     assert p.returncode == 2 and "not valid TOML" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+# --- plot (a node's flight log) -----------------------------------------------
+
+
+def test_plot_refuses_an_out_that_is_a_file(tmp_path):
+    log = tmp_path / "some.mcap"
+    log.write_bytes(b"")
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    p = run("plot", str(log), "--out", str(afile))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--out" in lines[0] and "cannot create directory" in lines[0], p.stderr
+
+
+def test_plot_says_a_directory_is_a_directory(tmp_path):
+    p = run("plot", str(tmp_path), "--out", str(tmp_path / "fig"))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "is a directory" in lines[0] and "no such file" not in lines[0], p.stderr
+    p = run("plot", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "fig"))
+    assert p.returncode == 2 and "missing.mcap: no such file" in p.stderr

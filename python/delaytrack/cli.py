@@ -237,12 +237,25 @@ def _sim_robot(args: argparse.Namespace) -> int:
 
 
 def _plot_log(args: argparse.Namespace) -> int:
-    from delaytrack.logplot import plot_log
+    try:
+        from delaytrack.logplot import plot_log
+    except ImportError as e:
+        raise UsageError(f"plot needs the extra delaytrack[ros] (mcap): {e}") from None
 
+    if args.log.is_dir():
+        raise UsageError(f"{args.log}: is a directory, not an MCAP file")
     if not args.log.is_file():
         raise UsageError(f"{args.log}: no such file")
-    args.out.mkdir(parents=True, exist_ok=True)
-    for path in plot_log(args.log, args.out):
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
+    try:
+        written = plot_log(args.log, args.out)
+    except OSError as e:
+        print(f"delaytrack: {e}", file=sys.stderr)
+        return 1
+    for path in written:
         print(f"wrote {path}")
     return 0
 
