@@ -94,3 +94,14 @@ def test_plot_says_a_directory_is_a_directory(tmp_path):
     assert len(lines) == 1 and "is a directory" in lines[0] and "no such file" not in lines[0], p.stderr
     p = run("plot", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "fig"))
     assert p.returncode == 2 and "missing.mcap: no such file" in p.stderr
+
+
+@pytest.mark.parametrize("data", [b"garbage\n", b"", b"\x89MCAP0\r\n"])
+def test_plot_refuses_a_file_that_is_not_mcap(tmp_path, data):
+    log = tmp_path / "g.mcap"
+    log.write_bytes(data)
+    p = run("plot", str(log), "--out", str(tmp_path / "pl"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "g.mcap" in lines[0] and "not an MCAP file" in lines[0], p.stderr
+    assert not list(tmp_path.glob("pl/*.png"))

@@ -200,6 +200,24 @@ def test_plot_draws_the_figures_from_a_log_cut_short(tmp_path):
         assert (tmp_path / "fig" / name).read_bytes()[:4] == b"\x89PNG"
 
 
+def test_read_log_refuses_a_file_that_is_not_mcap(tmp_path):
+    # A cut-short tail is tolerated (above); a file that never was MCAP is
+    # an error naming it, not an empty log.
+    from delaytrack.ros.log import FlightLog, LogError
+
+    bad = tmp_path / "garbage.mcap"
+    for data in (b"garbage\n", b"", b"\x89MCA", b"\x89MCAP0\r\n" + b"x" * 40):
+        bad.write_bytes(data)
+        with pytest.raises(LogError, match="garbage.mcap: not an MCAP file"):
+            read_log(bad)
+    assert issubclass(LogError, ValueError)
+    # Magic and header alone (killed before any message): an empty log.
+    log = FlightLog(tmp_path / "empty.mcap")
+    log.flush()
+    assert read_log(tmp_path / "empty.mcap") == {topic: [] for topic in ("/pose", "/cmd_vel", "/prediction", "/tracking_error", "/event")}
+    log.close()
+
+
 def test_mujoco_sim_robot_obeys_cmd_vel(tmp_path):
     # The MuJoCo robot on the same topics: a node drives it and it moves.
     domain = domain_for("mujoco")

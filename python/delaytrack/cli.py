@@ -239,6 +239,7 @@ def _sim_robot(args: argparse.Namespace) -> int:
 def _plot_log(args: argparse.Namespace) -> int:
     try:
         from delaytrack.logplot import plot_log
+        from delaytrack.ros.log import LogError
     except ImportError as e:
         raise UsageError(f"plot needs the extra delaytrack[ros] (mcap): {e}") from None
 
@@ -252,6 +253,8 @@ def _plot_log(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
     try:
         written = plot_log(args.log, args.out)
+    except LogError as e:
+        raise UsageError(str(e)) from None
     except OSError as e:
         print(f"delaytrack: {e}", file=sys.stderr)
         return 1

@@ -21,10 +21,13 @@ def _column(rows: list[dict], key: str) -> np.ndarray:
 
 
 def plot_log(path: str | Path, out: str | Path) -> list[Path]:
-    """Draws the log's figures into ``out``; returns their paths."""
+    """Draws the log's figures into ``out``; returns their paths.
+
+    Raises :class:`delaytrack.ros.log.LogError` (before writing anything)
+    when ``path`` is not an MCAP file."""
     path, out = Path(path), Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     log = read_log(path)
+    out.mkdir(parents=True, exist_ok=True)
     written = []
     poses = [p for p in log["/pose"] if p["valid"]]
     errors, commands = log["/tracking_error"], log["/cmd_vel"]

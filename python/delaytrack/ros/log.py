@@ -15,7 +15,8 @@ Channels (one JSON object per message, times in seconds):
 
 Messages are written unchunked and the file is flushed every second, so a
 killed process loses at most the last second; :func:`read_log` reads a file
-cut short like that.
+cut short like that, and raises :class:`LogError` for a file that is not
+MCAP at all.
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ CHANNELS: dict[str, list[str]] = {
     "/tracking_error": ["t", "e1", "e2", "e3", "x_ref", "y_ref", "theta_ref"],
     "/event": ["t", "message"],
 }
+
+_MAGIC = b"\x89MCAP0\r\n"
+"""The eight bytes every MCAP file starts with."""
 
 _TYPES = {"reason": "string", "message": "string", "valid": "boolean"}
 
@@ -85,14 +89,41 @@ class FlightLog:
             self._closed = True
 
 
+class LogError(ValueError):
+    """A file that is not an MCAP flight log (the message names the file)."""
+
+
 def read_log(path: str | Path) -> dict[str, list[dict[str, Any]]]:
     """Every message of a flight log by topic, in order; a file cut short
-    (the process was killed) is read up to its last whole message."""
+    (the process was killed) is read up to its last whole message.
+
+    Raises
+    ------
+    LogError
+        The file does not start with the MCAP magic and header record.
+    """
+    path = Path(path)
     out: dict[str, list[dict[str, Any]]] = {topic: [] for topic in CHANNELS}
     topics: dict[int, str] = {}
-    with Path(path).open("rb") as f:
+    with path.open("rb") as f:
+        head = f.read(len(_MAGIC))
+        if head != _MAGIC:
+            what = "an empty file" if not head else "no MCAP magic at its start"
+            raise LogError(f"{path}: not an MCAP file ({what})")
+        f.seek(0)
+        records = StreamReader(f).records
+        # Magic and header reach the file in the writer's first flush, so a
+        # log cut short by a crash still has them: without a header it is
+        # not a log, while anything failing after it is a truncated tail.
         try:
-            for record in StreamReader(f).records:
+            first = next(records)
+        except (McapError, EOFError, ValueError) as e:
+            why = str(e) or "the file ends after the magic"
+            raise LogError(f"{path}: not an MCAP file (no header record: {why})") from None
+        if type(first).__name__ != "Header":
+            raise LogError(f"{path}: not an MCAP file (first record is a {type(first).__name__}, not a Header)")
+        try:
+            for record in records:
                 kind = type(record).__name__
                 if kind == "Channel":
                     topics[record.id] = record.topic
