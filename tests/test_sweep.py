@@ -205,3 +205,42 @@ def test_example_spec_loads():
 
     spec = load_spec(Path(__file__).resolve().parent.parent / "scenarios" / "sweep_gains.toml")
     assert len(spec.runs) == 18 and spec.keys[0] == "controller.gains"
+
+
+def _documented_specs() -> dict[str, str]:
+    # The random-mode examples as documented: the module docstring's SPEC
+    # block and the README's random spec (Sweeps).
+    import textwrap
+    from pathlib import Path
+
+    import delaytrack.sweep
+
+    doc = delaytrack.sweep.__doc__
+    block = doc.split("SPEC format (TOML)::\n")[1].split("\nA parameter is")[0]
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    blocks = [b.split("```")[0] for b in readme.split("```toml\n")[1:]]
+    random_blocks = [b for b in blocks if 'mode = "random"' in b and "[parameters]" in b]
+    assert len(random_blocks) == 1
+    return {"docstring": textwrap.dedent(block), "README": random_blocks[0]}
+
+
+@pytest.mark.parametrize("where", ["docstring", "README"])
+def test_documented_random_spec_runs(tmp_path, where):
+    import tomllib
+    from pathlib import Path
+
+    doc = tomllib.loads(_documented_specs()[where])
+    assert doc["mode"] == "random" and doc["scenario"] == "paper.toml"
+    # Every one of its runs is validated here, as the command would.
+    spec = parse_spec(doc, root=Path(__file__).resolve().parent.parent / "scenarios")
+    assert len(spec.runs) == doc["samples"]
+    assert {r["delay.input"] for r in spec.runs} == {0.06, 0.12, 0.18}
+    assert {r["predictor.stages"] for r in spec.runs} == {2, 3, 4}
+    assert all(2.0 <= g <= 8.0 for r in spec.runs for g in r["predictor.gains"])
+    # The whole sample (200 runs of 60 s, about a second): every run converges.
+    t = columns(read_runs(run_sweep(spec, tmp_path / "r.parquet")))
+    assert len(t["run"]) == doc["samples"] and t["converged"].all()
+    # The example it replaces: a uniform delay never divides into the step.
+    doc["parameters"]["delay.input"] = {"low": 0.05, "high": 0.2}
+    with pytest.raises(ScenarioError, match="^simulation.step: .*does not divide h/n"):
+        parse_spec(doc, root=Path(__file__).resolve().parent.parent / "scenarios")

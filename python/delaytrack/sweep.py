@@ -11,7 +11,7 @@ SPEC format (TOML)::
 
     scenario = "paper.toml"     # base scenario; a path relative to the spec
                                 # file, or "paper" for the built-in one
-    mode = "grid"               # "grid": every combination of the values
+    mode = "random"             # "grid": every combination of the values
                                 # "random": `samples` draws, seeded by `seed`
     samples = 200               # random only: number of runs (>= 1)
     seed = 0                    # random only: the sampler's seed (>= 0)
@@ -25,10 +25,10 @@ SPEC format (TOML)::
     tail = 40.0                 # RMS window, s (default: the last lap)
 
     [parameters]                # dotted scenario keys (DESIGN §3)
-    "controller.gains" = [[1.0, 5.0, 2.0], [2.0, 5.0, 2.0]]   # grid: a list of values
-    "predictor.stages" = [2, 3, 4]
-    "delay.input" = { low = 0.05, high = 0.2 }                # random: uniform
-    "noise.seed" = { low = 0, high = 999 }                    # random: integers, inclusive
+    "controller.gains" = [[1.0, 5.0, 2.0], [2.0, 5.0, 2.0]]   # a list: grid values, or random choices
+    "predictor.stages" = { low = 2, high = 4 }                # random: integers, inclusive
+    "predictor.gains" = { low = [2.0, 2.0, 2.0], high = [8.0, 8.0, 8.0] }  # random: uniform in the box, 1/s
+    "delay.input" = { choices = [0.06, 0.12, 0.18] }          # random: one of these (see below), s
     "controller.error" = { choices = ["paper", "robot-frame"] }
 
 A parameter is any key of the scenario (``robot.initial_pose``,
@@ -42,6 +42,13 @@ or triples for the triple-valued keys) uniformly in the box; integer keys
 draw integers. A value that is a triple (``controller.gains``,
 ``predictor.gains`` — one triple for all stages —, ``robot.initial_pose``)
 becomes three columns ``KEY_1``, ``KEY_2``, ``KEY_3``.
+
+Every run must be a valid scenario, whose ``simulation.step`` divides its
+``h/n`` (and ``delay.actual`` and the duration) into whole steps. A delay
+drawn uniformly from ``{low, high}`` essentially never does (the spec is
+refused, naming ``simulation.step``): draw it from ``choices`` on that grid
+instead, as above, where every choice is a multiple of ``n`` × 1 ms (the
+paper scenario's step) for each ``n`` drawn.
 
 Output: a Parquet file, one row per run, in the sweep's order: ``run``
 (0..N−1), the parameters, then ``converged``, ``rms_position_error`` (m),
