@@ -137,3 +137,62 @@ def test_plant_received_truncates_then_clamps():
     # The Waffle Pi: int32(100 u) / 100, then 0.26 m/s and 1.82 rad/s.
     assert WAFFLE_PI.received(0.2599, 1.8299) == (0.25, 1.82)
     assert WAFFLE_PI.received(0.3, -2.0) == (0.26, -1.82)
+
+
+# --- Scenario objects: with_ and direct construction follow the file's rules ---
+
+
+@pytest.mark.parametrize(
+    "changes,key,words",
+    [
+        ({"reference": "x"}, "reference", "must be a Lemniscate"),
+        ({"stages": True}, "predictor.stages", "integer"),
+        ({"stages": 2.0}, "predictor.stages", "integer"),
+        ({"predictor_gains": (4, 4)}, "predictor.gains", "3 numbers"),
+        ({"predictor_gains": ((4, 4, 4), (4, 4, 4))}, "predictor.gains", "one per stage (3)"),
+        ({"predictor": "none", "stages": 3}, "predictor.stages", "only the sub-predictor chain"),
+        ({"initial_pose": "origin"}, "robot.initial_pose", "must be a list"),
+        ({"noise": 0.001}, "noise", "must be a Noise"),
+        ({"plant": None}, "plant", "must be a Plant"),
+        ({"delay": None}, "delay.input", "must be a number"),
+        ({"mode": "fast"}, "simulation.mode", "unknown value"),
+        ({"stagez": 3}, "stagez", "unknown field"),
+    ],
+)
+def test_with_refuses_what_a_file_refuses(changes, key, words):
+    with pytest.raises(ScenarioError) as info:
+        delaytrack.paper_scenario().with_(**changes)
+    assert str(info.value).startswith(key + ":") and words in str(info.value), str(info.value)
+    assert info.value.key == key
+
+
+def test_with_takes_a_bare_gain_triple_and_gives_tuples():
+    s = delaytrack.paper_scenario().with_(predictor_gains=(5, 5, 5), initial_pose=[0.0, 0.0, 0.0])
+    assert s.predictor_gains == ((5.0, 5.0, 5.0),) and s.initial_pose == (0.0, 0.0, 0.0)
+    assert isinstance(s.predictor_gains[0][0], float)
+
+
+def test_with_no_predictor_agrees_with_the_file(tmp_path):
+    # A file that names a kind without stages gets stages = 1; so does
+    # with_ when only the kind changes (the chain's 3 does not carry over).
+    s = delaytrack.paper_scenario().with_(predictor="none")
+    f = load_scenario(write(tmp_path, edit('kind = "subpredictor"\nstages = 3\n', 'kind = "none"\n')))
+    assert s.stages == f.stages == 1 and s.predictor == f.predictor == "none"
+
+
+def test_a_scenario_built_directly_is_validated():
+    from delaytrack.scenario import Lemniscate, Scenario
+
+    good = dict(
+        name="hand", initial_pose=(0.7, -0.5, 1.0), delay=0.12, reference=Lemniscate(), predictor="subpredictor",
+        stages=3, predictor_gains=[4, 4, 4], initial="zero", controller_gains=[1, 5, 2], error="paper",
+        duration=2.0, step=0.001,
+    )
+    s = Scenario(**good)
+    assert s.predictor_gains == ((4.0, 4.0, 4.0),) and s.controller_gains == (1.0, 5.0, 2.0)
+    with pytest.raises(ScenarioError, match=r"^simulation\.step:"):
+        Scenario(**{**good, "step": 0.0007})
+    with pytest.raises(ScenarioError, match=r"^predictor\.stages:"):
+        Scenario(**{**good, "predictor": "none"})
+    with pytest.raises(ScenarioError, match=r"^controller\.gains:"):
+        Scenario(**{**good, "controller_gains": (1, 5, -2)})

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -125,6 +125,11 @@ WAFFLE_PI = Plant(command_resolution=0.01, max_linear_speed=0.26, max_angular_sp
 class Scenario:
     """One closed-loop run, validated.
 
+    Built directly, by :meth:`with_` or from a file, a scenario is checked
+    when it is made, by the rules a scenario file's values meet (the same
+    messages, naming the dotted key: ``stages`` is ``predictor.stages``),
+    then by the core's; sequences are stored as tuples of floats.
+
     Parameters
     ----------
     name : str
@@ -143,7 +148,8 @@ class Scenario:
     stages : int
         ``n ≥ 1``, the number of sub-predictors; ``h̄ = h/n``.
     predictor_gains : tuple of triples
-        ``(λj1, λj2, λj3)``, 1/s, > 0: one triple for all stages or one per stage.
+        ``(λj1, λj2, λj3)``, 1/s, > 0: one triple for all stages or one per
+        stage (a bare triple is taken as the one for all stages).
     initial : str
         ``"zero"`` (ŵj(0) = 0) or ``"measured"`` (ŵj(0) = ξr(0)).
     controller_gains : tuple of 3 floats
@@ -201,6 +207,52 @@ class Scenario:
     plant: Plant = field(default_factory=Plant)
     source: Path | None = field(default=None, compare=False)
 
+    def __post_init__(self) -> None:
+        # The file's rules, then the core's: a Scenario that exists is valid.
+        for key, value in _check(self._document(), self.name).items():
+            object.__setattr__(self, key, value)
+        _core.validate(self.to_core())
+
+    def _document(self) -> dict[str, Any]:
+        """The fields as a scenario file's TOML document would hold them."""
+        for attr, cls, what in (("reference", Lemniscate, "a Lemniscate"), ("plant", Plant, "a Plant")):
+            value = getattr(self, attr)
+            if not isinstance(value, cls):
+                raise scenario_error(attr, f"must be {what}, not {type(value).__name__} {value!r}")
+        if self.noise is not None and not isinstance(self.noise, Noise):
+            raise scenario_error("noise", f"must be a Noise or None, not {type(self.noise).__name__} {self.noise!r}")
+
+        def optional(**values: Any) -> dict[str, Any]:
+            return {k: _plain(v) for k, v in values.items() if v is not None}
+
+        ref = self.reference
+        doc: dict[str, Any] = {
+            "name": self.name,
+            "robot": {"initial_pose": _plain(self.initial_pose)}
+            | optional(max_linear_speed=self.max_linear_speed, max_angular_speed=self.max_angular_speed),
+            "delay": {"input": _plain(self.delay), "jitter": _plain(self.jitter), "jitter_seed": _plain(self.jitter_seed)}
+            | optional(actual=self.actual_delay),
+            "reference": {"kind": ref.kind, "A": _plain(ref.A), "B": _plain(ref.B), "p": _plain(ref.p)},
+            "predictor": {
+                "kind": self.predictor,
+                "stages": _plain(self.stages),
+                "gains": _plain(self.predictor_gains),
+                "initial": self.initial,
+            },
+            "controller": {"gains": _plain(self.controller_gains), "error": self.error},
+            "simulation": {
+                "duration": _plain(self.duration),
+                "step": _plain(self.step),
+                "mode": self.mode,
+                "timestamps": self.timestamps,
+            }
+            | optional(control_period=self.control_period),
+            "plant": optional(**{k: getattr(self.plant, k) for k in _SCHEMA["plant"]}),
+        }
+        if self.noise is not None:
+            doc["noise"] = {k: _plain(getattr(self.noise, k)) for k in ("position", "heading", "seed")}
+        return doc
+
     def to_core(self) -> dict[str, Any]:
         """The plain dict the Rust core reads (dotted scenario keys)."""
         return {
@@ -234,10 +286,26 @@ class Scenario:
         }
 
     def with_(self, **changes: Any) -> "Scenario":
-        """A copy with fields replaced, validated again."""
-        new = replace(self, **changes)
-        new.validate()
-        return new
+        """A copy with fields replaced, validated again.
+
+        Switching ``predictor`` to a kind without stages without giving
+        ``stages`` sets ``stages = 1``, as a file that leaves it out gets
+        (the chain's count does not carry over; any other count is refused
+        for those kinds, in a file too).
+
+        Raises
+        ------
+        ScenarioError
+            An unknown field, or a value refused (the message names the
+            dotted key, e.g. ``predictor.gains`` for ``predictor_gains``).
+        """
+        names = [f.name for f in fields(self)]
+        for key in changes:
+            if key not in names:
+                raise scenario_error(key, f"unknown field (expected one of: {', '.join(names)})")
+        if changes.get("predictor", "subpredictor") != "subpredictor" and "stages" not in changes:
+            changes["stages"] = 1
+        return replace(self, **changes)
 
     @property
     def plant_delay(self) -> float:
@@ -349,8 +417,23 @@ def _required(table: dict[str, Any], section: str, key: str) -> Any:
     return table[key]
 
 
+def _plain(value: Any) -> Any:
+    """Tuples and numpy values as the lists and numbers TOML gives."""
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
+        return _plain(value.tolist())
+    return value
+
+
 def parse_scenario(doc: dict[str, Any], name: str = "scenario", source: Path | None = None) -> Scenario:
     """Validates a parsed TOML document and returns the :class:`Scenario`."""
+    return Scenario(**_check(doc, name), source=source)
+
+
+def _check(doc: dict[str, Any], name: str) -> dict[str, Any]:
+    """A scenario document's values, checked and converted: the
+    :class:`Scenario` fields (all but ``source``)."""
     for k in doc:
         if k != "name" and k not in _SCHEMA:
             raise scenario_error(k, f"unknown key (expected name or one of: {', '.join(_SCHEMA)})")
@@ -445,7 +528,7 @@ def parse_scenario(doc: dict[str, Any], name: str = "scenario", source: Path | N
         pkw["drop_seed"] = _seed("plant.drop_seed", pt["drop_seed"])
     plant = Plant(**pkw)
 
-    scenario = Scenario(
+    return dict(
         name=name,
         initial_pose=pose,  # type: ignore[arg-type]
         delay=delay,
@@ -468,10 +551,7 @@ def parse_scenario(doc: dict[str, Any], name: str = "scenario", source: Path | N
         jitter=jitter,
         jitter_seed=jitter_seed,
         plant=plant,
-        source=source,
     )
-    scenario.validate()
-    return scenario
 
 
 def load_scenario(path: str | Path) -> Scenario:
