@@ -111,3 +111,14 @@ def test_divergence_is_a_typed_error():
         delaytrack.simulate(s)
     assert 0 < info.value.time <= 60.0
     assert isinstance(info.value, RuntimeError)
+
+
+@pytest.mark.parametrize("value", [3, None, [0.12]])
+def test_simulate_refuses_what_is_not_a_scenario(value):
+    with pytest.raises(delaytrack.ScenarioError, match=r"^scenario: must be a Scenario or a scenario file's path"):
+        delaytrack.simulate(value)
+
+
+def test_simulate_reads_a_path(paper_path):
+    r = delaytrack.simulate(str(paper_path))
+    assert r.scenario == delaytrack.paper_scenario() and r.t[-1] == 60.0

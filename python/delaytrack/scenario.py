@@ -36,6 +36,7 @@ Example file (``scenarios/paper.toml``)::
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -575,6 +576,22 @@ def load_scenario(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as e:
         raise scenario_error(str(path), f"not valid TOML: {e}") from None
     return parse_scenario(doc, name=path.stem, source=path)
+
+
+def as_scenario(value: Scenario | str | Path, name: str = "scenario") -> Scenario:
+    """``value`` if it is a :class:`Scenario`, else the scenario file it names.
+
+    Raises
+    ------
+    ScenarioError
+        ``value`` is neither (the message begins with ``name``), or the file
+        is refused.
+    """
+    if isinstance(value, Scenario):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        return load_scenario(value)
+    raise scenario_error(name, f"must be a Scenario or a scenario file's path, not {type(value).__name__} {value!r}")
 
 
 def paper_scenario() -> Scenario:

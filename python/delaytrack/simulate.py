@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from delaytrack import _core
-from delaytrack.scenario import Scenario, load_scenario
+from delaytrack.scenario import Scenario, as_scenario
 
 SimulationError = _core.SimulationError
 
@@ -134,8 +134,7 @@ def simulate(scenario: Scenario | str | Path) -> SimulationResult:
     SimulationError
         The closed loop diverged (``.time`` says when).
     """
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
+    scenario = as_scenario(scenario)
     out = _core.simulate(scenario.to_core())
     return SimulationResult(
         scenario=scenario,
