@@ -70,6 +70,14 @@ def test_bad_design_arguments_are_scenario_errors(delay, gains, key):
     assert str(info.value).startswith(key) and isinstance(info.value, ValueError)
 
 
+def test_design_takes_a_scenario_path_and_refuses_other_things(paper_path):
+    assert delaytrack.design(0.12, (4, 4, 4), scenario=str(paper_path)) == delaytrack.design(0.12, (4, 4, 4))
+    with pytest.raises(delaytrack.ScenarioError, match=r"^scenario: must be a Scenario"):
+        delaytrack.design(0.12, (4, 4, 4), scenario=3)
+    with pytest.raises(delaytrack.ScenarioError, match="nowhere.toml: no such file"):
+        delaytrack.design(0.12, (4, 4, 4), scenario="nowhere.toml")
+
+
 def test_simulated_bound_sits_between_corollary1_and_the_scalar_margin():
     r = delaytrack.design(0.12, (4.0, 4.0, 4.0), simulate=True)
     assert r.hbar_max_corollary1 < r.hbar_max_empirical < r.hbar_max_scalar
@@ -220,6 +228,14 @@ def test_map_progress_and_csv(tmp_path):
 
 
 def test_map_refuses_bad_grids():
+    with pytest.raises(delaytrack.ScenarioError, match=r"^lambdas: must be numbers"):
+        delaytrack.stability_map(["a"])
+    with pytest.raises(delaytrack.ScenarioError, match=r"^hbars: must be numbers"):
+        delaytrack.stability_map([4.0], [[0.01, 0.02], [0.03]])
+    with pytest.raises(delaytrack.ScenarioError, match=r"^stages:"):
+        delaytrack.stability_map([4.0], delay=0.1, stages=[[1, 2], [3]])
+    with pytest.raises(delaytrack.ScenarioError, match=r"^chunks:"):
+        delaytrack.stability_map([4.0], [0.01], chunks=0)
     with pytest.raises(delaytrack.ScenarioError, match="whole number of steps"):
         delaytrack.stability_map([4.0], [0.0123])
     with pytest.raises(delaytrack.ScenarioError, match="lambdas"):

@@ -48,7 +48,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from delaytrack import _core
-from delaytrack.scenario import Scenario, ScenarioError, paper_scenario, scenario_error
+from delaytrack.scenario import Scenario, ScenarioError, as_scenario, paper_scenario, scenario_error
 
 DEFAULT_DURATION = 20.0
 """Length of each simulated run, s."""
@@ -82,8 +82,8 @@ def _gains(value: Any) -> tuple[float, float, float]:
     return tuple(_positive("gains", g) for g in items)  # type: ignore[return-value]
 
 
-def _base(scenario: Scenario | None) -> Scenario:
-    s = paper_scenario() if scenario is None else scenario
+def _base(scenario: Scenario | str | Path | None) -> Scenario:
+    s = paper_scenario() if scenario is None else as_scenario(scenario)
     if s.predictor != "subpredictor":
         raise scenario_error("predictor.kind", f"the design tool needs the sub-predictor chain, not {s.predictor!r}")
     return s
@@ -225,7 +225,7 @@ def design(
     delay: float,
     gains: Sequence[float],
     *,
-    scenario: Scenario | None = None,
+    scenario: Scenario | str | Path | None = None,
     simulate: bool = False,
     duration: float | None = None,
     step: float = DEFAULT_STEP,
@@ -239,9 +239,9 @@ def design(
         The input delay h, s, > 0.
     gains : three floats
         ``(λj1, λj2, λj3)``, 1/s, > 0, for every stage.
-    scenario : Scenario, optional
+    scenario : Scenario or path, optional
         Whose reference drives Lemma 2 and whose closed loop is simulated
-        (default: the paper's).
+        (a scenario file's path is read; default: the paper's).
     simulate : bool
         Also find the empirical bound by simulation (:func:`empirical_hbar_max`)
         and run the full chain with ``n_min`` stages at ``h``.
@@ -333,7 +333,7 @@ def _runs(base: Scenario, overrides: dict[str, np.ndarray], tolerance: float) ->
 def empirical_hbar_max(
     gains: Sequence[float],
     *,
-    scenario: Scenario | None = None,
+    scenario: Scenario | str | Path | None = None,
     duration: float = DEFAULT_DURATION,
     step: float = DEFAULT_STEP,
     tolerance: float = DEFAULT_TOLERANCE,
@@ -561,7 +561,10 @@ def stderr_progress(label: str = "stability map") -> Progress:
 
 
 def _grid(name: str, values: Any) -> np.ndarray:
-    a = np.asarray(values, dtype=float).ravel()
+    try:
+        a = np.asarray(values, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise scenario_error(name, f"must be numbers, not {values!r}") from None
     if a.size == 0:
         raise scenario_error(name, "must not be empty")
     if not (np.isfinite(a).all() and (a > 0).all()):
@@ -575,7 +578,7 @@ def stability_map(
     *,
     stages: int | Sequence[int] | np.ndarray | None = None,
     delay: float | None = None,
-    scenario: Scenario | None = None,
+    scenario: Scenario | str | Path | None = None,
     duration: float = DEFAULT_DURATION,
     step: float = DEFAULT_STEP,
     tolerance: float = DEFAULT_TOLERANCE,
@@ -599,9 +602,9 @@ def stability_map(
         The gains λ (all three of every stage), 1/s (default ``linspace(1, 20, 100)``).
     hbars, stages, delay
         The columns, as above.
-    scenario : Scenario, optional
-        The base run (default: the paper's, whose ``initial = "zero"`` gives
-        the predictor an error to remove).
+    scenario : Scenario or path, optional
+        The base run, or a scenario file's path (default: the paper's, whose
+        ``initial = "zero"`` gives the predictor an error to remove).
     duration, step, tolerance : float
         Run length (s), RK4 step (s), convergence threshold.
     progress : callable(done, total) or bool, optional
@@ -638,7 +641,10 @@ def stability_map(
         if hbars is not None:
             raise scenario_error("hbars", "give either hbars (a (λ, h̄) map) or delay (a (λ, n) map), not both")
         fixed_delay = _positive("delay", delay)
-        counts = np.arange(1, 21) if stages is None else np.asarray(stages).ravel()
+        try:
+            counts = np.arange(1, 21) if stages is None else np.asarray(stages).ravel()
+        except (TypeError, ValueError):
+            raise scenario_error("stages", f"must be integers >= 1, not {stages!r}") from None
         if counts.size == 0 or not np.issubdtype(counts.dtype, np.integer) or (counts < 1).any():
             raise scenario_error("stages", "must be integers >= 1")
         values = counts.astype(np.int64)
@@ -655,6 +661,8 @@ def stability_map(
         "simulation.step": step_grid.ravel(),
         "simulation.duration": _whole_duration(duration, step_grid.ravel()),
     }
+    if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
+        raise scenario_error("chunks", f"must be an integer >= 1, not {chunks!r}")
     report: Progress | None = stderr_progress() if progress is True else (progress or None)
     total = L * H
     parts: list[dict[str, np.ndarray]] = []
