@@ -105,3 +105,15 @@ def test_plot_refuses_a_file_that_is_not_mcap(tmp_path, data):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "g.mcap" in lines[0] and "not an MCAP file" in lines[0], p.stderr
     assert not list(tmp_path.glob("pl/*.png"))
+
+
+@pytest.mark.parametrize("command", [["simulate", "{bad}", "--out", "{out}"], ["node", "--scenario", "{bad}"], ["design", "--delay", "0.12", "--gains", "4,4,4", "--scenario", "{bad}"]])
+def test_every_command_names_the_scenario_file_it_refuses(tmp_path, paper_path, command):
+    # The node refuses the file before it touches DDS.
+    bad = tmp_path / "bad.toml"
+    bad.write_text(paper_path.read_text().replace("step = 0.001", "step = 0.0007"))
+    p = run(*[a.format(bad=bad, out=tmp_path / "o") for a in command])
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().splitlines() == [
+        f"delaytrack: error: {bad}: simulation.step: 0.0007 s does not divide h/n = 0.04 s into a whole number of steps"
+    ], p.stderr

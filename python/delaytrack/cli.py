@@ -191,9 +191,7 @@ def _nonnegative(text: str) -> float:
 
 
 def _node(args: argparse.Namespace) -> int:
-    from delaytrack.scenario import load_scenario
-
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario_file(args.scenario)
     try:
         from delaytrack.node import NodeConfig, main as node_main
     except ImportError as e:
@@ -278,15 +276,18 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
-def _base_scenario(path: Path | None):
+def _scenario_file(path: Path):
+    """The scenario file ``path``; a refusal names the file, then the key."""
     from delaytrack.scenario import load_scenario
 
-    if path is None:
-        return None
     try:
         return load_scenario(path)
     except ScenarioError as e:
         raise ScenarioError(f"{path}: {e}" if str(path) not in str(e) else str(e)) from None
+
+
+def _base_scenario(path: Path | None):
+    return None if path is None else _scenario_file(path)
 
 
 def _design(args: argparse.Namespace) -> int:
@@ -361,13 +362,9 @@ def _stability_map(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from delaytrack.scenario import load_scenario
     from delaytrack.simulate import SimulationError, simulate
 
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as e:
-        raise ScenarioError(f"{args.scenario}: {e}" if str(args.scenario) not in str(e) else str(e)) from None
+    scenario = _scenario_file(args.scenario)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
