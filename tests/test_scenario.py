@@ -196,3 +196,20 @@ def test_a_scenario_built_directly_is_validated():
         Scenario(**{**good, "predictor": "none"})
     with pytest.raises(ScenarioError, match=r"^controller\.gains:"):
         Scenario(**{**good, "controller_gains": (1, 5, -2)})
+
+
+def test_readme_table_lists_every_accepted_key():
+    # "Every key below is checked": the README's table of the scenario file
+    # names exactly the keys a file may hold.
+    import re
+
+    from delaytrack.scenario import _SCHEMA
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    section = readme.split("### The scenario file", 1)[1].split("\n### ", 1)[0]
+    listed = set()
+    for row in section.splitlines():
+        if row.startswith("| `"):
+            listed |= set(re.findall(r"`([a-z_]+(?:\.[A-Za-z_]+)?)`", row.split("|")[1]))
+    accepted = {"name"} | {f"{table}.{key}" for table, keys in _SCHEMA.items() for key in keys}
+    assert listed == accepted, (sorted(accepted - listed), sorted(listed - accepted))
