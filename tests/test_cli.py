@@ -117,3 +117,27 @@ def test_every_command_names_the_scenario_file_it_refuses(tmp_path, paper_path, 
     assert p.stderr.strip().splitlines() == [
         f"delaytrack: error: {bad}: simulation.step: 0.0007 s does not divide h/n = 0.04 s into a whole number of steps"
     ], p.stderr
+
+
+@pytest.mark.parametrize(
+    "old, new, key",
+    [
+        # Each asked the allocator for terabytes (the process aborted) or
+        # overflowed a capacity (a PanicException) before it was refused.
+        ("stages = 3", "stages = 1099511627776", "predictor.stages"),
+        ("stages = 3", "stages = 9223372036854775807", "predictor.stages"),
+        ("step = 0.001", "step = 1e-12", "simulation.duration"),
+        ("duration = 60.0", "duration = 1000000.0", "simulation.duration"),
+        # Within the step budget, beyond what a recorded run keeps.
+        ("duration = 60.0", "duration = 20000.0", "simulation.duration"),
+    ],
+)
+def test_sizes_no_run_can_take_exit_2_naming_the_key(tmp_path, paper_path, old, new, key):
+    text = paper_path.read_text()
+    assert old in text
+    bad = tmp_path / "big.toml"
+    bad.write_text(text.replace(old, new))
+    p = run("simulate", str(bad), "--out", str(tmp_path / "o"))
+    assert p.returncode == 2, p.stderr[-2000:]
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0], p.stderr[-2000:]

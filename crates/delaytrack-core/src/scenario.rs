@@ -224,7 +224,7 @@ impl Scenario {
             if steps > MAX_STEPS as f64 {
                 return Err(ConfigError::new(
                     key,
-                    format!("{span:e} s is {steps:.3e} steps of {:e} s; a run takes at most {MAX_STEPS:.0e} steps (use a coarser step)", self.step),
+                    format!("{span} s at steps of {} s is {steps:.3e} steps; a run takes at most {MAX_STEPS:.0e} (use a coarser step)", self.step),
                 ));
             }
         }
