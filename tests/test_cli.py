@@ -141,3 +141,13 @@ def test_sizes_no_run_can_take_exit_2_naming_the_key(tmp_path, paper_path, old, 
     assert p.returncode == 2, p.stderr[-2000:]
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and key in lines[0], p.stderr[-2000:]
+
+
+def test_refused_huge_and_tiny_numbers_are_written_short(tmp_path, paper_path):
+    # Rust writes a double positionally (1e300 as 301 digits); a refusal
+    # gives it an exponent, so the line stays readable.
+    for old, new, short in [("input = 0.12", "input = 1e300", "1e300 s"), ("step = 0.001 ", "step = 1e-300 ", "1e-300 s")]:
+        bad = tmp_path / "x.toml"
+        bad.write_text(paper_path.read_text().replace(old, new))
+        p = run("simulate", str(bad), "--out", str(tmp_path / "o"))
+        assert p.returncode == 2 and short in p.stderr and len(p.stderr) < 300, p.stderr
