@@ -503,7 +503,7 @@ impl CubicSteps {
     /// the predictor's largest lag `max_lag` (steps).
     fn new<M: Measurement>(jumps: &[usize], max_lag: usize) -> Self {
         let kinks = jumps.iter().copied().filter(|&k| k != usize::MAX).chain(std::iter::once(max_lag)).filter(|&k| k > 0);
-        let mut refused: Vec<usize> = kinks.flat_map(|k| [k, k + 1, 2 * k, 2 * k + 1]).chain([0, 1, usize::MAX]).collect();
+        let mut refused: Vec<usize> = kinks.flat_map(|k| [k, k.saturating_add(1), k.saturating_mul(2), k.saturating_mul(2).saturating_add(1)]).chain([0, 1, usize::MAX]).collect();
         refused.sort_unstable();
         refused.dedup();
         Self { next_at: refused[0], refused, next: 0, stepwise: M::STEPWISE }
