@@ -215,76 +215,59 @@ class Scenario:
         _core.validate(self.to_core())
 
     def _document(self) -> dict[str, Any]:
-        """The fields as a scenario file's TOML document would hold them."""
+        """The fields as a scenario file's TOML document would hold them
+        (:meth:`_keyed`, nested, unset options left out)."""
         for attr, cls, what in (("reference", Lemniscate, "a Lemniscate"), ("plant", Plant, "a Plant")):
             value = getattr(self, attr)
             if not isinstance(value, cls):
                 raise scenario_error(attr, f"must be {what}, not {type(value).__name__} {value!r}")
         if self.noise is not None and not isinstance(self.noise, Noise):
             raise scenario_error("noise", f"must be a Noise or None, not {type(self.noise).__name__} {self.noise!r}")
-
-        def optional(**values: Any) -> dict[str, Any]:
-            return {k: _plain(v) for k, v in values.items() if v is not None}
-
-        ref = self.reference
-        doc: dict[str, Any] = {
-            "name": self.name,
-            "robot": {"initial_pose": _plain(self.initial_pose)}
-            | optional(max_linear_speed=self.max_linear_speed, max_angular_speed=self.max_angular_speed),
-            "delay": {"input": _plain(self.delay), "jitter": _plain(self.jitter), "jitter_seed": _plain(self.jitter_seed)}
-            | optional(actual=self.actual_delay),
-            "reference": {"kind": ref.kind, "A": _plain(ref.A), "B": _plain(ref.B), "p": _plain(ref.p)},
-            "predictor": {
-                "kind": self.predictor,
-                "stages": _plain(self.stages),
-                "gains": _plain(self.predictor_gains),
-                "initial": self.initial,
-            },
-            "controller": {"gains": _plain(self.controller_gains), "error": self.error},
-            "simulation": {
-                "duration": _plain(self.duration),
-                "step": _plain(self.step),
-                "mode": self.mode,
-                "timestamps": self.timestamps,
-            }
-            | optional(control_period=self.control_period),
-            "plant": optional(**{k: getattr(self.plant, k) for k in _SCHEMA["plant"]}),
-        }
-        if self.noise is not None:
-            doc["noise"] = {k: _plain(getattr(self.noise, k)) for k in ("position", "heading", "seed")}
+        doc: dict[str, Any] = {"name": self.name}
+        for key, value in self._keyed().items():
+            section, name = key.split(".")
+            if value is None and (key in _OPTIONAL_KEYS or section in ("noise", "plant")):
+                continue
+            doc.setdefault(section, {})[name] = value
         return doc
 
-    def to_core(self) -> dict[str, Any]:
-        """The plain dict the Rust core reads (dotted scenario keys)."""
-        return {
-            "name": self.name,
-            "robot.initial_pose": list(self.initial_pose),
+    def _keyed(self) -> dict[str, Any]:
+        """Every field under its dotted scenario key (DESIGN §3), as plain
+        lists and numbers; ``None`` for an option not set."""
+        noise = self.noise
+        fields_by_key = {
+            "robot.initial_pose": self.initial_pose,
             "robot.max_linear_speed": self.max_linear_speed,
             "robot.max_angular_speed": self.max_angular_speed,
             "delay.input": self.delay,
             "delay.actual": self.actual_delay,
-            "noise.position": None if self.noise is None else self.noise.position,
-            "noise.heading": None if self.noise is None else self.noise.heading,
-            "noise.seed": None if self.noise is None else self.noise.seed,
+            "delay.jitter": self.jitter,
+            "delay.jitter_seed": self.jitter_seed,
+            "noise.position": None if noise is None else noise.position,
+            "noise.heading": None if noise is None else noise.heading,
+            "noise.seed": None if noise is None else noise.seed,
             "reference.kind": self.reference.kind,
             "reference.A": self.reference.A,
             "reference.B": self.reference.B,
             "reference.p": self.reference.p,
             "predictor.kind": self.predictor,
             "predictor.stages": self.stages,
-            "predictor.gains": [list(g) for g in self.predictor_gains],
+            "predictor.gains": self.predictor_gains,
             "predictor.initial": self.initial,
-            "controller.gains": list(self.controller_gains),
+            "controller.gains": self.controller_gains,
             "controller.error": self.error,
             "simulation.duration": self.duration,
             "simulation.step": self.step,
             "simulation.mode": self.mode,
             "simulation.control_period": self.control_period,
             "simulation.timestamps": self.timestamps,
-            "delay.jitter": self.jitter,
-            "delay.jitter_seed": self.jitter_seed,
             **{f"plant.{k}": getattr(self.plant, k) for k in _SCHEMA["plant"]},
         }
+        return {k: _plain(v) for k, v in fields_by_key.items()}
+
+    def to_core(self) -> dict[str, Any]:
+        """The plain dict the Rust core reads (dotted scenario keys)."""
+        return {"name": self.name, **self._keyed()}
 
     def with_(self, **changes: Any) -> "Scenario":
         """A copy with fields replaced, validated again.
@@ -416,6 +399,11 @@ def _required(table: dict[str, Any], section: str, key: str) -> Any:
     if key not in table:
         raise scenario_error(f"{section}.{key}", "is missing")
     return table[key]
+
+
+_OPTIONAL_KEYS = frozenset({"robot.max_linear_speed", "robot.max_angular_speed", "delay.actual", "simulation.control_period"})
+"""Keys a file may leave out (``None`` in a :class:`Scenario`), besides the
+``[noise]`` and ``[plant]`` tables."""
 
 
 def _plain(value: Any) -> Any:
