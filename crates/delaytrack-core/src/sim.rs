@@ -251,7 +251,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                 }
             }
         }
-        self.run_portable(measurement, initial_pose, grid, observer)
+        self.portable(measurement, initial_pose, grid, observer)
     }
 
     /// [`ClosedLoop::run_measured`] through the portable integrator alone,
@@ -265,6 +265,11 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         observer: &mut O,
     ) -> Result<(), SimError> {
         grid.check(self.predictor)?;
+        self.portable(measurement, initial_pose, grid, observer)
+    }
+
+    /// [`ClosedLoop::run_portable`] on a checked grid.
+    fn portable<M: Measurement, O: Observer>(&self, measurement: &M, initial_pose: &Pose, grid: Grid, observer: &mut O) -> Result<(), SimError> {
         // Small states live in stack arrays: with a plant and predictor of
         // fixed dimension the compiler then knows every vector's length.
         if self.plant.dim() + self.predictor.dim() <= STACK_DIM {
