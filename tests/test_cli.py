@@ -128,6 +128,7 @@ def test_every_command_names_the_scenario_file_it_refuses(tmp_path, paper_path, 
         ("stages = 3", "stages = 9223372036854775807", "predictor.stages"),
         ("step = 0.001", "step = 1e-12", "simulation.duration"),
         ("duration = 60.0", "duration = 1000000.0", "simulation.duration"),
+        ("input = 0.12", "input = 0.12\nactual = 1000000.0", "delay.actual"),
         # Within the step budget, beyond what a recorded run keeps.
         ("duration = 60.0", "duration = 20000.0", "simulation.duration"),
     ],

@@ -219,7 +219,8 @@ impl Scenario {
         // Sizes first, before anything is allocated by them: the run's
         // steps, the delay's (every history holds h/Δ rows) and one step at
         // least per stage.
-        for (key, span) in [("simulation.duration", self.duration), ("delay.input", self.delay)] {
+        let actual = self.actual_delay.filter(|a| a.is_finite()).unwrap_or(0.0);
+        for (key, span) in [("simulation.duration", self.duration), ("delay.input", self.delay), ("delay.actual", actual)] {
             let steps = span / self.step;
             if steps > MAX_STEPS as f64 {
                 return Err(ConfigError::new(
@@ -520,6 +521,7 @@ mod tests {
         assert_eq!(refused_key(&Scenario { duration: 1e6, ..paper.clone() }), "simulation.duration");
         assert_eq!(refused_key(&Scenario { duration: 1e12, ..paper.clone() }), "simulation.duration");
         assert_eq!(refused_key(&Scenario { delay: 2e5, duration: 1.0, ..paper.clone() }), "delay.input");
+        assert_eq!(refused_key(&Scenario { actual_delay: Some(1e6), duration: 1.0, ..paper.clone() }), "delay.actual");
         // One step per stage at least: 120 stages of 1 ms make h = 0.12 s.
         s.predictor.stages = 120;
         s.predictor.gains = vec![[4.0; 3]];
