@@ -18,7 +18,8 @@ pub struct ConfigError {
 
 impl ConfigError {
     /// Builds an error for `key` with the given explanation (its long
-    /// numbers written with an exponent, [`compact_numbers`]).
+    /// numbers written with an exponent: a refused `1e300` reads `1e300`,
+    /// not 301 digits).
     pub fn new(key: impl Into<String>, problem: impl Into<String>) -> Self {
         Self { key: key.into(), problem: compact_numbers(problem.into()) }
     }
