@@ -159,7 +159,8 @@ impl<'a> SummaryObserver<'a> {
     pub fn new(reference: &'a ReferenceSpec, grid: Grid, stages: usize, lag_steps: usize, options: SummaryOptions) -> Self {
         let lap = reference_lap(reference);
         let steps = grid.steps;
-        let (lags, store_state) = if stages > 0 { ((1..=stages).map(|j| j * lag_steps).collect::<Vec<_>>(), true) } else { (vec![lag_steps], false) };
+        let (lags, store_state) =
+            if stages > 0 { ((1..=stages).map(|j| j * lag_steps).collect::<Vec<_>>(), true) } else { (vec![lag_steps], false) };
         let duration = steps as f64 * grid.step;
         let tail = options.tail.unwrap_or(match lap {
             Some(l) if l <= duration => l,
@@ -338,7 +339,11 @@ impl PastRows {
             }
         }
         let (a, b) = (if m[1] > m[0] { m[1] } else { m[0] }, if m[3] > m[2] { m[3] } else { m[2] });
-        if b > a { b } else { a }
+        if b > a {
+            b
+        } else {
+            a
+        }
     }
 }
 
@@ -439,9 +444,8 @@ mod tests {
         }
         assert_eq!(sum.final_prediction_error, final_max);
         assert!(sum.converged && sum.final_prediction_error < 1e-9);
-        let dist: Vec<f64> = (0..rows)
-            .map(|i| (tr.pose[3 * i] - tr.reference[3 * i]).hypot(tr.pose[3 * i + 1] - tr.reference[3 * i + 1]))
-            .collect();
+        let dist: Vec<f64> =
+            (0..rows).map(|i| (tr.pose[3 * i] - tr.reference[3 * i]).hypot(tr.pose[3 * i + 1] - tr.reference[3 * i + 1])).collect();
         // 60 s ≥ one 40 s lap: the last lap.
         assert!((sum.tail - 40.0).abs() < 1e-12);
         let tail = &dist[rows - 1 - 40_000..];
@@ -486,10 +490,8 @@ mod tests {
 
     #[test]
     fn batch_keeps_order_and_matches_single_runs() {
-        let scenarios: Vec<Scenario> = [(2.0, 0.1), (10.0, 0.3), (4.0, 0.05), (20.0, 0.2), (1.0, 0.01)]
-            .iter()
-            .map(|&(l, h)| short(l, h, 5.0))
-            .collect();
+        let scenarios: Vec<Scenario> =
+            [(2.0, 0.1), (10.0, 0.3), (4.0, 0.05), (20.0, 0.2), (1.0, 0.01)].iter().map(|&(l, h)| short(l, h, 5.0)).collect();
         let opts = SummaryOptions::default();
         let batch = run_batch(&scenarios, &opts).unwrap();
         // Compared by their printed form, in which NaN equals NaN.

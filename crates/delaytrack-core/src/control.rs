@@ -86,10 +86,7 @@ impl TrackingLaw {
     pub fn new(gains: [f64; 3], error: ErrorDefinition, limits: CommandLimits) -> Result<Self, ConfigError> {
         for (i, k) in gains.iter().enumerate() {
             if !(k.is_finite() && *k > 0.0) {
-                return Err(ConfigError::new(
-                    "controller.gains",
-                    format!("k{} = {k} must be a finite number > 0", i + 1),
-                ));
+                return Err(ConfigError::new("controller.gains", format!("k{} = {k} must be a finite number > 0", i + 1)));
             }
         }
         for (key, lim) in [("robot.max_linear_speed", limits.linear), ("robot.max_angular_speed", limits.angular)] {

@@ -123,18 +123,16 @@ impl Measurement for PoseNoise {
         let th = body[2] + n.dth;
         let (s, c) = crate::fastmath::sin_cos(th);
         let (xr, yr) = (body[0], body[1]);
-        [
-            n.cos_dth * xr + n.sin_dth * yr + c * n.dx + s * n.dy,
-            -n.sin_dth * xr + n.cos_dth * yr - s * n.dx + c * n.dy,
-            th,
-        ]
+        [n.cos_dth * xr + n.sin_dth * yr + c * n.dx + s * n.dy, -n.sin_dth * xr + n.cos_dth * yr - s * n.dx + c * n.dy, th]
     }
 }
 
 /// A uniform number in [0, 1) for draw `index` of stream `stream` under
 /// `seed`: counter-based, so draws need no state and repeat bit for bit.
 pub fn uniform(seed: u64, stream: u64, index: u64) -> f64 {
-    let x = splitmix64(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stream.wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03));
+    let x = splitmix64(
+        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stream.wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03),
+    );
     (splitmix64(x) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 

@@ -296,7 +296,12 @@ mod tests {
 
     #[test]
     fn limits_clamp_after_truncation() {
-        let spec = PlantSpec { command_resolution: Some(0.01), max_linear_speed: Some(0.26), max_angular_speed: Some(1.82), ..PlantSpec::default() };
+        let spec = PlantSpec {
+            command_resolution: Some(0.01),
+            max_linear_speed: Some(0.26),
+            max_angular_speed: Some(1.82),
+            ..PlantSpec::default()
+        };
         assert_eq!(spec.received([0.5, -3.0]), [0.26, -1.82]);
         assert_eq!(spec.received([0.2599, 1.8199]), [0.25, 1.81]);
     }

@@ -266,11 +266,7 @@ impl<const N: usize> Predictor for FixedChain<N> {
         let mut r = *measured;
         for j in 0..N {
             let (u, w, wd, l) = (past.input((N - 1 - j) * m), w[j], wd[j], self.gains[j]);
-            o[j] = [
-                u[0] + u[1] * w[1] + l[0] * (r[0] - wd[0]),
-                -u[1] * w[0] + l[1] * (r[1] - wd[1]),
-                u[1] + l[2] * (r[2] - wd[2]),
-            ];
+            o[j] = [u[0] + u[1] * w[1] + l[0] * (r[0] - wd[0]), -u[1] * w[0] + l[1] * (r[1] - wd[1]), u[1] + l[2] * (r[2] - wd[2])];
             r = w;
         }
     }

@@ -46,17 +46,7 @@ impl RefPoint {
     /// sine) at speeds `(v, omega)`.
     #[inline(always)]
     pub fn with_heading(x: f64, y: f64, theta: f64, cos_theta: f64, sin_theta: f64, v: f64, omega: f64) -> Self {
-        Self {
-            x,
-            y,
-            theta,
-            cos_theta,
-            sin_theta,
-            body_x: cos_theta * x + sin_theta * y,
-            body_y: -sin_theta * x + cos_theta * y,
-            v,
-            omega,
-        }
+        Self { x, y, theta, cos_theta, sin_theta, body_x: cos_theta * x + sin_theta * y, body_y: -sin_theta * x + cos_theta * y, v, omega }
     }
 
     /// The squared distance (m²) from the robot, given by its body-frame
@@ -256,7 +246,17 @@ impl Lemniscate {
                     } else {
                         th
                     };
-                    *o = RefPoint { x: x[k], y: y[k], theta, cos_theta: c[k + 1], sin_theta: s[k + 1], body_x: body_x[k], body_y: body_y[k], v: v[k], omega: omega[k] };
+                    *o = RefPoint {
+                        x: x[k],
+                        y: y[k],
+                        theta,
+                        cos_theta: c[k + 1],
+                        sin_theta: s[k + 1],
+                        body_x: body_x[k],
+                        body_y: body_y[k],
+                        v: v[k],
+                        omega: omega[k],
+                    };
                 }
             } else {
                 for (k, o) in chunk.iter_mut().enumerate() {

@@ -33,9 +33,8 @@ pub fn fixed_age(s: &Scenario) -> Result<Option<f64>, ConfigError> {
     if d.jitter == 0.0 {
         return Ok(None);
     }
-    let h = periods(s.delay, ts).ok_or_else(|| {
-        ConfigError::new("delay.input", format!("{} s is not a whole number of control periods of {ts} s", s.delay))
-    })?;
+    let h = periods(s.delay, ts)
+        .ok_or_else(|| ConfigError::new("delay.input", format!("{} s is not a whole number of control periods of {ts} s", s.delay)))?;
     let n = match s.predictor.kind {
         crate::scenario::PredictorKind::Subpredictor => s.predictor.stages,
         _ => 1,
@@ -113,10 +112,8 @@ fn run_plant<M: Measurement, Pl: Plant>(s: &Scenario, meas: &M, plant: &Pl) -> R
         let arrival = if lost { f64::NAN } else { t + d.jitter * uniform(d.jitter_seed, LATENCY, k as u64) };
         captured[k % flight] = (PoseSample { stamp: t, pose: noisy }, arrival);
         // 2. The newest sample arrived by t.
-        let newest = (0..flight.min(k + 1))
-            .map(|back| captured[(k - back) % flight])
-            .find(|(_, arr)| *arr <= t + 1e-12)
-            .map(|(smp, _)| smp);
+        let newest =
+            (0..flight.min(k + 1)).map(|back| captured[(k - back) % flight]).find(|(_, arr)| *arr <= t + 1e-12).map(|(smp, _)| smp);
         let u = tracker.update(t, newest);
         queue[k % (plant_delay + 1)] = u;
         let r = s.reference.at(t);

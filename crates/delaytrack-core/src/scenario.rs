@@ -61,9 +61,7 @@ impl PredictorKind {
             "alvarez-aguirre" => Ok(Self::AlvarezAguirre),
             other => Err(ConfigError::new(
                 "predictor.kind",
-                format!(
-                    "unknown predictor {other:?} (expected \"subpredictor\", \"none\", \"open-loop\" or \"alvarez-aguirre\")"
-                ),
+                format!("unknown predictor {other:?} (expected \"subpredictor\", \"none\", \"open-loop\" or \"alvarez-aguirre\")"),
             )),
         }
     }
@@ -225,7 +223,10 @@ impl Scenario {
             if steps > MAX_STEPS as f64 {
                 return Err(ConfigError::new(
                     key,
-                    format!("{span} s at steps of {} s is {steps:.3e} steps; a run takes at most {MAX_STEPS:.0e} (use a coarser step)", self.step),
+                    format!(
+                        "{span} s at steps of {} s is {steps:.3e} steps; a run takes at most {MAX_STEPS:.0e} (use a coarser step)",
+                        self.step
+                    ),
                 ));
             }
         }
@@ -278,10 +279,7 @@ impl Scenario {
             })?
         };
         let steps = whole_multiple(self.duration, self.step).ok_or_else(|| {
-            ConfigError::new(
-                "simulation.duration",
-                format!("{} s is not a whole number of steps of {} s", self.duration, self.step),
-            )
+            ConfigError::new("simulation.duration", format!("{} s is not a whole number of steps of {} s", self.duration, self.step))
         })?;
         let limits = CommandLimits {
             linear: self.max_linear_speed.unwrap_or(f64::INFINITY),
@@ -291,9 +289,8 @@ impl Scenario {
         let plant_delay = match self.actual_delay {
             None => m * n,
             Some(a) if a.is_finite() && a == 0.0 => 0,
-            Some(a) if a.is_finite() && a > 0.0 => whole_multiple(a, self.step).ok_or_else(|| {
-                ConfigError::new("delay.actual", format!("{a} s is not a whole number of steps of {} s", self.step))
-            })?,
+            Some(a) if a.is_finite() && a > 0.0 => whole_multiple(a, self.step)
+                .ok_or_else(|| ConfigError::new("delay.actual", format!("{a} s is not a whole number of steps of {} s", self.step)))?,
             Some(a) => return Err(ConfigError::new("delay.actual", format!("{a} must be a finite number >= 0"))),
         };
         if let Some(noise) = self.noise {
@@ -330,13 +327,20 @@ impl Scenario {
                 }
             }
             SimulationMode::Sampled => {
-                let ts = d.control_period.ok_or_else(|| ConfigError::new("simulation.control_period", "is required with mode = \"sampled\""))?;
+                let ts =
+                    d.control_period.ok_or_else(|| ConfigError::new("simulation.control_period", "is required with mode = \"sampled\""))?;
                 positive("simulation.control_period", ts)?;
                 whole_multiple(ts, self.step).ok_or_else(|| {
-                    ConfigError::new("simulation.step", format!("{} s does not divide the control period {ts} s into whole steps", self.step))
+                    ConfigError::new(
+                        "simulation.step",
+                        format!("{} s does not divide the control period {ts} s into whole steps", self.step),
+                    )
                 })?;
                 whole_multiple(self.duration, ts).ok_or_else(|| {
-                    ConfigError::new("simulation.duration", format!("{} s is not a whole number of control periods of {ts} s", self.duration))
+                    ConfigError::new(
+                        "simulation.duration",
+                        format!("{} s is not a whole number of control periods of {ts} s", self.duration),
+                    )
                 })?;
                 crate::sampled::build_tracker(self)?;
             }
@@ -371,7 +375,13 @@ impl Scenario {
         }
     }
 
-    fn with_plant<Pl: Plant, M: Measurement, V: LoopVisitor>(&self, plant: &Pl, grid: &Grid, meas: &M, v: V) -> Result<V::Output, ConfigError> {
+    fn with_plant<Pl: Plant, M: Measurement, V: LoopVisitor>(
+        &self,
+        plant: &Pl,
+        grid: &Grid,
+        meas: &M,
+        v: V,
+    ) -> Result<V::Output, ConfigError> {
         let h = grid.horizon_steps;
         let spec = &self.predictor;
         Ok(match spec.kind {
@@ -408,7 +418,8 @@ impl Scenario {
 /// predictor without stages.
 pub trait LoopVisitor {
     type Output;
-    fn visit<Pl: Plant, Pr: Predictor, M: Measurement>(self, plant: &Pl, predictor: &Pr, measurement: &M, lag_steps: usize) -> Self::Output;
+    fn visit<Pl: Plant, Pr: Predictor, M: Measurement>(self, plant: &Pl, predictor: &Pr, measurement: &M, lag_steps: usize)
+        -> Self::Output;
 }
 
 struct RecordRun<'a> {
@@ -515,7 +526,10 @@ mod tests {
         s.predictor.stages = usize::MAX;
         assert_eq!(refused_key(&s), "predictor.stages");
         // Without a chain the count is not used (and nothing is allocated by it).
-        let none = Scenario { predictor: PredictorSpec { kind: PredictorKind::None, stages: 1 << 40, ..paper.predictor.clone() }, ..paper.clone() };
+        let none = Scenario {
+            predictor: PredictorSpec { kind: PredictorKind::None, stages: 1 << 40, ..paper.predictor.clone() },
+            ..paper.clone()
+        };
         assert!(simulate(&Scenario { duration: 1.0, ..none }).is_ok());
         assert_eq!(refused_key(&Scenario { step: 1e-12, duration: 0.5, ..paper.clone() }), "simulation.duration");
         assert_eq!(refused_key(&Scenario { duration: 1e6, ..paper.clone() }), "simulation.duration");

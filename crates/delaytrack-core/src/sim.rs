@@ -62,7 +62,12 @@ impl Grid {
             if span != self.horizon_steps {
                 return Err(ConfigError::new(
                     "grid.horizon_steps",
-                    format!("{} steps, but the chain's {} stages of {} steps span {span}", self.horizon_steps, chain.len(), chain.steps_per_stage()),
+                    format!(
+                        "{} steps, but the chain's {} stages of {} steps span {span}",
+                        self.horizon_steps,
+                        chain.len(),
+                        chain.steps_per_stage()
+                    ),
                 ));
             }
         }
@@ -210,7 +215,17 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
     /// returns the command computed from the stage's state.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn rates<M: Measurement>(&self, meas: &M, store: &Store, delay: usize, piece: usize, sub: Sub, y: &[f64], r_ahead: &RefPoint, out: &mut [f64]) -> Command {
+    fn rates<M: Measurement>(
+        &self,
+        meas: &M,
+        store: &Store,
+        delay: usize,
+        piece: usize,
+        sub: Sub,
+        y: &[f64],
+        r_ahead: &RefPoint,
+        out: &mut [f64],
+    ) -> Command {
         let p = self.plant.dim();
         let (x, w) = y.split_at(p);
         let body = meas.measure(piece, &self.plant.body_pose(x));
@@ -269,7 +284,13 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
     }
 
     /// [`ClosedLoop::run_portable`] on a checked grid.
-    fn portable<M: Measurement, O: Observer>(&self, measurement: &M, initial_pose: &Pose, grid: Grid, observer: &mut O) -> Result<(), SimError> {
+    fn portable<M: Measurement, O: Observer>(
+        &self,
+        measurement: &M,
+        initial_pose: &Pose,
+        grid: Grid,
+        observer: &mut O,
+    ) -> Result<(), SimError> {
         // Small states live in stack arrays: with a plant and predictor of
         // fixed dimension the compiler then knows every vector's length.
         if self.plant.dim() + self.predictor.dim() <= STACK_DIM {
@@ -508,7 +529,10 @@ impl CubicSteps {
     /// the predictor's largest lag `max_lag` (steps).
     fn new<M: Measurement>(jumps: &[usize], max_lag: usize) -> Self {
         let kinks = jumps.iter().copied().filter(|&k| k != usize::MAX).chain(std::iter::once(max_lag)).filter(|&k| k > 0);
-        let mut refused: Vec<usize> = kinks.flat_map(|k| [k, k.saturating_add(1), k.saturating_mul(2), k.saturating_mul(2).saturating_add(1)]).chain([0, 1, usize::MAX]).collect();
+        let mut refused: Vec<usize> = kinks
+            .flat_map(|k| [k, k.saturating_add(1), k.saturating_mul(2), k.saturating_mul(2).saturating_add(1)])
+            .chain([0, 1, usize::MAX])
+            .collect();
         refused.sort_unstable();
         refused.dedup();
         Self { next_at: refused[0], refused, next: 0, stepwise: M::STEPWISE }

@@ -163,15 +163,18 @@ impl Lemma2Extremes {
 /// `alpha` and `horizon` must be finite and > 0, and the integration at
 /// most [`LEMMA2_MAX_STEPS`] steps long; otherwise a [`ConfigError`] naming
 /// them.
-pub fn lemma2_extremes<W: Fn(f64) -> f64>(omega: &W, t0: f64, alpha: f64, eta: f64, p0: [f64; 3], horizon: f64) -> Result<Lemma2Extremes, ConfigError> {
+pub fn lemma2_extremes<W: Fn(f64) -> f64>(
+    omega: &W,
+    t0: f64,
+    alpha: f64,
+    eta: f64,
+    p0: [f64; 3],
+    horizon: f64,
+) -> Result<Lemma2Extremes, ConfigError> {
     let (steps, span) = lemma2_grid(alpha, horizon)?;
     let dt = span / steps as f64;
     let rates = |w: f64, p: &[f64; 3]| -> [f64; 3] {
-        [
-            -2.0 * alpha * p[0] + 2.0 * w * p[1] - eta,
-            -w * p[0] - 2.0 * alpha * p[1] + w * p[2],
-            -2.0 * w * p[1] - 2.0 * alpha * p[2] - eta,
-        ]
+        [-2.0 * alpha * p[0] + 2.0 * w * p[1] - eta, -w * p[0] - 2.0 * alpha * p[1] + w * p[2], -2.0 * w * p[1] - 2.0 * alpha * p[2] - eta]
     };
     let eig = |p: &[f64; 3]| {
         let m = 0.5 * (p[0] + p[2]);
@@ -219,7 +222,9 @@ fn lemma2_grid(alpha: f64, horizon: f64) -> Result<(usize, f64), ConfigError> {
     if steps > LEMMA2_MAX_STEPS as f64 {
         return Err(ConfigError::new(
             "horizon",
-            format!("{horizon:e} s with α = {alpha:e} 1/s is {steps:.3e} steps of (18), more than {LEMMA2_MAX_STEPS:.0e}: shorten the horizon"),
+            format!(
+                "{horizon:e} s with α = {alpha:e} 1/s is {steps:.3e} steps of (18), more than {LEMMA2_MAX_STEPS:.0e}: shorten the horizon"
+            ),
         ));
     }
     Ok(((steps as usize).max(1), span))
@@ -457,7 +462,13 @@ pub fn design_bounds(delay: f64, gains: &StageGains, reference: &ReferenceSpec, 
     let sc = scalar_hbar_max(gains)?;
     let omega_max = max_abs_omega(reference, horizon);
     let fo = frozen_omega_hbar_max(gains, omega_max)?;
-    let n_of = |b: f64| if b > 0.0 { min_stages(delay, b) } else { Err(ConfigError::new("predictor.gains", "Theorem 1 admits no delay for these gains")) };
+    let n_of = |b: f64| {
+        if b > 0.0 {
+            min_stages(delay, b)
+        } else {
+            Err(ConfigError::new("predictor.gains", "Theorem 1 admits no delay for these gains"))
+        }
+    };
     Ok(DesignBounds {
         delay,
         gains: *gains,

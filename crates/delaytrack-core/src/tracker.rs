@@ -65,7 +65,7 @@
 use crate::control::{CommandLimits, TrackingLaw};
 use crate::error::ConfigError;
 use crate::history::RingBuffer;
-use crate::model::{body_to_world, wrap_angle, world_to_body, Command, Pose};
+use crate::model::{body_to_world, world_to_body, wrap_angle, Command, Pose};
 use crate::plant::for_truncation;
 use crate::predictor::InitialPrediction;
 use crate::reference::{RefPoint, Reference};
@@ -364,21 +364,14 @@ impl Tracker {
             st.repeated += 1;
             return None;
         }
-        let max_age = if self.cfg.pose_age.is_some() {
-            (self.age_ticks + 1) as f64 * self.cfg.period
-        } else {
-            self.cfg.horizon()
-        };
+        let max_age = if self.cfg.pose_age.is_some() { (self.age_ticks + 1) as f64 * self.cfg.period } else { self.cfg.horizon() };
         if t - s.stamp > max_age + 1e-9 {
             st.too_old += 1;
             return None;
         }
         st.accepted += 1;
-        let theta = if self.pose_count == 0 && !self.started {
-            s.pose[2]
-        } else {
-            self.last_theta + wrap_angle(s.pose[2] - self.last_theta)
-        };
+        let theta =
+            if self.pose_count == 0 && !self.started { s.pose[2] } else { self.last_theta + wrap_angle(s.pose[2] - self.last_theta) };
         self.last_theta = theta;
         self.last_stamp = s.stamp;
         let pose = [s.pose[0], s.pose[1], theta];
@@ -594,7 +587,10 @@ mod tests {
         // measured initial state the prediction stays exact (all zero
         // injection) while the robot, driven by the same delayed commands,
         // moves. Checked by running the tracker against the exact unicycle.
-        let s = Scenario { predictor: crate::PredictorSpec { initial: InitialPrediction::Measured, ..Scenario::paper().predictor }, ..Scenario::paper() };
+        let s = Scenario {
+            predictor: crate::PredictorSpec { initial: InitialPrediction::Measured, ..Scenario::paper().predictor },
+            ..Scenario::paper()
+        };
         let mut tr = Tracker::new(TrackerConfig::from_scenario(&s, 0.01, None).unwrap()).unwrap();
         let mut body = world_to_body(&s.initial_pose);
         let mut past = vec![[0.0; 2]; 12];

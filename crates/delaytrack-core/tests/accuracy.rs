@@ -87,7 +87,12 @@ fn rk4_is_fourth_order_over_the_transient() {
         eprintln!("n = {}, h = {}: largest errors over the first second: {errors:?}", s.predictor.stages, s.delay);
         for pair in errors.windows(2) {
             let ratio = pair[0] / pair[1];
-            assert!(ratio >= 12.0, "n = {}, h = {}: halving the step cut the error only {ratio:.2}× ({errors:?})", s.predictor.stages, s.delay);
+            assert!(
+                ratio >= 12.0,
+                "n = {}, h = {}: halving the step cut the error only {ratio:.2}× ({errors:?})",
+                s.predictor.stages,
+                s.delay
+            );
         }
     }
 }

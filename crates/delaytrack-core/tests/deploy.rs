@@ -63,7 +63,8 @@ fn seeded_noisy_run_is_reproducible_bit_for_bit() {
 #[test]
 fn robot_limits_and_truncation_are_what_the_plant_applies() {
     let mut s = sampled(0.01, 10.0);
-    s.deploy.plant = PlantSpec { command_resolution: Some(0.01), max_linear_speed: Some(0.26), max_angular_speed: Some(1.82), ..PlantSpec::default() };
+    s.deploy.plant =
+        PlantSpec { command_resolution: Some(0.01), max_linear_speed: Some(0.26), max_angular_speed: Some(1.82), ..PlantSpec::default() };
     let r = simulate(&s).unwrap();
     // The robot's θ over a tick h after a command moves by exactly the
     // received ω·Ts, with received = clamp(trunc(100 u)/100).

@@ -156,7 +156,9 @@ fn run_batch<'py>(
     for (k, v) in overrides.iter() {
         let key: String = k.extract()?;
         let col = match key.as_str() {
-            "delay.input" | "simulation.step" | "simulation.duration" | "noise.position" | "noise.heading" => v.extract().map(Column::Scalar),
+            "delay.input" | "simulation.step" | "simulation.duration" | "noise.position" | "noise.heading" => {
+                v.extract().map(Column::Scalar)
+            }
             "predictor.stages" | "noise.seed" => v.extract().map(Column::Int),
             "predictor.gains" | "controller.gains" | "robot.initial_pose" => v.extract().map(Column::Triple),
             other => return Err(scenario_error(py, other, "cannot be swept by run_batch")),

@@ -86,9 +86,7 @@ fn scenario_from_dict(d: &Bound<'_, PyDict>) -> PyResult<core::Scenario> {
             b: get(d, "reference.B", "a number")?,
             p: get(d, "reference.p", "a number")?,
         }),
-        other => {
-            return Err(scenario_error(py, "reference.kind", &format!("unknown reference {other:?} (expected \"lemniscate\")")))
-        }
+        other => return Err(scenario_error(py, "reference.kind", &format!("unknown reference {other:?} (expected \"lemniscate\")"))),
     };
     let kind = cfg(py, core::PredictorKind::parse(&get::<String>(d, "predictor.kind", "a string")?))?;
     let initial = cfg(py, core::InitialPrediction::parse(&get::<String>(d, "predictor.initial", "a string")?))?;
@@ -130,10 +128,7 @@ fn scenario_from_dict(d: &Bound<'_, PyDict>) -> PyResult<core::Scenario> {
 /// A flat row-major field of width `width > 0` as an (N, width) array.
 fn array2<'py>(py: Python<'py>, data: Vec<f64>, width: usize) -> Bound<'py, PyAny> {
     let rows = data.len() / width;
-    Array2::from_shape_vec((rows, width), data)
-        .expect("trajectory fields are whole rows")
-        .into_pyarray(py)
-        .into_any()
+    Array2::from_shape_vec((rows, width), data).expect("trajectory fields are whole rows").into_pyarray(py).into_any()
 }
 
 /// Validates a scenario dict without running it; raises ScenarioError.
@@ -174,11 +169,7 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
 fn write_csv(py: Python<'_>, path: std::path::PathBuf, header: Vec<String>, table: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
     let view = table.as_array();
     if view.ncols() != header.len() {
-        return Err(PyValueError::new_err(format!(
-            "header has {} names for {} columns",
-            header.len(),
-            view.ncols()
-        )));
+        return Err(PyValueError::new_err(format!("header has {} names for {} columns", header.len(), view.ncols())));
     }
     let owned = view.to_owned();
     py.detach(|| -> std::io::Result<()> {

@@ -14,17 +14,23 @@ pub(crate) fn deploy_from_dict(d: &Bound<'_, PyDict>) -> PyResult<core::DeploySp
     let mode = match get_opt::<String>(d, "simulation.mode", "a string")?.as_deref() {
         None | Some("continuous") => core::SimulationMode::Continuous,
         Some("sampled") => core::SimulationMode::Sampled,
-        Some(o) => return Err(scenario_error(py, "simulation.mode", &format!("unknown mode {o:?} (expected \"continuous\" or \"sampled\")"))),
+        Some(o) => {
+            return Err(scenario_error(py, "simulation.mode", &format!("unknown mode {o:?} (expected \"continuous\" or \"sampled\")")))
+        }
     };
     let timestamps = match get_opt::<String>(d, "simulation.timestamps", "a string")?.as_deref() {
         None | Some("latest") => core::Timestamps::Latest,
         Some("fixed-age") => core::Timestamps::FixedAge,
-        Some(o) => return Err(scenario_error(py, "simulation.timestamps", &format!("unknown mode {o:?} (expected \"latest\" or \"fixed-age\")"))),
+        Some(o) => {
+            return Err(scenario_error(py, "simulation.timestamps", &format!("unknown mode {o:?} (expected \"latest\" or \"fixed-age\")")))
+        }
     };
     let drive = match get_opt::<String>(d, "plant.drive", "a string")?.as_deref() {
         None | Some("unicycle") => core::Drive::Unicycle,
         Some("differential") => core::Drive::Differential,
-        Some(o) => return Err(scenario_error(py, "plant.drive", &format!("unknown drive {o:?} (expected \"unicycle\" or \"differential\")"))),
+        Some(o) => {
+            return Err(scenario_error(py, "plant.drive", &format!("unknown drive {o:?} (expected \"unicycle\" or \"differential\")")))
+        }
     };
     let base = core::PlantSpec::default();
     Ok(core::DeploySpec {

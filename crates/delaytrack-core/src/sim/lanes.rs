@@ -38,14 +38,14 @@ use std::arch::x86_64::*;
 
 mod slope;
 
-use super::{jump_schedule, CubicSteps, mid_command, Grid, Observer, PastTargets, Sample, REF_BLOCK};
-use crate::measurement::Exact;
-use slope::{AnyLaw, LastStageLaw, PaperLaw, Slope};
+use super::{jump_schedule, mid_command, CubicSteps, Grid, Observer, PastTargets, Sample, REF_BLOCK};
 use crate::control::TrackingLaw;
 use crate::error::SimError;
+use crate::measurement::Exact;
 use crate::model::{Command, Pose};
 use crate::predictor::{Predictor, SubpredictorChain};
 use crate::reference::{RefPoint, Reference};
+use slope::{AnyLaw, LastStageLaw, PaperLaw, Slope};
 
 /// The most stages the lanes carry: the plant and `n − 1` stages fill the
 /// four lanes.

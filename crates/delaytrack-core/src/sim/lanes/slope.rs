@@ -102,7 +102,8 @@ pub(super) struct PaperLaw {
 impl PaperLaw {
     /// `Some` for a law with the paper's errors and no limits.
     pub(super) fn of(law: &TrackingLaw) -> Option<Self> {
-        (law.error == crate::control::ErrorDefinition::Paper && law.limits == crate::control::CommandLimits::NONE).then_some(Self { gains: law.gains })
+        (law.error == crate::control::ErrorDefinition::Paper && law.limits == crate::control::CommandLimits::NONE)
+            .then_some(Self { gains: law.gains })
     }
 }
 
@@ -161,7 +162,11 @@ mod tests {
         for i in 0..2000 {
             let s = i as f64;
             let r = Lemniscate::PAPER.at(0.03 * s);
-            let base = [r.body_x + 0.3 * (0.7 * s).sin(), r.body_y - 0.2 * (1.3 * s).cos(), r.theta + 1.5 * (0.11 * s).sin() + if i % 7 == 0 { std::f64::consts::TAU } else { 0.0 }];
+            let base = [
+                r.body_x + 0.3 * (0.7 * s).sin(),
+                r.body_y - 0.2 * (1.3 * s).cos(),
+                r.theta + 1.5 * (0.11 * s).sin() + if i % 7 == 0 { std::f64::consts::TAU } else { 0.0 },
+            ];
             let k = [0.4 * (0.9 * s).cos(), -0.3 * (0.5 * s).sin(), 2.0 * (0.2 * s).cos()];
             let inj = [0.1 * (0.3 * s).sin(), -0.05, 0.2 * (0.7 * s).cos()];
             let a = [0.0, 5e-4, 1e-3, 1e-3 / 6.0][i % 4];
