@@ -59,7 +59,10 @@ def clock_ghz() -> float | None:
     try:
         out = subprocess.run(
             ["cargo", "run", "-q", "--release", "-p", "delaytrack-core", "--example", "fp_latency"],
-            cwd=ROOT, capture_output=True, text=True, check=True,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
         ).stdout
     except (OSError, subprocess.CalledProcessError):
         return None

@@ -421,12 +421,25 @@ def main() -> None:
     for name in SOLVERS:
         budget = args.budget if name != "delaytrack" else 30.0
         proc = subprocess.run(
-            [sys.executable, __file__, "--worker", name, "--reference", json.dumps(ref.tolist()),
-             "--repeat", str(args.repeat), "--budget", str(budget)],
-            capture_output=True, text=True, preexec_fn=lambda: os.sched_setaffinity(0, {cpu}),
+            [
+                sys.executable,
+                __file__,
+                "--worker",
+                name,
+                "--reference",
+                json.dumps(ref.tolist()),
+                "--repeat",
+                str(args.repeat),
+                "--budget",
+                str(budget),
+            ],
+            capture_output=True,
+            text=True,
+            preexec_fn=lambda: os.sched_setaffinity(0, {cpu}),
         )
-        sys.stderr.write(proc.stderr[-4000:] if proc.returncode else "".join(
-            line + "\n" for line in proc.stderr.splitlines() if line.startswith("  ")))
+        sys.stderr.write(
+            proc.stderr[-4000:] if proc.returncode else "".join(line + "\n" for line in proc.stderr.splitlines() if line.startswith("  "))
+        )
         if proc.returncode:
             raise SystemExit(f"{name} worker failed")
         results[name] = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -468,7 +481,11 @@ def main() -> None:
         if r["matched"] is not None:
             setting, err, note = f"{r['label']} {r['matched']:g}", r["matched_error"], ""
         else:
-            setting, err, note = f"{r['label']} {r['finest']:g}", r["finest_error"], " (**not** within 1e-6: finest grid that fits the time budget)"
+            setting, err, note = (
+                f"{r['label']} {r['finest']:g}",
+                r["finest_error"],
+                " (**not** within 1e-6: finest grid that fits the time budget)",
+            )
         lines.append(
             f"| {name}{note} | {setting} | {err:.1e} | {r['median_s'] * 1e3:.2f} ms | {len(r['times'])} | "
             f"{r['peak_rss_over_baseline_mib']:.1f} MiB |"
@@ -489,7 +506,7 @@ def main() -> None:
         if "cut_at" in r:
             lines.append(f"| {name} | finer settings skipped to keep the bench in its time budget | | |")
     (RESULTS / "solvers.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines[:8 + len(results) + 4]))
+    print("\n".join(lines[: 8 + len(results) + 4]))
 
 
 if __name__ == "__main__":

@@ -33,7 +33,10 @@ def measure(rate: int, seconds: float, domain: int) -> dict:
         time.sleep(1.0)
         node = subprocess.run(
             [*EXE, "node", "--scenario", str(ROOT / "scenarios" / "turtlebot3.toml"), "--rate", str(rate), "--duration", str(seconds)],
-            env=env, capture_output=True, text=True, check=True,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
         )
     finally:
         robot.send_signal(signal.SIGINT)

@@ -107,7 +107,14 @@ def test_plot_refuses_a_file_that_is_not_mcap(tmp_path, data):
     assert not list(tmp_path.glob("pl/*.png"))
 
 
-@pytest.mark.parametrize("command", [["simulate", "{bad}", "--out", "{out}"], ["node", "--scenario", "{bad}"], ["design", "--delay", "0.12", "--gains", "4,4,4", "--scenario", "{bad}"]])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["simulate", "{bad}", "--out", "{out}"],
+        ["node", "--scenario", "{bad}"],
+        ["design", "--delay", "0.12", "--gains", "4,4,4", "--scenario", "{bad}"],
+    ],
+)
 def test_every_command_names_the_scenario_file_it_refuses(tmp_path, paper_path, command):
     # The node refuses the file before it touches DDS.
     bad = tmp_path / "bad.toml"

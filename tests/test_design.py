@@ -317,7 +317,20 @@ def test_stability_map_command_writes_figure_and_csv(tmp_path):
 
 
 def test_stability_map_command_stages_mode(tmp_path, capsys):
-    argv = ["stability-map", "--out", str(tmp_path), "--lambda", "8,8,1", "--delay", "0.4", "--max-stages", "4", "--duration", "10", "--quiet"]
+    argv = [
+        "stability-map",
+        "--out",
+        str(tmp_path),
+        "--lambda",
+        "8,8,1",
+        "--delay",
+        "0.4",
+        "--max-stages",
+        "4",
+        "--duration",
+        "10",
+        "--quiet",
+    ]
     assert cli.main(argv) == 0
     assert capsys.readouterr().err == ""
     data = np.genfromtxt(tmp_path / "stability_map.csv", delimiter=",", names=True)

@@ -56,7 +56,7 @@ def test_pose_stamped_is_plain_little_endian_cdr():
     # stamp sec = 12 (int32), nanosec = 5e8 (uint32); frame_id "" = length 1
     # and its NUL; padding to 8; then 7 float64 (position 0, orientation w = 1).
     m = msgs.PoseStamped(header=msgs.Header(stamp=msgs.Time.from_seconds(12.5)))
-    expected = bytes.fromhex("00010000" "0c000000" "0065cd1d" "01000000" "00" "000000") + bytes(8 * 6) + bytes.fromhex("000000000000f03f")
+    expected = bytes.fromhex("000100000c0000000065cd1d0100000000000000") + bytes(8 * 6) + bytes.fromhex("000000000000f03f")
     assert m.serialize() == expected
 
 
@@ -103,7 +103,7 @@ def finish(proc: subprocess.Popen, timeout: float) -> tuple[int, str, str]:
     except subprocess.TimeoutExpired:
         proc.kill()
         out, err = proc.communicate()
-        raise AssertionError(f"{proc.args[len(EXE):]} still running after {timeout} s; stdout: {out!r}; stderr: {err!r}") from None
+        raise AssertionError(f"{proc.args[len(EXE) :]} still running after {timeout} s; stdout: {out!r}; stderr: {err!r}") from None
     return proc.returncode, out, err
 
 
@@ -115,7 +115,10 @@ def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(tmp_path)
         time.sleep(1.0)
         node = subprocess.run(
             [*EXE, "node", "--scenario", str(SCENARIO), "--rate", "50", "--inject-delay", "0.12", "--duration", "31", "--log", str(log)],
-            env=env(domain), capture_output=True, text=True, timeout=90,
+            env=env(domain),
+            capture_output=True,
+            text=True,
+            timeout=90,
         )
     finally:
         robot.send_signal(signal.SIGINT)
@@ -227,7 +230,10 @@ def test_mujoco_sim_robot_obeys_cmd_vel(tmp_path):
         time.sleep(1.0)
         node = subprocess.run(
             [*EXE, "node", "--scenario", str(SCENARIO), "--duration", "6", "--log", str(log)],
-            env=env(domain), capture_output=True, text=True, timeout=60,
+            env=env(domain),
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
     finally:
         robot.send_signal(signal.SIGINT)

@@ -97,10 +97,10 @@ def test_core_refuses_what_python_passes_through():
 
 
 NOISE_AND_DELAY = [
-    ("[simulation]", '[noise]\nposition = -1.0\n\n[simulation]', "noise.position", ">= 0"),
-    ("[simulation]", '[noise]\nheading = nan\n\n[simulation]', "noise.heading", "finite"),
-    ("[simulation]", '[noise]\nseed = 1.5\n\n[simulation]', "noise.seed", "integer"),
-    ("[simulation]", '[noise]\nsigma = 1\n\n[simulation]', "noise.sigma", "unknown key"),
+    ("[simulation]", "[noise]\nposition = -1.0\n\n[simulation]", "noise.position", ">= 0"),
+    ("[simulation]", "[noise]\nheading = nan\n\n[simulation]", "noise.heading", "finite"),
+    ("[simulation]", "[noise]\nseed = 1.5\n\n[simulation]", "noise.seed", "integer"),
+    ("[simulation]", "[noise]\nsigma = 1\n\n[simulation]", "noise.sigma", "unknown key"),
     ("input = 0.12", "input = 0.12\nactual = -0.1", "delay.actual", ">= 0"),
     ("input = 0.12", "input = 0.12\nactual = 0.1305", "delay.actual", "whole number"),
     ('kind = "subpredictor"', 'kind = "open-loop"', "predictor.stages", "only the sub-predictor chain"),
@@ -184,9 +184,18 @@ def test_a_scenario_built_directly_is_validated():
     from delaytrack.scenario import Lemniscate, Scenario
 
     good = dict(
-        name="hand", initial_pose=(0.7, -0.5, 1.0), delay=0.12, reference=Lemniscate(), predictor="subpredictor",
-        stages=3, predictor_gains=[4, 4, 4], initial="zero", controller_gains=[1, 5, 2], error="paper",
-        duration=2.0, step=0.001,
+        name="hand",
+        initial_pose=(0.7, -0.5, 1.0),
+        delay=0.12,
+        reference=Lemniscate(),
+        predictor="subpredictor",
+        stages=3,
+        predictor_gains=[4, 4, 4],
+        initial="zero",
+        controller_gains=[1, 5, 2],
+        error="paper",
+        duration=2.0,
+        step=0.001,
     )
     s = Scenario(**good)
     assert s.predictor_gains == ((4.0, 4.0, 4.0),) and s.controller_gains == (1.0, 5.0, 2.0)

@@ -153,7 +153,6 @@ def test_waffle_pi_plant_saturates_and_truncates(paper):
 # --- MuJoCo --------------------------------------------------------------------
 
 
-
 def test_mujoco_robot_is_waffle_pi_sized_and_drives_straight():
     from delaytrack.mujoco_plant import MujocoRobot
 

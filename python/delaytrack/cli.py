@@ -107,7 +107,10 @@ def _parser() -> argparse.ArgumentParser:
     des = sub.add_parser("design", help="how many sub-predictors a delay needs, and every delay bound")
     des.add_argument("--delay", type=_positive, required=True, metavar="H", help="input delay h, s")
     des.add_argument(
-        "--gains", type=_numbers(3, "three numbers L1,L2,L3"), required=True, metavar="L1,L2,L3",
+        "--gains",
+        type=_numbers(3, "three numbers L1,L2,L3"),
+        required=True,
+        metavar="L1,L2,L3",
         help="sub-predictor gains λj1, λj2, λj3 (1/s), the same for every stage",
     )
     des.add_argument("--json", action="store_true", help="print one JSON object instead of words")
@@ -119,10 +122,21 @@ def _parser() -> argparse.ArgumentParser:
 
     smap = sub.add_parser("stability-map", help="simulate a (λ, h̄) or (λ, n) grid and draw it with the bounds")
     smap.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
-    smap.add_argument("--lambda", dest="lambdas", type=_grid, default=(1.0, 20.0, 100), metavar="MIN,MAX,N",
-                      help="predictor gains λ (all three), 1/s (default 1,20,100)")
-    smap.add_argument("--hbar", type=_grid, default=None, metavar="MIN,MAX,N",
-                      help="per-stage delays h̄, s, each a whole number of --step (default 0.005,0.5,100)")
+    smap.add_argument(
+        "--lambda",
+        dest="lambdas",
+        type=_grid,
+        default=(1.0, 20.0, 100),
+        metavar="MIN,MAX,N",
+        help="predictor gains λ (all three), 1/s (default 1,20,100)",
+    )
+    smap.add_argument(
+        "--hbar",
+        type=_grid,
+        default=None,
+        metavar="MIN,MAX,N",
+        help="per-stage delays h̄, s, each a whole number of --step (default 0.005,0.5,100)",
+    )
     smap.add_argument("--stages", type=_count, default=1, metavar="N", help="stages n of the (λ, h̄) map, h = n·h̄ (default 1)")
     smap.add_argument("--delay", type=_positive, metavar="H", help="make a (λ, n) map at this delay h, s, over n = 1..--max-stages")
     smap.add_argument("--max-stages", type=_count, default=20, metavar="N", help="largest n of a (λ, n) map (default 20)")
@@ -147,22 +161,36 @@ def _ros_parsers(sub) -> None:
     node = sub.add_parser("node", help="run the tracker as a ROS 2 node over DDS (needs delaytrack[ros])")
     node.add_argument("--scenario", type=Path, required=True, help="scenario TOML (gains, delay, reference)")
     node.add_argument("--pose-topic", default="/vrpn_mocap/turtlebot3/pose", help="pose input topic")
-    node.add_argument("--pose-type", choices=("pose", "odom"), default="pose", help="PoseStamped (vrpn_mocap) or Odometry (turtlebot3_node)")
+    node.add_argument(
+        "--pose-type", choices=("pose", "odom"), default="pose", help="PoseStamped (vrpn_mocap) or Odometry (turtlebot3_node)"
+    )
     node.add_argument("--cmd-topic", default="/cmd_vel", help="command output topic")
     node.add_argument("--stamped", action="store_true", help="publish TwistStamped instead of Twist")
     node.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="control rate (default 50)")
-    node.add_argument("--inject-delay", type=_nonnegative, default=0.0, metavar="S", help="delay added to the commands before publication (the paper's programmed delay)")
+    node.add_argument(
+        "--inject-delay",
+        type=_nonnegative,
+        default=0.0,
+        metavar="S",
+        help="delay added to the commands before publication (the paper's programmed delay)",
+    )
     node.add_argument("--log", type=Path, metavar="FILE.mcap", help="MCAP flight log")
     node.add_argument("--duration", type=_positive, metavar="S", help="stop after this many seconds")
-    node.add_argument("--pose-timeout", type=_positive, default=0.2, metavar="S", help="zero velocity when no pose for this long (default 0.2)")
+    node.add_argument(
+        "--pose-timeout", type=_positive, default=0.2, metavar="S", help="zero velocity when no pose for this long (default 0.2)"
+    )
     robot = sub.add_parser("sim-robot", help="a simulated Turtlebot3 Waffle Pi on the same topics")
-    robot.add_argument("--initial-pose", type=_pose, default=None, metavar="X,Y,THETA", help="start pose (default: the paper's 0.7,-0.5,pi/2)")
+    robot.add_argument(
+        "--initial-pose", type=_pose, default=None, metavar="X,Y,THETA", help="start pose (default: the paper's 0.7,-0.5,pi/2)"
+    )
     robot.add_argument("--network-delay", type=_nonnegative, default=0.0, metavar="S", help="delay on the command path (default 0)")
     robot.add_argument("--pose-topic", default="/vrpn_mocap/turtlebot3/pose")
     robot.add_argument("--odom-topic", default="/odom")
     robot.add_argument("--cmd-topic", default="/cmd_vel")
     robot.add_argument("--duration", type=_positive, metavar="S", help="stop after this many seconds")
-    robot.add_argument("--plant", choices=("kinematic", "mujoco"), default="kinematic", help="kinematic unicycle or the MuJoCo robot (needs mujoco)")
+    robot.add_argument(
+        "--plant", choices=("kinematic", "mujoco"), default="kinematic", help="kinematic unicycle or the MuJoCo robot (needs mujoco)"
+    )
     plot = sub.add_parser("plot", help="draw a node's MCAP flight log")
     plot.add_argument("log", type=Path, help="FILE.mcap written by delaytrack node --log")
     plot.add_argument("--out", type=Path, required=True, help="output directory")

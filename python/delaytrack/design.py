@@ -187,8 +187,7 @@ class DesignReport:
         g = ", ".join(f"{x:g}" for x in self.gains)
         t1 = self.theorem1
         lines = [
-            f"Delay h = {self.delay:g} s; sub-predictor gains λ = ({g}) 1/s in every stage, "
-            f"λj = max(λj1, λj2) = {self.lambda_j:g} 1/s.",
+            f"Delay h = {self.delay:g} s; sub-predictor gains λ = ({g}) 1/s in every stage, λj = max(λj1, λj2) = {self.lambda_j:g} 1/s.",
             f"Sub-predictors needed: n_min = {self.n_min} (the least n with h/n below Corollary 1's bound; "
             f"then h̄ = h/n = {self.delay / self.n_min:.4g} s).",
             "Largest per-stage delay h̄ each condition allows:",
@@ -287,9 +286,7 @@ def design(
     if not simulate:
         return DesignReport(**report)
     duration = max(DEFAULT_DURATION, 60.0 / min(gains)) if duration is None else _positive("duration", duration)
-    emp = empirical_hbar_max(
-        gains, scenario=base, duration=duration, step=step, tolerance=tolerance, upper=1.5 * d["hbar_max_scalar"]
-    )
+    emp = empirical_hbar_max(gains, scenario=base, duration=duration, step=step, tolerance=tolerance, upper=1.5 * d["hbar_max_scalar"])
     n = report["n_min"]
     chain = _runs(
         base,
@@ -550,9 +547,7 @@ def stderr_progress(label: str = "stability map") -> Progress:
         width = 30
         filled = width * done // max(total, 1)
         elapsed = time.perf_counter() - start
-        sys.stderr.write(
-            f"\r{label}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, {elapsed:.1f} s"
-        )
+        sys.stderr.write(f"\r{label}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, {elapsed:.1f} s")
         if done >= total:
             sys.stderr.write("\n")
         sys.stderr.flush()

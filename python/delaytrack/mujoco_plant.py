@@ -77,7 +77,9 @@ class MujocoRobot:
         wheels (default the Waffle Pi's).
     """
 
-    def __init__(self, pose=(0.0, 0.0, 0.0), timestep: float = 0.002, torque_limit: float = 1.4, kv: float = 0.5, firmware: Plant = WAFFLE_PI):
+    def __init__(
+        self, pose=(0.0, 0.0, 0.0), timestep: float = 0.002, torque_limit: float = 1.4, kv: float = 0.5, firmware: Plant = WAFFLE_PI
+    ):
         import mujoco
 
         self._mj = mujoco

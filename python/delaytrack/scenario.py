@@ -503,7 +503,15 @@ def _check(doc: dict[str, Any], name: str) -> dict[str, Any]:
 
     pt = _table(doc, "plant", required=False)
     pkw: dict[str, Any] = {}
-    for key in ("command_resolution", "max_linear_speed", "max_angular_speed", "lag", "wheel_radius", "wheel_separation", "max_wheel_speed"):
+    for key in (
+        "command_resolution",
+        "max_linear_speed",
+        "max_angular_speed",
+        "lag",
+        "wheel_radius",
+        "wheel_separation",
+        "max_wheel_speed",
+    ):
         if key in pt:
             pkw[key] = _positive(f"plant.{key}", pt[key])
     if "drive" in pt:

@@ -109,9 +109,7 @@ class SimulationResult:
 
     def table(self) -> np.ndarray:
         """All CSV columns as one (N, k) array."""
-        return np.column_stack(
-            [self.t, self.pose, self.command, self.reference, self.stage_states, self.tracking_error]
-        )
+        return np.column_stack([self.t, self.pose, self.command, self.reference, self.stage_states, self.tracking_error])
 
     def to_csv(self, path: str | Path) -> Path:
         """Writes ``trajectory.csv`` columns (DESIGN §3) to ``path``, numbers in

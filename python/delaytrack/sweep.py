@@ -101,11 +101,24 @@ BATCH_KEYS = {
     "noise.heading": "float",
 }
 #: Other keys of known kind (the rest are taken as given and checked by the core).
-OTHER_KINDS = {"delay.actual": "float",
-               "robot.max_linear_speed": "float", "robot.max_angular_speed": "float",
-               "reference.A": "float", "reference.B": "float", "reference.p": "float"}
-METRICS = ("converged", "rms_position_error", "settling_time", "peak_linear_speed", "peak_angular_speed",
-           "final_prediction_error", "diverged_at", "end_time")
+OTHER_KINDS = {
+    "delay.actual": "float",
+    "robot.max_linear_speed": "float",
+    "robot.max_angular_speed": "float",
+    "reference.A": "float",
+    "reference.B": "float",
+    "reference.p": "float",
+}
+METRICS = (
+    "converged",
+    "rms_position_error",
+    "settling_time",
+    "peak_linear_speed",
+    "peak_angular_speed",
+    "final_prediction_error",
+    "diverged_at",
+    "end_time",
+)
 SUMMARY_KEYS = {"tolerance", "settle_radius", "final_window", "blow_up", "tail"}
 TOP_KEYS = {"scenario", "mode", "samples", "seed", "chunk", "summary", "parameters"}
 
@@ -235,7 +248,7 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             raise scenario_error(k, f"unknown key (expected one of: {', '.join(sorted(TOP_KEYS))})")
     src = doc.get("scenario", "paper")
     if not isinstance(src, str):
-        raise scenario_error("scenario", "must be a path (string) or \"paper\"")
+        raise scenario_error("scenario", 'must be a path (string) or "paper"')
     if src == "paper":
         base = paper_scenario()
     else:
@@ -245,7 +258,7 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             raise scenario_error("scenario", str(e)) from None
     mode = doc.get("mode", "grid")
     if mode not in ("grid", "random"):
-        raise scenario_error("mode", f"must be \"grid\" or \"random\", not {mode!r}")
+        raise scenario_error("mode", f'must be "grid" or "random", not {mode!r}')
     chunk = _int_option(doc, "chunk", 64, 1)
     summary_doc = doc.get("summary", {})
     if not isinstance(summary_doc, dict):
@@ -269,7 +282,7 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
     if mode == "grid":
         for k in ("samples", "seed"):
             if k in doc:
-                raise scenario_error(k, "applies to mode = \"random\" only")
+                raise scenario_error(k, 'applies to mode = "random" only')
         axes = []
         for key in keys:
             vals = params[key]
@@ -429,7 +442,7 @@ def _dask(spec: SweepSpec, config, todo: list[int], chunks, scheduler: Any) -> I
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise scenario_error("--scheduler", "needs dask.distributed: pip install \"delaytrack[cluster]\"") from None
+        raise scenario_error("--scheduler", 'needs dask.distributed: pip install "delaytrack[cluster]"') from None
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler, timeout=30)
     try:
         futures = {client.submit(run_chunk, config, chunks[k], spec.summary, pure=False, key=f"sweep-{spec.digest}-{k}"): k for k in todo}

@@ -4,7 +4,6 @@ Field order and types follow the ROS 2 ``.msg`` definitions exactly (CDR is
 positional); every nested type carries its own DDS type name.
 """
 
-
 import math
 from dataclasses import dataclass, field
 
