@@ -22,13 +22,14 @@ from __future__ import annotations
 import csv
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from delaytrack import figures, plots
+from delaytrack import plots
+from delaytrack import plots as figures
 from delaytrack.scenario import Noise, Scenario, paper_scenario
 from delaytrack.simulate import SimulationError, SimulationResult, simulate
 

@@ -1,10 +1,18 @@
-"""Figures of a run (matplotlib, Agg backend: no display needed)."""
+"""Figures of a run (matplotlib, Agg backend: no display needed).
+
+The paper's figures (Figs. 5–8, 12 and 13 of Báez-Hernández et al. 2023)
+each take a :class:`~delaytrack.simulate.SimulationResult` and return a
+matplotlib Figure; :func:`save` writes it (PNG, 150 dpi). The same module
+draws the X–Y path of a node's flight log (:mod:`delaytrack.ros.logplot`)
+and the design tool's stability map (:func:`stability_map`).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -34,7 +42,8 @@ def path_figure(reference_xy, paths: dict, title: str, start=None) -> Figure:
     """
     fig, ax = plt.subplots(figsize=(6.8, 5.2))
     ax.plot(reference_xy[:, 0], reference_xy[:, 1], "r-", lw=1.6, label="desired (virtual robot)")
-    for (label, xy), style in zip(paths.items(), ["b--", "g-.", "m:", "c--", "k-."]):
+    # Five line styles: a sixth path and beyond are not drawn.
+    for (label, xy), style in zip(paths.items(), ["b--", "g-.", "m:", "c--", "k-."], strict=False):
         ax.plot(xy[:, 0], xy[:, 1], style, lw=1.2, label=label)
     if start is not None:
         ax.plot(start[0], start[1], "ko", ms=4, label="start")
@@ -61,6 +70,76 @@ def save(fig: Figure, path: str | Path) -> Path:
     return path
 
 
+_COMPONENTS = ("x_r [m]", "y_r [m]", "θ_r [rad]")
+
+
+def _stacked(result: SimulationResult, series: np.ndarray, what: str, symbol: str, title: str, t_max: float = 10.0) -> Figure:
+    """Three stacked panels (x_r, y_r, θ_r) with one line per stage, over
+    the first ``t_max`` seconds (the errors vanish after the transient)."""
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.4), sharex=True)
+    for c, ax in enumerate(axes):
+        for j in range(series.shape[0]):
+            ax.plot(result.t, series[j, :, c], lw=1.0, label=f"{symbol}{j + 1}")
+        ax.set_ylabel(f"{what} {_COMPONENTS[c]}")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8, ncol=series.shape[0])
+    axes[-1].set_xlim(0.0, min(t_max, float(result.t[-1])))
+    axes[-1].set_xlabel(f"t [s] (first {min(t_max, float(result.t[-1])):g} s of {float(result.t[-1]):g} s)")
+    fig.suptitle(f"{title}\n{describe(result)}", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def fig5_prediction_errors(result: SimulationResult) -> Figure:
+    """Fig. 5: prediction errors w̃j(t) = ξr(t + j h̄) − ŵj(t) (13) of every stage."""
+    return _stacked(result, result.prediction_errors(), "w̃", "w̃", "Fig. 5 — prediction errors (13)")
+
+
+def fig7_injection_errors(result: SimulationResult) -> Figure:
+    """Fig. 7: injection errors e_wj(t) (11)–(12): stage 1 converges first."""
+    return _stacked(result, result.injection_errors(), "e_w", "e_w", "Fig. 7 — injection errors (11)–(12)")
+
+
+def fig6_tracking_errors(result: SimulationResult) -> Figure:
+    """Fig. 6: tracking errors es(t) (34) of the robot against the reference."""
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.4), sharex=True)
+    labels = ("e_s1 [m]", "e_s2 [m]", "e_s3 [rad]")
+    for c, ax in enumerate(axes):
+        ax.plot(result.t, result.tracking_error[:, c], "b-", lw=1.0)
+        ax.set_ylabel(labels[c])
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"Fig. 6 — tracking errors (34), {result.scenario.error} definition\n{describe(result)}", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def fig8_commands(result: SimulationResult) -> Figure:
+    """Fig. 8: the commands v(t), ω(t) computed by (37)."""
+    fig, axes = plt.subplots(2, 1, figsize=(7.0, 4.8), sharex=True)
+    axes[0].plot(result.t, result.command[:, 0], "b-", lw=1.0)
+    axes[0].set_ylabel("v [m/s]")
+    axes[1].plot(result.t, result.command[:, 1], "r-", lw=1.0)
+    axes[1].set_ylabel("ω [rad/s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"Fig. 8 — commands (37)\n{describe(result)}", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def xy_comparison(results: dict[str, SimulationResult], title: str) -> Figure:
+    """Desired path and several runs' paths in the X–Y plane (Figs. 12, 13)."""
+    first = next(iter(results.values()))
+    return path_figure(first.reference, {label: r.pose for label, r in results.items()}, title, start=first.pose[0])
+
+
+def fig12_xy(result: SimulationResult) -> Figure:
+    """Fig. 12: desired against simulated path, h = 0.12 s."""
+    return xy_comparison({"robot (simulated)": result}, f"Fig. 12 — X–Y paths\n{describe(result)}")
+
+
 def stability_map(m) -> Figure:  # m: delaytrack.design.StabilityMap
     """The simulated stability map with the bounds of §III-D overlaid.
 
@@ -71,7 +150,6 @@ def stability_map(m) -> Figure:  # m: delaytrack.design.StabilityMap
     margin ``π/(2λ)``, the frozen-ω margin ``π/(2(λ + |ω|max))``, and the
     empirical boundary of the grid.
     """
-    import numpy as np
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -126,7 +204,7 @@ def stability_map(m) -> Figure:  # m: delaytrack.design.StabilityMap
         f"converged = prediction error < {m.tolerance:g} over the final second",
         fontsize=9,
     )
-    handles = [Patch(color=c, label=lab) for c, lab in zip(colours, labels)]
+    handles = [Patch(color=c, label=lab) for c, lab in zip(colours, labels, strict=True)]
     handles += [
         Line2D([], [], color="k", lw=1.8, label="Corollary 1 (31): 1/(λe)"),
         Line2D([], [], ls="none", marker="o", mfc="white", mec="k", label="Theorem 1 (24), numerical search"),
