@@ -24,8 +24,8 @@ os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
 
 from delaytrack.ros import msgs  # noqa: E402
 from delaytrack.ros.log import read_log  # noqa: E402
+from delaytrack.ros.sim_robot import truncate_command  # noqa: E402
 from delaytrack.ros.topics import dds_topic_name  # noqa: E402
-from delaytrack.sim_robot import truncate_command  # noqa: E402
 from delaytrack.scenario import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "turtlebot3.toml"
@@ -84,7 +84,7 @@ def reference_pose(scenario, t: float) -> tuple[float, float, float]:
 def rms_last(log: dict, scenario, seconds: float) -> float:
     poses = [p for p in log["/pose"] if p["valid"]]
     t = np.array([p["t"] for p in poses])
-    err = [math.hypot(p["x"] - r[0], p["y"] - r[1]) for p, r in zip(poses, (reference_pose(scenario, p["t"]) for p in poses))]
+    err = [math.hypot(p["x"] - r[0], p["y"] - r[1]) for p, r in zip(poses, (reference_pose(scenario, p["t"]) for p in poses), strict=True)]
     err = np.array(err)
     window = t >= t[-1] - seconds
     return float(np.sqrt(np.mean(err[window] ** 2)))

@@ -62,7 +62,7 @@ def test_tracker_sends_what_a_truncating_robot_reads_as_the_nearest_grid_value()
     # scenarios/turtlebot3.toml has plant.command_resolution = 0.01: every
     # command the tracker sends reads back, through the robot's int32(100 u),
     # as the grid value nearest the law's command.
-    from delaytrack.sim_robot import truncate_command
+    from delaytrack.ros.sim_robot import truncate_command
 
     s = delaytrack.load_scenario(ROOT / "scenarios" / "turtlebot3.toml")
     assert s.plant.command_resolution == 0.01

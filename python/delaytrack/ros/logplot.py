@@ -39,7 +39,7 @@ def plot_log(path: str | Path, out: str | Path) -> list[Path]:
     written.append(save(fig, out / "xy.png"))
 
     fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.4), sharex=True)
-    for ax, key, label in zip(axes, ("e1", "e2", "e3"), ("e_s1 [m]", "e_s2 [m]", "e_s3 [rad]")):
+    for ax, key, label in zip(axes, ("e1", "e2", "e3"), ("e_s1 [m]", "e_s2 [m]", "e_s3 [rad]"), strict=True):
         if errors:
             ax.plot(_column(errors, "t"), _column(errors, key), "b-", lw=1.0)
         ax.set_ylabel(label)

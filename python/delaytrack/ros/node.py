@@ -274,7 +274,6 @@ def main(config: NodeConfig) -> int:
         median, p99 = lat[len(lat) // 2], lat[min(len(lat) - 1, int(0.99 * len(lat)))]
         print(f"latency pose stamp -> cmd_vel: median {median * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms over {len(lat)} commands")
         comp = sorted(stats.compute)
-        print(
-            f"tick compute (poses taken -> cmd_vel): median {comp[len(comp) // 2] * 1e3:.3f} ms, p99 {comp[min(len(comp) - 1, int(0.99 * len(comp)))] * 1e3:.3f} ms"
-        )
+        comp_p99 = comp[min(len(comp) - 1, int(0.99 * len(comp)))]
+        print(f"tick compute (poses taken -> cmd_vel): median {comp[len(comp) // 2] * 1e3:.3f} ms, p99 {comp_p99 * 1e3:.3f} ms")
     return 0
