@@ -34,8 +34,9 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn, Sequence
+from typing import NoReturn
 
 from delaytrack.scenario import ScenarioError
 
@@ -157,7 +158,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _ros_parsers(sub) -> None:
-    """``node``, ``sim-robot`` and ``plot`` (the ROS 2 side; see delaytrack.node)."""
+    """``node``, ``sim-robot`` and ``plot`` (the ROS 2 side; see delaytrack.ros.node)."""
     node = sub.add_parser("node", help="run the tracker as a ROS 2 node over DDS (needs delaytrack[ros])")
     node.add_argument("--scenario", type=Path, required=True, help="scenario TOML (gains, delay, reference)")
     node.add_argument("--pose-topic", default="/vrpn_mocap/turtlebot3/pose", help="pose input topic")
@@ -221,7 +222,8 @@ def _nonnegative(text: str) -> float:
 def _node(args: argparse.Namespace) -> int:
     scenario = _scenario_file(args.scenario)
     try:
-        from delaytrack.node import NodeConfig, main as node_main
+        from delaytrack.ros.node import NodeConfig
+        from delaytrack.ros.node import main as node_main
     except ImportError as e:
         raise UsageError(f"the ROS 2 node needs the extra delaytrack[ros] (cyclonedds): {e}") from None
     try:
@@ -246,7 +248,8 @@ def _node(args: argparse.Namespace) -> int:
 
 def _sim_robot(args: argparse.Namespace) -> int:
     try:
-        from delaytrack.sim_robot import RobotConfig, main as robot_main
+        from delaytrack.ros.sim_robot import RobotConfig
+        from delaytrack.ros.sim_robot import main as robot_main
     except ImportError as e:
         raise UsageError(f"sim-robot needs the extra delaytrack[ros] (cyclonedds): {e}") from None
     config = RobotConfig(
@@ -264,8 +267,8 @@ def _sim_robot(args: argparse.Namespace) -> int:
 
 def _plot_log(args: argparse.Namespace) -> int:
     try:
-        from delaytrack.logplot import plot_log
         from delaytrack.ros.log import LogError
+        from delaytrack.ros.logplot import plot_log
     except ImportError as e:
         raise UsageError(f"plot needs the extra delaytrack[ros] (mcap): {e}") from None
 
@@ -340,7 +343,8 @@ def _design(args: argparse.Namespace) -> int:
 def _stability_map(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from delaytrack.design import stability_map, stderr_progress
+    from delaytrack.design import stability_map
+    from delaytrack.progress import bar
 
     base = _base_scenario(args.scenario)
     lambdas = np.linspace(*args.lambdas[:2], args.lambdas[2])
@@ -361,7 +365,7 @@ def _stability_map(args: argparse.Namespace) -> int:
         duration=args.duration,
         step=args.step,
         tolerance=args.tolerance,
-        progress=None if args.quiet else stderr_progress(),
+        progress=None if args.quiet else bar("stability map"),
         **kw,
     )
     try:
@@ -417,11 +421,12 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from delaytrack.sweep import load_spec, read_runs, run_sweep, stderr_bar
+    from delaytrack.progress import bar
+    from delaytrack.sweep import load_spec, read_runs, run_sweep
 
     spec = load_spec(args.spec)
     try:
-        out = run_sweep(spec, args.out, scheduler=args.scheduler, progress=None if args.quiet else stderr_bar())
+        out = run_sweep(spec, args.out, scheduler=args.scheduler, progress=None if args.quiet else bar("sweep"))
     except KeyboardInterrupt:
         print(f"delaytrack: interrupted; finished chunks kept in {args.out}.parts (run again to resume)", file=sys.stderr)
         return 130

@@ -39,15 +39,16 @@ tracking for non-holonomic mobile robots", IEEE Access 11 (2023) 124272.
 from __future__ import annotations
 
 import math
-import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from delaytrack import _core
+from delaytrack.progress import Progress, bar
 from delaytrack.scenario import Scenario, ScenarioError, as_scenario, paper_scenario, scenario_error
 
 DEFAULT_DURATION = 20.0
@@ -56,8 +57,6 @@ DEFAULT_STEP = 0.005
 """RK4 step of the simulated runs, s (every h̄ of a map is a multiple of it)."""
 DEFAULT_TOLERANCE = 1e-6
 """A run has converged when its prediction error stays below this over its final second."""
-
-Progress = Callable[[int, int], None]
 
 
 # --- argument checks -----------------------------------------------------------
@@ -539,22 +538,6 @@ class StabilityMap:
         return plots.stability_map(self)
 
 
-def stderr_progress(label: str = "stability map") -> Progress:
-    """A progress callback that draws a one-line bar on stderr."""
-    start = time.perf_counter()
-
-    def show(done: int, total: int) -> None:
-        width = 30
-        filled = width * done // max(total, 1)
-        elapsed = time.perf_counter() - start
-        sys.stderr.write(f"\r{label}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, {elapsed:.1f} s")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    return show
-
-
 def _grid(name: str, values: Any) -> np.ndarray:
     try:
         a = np.asarray(values, dtype=float).ravel()
@@ -603,7 +586,8 @@ def stability_map(
     duration, step, tolerance : float
         Run length (s), RK4 step (s), convergence threshold.
     progress : callable(done, total) or bool, optional
-        Called after each chunk; ``True`` draws a bar on stderr.
+        Called after each chunk; ``True`` draws a bar on stderr
+        (:func:`delaytrack.progress.bar`).
     chunks : int
         The grid runs in this many chunks (the GIL-free core runs each chunk
         on all cores; progress is reported between them).
@@ -658,7 +642,7 @@ def stability_map(
     }
     if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
         raise scenario_error("chunks", f"must be an integer >= 1, not {chunks!r}")
-    report: Progress | None = stderr_progress() if progress is True else (progress or None)
+    report: Progress | None = bar("stability map") if progress is True else (progress or None)
     total = L * H
     parts: list[dict[str, np.ndarray]] = []
     bounds_cfg = base.to_core()
@@ -666,7 +650,7 @@ def stability_map(
     edges = np.linspace(0, total, max(1, min(chunks, total)) + 1).astype(int)
     if report:
         report(0, total)
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
         parts.append(_runs(base, {k: v[a:b] for k, v in overrides.items()}, tolerance))
         if report:
             report(int(b), total)
@@ -702,5 +686,4 @@ __all__ = [
     "design",
     "empirical_hbar_max",
     "stability_map",
-    "stderr_progress",
 ]

@@ -75,16 +75,16 @@ import json
 import math
 import os
 import shutil
-import sys
-import time
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import numpy as np
 
 from delaytrack import _core
+from delaytrack.progress import Progress
 from delaytrack.scenario import Scenario, ScenarioError, load_scenario, paper_scenario, scenario_error
 
 #: Keys the core's batch runner overrides per run, and their kind.
@@ -121,8 +121,6 @@ METRICS = (
 )
 SUMMARY_KEYS = {"tolerance", "settle_radius", "final_window", "blow_up", "tail"}
 TOP_KEYS = {"scenario", "mode", "samples", "seed", "chunk", "summary", "parameters"}
-
-Progress = Callable[[int, int], None]
 
 
 @dataclass(frozen=True)
@@ -289,13 +287,13 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             if not isinstance(vals, list) or not vals:
                 raise scenario_error(f"parameters.{key}", "must be a non-empty list of values in grid mode")
             axes.append([_value(f"parameters.{key}", _kind(key, core), v) for v in vals])
-        runs = [dict(zip(keys, combo)) for combo in itertools.product(*axes)]
+        runs = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes)]
     else:
         samples = _int_option(doc, "samples", None, 1)
         seed = _int_option(doc, "seed", 0, 0)
         rng = np.random.default_rng(seed)
         columns = [_draw(f"parameters.{k}", _kind(k, core), params[k], samples, rng) for k in keys]
-        runs = [dict(zip(keys, row)) for row in zip(*columns)]
+        runs = [dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)]
     # Check every distinct run against the core's rules (all its values
     # together: a step must divide h/n whichever of them is swept).
     seen: set[str] = set()
@@ -520,19 +518,3 @@ def read_runs(out: str | Path):
     if not parts:
         raise FileNotFoundError(out)
     return pa.concat_tables([pq.read_table(p) for p in parts])
-
-
-def stderr_bar(label: str = "sweep") -> Progress:
-    """A one-line progress bar on stderr."""
-    start = time.perf_counter()
-
-    def show(done: int, total: int) -> None:
-        width = 30
-        filled = width * done // max(total, 1)
-        el = time.perf_counter() - start
-        sys.stderr.write(f"\r{label}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, {el:.1f} s")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    return show
