@@ -65,5 +65,10 @@ bench: install bench-deps
 	$(PY) bench/batch_throughput.py
 	$(PY) bench/node_latency.py
 
+# The documentation site (mkdocs.yml) into site/; warnings are errors.
+.PHONY: docs
+docs: install
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+
 clean:
 	rm -rf $(VENV) target results

@@ -1,0 +1,42 @@
+site_name: delaytrack
+site_description: Delay-compensated trajectory tracking for differential-drive robots
+docs_dir: docs
+site_dir: site
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [python]
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: false
+            members_order: source
+
+nav:
+  - Home: index.md
+  - Architecture: architecture.md
+  - Numerics: numerics.md
+  - The scenario file: scenario.md
+  - Design tool: design-tool.md
+  - The paper:
+      - paper.md
+      - Full comparison table: paper/results.md
+  - Deploying: deploying.md
+  - Performance: performance.md
+  - Python API: api.md
