@@ -4,6 +4,14 @@ docs_dir: docs
 site_dir: site
 strict: true
 
+# Broken links, anchors and pages left out of the nav are warnings, so
+# errors under strict.
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
 theme:
   name: material
   features:
