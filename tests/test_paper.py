@@ -7,9 +7,11 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from delaytrack import paper, simulate
+from delaytrack.simulate import SimulationError
 
 FIGURES = [
     "fig5_prediction_errors",
@@ -18,6 +20,7 @@ FIGURES = [
     "fig8_commands",
     "fig12_xy",
     "fig13_xy_long_delay",
+    "fig13_equal_gains",
 ]
 
 
@@ -47,10 +50,14 @@ def test_every_figure_is_a_png(out, name):
 
 
 def test_the_table_has_every_method_and_condition(out, rows):
-    assert len(rows) == 2 * 5 * 3
+    # Two delays x five methods x three conditions, and at h = 1.7 s [25],
+    # n = 1 and n = 3 at each equal gain.
+    assert len(rows) == 2 * 5 * 3 + 3 * len(paper.EQUAL_GAINS)
     md = (out / "results.md").read_text()
-    for method in ("none", "open-loop", "alvarez-aguirre [25]", "chain n = 1", "chain n = 3"):
+    for method in ("none", "open-loop"):
         assert md.count(f"| {method} |") == 6
+    for method in paper.FIG13_LABELS:
+        assert md.count(f"| {method} |") == 6 + len(paper.EQUAL_GAINS)
     # Every method's gains are stated with their condition.
     assert "1/(λ e)" in md and "1/(k e)" in md
 
@@ -109,3 +116,100 @@ def test_corollary1_gains_are_admissible():
         g = paper.corollary1_gain(hbar)
         assert hbar < 1 / (g * math.e)
         assert g > 0.95 / (math.e * hbar)  # and not needlessly small
+
+
+# --- Fig. 13 at equal gains -------------------------------------------------------
+
+
+def equal_gain_runs(lam):
+    """[25], n = 1 and n = 3 at h = 1.7 s with gain ``lam``, as the paper
+    command runs them: {label: (method, run, note)}."""
+    base = paper.base_scenario(paper.LONG_DELAY)
+    return {m.label: (m, *paper.run_until_divergence(base.with_(**m.changes))) for m in paper.equal_gain_methods(paper.LONG_DELAY, lam)}
+
+
+def last_40_s_rms(r):
+    e = r.position_error()
+    return float(np.sqrt(np.mean(e[r.t >= r.t[-1] - 40.0 - 1e-9] ** 2)))
+
+
+def test_at_equal_gains_three_stages_track_and_one_stage_does_not():
+    # Measured (`delaytrack paper`, step 1/600 s, RMS over 80-120 s):
+    # n = 3 0.378 mm, n = 1 185 m, [25] 15.1 m at λ = 1. n = 3's number is
+    # the same to 3 digits at steps up to 1/60 s; 1 mm leaves it 2.6x room,
+    # and 5 mm (the slow single stage at λ = 0.8 is 10.9 mm) is far below a
+    # run that wanders off by metres. Each run takes ~0.1 s at this step,
+    # so the test runs the command's own step.
+    runs = equal_gain_runs(paper.EQUAL_GAIN)
+    _, n3, note3 = runs["chain n = 3"]
+    assert note3 == "" and last_40_s_rms(n3) < 1e-3
+    for label in ("chain n = 1", "alvarez-aguirre [25]"):
+        _, r, note = runs[label]
+        assert note or last_40_s_rms(r) > 5e-3, label
+
+
+def test_the_table_has_the_equal_gain_rows(rows):
+    cond = paper.equal_gain_condition(paper.EQUAL_GAIN)
+    assert cond == "equal gains λ = 1"
+    assert float(row(rows, 1.7, "chain n = 3", cond)["rms_last_lap"]) < 1e-3
+    for label in ("chain n = 1", "alvarez-aguirre [25]"):
+        r = row(rows, 1.7, label, cond)
+        assert r["note"].startswith("diverged") or float(r["rms_last_lap"]) > 5e-3, label
+    # The gains column says where each stage's delay stands.
+    assert "h̄ = 0.5667 > 1/(λ e) = 0.368 s, < π/(2λ) = 1.57 s" in row(rows, 1.7, "chain n = 3", cond)["gains"]
+    assert "h̄ = 1.7 > 1/(λ e) = 0.368 s, > π/(2λ) = 1.57 s" in row(rows, 1.7, "chain n = 1", cond)["gains"]
+
+
+def test_the_equal_gain_sits_between_one_and_three_stages_margins():
+    # What the Fig. 13 text states: Corollary 1 (31) for equal gains is
+    # 1/(λ e) (the core's corollary1_hbar_max), and h/3 is above it too, so
+    # the corollary covers neither n = 1 nor n = 3; the exact margin π/(2λ)
+    # of ė = -λ e(t - h̄) is below h and above h/3.
+    lam, h = paper.EQUAL_GAIN, paper.LONG_DELAY
+    b = paper.stage_bounds(h, lam)
+    assert b.corollary1 == pytest.approx(1 / (lam * math.e), rel=1e-15)
+    assert h / 3 > b.corollary1
+    assert b.scalar == pytest.approx(math.pi / (2 * lam), rel=1e-15)
+    assert h / 3 < b.scalar < h
+    assert h / 3 < b.frozen_omega
+
+
+def test_at_lambda_0_8_one_stage_is_slow_not_unstable():
+    # The reason for λ = 1 given in the text: at λ = 0.8 (λ h = 1.36 < π/2)
+    # n = 1's error falls lap by lap (measured 1.0 m, 280 mm, 10.9 mm) but is
+    # still above 5 mm in the third lap.
+    _, r, note = equal_gain_runs(0.8)["chain n = 1"]
+    laps = paper.lap_rms(r)
+    assert note == "" and len(laps) == 3
+    assert laps[0] > laps[1] > laps[2] > 5e-3
+
+
+def test_the_results_explain_fig13(out):
+    md = (out / "results.md").read_text()
+    text = md[md.index("## Fig. 13") :]
+    assert "fig13_xy_long_delay.png" in text and "fig13_equal_gains.png" in text
+    assert "1/(λ e) = 0.3679 s" in text and "π/(2λ) = 1.571 s" in text
+    # The RMS numbers in the text are the table's.
+    rms = float(row(list(csv.DictReader((out / "results.csv").open())), 1.7, "chain n = 3", "equal gains λ = 1")["rms_last_lap"])
+    assert f"{rms * 1e3:.3g} mm (n = 3)" in text
+
+
+def test_a_diverging_run_is_drawn_up_to_its_divergence(tmp_path):
+    # [25] at k = 2 over h = 1.7 s becomes non-finite at t = 37.5 s
+    # (measured); the run is kept up to a second before, and the figure draws
+    # it, as it does a run with nothing left.
+    base = paper.base_scenario(paper.LONG_DELAY)
+    m = paper.equal_gain_methods(paper.LONG_DELAY, 2.0)[0]
+    assert m.label == "alvarez-aguirre [25]"
+    s = base.with_(**m.changes)
+    with pytest.raises(SimulationError) as e:
+        simulate(s)
+    r, note = paper.run_until_divergence(s)
+    assert note == f"diverged at t = {e.value.time:.4g} s"
+    assert e.value.time - 1.0 - s.step - 1e-9 < r.t[-1] <= e.value.time - 1.0
+    assert np.isfinite(r.pose).all()
+    runs = equal_gain_runs(1.0)
+    runs[m.label] = (m, r, note)
+    runs["chain n = 1"] = (runs["chain n = 1"][0], None, "diverged at t = 0.5 s")
+    fig = paper.fig13_equal_gains(runs, runs, 2.0)
+    assert paper.plots.save(fig, tmp_path / "f.png").stat().st_size > 20_000

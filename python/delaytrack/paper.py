@@ -15,6 +15,12 @@ The runs
 
 Every method gets gains that satisfy its own stability condition, and the
 table states them.
+
+- h = 1.7 s at equal gains (``fig13_equal_gains.png``): the same λ =
+  :data:`EQUAL_GAIN` in [25] and in every stage of the chain, so that only
+  n differs. A single stage then spans h = 1.7 s, past the exact delay
+  margin π/(2λ) of its channels, while each of three stages spans
+  h̄ = 0.567 s, inside it.
 """
 
 from __future__ import annotations
@@ -81,6 +87,97 @@ def methods_for(h: float) -> list[Method]:
             f"λ = {l3:g}: h̄ = {h / 3:.4g} < 1/(λ e) = {1 / (l3 * math.e):.3g} s",
         ),
     ]
+
+
+#: The one gain of the equal-gain comparison, 1/s: λ h = 1.7 > π/2, so a
+#: single stage spanning h is unstable (the heading channel (23b),
+#: ė = −λ e(t − h̄), alone loses stability at λ h̄ = π/2), while three
+#: stages (λ h̄ = 0.567) are well inside. At λ = 0.8 (λ h = 1.36 < π/2) the
+#: single stage is not unstable, only slow: its RMS error falls about
+#: tenfold a lap and is still 11 mm in the third.
+EQUAL_GAIN = 1.0
+#: The equal gains of the results table: λ = 0.8 too, where one stage is
+#: slow rather than unstable.
+EQUAL_GAINS = (0.8, EQUAL_GAIN)
+
+#: The methods of the equal-gain comparison, in the order drawn.
+FIG13_LABELS = ("alvarez-aguirre [25]", "chain n = 1", "chain n = 3")
+
+
+def equal_gain_condition(lam: float) -> str:
+    """The results table's condition for the equal-gain rows."""
+    return f"equal gains λ = {lam:g}"
+
+
+@dataclass(frozen=True)
+class StageBounds:
+    """The per-stage delay bounds for one gain λ in every channel, s.
+
+    ``corollary1``: (31), min{1/(λ e), π/(2 λ3)} = 1/(λ e) for equal gains;
+    ``scalar``: the exact margin π/(2λ) of ė = −λ e(t − h̄) (exact for the
+    heading channel (23b)); ``frozen_omega``: π/(2(λ + |ω|max)), the 2-D
+    channel (23a)'s margin with ω frozen at the reference's largest |ωd|.
+    All from the core (``delaytrack.design``).
+    """
+
+    lam: float
+    corollary1: float
+    scalar: float
+    frozen_omega: float
+    omega_max: float
+
+
+def stage_bounds(h: float, lam: float) -> StageBounds:
+    """:class:`StageBounds` for gains (λ, λ, λ) on the paper's reference."""
+    from delaytrack.design import design
+
+    d = design(h, (lam, lam, lam), scenario=base_scenario(h))
+    return StageBounds(lam, d.hbar_max_corollary1, d.hbar_max_scalar, d.hbar_max_frozen_omega, d.omega_max)
+
+
+def equal_gain_methods(h: float, lam: float = EQUAL_GAIN) -> list[Method]:
+    """[25], n = 1 and n = 3 at delay ``h``, all with gain ``lam``, and where
+    each stage's delay stands against the bounds of :func:`stage_bounds`."""
+    b = stage_bounds(h, lam)
+    out = []
+    for m in methods_for(h):
+        if m.label not in FIG13_LABELS:
+            continue
+        hbar = h / m.changes["stages"]
+        # [25]: one stage over all of h, its gains called k.
+        sym, span = ("k", "h") if m.label.startswith("alvarez") else ("λ", "h̄")
+        rel = lambda bound, hbar=hbar: "<" if hbar < bound else ">"  # noqa: E731
+        out.append(
+            Method(
+                m.label,
+                {**m.changes, "predictor_gains": ((lam, lam, lam),)},
+                f"{sym} = {lam:g}: {span} = {hbar:.4g} {rel(b.corollary1)} 1/({sym} e) = {b.corollary1:.3g} s,"
+                f" {rel(b.scalar)} π/(2{sym}) = {b.scalar:.3g} s",
+            )
+        )
+    return out
+
+
+def run_until_divergence(s: Scenario) -> tuple[SimulationResult | None, str]:
+    """Runs ``s``; if it diverges (:class:`SimulationError`), runs it again
+    up to one second before the divergence, so what exists can be drawn.
+
+    Returns the run (None if nothing before the divergence is left) and a
+    note, ``"diverged at t = … s"`` or empty.
+    """
+    try:
+        return simulate(s), ""
+    except SimulationError as e:
+        note = f"diverged at t = {e.time:.4g} s"
+        # The state is finite until e.time; back off a second (whole steps)
+        # so the truncated run ends on finite numbers.
+        steps = math.floor((e.time - 1.0) / s.step)
+        if steps < 1:
+            return None, note
+        try:
+            return simulate(s.with_(duration=steps * s.step)), note
+        except SimulationError:
+            return None, note
 
 
 #: Length of the table's runs: three laps, so the last lap is past every
@@ -186,7 +283,7 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
         log(f"wrote {written[name]}")
 
     rows = []
-    long_runs: dict[str, SimulationResult] = {}
+    long_runs: dict[str, tuple[Method, SimulationResult]] = {}
     for h in (paper_scenario().delay, LONG_DELAY):
         base = base_scenario(h)
         for method in methods_for(h):
@@ -216,8 +313,26 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
     written["fig13_xy_long_delay"] = plots.save(fig13, out / "fig13_xy_long_delay.png")
     log(f"wrote {written['fig13_xy_long_delay']}")
 
+    # Fig. 13 again with one gain for all: what n buys at a given λ.
+    equal_runs: dict[float, dict[str, tuple[Method, SimulationResult | None, str]]] = {}
+    for lam in EQUAL_GAINS:
+        equal_runs[lam] = {}
+        for method in equal_gain_methods(LONG_DELAY, lam):
+            r, failure = run_until_divergence(base_scenario(LONG_DELAY).with_(**method.changes))
+            row = {"delay": LONG_DELAY, "method": method.label, "condition": equal_gain_condition(lam), "gains": method.condition}
+            # A run cut short by divergence is drawn, not measured.
+            row.update(metrics(r) if r is not None and not failure else dict.fromkeys(METRICS, math.nan))
+            row["note"] = failure
+            rows.append(row)
+            equal_runs[lam][method.label] = (method, r, failure)
+    fig = fig13_equal_gains({k: (m, r, "") for k, (m, r) in long_runs.items()}, equal_runs[EQUAL_GAIN], EQUAL_GAIN)
+    written["fig13_equal_gains"] = plots.save(fig, out / "fig13_equal_gains.png")
+    log(f"wrote {written['fig13_equal_gains']}")
+    slow = {lam: equal_runs[lam]["chain n = 1"][1] for lam in EQUAL_GAINS if lam != EQUAL_GAIN}
+    explanation = fig13_text(rows, stage_bounds(LONG_DELAY, EQUAL_GAIN), {lam: lap_rms(r) for lam, r in slow.items() if r is not None})
+
     written["results.csv"] = _write_csv(rows, out / "results.csv")
-    written["results.md"] = _write_md(rows, out / "results.md")
+    written["results.md"] = _write_md(rows, out / "results.md", explanation)
     log(f"wrote {written['results.csv']} and {written['results.md']} ({time.perf_counter() - t0:.1f} s)")
     return written
 
@@ -241,7 +356,7 @@ def _fmt(x: float, scale: float = 1.0, digits: int = 3) -> str:
     return f"{x * scale:.{digits}g}"
 
 
-def _write_md(rows: list[dict], path: Path) -> Path:
+def _write_md(rows: list[dict], path: Path, extra: str = "") -> Path:
     lines = [
         "# Predictors compared on the paper's lemniscate",
         "",
@@ -263,5 +378,184 @@ def _write_md(rows: list[dict], path: Path) -> Path:
             f"{_fmt(r['settle_time'], 1, 4)} | {_fmt(r['peak_v'])} | {_fmt(r['peak_omega'])} | {_fmt(r['omega_roughness'], 1e3)} | "
             f"{_fmt(r['prediction_miss'], 1e3)} | {r['gains']} |"
         )
+    if extra:
+        lines += ["", extra.rstrip("\n")]
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+# --- Fig. 13 at equal gains ----------------------------------------------------
+
+#: Line styles as the paper draws Fig. 13: [25] purple dotted, n = 1 green
+#: and n = 3 blue, broken lines.
+FIG13_STYLES = {
+    "alvarez-aguirre [25]": dict(color="#9b30c0", ls=":", lw=1.6),
+    "chain n = 1": dict(color="#1a9641", ls="-.", lw=1.3),
+    "chain n = 3": dict(color="#1f4fd6", ls="--", lw=1.3),
+}
+
+
+def _length(x: float) -> str:
+    """A distance in mm, or in m from a metre up."""
+    if math.isnan(x):
+        return "—"
+    # From 0.9995 m up, "1e+03 mm" would be the millimetre form.
+    return f"{x:.3g} m" if x >= 0.9995 else f"{x * 1e3:.3g} mm"
+
+
+def _last_lap_rms(r: SimulationResult) -> float:
+    e = r.position_error()
+    last = r.t >= r.t[-1] - lap_time(r.scenario) - 1e-9
+    return float(np.sqrt(np.mean(e[last] ** 2)))
+
+
+def lap_rms(r: SimulationResult) -> list[float]:
+    """RMS position error of each whole lap (2π/p) of a run, m."""
+    e, T = r.position_error(), lap_time(r.scenario)
+    laps = int((r.t[-1] + 1e-9) // T)
+    return [float(np.sqrt(np.mean(e[(r.t >= k * T - 1e-9) & (r.t < (k + 1) * T - 1e-9)] ** 2))) for k in range(laps)]
+
+
+def fig13_equal_gains(
+    at_bound: dict[str, tuple[Method, SimulationResult | None, str]],
+    equal: dict[str, tuple[Method, SimulationResult | None, str]],
+    lam: float,
+):
+    """Fig. 13 twice: each method at its own Corollary 1 bound (left) and
+    every method at the one gain ``lam`` (right); X–Y paths (top) and the
+    position error against time, log scale (bottom).
+
+    Each dict maps a method's label to ``(method, run, note)``: ``run`` may
+    end early (a divergence, named by ``note``) or be None. Paths that
+    leave the frame are marked where they leave it; runs that diverged,
+    where they end.
+    """
+    plt = plots.plt
+    # Constrained layout: room for the suptitle and the legends below the axes.
+    fig, axes = plt.subplots(2, 2, figsize=(13.0, 12.0), gridspec_kw={"height_ratios": [1.45, 1.0]}, layout="constrained")
+    runs = [r for d in (at_bound, equal) for _, r, _ in d.values() if r is not None]
+    if not runs:
+        raise ValueError("no run to draw")
+    ref = runs[0].reference[:, :2]
+    # The frame: the reference, and every path that stays within a metre of it.
+    inside = [ref] + [r.pose[:, :2] for r in runs if r.position_error().max() < 1.0]
+    lo = np.min([a.min(axis=0) for a in inside], axis=0) - 0.1
+    hi = np.max([a.max(axis=0) for a in inside], axis=0) + 0.1
+    tops = []
+    for col, (runs_of, head) in enumerate(
+        [
+            (at_bound, "each at its own Corollary 1 bound (as fig13_xy_long_delay)"),
+            (equal, f"equal gains: λ = {lam:g} in [25] and in every stage"),
+        ]
+    ):
+        ax_xy, ax_e = axes[0, col], axes[1, col]
+        ax_xy.plot(ref[:, 0], ref[:, 1], "r-", lw=1.8, label="desired (virtual robot)")
+        for label in FIG13_LABELS:
+            if label not in runs_of:
+                continue
+            method, r, note = runs_of[label]
+            style = FIG13_STYLES[label]
+            gain = method.condition.split(":")[0]
+            if r is None:
+                ax_xy.plot([], [], **style, label=f"{label}, {gain}: {note}, nothing to draw")
+                continue
+            xy, e = r.pose[:, :2], r.position_error()
+            out_of_frame = np.nonzero(np.any((xy < lo) | (xy > hi), axis=1))[0]
+            what = f"last-lap RMS {_length(_last_lap_rms(r))}" if not note else note
+            # A path that wanders off is drawn up to the frame's edge: what
+            # it does out there is in the error panel below.
+            j = out_of_frame[0] if len(out_of_frame) else len(xy)
+            left = f", leaves the frame at t = {r.t[j]:.3g} s (×)" if j < len(xy) else (" (×: end)" if note else "")
+            ax_xy.plot(xy[:j, 0], xy[:j, 1], **style, label=f"{label}, {gain}: {what}{left}")
+            if j < len(xy) or note:
+                ax_xy.plot(*xy[j - 1], "x", color=style["color"], ms=10, mew=2.4, zorder=5, clip_on=False)
+            ax_e.semilogy(r.t, np.maximum(e, 1e-12), **style, label=f"{label}, {gain}")
+            if note:
+                ax_e.plot(r.t[-1], e[-1], "x", color=style["color"], ms=9, mew=2.2)
+                ax_e.annotate(note, (r.t[-1], e[-1]), xytext=(-8, 6), textcoords="offset points", ha="right", fontsize=8)
+            tops.append(float(np.max(e[np.isfinite(e)])))
+        ax_xy.plot(*runs[0].pose[0, :2], "ko", ms=4, label="start")
+        ax_xy.set_xlim(lo[0], hi[0])
+        ax_xy.set_ylim(lo[1], hi[1])
+        ax_xy.set_aspect("equal", adjustable="box")
+        ax_xy.set_xlabel("x [m]")
+        ax_xy.set_ylabel("y [m]")
+        ax_xy.grid(True, alpha=0.3)
+        # Below the axes: inside, it would hide the transients.
+        ax_xy.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=7.5, framealpha=0.92)
+        ax_xy.set_title(f"X–Y paths, {head}", fontsize=9)
+        last = runs[0].t[-1]
+        ax_e.axvspan(last - lap_time(runs[0].scenario), last, color="0.9", zorder=0, label="last lap (RMS window)")
+        ax_e.axhline(SETTLE_BOUND, color="0.5", lw=0.8, ls="-")
+        ax_e.set_xlabel("t [s]")
+        ax_e.set_ylabel("position error ‖(x, y) − (xd, yd)‖ [m]")
+        ax_e.grid(True, which="major", alpha=0.3)
+        ax_e.legend(loc="lower left", fontsize=7.5, framealpha=0.92)
+        ax_e.set_xlim(0.0, last)
+        ax_e.set_title(f"position error, {head}; grey line: 1 cm", fontsize=9)
+    top = 10 ** math.ceil(math.log10(max(tops))) if tops else 1.0
+    for ax in axes[1]:
+        ax.set_ylim(1e-6, top)
+    fig.suptitle(
+        f"Fig. 13 — h = {LONG_DELAY:g} s, {TABLE_DURATION:g} s, law (37) with k = (1, 5, 2): [25] and the chain at n = 1, 3\n"
+        f"left: the largest gains each method's Corollary 1 bound allows; right: one gain λ = {lam:g} for all, so only n differs",
+        fontsize=10,
+    )
+    return fig
+
+
+def fig13_text(rows: list[dict], b: StageBounds, slow: dict[float, list[float]]) -> str:
+    """What the two Fig. 13 figures show, with the numbers of ``rows`` (the
+    results table), the per-stage bounds ``b`` at the equal gain, and
+    ``slow``: for each other equal gain, n = 1's RMS error lap by lap, m."""
+    h, lam = LONG_DELAY, b.lam
+
+    def rms(label: str, condition: str) -> str:
+        (r,) = [r for r in rows if r["delay"] == h and r["method"] == label and r["condition"] == condition]
+        return r["note"] or _length(r["rms_last_lap"])
+
+    eq = equal_gain_condition(lam)
+    bound_gains = {m.label: m.condition.split(":")[0] for m in methods_for(h)}
+    return "\n".join(
+        [
+            f"## Fig. 13 (h = {h:g} s): at the bound and at equal gains",
+            "",
+            f"**fig13_xy_long_delay.png** gives every method the largest gain its own Corollary 1 bound allows,"
+            f" (31) read per stage: h̄ < min{{1/(λj e), π/(2λj3)}}, which for equal gains is 1/(λ e)"
+            f" ([25]: its one stage spans all of h). That is {bound_gains['alvarez-aguirre [25]']} for [25],"
+            f" {bound_gains['chain n = 1']} for n = 1 (h̄ = {h:g} s) and {bound_gains['chain n = 3']} for n = 3"
+            f" (h̄ = {h / 3:.4g} s). Each then converges and the three track alike: last-lap RMS position error"
+            f" {rms('alvarez-aguirre [25]', 'exact')} ([25]), {rms('chain n = 1', 'exact')} (n = 1),"
+            f" {rms('chain n = 3', 'exact')} (n = 3). More stages bought a larger admissible gain, not better"
+            " tracking at that gain.",
+            "",
+            f"**fig13_equal_gains.png** gives all three the same gain, λ = {lam:g} in [25] and in every stage,"
+            f" so that only n differs. A single stage spans h = {h:g} s, three stages h̄ = {h / 3:.4g} s each."
+            f" Corollary 1 allows h̄ < 1/(λ e) = {b.corollary1:.4g} s (from the core's `corollary1_hbar_max`,"
+            f" the same formula as (31) with λj = λj3 = λ): h/1 = {h:g} s and h/3 = {h / 3:.4g} s are both"
+            f" above it, so the corollary, a sufficient condition, guarantees neither (it would need"
+            f" n ≥ {math.floor(h / b.corollary1) + 1}). What separates them is the exact delay margin of a stage's"
+            f" channels, ė = −λ e(t − h̄), stable only for λ h̄ < π/2, that is h̄ < π/(2λ) = {b.scalar:.4g} s"
+            f" (exact for the heading channel (23b), and for [25]'s, whose heading error obeys the same"
+            f" equation over h; Corollary 1 is below it by the factor πe/2 ≈ 4.27). One stage over"
+            f" {h:g} s is past that margin and diverges; three stages of {h / 3:.4g} s are inside it, and"
+            f" inside the 2-D channel's frozen-ω margin π/(2(λ + |ω|max)) = {b.frozen_omega:.4g} s"
+            f" (|ω|max = {b.omega_max:.3g} rad/s). Last-lap RMS position error at λ = {lam:g}:"
+            f" {rms('alvarez-aguirre [25]', eq)} ([25]), {rms('chain n = 1', eq)} (n = 1),"
+            f" {rms('chain n = 3', eq)} (n = 3): the chain with n = 3 ahead of n = 1 and of [25], as the"
+            " paper's Fig. 13 draws it.",
+        ]
+        + [
+            line
+            for g, laps in slow.items()
+            for line in (
+                "",
+                f"Why λ = {lam:g} for the figure and not {g:g}: at λ = {g:g}, λh = {g * h:.3g} < π/2, so one stage is"
+                f" slow, not unstable. Its RMS error lap by lap is {', '.join(_length(x) for x in laps)}: falling, but"
+                f" still above 5 mm in the last lap of {TABLE_DURATION:g} s (table rows *{equal_gain_condition(g)}*:"
+                f" {rms('alvarez-aguirre [25]', equal_gain_condition(g))} for [25], {rms('chain n = 1', equal_gain_condition(g))}"
+                f" for n = 1, {rms('chain n = 3', equal_gain_condition(g))} for n = 3). At λ = {lam:g} the single"
+                " stage fails by instability, however long the run.",
+            )
+        ]
+    )
