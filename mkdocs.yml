@@ -35,6 +35,7 @@ plugins:
             show_source: false
             show_root_heading: false
             members_order: source
+            filters: ["!^_"]
 
 nav:
   - Home: index.md
