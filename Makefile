@@ -12,7 +12,7 @@ RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml
 # Loopback-only DDS for anything that opens a participant (tests, benches).
 export CYCLONEDDS_URI := file://$(CURDIR)/dds/loopback.xml
 
-.PHONY: install demo test test-rust test-python bench bench-deps clean
+.PHONY: install demo test lint test-rust test-python bench bench-deps clean
 
 DEPS := $(VENV)/.deps-installed
 
@@ -37,7 +37,19 @@ demo: install
 	$(VENV)/bin/delaytrack simulate scenarios/paper.toml --out results --plot
 	$(VENV)/bin/delaytrack paper --out results
 
-test: install test-rust test-python
+test: install lint test-rust test-python
+
+# Formatting, lints and types: rustfmt and clippy on the workspace (the
+# binding's build script asks PYO3_PYTHON which Python to build for), ruff
+# on the Python sources, mypy on the package, and stubtest of _core.pyi
+# against the built extension.
+lint: install
+	cargo fmt --all --check
+	PYO3_PYTHON=$(CURDIR)/$(PY) cargo clippy --release --workspace --all-targets -- -D warnings
+	$(VENV)/bin/ruff check python tests bench
+	$(VENV)/bin/ruff format --check python tests bench
+	$(VENV)/bin/mypy python/delaytrack
+	$(PY) -m mypy.stubtest delaytrack._core
 
 test-rust:
 	cargo test --release -p delaytrack-core
