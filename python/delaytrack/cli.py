@@ -34,11 +34,14 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from delaytrack.scenario import ScenarioError
+
+if TYPE_CHECKING:
+    from delaytrack.scenario import Scenario
 
 
 class UsageError(Exception):
@@ -74,7 +77,7 @@ def _count(text: str) -> int:
     return n
 
 
-def _numbers(count: int, what: str):
+def _numbers(count: int, what: str) -> Callable[[str], tuple[float, ...]]:
     """argparse type: ``count`` comma-separated finite numbers > 0."""
 
     def parse(text: str) -> tuple[float, ...]:
@@ -157,7 +160,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _ros_parsers(sub) -> None:
+def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     """``node``, ``sim-robot`` and ``plot`` (the ROS 2 side; see delaytrack.ros.node)."""
     node = sub.add_parser("node", help="run the tracker as a ROS 2 node over DDS (needs delaytrack[ros])")
     node.add_argument("--scenario", type=Path, required=True, help="scenario TOML (gains, delay, reference)")
@@ -206,7 +209,7 @@ def _pose(text: str) -> tuple[float, float, float]:
         values = ()
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise argparse.ArgumentTypeError(f"expected x,y,theta (three finite numbers), not {text!r}")
-    return values  # type: ignore[return-value]
+    return values[0], values[1], values[2]
 
 
 def _nonnegative(text: str) -> float:
@@ -307,7 +310,7 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
-def _scenario_file(path: Path):
+def _scenario_file(path: Path) -> Scenario:
     """The scenario file ``path``; a refusal names the file, then the key."""
     from delaytrack.scenario import load_scenario
 
@@ -317,7 +320,7 @@ def _scenario_file(path: Path):
         raise ScenarioError(f"{path}: {e}" if str(path) not in str(e) else str(e)) from None
 
 
-def _base_scenario(path: Path | None):
+def _base_scenario(path: Path | None) -> Scenario | None:
     return None if path is None else _scenario_file(path)
 
 
@@ -347,11 +350,12 @@ def _stability_map(args: argparse.Namespace) -> int:
     from delaytrack.progress import bar
 
     base = _base_scenario(args.scenario)
-    lambdas = np.linspace(*args.lambdas[:2], args.lambdas[2])
+    lo, hi, n = args.lambdas
+    lambdas = np.linspace(lo, hi, n)
     if args.delay is not None:
         if args.hbar is not None:
             raise UsageError("--hbar and --delay exclude each other: --hbar makes a (λ, h̄) map, --delay a (λ, n) map")
-        kw = dict(delay=args.delay, stages=np.arange(1, args.max_stages + 1))
+        kw: dict[str, Any] = dict(delay=args.delay, stages=np.arange(1, args.max_stages + 1))
     else:
         lo, hi, n = args.hbar or (args.step, 100 * args.step, 100)
         kw = dict(hbars=np.linspace(lo, hi, n), stages=args.stages)
@@ -373,7 +377,7 @@ def _stability_map(args: argparse.Namespace) -> int:
 
         print(f"wrote {m.to_csv(args.out / 'stability_map.csv')}")
         print(f"wrote {m.bounds_to_csv(args.out / 'stability_bounds.csv')}")
-        print(f"wrote {plots.save(m.plot(), args.out / 'stability_map.png')}")
+        print(f"wrote {plots.save(plots.stability_map(m), args.out / 'stability_map.png')}")
     except OSError as e:
         print(f"delaytrack: {e}", file=sys.stderr)
         return 1

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -78,8 +80,13 @@ class MujocoRobot:
     """
 
     def __init__(
-        self, pose=(0.0, 0.0, 0.0), timestep: float = 0.002, torque_limit: float = 1.4, kv: float = 0.5, firmware: Plant = WAFFLE_PI
-    ):
+        self,
+        pose: Sequence[float] = (0.0, 0.0, 0.0),
+        timestep: float = 0.002,
+        torque_limit: float = 1.4,
+        kv: float = 0.5,
+        firmware: Plant = WAFFLE_PI,
+    ) -> None:
         import mujoco
 
         self._mj = mujoco
@@ -154,7 +161,7 @@ class MujocoRun:
         return float(np.sqrt(np.mean(e**2)))
 
 
-def track(scenario: Scenario, control_period: float = 0.01, duration: float | None = None, **robot) -> MujocoRun:
+def track(scenario: Scenario, control_period: float = 0.01, duration: float | None = None, **robot: Any) -> MujocoRun:
     """Runs :class:`delaytrack.Tracker` on the MuJoCo robot: every tick the
     pose is measured, the tracker computes (v, ω), and the command reaches
     the wheels ``scenario.delay`` later (a queue of whole ticks), held over

@@ -9,7 +9,9 @@ and the design tool's stability map (:func:`stability_map`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 import numpy as np
@@ -19,6 +21,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from delaytrack.simulate import SimulationResult  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+
+    from delaytrack.design import StabilityMap
 
 DPI = 150
 
@@ -34,7 +41,9 @@ def describe(result: SimulationResult) -> str:
     return f"{s.name}: h = {s.delay:g} s, {pred}, k = {tuple(s.controller_gains)}"
 
 
-def path_figure(reference_xy, paths: dict, title: str, start=None) -> Figure:
+def path_figure(
+    reference_xy: np.ndarray, paths: Mapping[str, np.ndarray], title: str, start: Sequence[float] | np.ndarray | None = None
+) -> Figure:
     """Desired path and travelled paths in the X–Y plane (m).
 
     ``reference_xy`` and each value of ``paths`` (keyed by legend label) are
@@ -140,7 +149,7 @@ def fig12_xy(result: SimulationResult) -> Figure:
     return xy_comparison({"robot (simulated)": result}, f"Fig. 12 — X–Y paths\n{describe(result)}")
 
 
-def stability_map(m) -> Figure:  # m: delaytrack.design.StabilityMap
+def stability_map(m: StabilityMap) -> Figure:
     """The simulated stability map with the bounds of §III-D overlaid.
 
     Each cell is one closed-loop run, coloured by its outcome: converged
@@ -162,7 +171,7 @@ def stability_map(m) -> Figure:  # m: delaytrack.design.StabilityMap
     fig, ax = plt.subplots(figsize=(7.4, 5.2))
     x, y = m.lambdas, m.values.astype(float)
 
-    def edges(v):
+    def edges(v: np.ndarray) -> np.ndarray:
         # Cell edges halfway between the grid values (±0.5 for a single value).
         if len(v) == 1:
             return np.array([v[0] - 0.5, v[0] + 0.5])
@@ -198,13 +207,13 @@ def stability_map(m) -> Figure:  # m: delaytrack.design.StabilityMap
     ax.set_xlabel("predictor gain λ = λj1 = λj2 = λj3 [1/s]")
     ax.set_xlim(edges(x)[0], edges(x)[-1])
     ax.set_ylim(edges(y)[0], edges(y)[-1])
-    k = tuple(m.base.controller_gains)
+    gains = tuple(m.base.controller_gains)
     ax.set_title(
-        f"{m.base.name}: {head}, k = {k}; {m.duration:g} s runs at {m.step * 1e3:g} ms,\n"
+        f"{m.base.name}: {head}, k = {gains}; {m.duration:g} s runs at {m.step * 1e3:g} ms,\n"
         f"converged = prediction error < {m.tolerance:g} over the final second",
         fontsize=9,
     )
-    handles = [Patch(color=c, label=lab) for c, lab in zip(colours, labels, strict=True)]
+    handles: list[Artist] = [Patch(color=c, label=lab) for c, lab in zip(colours, labels, strict=True)]
     handles += [
         Line2D([], [], color="k", lw=1.8, label="Corollary 1 (31): 1/(λe)"),
         Line2D([], [], ls="none", marker="o", mfc="white", mec="k", label="Theorem 1 (24), numerical search"),
@@ -217,3 +226,20 @@ def stability_map(m) -> Figure:  # m: delaytrack.design.StabilityMap
     ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.92)
     fig.tight_layout()
     return fig
+
+
+__all__ = [
+    "DPI",
+    "describe",
+    "fig5_prediction_errors",
+    "fig6_tracking_errors",
+    "fig7_injection_errors",
+    "fig8_commands",
+    "fig12_xy",
+    "path_figure",
+    "plt",
+    "save",
+    "stability_map",
+    "xy_comparison",
+    "xy_paths",
+]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from typing import Any
 
 from tqdm import tqdm
 
@@ -25,7 +26,7 @@ def bar(label: str) -> Progress:
     The bar is made on the first call (when ``total`` is known) and closed
     once ``done`` reaches ``total``; ``done`` may jump by a whole chunk.
     """
-    state: dict[str, tqdm[None]] = {}
+    state: dict[str, Any] = {}
 
     def show(done: int, total: int) -> None:
         if "bar" not in state:

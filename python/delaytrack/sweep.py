@@ -373,7 +373,8 @@ def run_chunk(config: dict[str, Any], runs: list[dict[str, Any]], summary: dict[
     return out
 
 
-def _table(spec: SweepSpec, start: int, runs: list[dict[str, Any]], res: dict[str, np.ndarray]):
+def _table(spec: SweepSpec, start: int, runs: list[dict[str, Any]], res: dict[str, np.ndarray]) -> Any:
+    """A pyarrow Table of one chunk's rows."""
     import pyarrow as pa
 
     data: dict[str, Any] = {"run": np.arange(start, start + len(runs), dtype=np.int64)}
@@ -397,7 +398,7 @@ def _part(parts: Path, k: int) -> Path:
     return parts / f"part-{k:06d}.parquet"
 
 
-def _write_part(table, path: Path) -> None:
+def _write_part(table: Any, path: Path) -> None:
     import pyarrow.parquet as pq
 
     tmp = path.with_suffix(".tmp")
@@ -431,12 +432,16 @@ def _finish(parts: Path, count: int, out: Path) -> Path:
     return out
 
 
-def _local(spec: SweepSpec, config, todo: Iterable[int], chunks) -> Iterable[tuple[int, dict]]:
+def _local(
+    spec: SweepSpec, config: dict[str, Any], todo: Iterable[int], chunks: list[list[dict[str, Any]]]
+) -> Iterable[tuple[int, dict[str, np.ndarray]]]:
     for k in todo:
         yield k, run_chunk(config, chunks[k], spec.summary)
 
 
-def _dask(spec: SweepSpec, config, todo: list[int], chunks, scheduler: Any) -> Iterable[tuple[int, dict]]:
+def _dask(
+    spec: SweepSpec, config: dict[str, Any], todo: list[int], chunks: list[list[dict[str, Any]]], scheduler: Any
+) -> Iterable[tuple[int, dict[str, np.ndarray]]]:
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -505,7 +510,7 @@ def run_sweep(
     return _finish(parts, len(chunks), out)
 
 
-def read_runs(out: str | Path):
+def read_runs(out: str | Path) -> Any:
     """The rows of a sweep as a pyarrow Table: the finished file, or the
     parts kept by an interrupted one (in run order)."""
     import pyarrow as pa

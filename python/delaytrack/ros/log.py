@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from mcap.exceptions import McapError
+from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -124,10 +125,9 @@ def read_log(path: str | Path) -> dict[str, list[dict[str, Any]]]:
             raise LogError(f"{path}: not an MCAP file (first record is a {type(first).__name__}, not a Header)")
         try:
             for record in records:
-                kind = type(record).__name__
-                if kind == "Channel":
+                if isinstance(record, Channel):
                     topics[record.id] = record.topic
-                elif kind == "Message" and record.channel_id in topics:
+                elif isinstance(record, Message) and record.channel_id in topics:
                     out.setdefault(topics[record.channel_id], []).append(json.loads(record.data))
         except (McapError, EOFError, ValueError):
             pass  # truncated tail: keep what was read

@@ -9,6 +9,7 @@ published, cf. Fig. 8).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -16,7 +17,7 @@ from delaytrack.plots import path_figure, plt, save
 from delaytrack.ros.log import read_log
 
 
-def _column(rows: list[dict], key: str) -> np.ndarray:
+def _column(rows: list[dict[str, Any]], key: str) -> np.ndarray:
     return np.array([r[key] for r in rows], dtype=float)
 
 

@@ -31,11 +31,21 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from delaytrack.ros import msgs
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
 from delaytrack.scenario import WAFFLE_PI, Scenario
+
+if TYPE_CHECKING:
+    from delaytrack._core import Tracker
+
+
+def _firmware_limit(value: float | None) -> float:
+    """A speed limit of the Waffle Pi's firmware (:data:`WAFFLE_PI` sets both)."""
+    if value is None:
+        raise ValueError("WAFFLE_PI has no speed limit")
+    return value
 
 
 @dataclass
@@ -52,8 +62,8 @@ class NodeConfig:
     log: Path | None = None
     duration: float | None = None
     pose_timeout: float = 0.2
-    max_linear_speed: float = WAFFLE_PI.max_linear_speed
-    max_angular_speed: float = WAFFLE_PI.max_angular_speed
+    max_linear_speed: float = _firmware_limit(WAFFLE_PI.max_linear_speed)
+    max_angular_speed: float = _firmware_limit(WAFFLE_PI.max_angular_speed)
 
     def __post_init__(self) -> None:
         if self.pose_type not in ("pose", "odom"):
@@ -68,7 +78,7 @@ class NodeConfig:
             raise ValueError(f"--duration must be a finite number > 0, not {self.duration!r}")
 
 
-def make_tracker(scenario: Scenario, period: float):
+def make_tracker(scenario: Scenario, period: float) -> Tracker:
     """The discrete tracker for ``scenario`` at control period ``period`` (s)."""
     from delaytrack import Tracker
 

@@ -22,6 +22,7 @@ import signal
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from delaytrack.ros import msgs
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
@@ -149,7 +150,7 @@ class SimRobot:
 def main(config: RobotConfig) -> int:
     robot = SimRobot(config)
 
-    def stop(signum, frame):  # noqa: ARG001 - signal API
+    def stop(signum: int, frame: Any) -> None:  # noqa: ARG001 - signal API
         robot.close()
 
     signal.signal(signal.SIGINT, stop)
