@@ -312,7 +312,7 @@ def test_stability_map_command_writes_figure_and_csv(tmp_path):
     rows = (tmp_path / "stability_map.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 9
     assert len((tmp_path / "stability_bounds.csv").read_text().strip().splitlines()) == 1 + 3
-    assert "9/9 runs" in p.stderr  # the progress bar
+    assert p.stderr == ""  # the progress bar draws nothing on a pipe (tests/test_progress.py: on a terminal)
     assert "9 runs of 5 s" in p.stdout
 
 

@@ -191,7 +191,8 @@ def test_cli_sweep_and_its_one_line_errors(tmp_path):
     exe = [sys.executable, "-m", "delaytrack.cli", "sweep"]
     p = subprocess.run([*exe, str(spec), "--out", str(tmp_path / "r.parquet")], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
-    assert "2 runs" in p.stdout and "2/2 runs" in p.stderr
+    # The progress bar draws nothing on a pipe (tests/test_progress.py: on a terminal).
+    assert "2 runs" in p.stdout and p.stderr == ""
     assert read_runs(tmp_path / "r.parquet").num_rows == 2
     spec.write_text('[parameters]\n"predictor.stages" = [0]\n')
     p = subprocess.run([*exe, str(spec), "--out", str(tmp_path / "s.parquet")], capture_output=True, text=True, timeout=60)
