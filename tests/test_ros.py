@@ -74,7 +74,8 @@ def test_waffle_pi_truncation_and_limits():
 
 
 def reference_pose(scenario, t: float) -> tuple[float, float, float]:
-    """The lemniscate's desired pose at t (DESIGN §1), computed here
+    """The lemniscate's desired pose at t (docs/numerics.md, "Reference and
+    preview"), computed here
     independently of the core."""
     A, B, p = scenario.reference.A, scenario.reference.B, scenario.reference.p
     dx, dy = -A * p * math.sin(p * t), 2 * B * p * math.cos(2 * p * t)

@@ -1,7 +1,8 @@
 """The ``delaytrack`` command.
 
 ``delaytrack simulate SCENARIO.toml --out DIR`` runs a scenario and writes
-``DIR/trajectory.csv`` (DESIGN §3); ``--plot`` adds ``DIR/xy.png``.
+``DIR/trajectory.csv`` (its columns: docs/numerics.md, "The trajectory
+CSV"); ``--plot`` adds ``DIR/xy.png``.
 
 ``delaytrack design --delay H --gains L1,L2,L3`` prints how many
 sub-predictors the delay needs and every delay bound (Corollary 1, Theorem 1,
