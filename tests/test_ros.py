@@ -75,8 +75,7 @@ def test_waffle_pi_truncation_and_limits():
 
 def reference_pose(scenario, t: float) -> tuple[float, float, float]:
     """The lemniscate's desired pose at t (docs/numerics.md, "Reference and
-    preview"), computed here
-    independently of the core."""
+    preview"), computed here independently of the core."""
     A, B, p = scenario.reference.A, scenario.reference.B, scenario.reference.p
     dx, dy = -A * p * math.sin(p * t), 2 * B * p * math.cos(2 * p * t)
     return A * math.cos(p * t), B * math.sin(2 * p * t), math.atan2(dy, dx)
