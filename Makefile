@@ -12,7 +12,7 @@ RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml
 # Loopback-only DDS for anything that opens a participant (tests, benches).
 export CYCLONEDDS_URI := file://$(CURDIR)/dds/loopback.xml
 
-.PHONY: install demo test lint test-rust test-python bench bench-deps clean
+.PHONY: scenario-keys docs install demo test lint test-rust test-python bench bench-deps clean
 
 DEPS := $(VENV)/.deps-installed
 
@@ -79,6 +79,10 @@ bench: install bench-deps
 
 # The documentation site (mkdocs.yml) into site/; warnings are errors.
 .PHONY: docs
+# docs/scenario.md: the key table, generated from the core's schema.
+scenario-keys: install
+	$(PY) -c "from delaytrack.scenario import key_page; print(key_page(), end='')" > docs/scenario.md
+
 docs: install
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
 

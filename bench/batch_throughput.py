@@ -76,7 +76,7 @@ def batch(step: float, runs: int, repeat: int) -> dict:
     rng = np.random.default_rng(0)
     pose = np.asarray(s.initial_pose) + rng.uniform(-0.05, 0.05, size=(runs, 3))
     cols = {"simulation.step": np.full(runs, step), "robot.initial_pose": np.ascontiguousarray(pose)}
-    config = s.to_core()
+    config = s
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -106,7 +106,7 @@ def noisy_seeds(runs: int, repeat: int) -> dict:
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        _core.run_batch(s.to_core(), cols)
+        _core.run_batch(s, cols)
         times.append(time.perf_counter() - t0)
     med = statistics.median(times)
     return {"step_s": 0.001, "runs": runs, "times_s": times, "median_s": med, "runs_per_s": runs / med}

@@ -139,7 +139,7 @@ def core_end(step: float) -> np.ndarray:
     from delaytrack import _core, load_scenario
 
     s = load_scenario(ROOT / "scenarios" / "paper.toml").with_(step=step)
-    return end_state(_core.simulate(s.to_core()))
+    return end_state(_core.simulate(s))
 
 
 def end_state(out: dict) -> np.ndarray:
@@ -160,7 +160,7 @@ class CoreSolver:
 
         self.core = _core
         # The config dicts are built (and validated) once, outside the timed runs.
-        self.configs = {step: model.scenario.with_(step=step).to_core() for step in self.settings}
+        self.configs = {step: model.scenario.with_(step=step) for step in self.settings}
 
     def run(self, step: float) -> np.ndarray:
         return end_state(self.core.simulate(self.configs[step]))

@@ -121,7 +121,7 @@ def _batch(hbars, lam=4.0, duration=5.0, **kw):
     hbars = np.asarray(hbars, dtype=float)
     n = len(hbars)
     return _core.run_batch(
-        delaytrack.paper_scenario().to_core(),
+        delaytrack.paper_scenario(),
         {
             "delay.input": hbars,
             "predictor.stages": np.ones(n, dtype=np.int64),
@@ -154,7 +154,7 @@ def test_blow_up_is_reported_not_raised():
 def test_batch_refuses_a_bad_scenario_naming_the_key():
     with pytest.raises(delaytrack.ScenarioError) as info:
         _core.run_batch(
-            delaytrack.paper_scenario().to_core(),
+            delaytrack.paper_scenario(),
             {
                 "delay.input": np.array([0.1, 0.1]),
                 "predictor.stages": np.array([1, 1], dtype=np.int64),
@@ -163,7 +163,7 @@ def test_batch_refuses_a_bad_scenario_naming_the_key():
         )
     assert info.value.key == "simulation.step" and "run 1" in str(info.value)
     with pytest.raises(delaytrack.ScenarioError):
-        _core.run_batch(delaytrack.paper_scenario().to_core(), {"name": np.array([1.0])})
+        _core.run_batch(delaytrack.paper_scenario(), {"name": np.array([1.0])})
 
 
 def test_batch_releases_the_gil():

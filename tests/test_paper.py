@@ -104,7 +104,7 @@ def test_table_metrics_agree_with_the_core_summary():
     method = next(m for m in paper.methods_for(h) if m.label == "chain n = 3")
     s = paper.CONDITIONS["delay +10 %"](paper.base_scenario(h).with_(**method.changes)).with_(duration=60.0)
     m = paper.metrics(simulate(s))
-    summary = _core.run_batch(s.to_core(), {"simulation.step": np.array([s.step])})
+    summary = _core.run_batch(s, {"simulation.step": np.array([s.step])})
     assert summary["rms_position_error"][0] == pytest.approx(m["rms_last_lap"], rel=1e-12)
     assert summary["settling_time"][0] == pytest.approx(m["settle_time"], abs=1e-12)
     assert summary["peak_linear_speed"][0] == m["peak_v"]

@@ -50,7 +50,7 @@ BAD = [
     ("input = 0.12", "input = inf", "delay.input", "finite"),
     ("input = 0.12", "input = 0.0", "delay.input", "> 0"),
     ("input = 0.12", "input = -0.1", "delay.input", "> 0"),
-    ("stages = 3", "stages = 0", "predictor.stages", "at least 1"),
+    ("stages = 3", "stages = 0", "predictor.stages", ">= 1"),
     ("stages = 3", "stages = 2.5", "predictor.stages", "integer"),
     ("step = 0.001", "step = 0.0007", "simulation.step", "does not divide"),
     ("gains = [4.0, 4.0, 4.0]", "gains = [4.0, 0.0, 4.0]", "predictor.gains", "> 0"),
@@ -154,7 +154,8 @@ def test_plant_received_truncates_then_clamps():
         ({"initial_pose": "origin"}, "robot.initial_pose", "must be a list"),
         ({"noise": 0.001}, "noise", "must be a Noise"),
         ({"plant": None}, "plant", "must be a Plant"),
-        ({"delay": None}, "delay.input", "must be a number"),
+        ({"delay": None}, "delay.input", "is missing"),
+        ({"delay": "0.12"}, "delay.input", "must be a number"),
         ({"mode": "fast"}, "simulation.mode", "unknown value"),
         ({"stagez": 3}, "stagez", "unknown field"),
     ],
@@ -207,18 +208,75 @@ def test_a_scenario_built_directly_is_validated():
         Scenario(**{**good, "controller_gains": (1, 5, -2)})
 
 
-def test_readme_table_lists_every_accepted_key():
-    # "Every key below is checked": the README's table of the scenario file
-    # names exactly the keys a file may hold.
-    import re
+def test_docs_key_table_is_the_schema():
+    # docs/scenario.md is generated from the core's schema; regenerate with
+    # `make scenario-keys` when a key changes.
+    from delaytrack.scenario import key_page
 
-    from delaytrack.scenario import _SCHEMA
+    page = (Path(__file__).resolve().parent.parent / "docs" / "scenario.md").read_text(encoding="utf-8")
+    assert page == key_page(), "docs/scenario.md is stale: make scenario-keys"
 
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
-    section = readme.split("### The scenario file", 1)[1].split("\n### ", 1)[0]
-    listed = set()
-    for row in section.splitlines():
-        if row.startswith("| `"):
-            listed |= set(re.findall(r"`([a-z_]+(?:\.[A-Za-z_]+)?)`", row.split("|")[1]))
-    accepted = {"name"} | {f"{table}.{key}" for table, keys in _SCHEMA.items() for key in keys}
-    assert listed == accepted, (sorted(accepted - listed), sorted(listed - accepted))
+
+def test_every_key_of_the_schema_is_read_from_a_file(tmp_path):
+    # Each key the schema lists is accepted in a file (a value of its kind),
+    # and a key it does not list is refused, naming the keys it knows.
+    from delaytrack.scenario import KEYS
+
+    for key, spec in KEYS.items():
+        if key == "name" or not spec["required"]:
+            continue
+        section, name = key.split(".")
+        assert f"[{section}]" in PAPER_TOML and f"\n{name} = " in PAPER_TOML, key
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write(tmp_path, edit("[plant]" if "[plant]" in PAPER_TOML else "[simulation]", "[simulation]\nspeed = 1\n")))
+    assert "unknown key" in info.value.problem and "duration" in info.value.problem
+
+
+def test_section_objects_hold_exactly_their_sections_keys():
+    # Lemniscate, Noise and Plant stand for [reference], [noise] and [plant]:
+    # their fields are those sections' keys in the schema, no more, no fewer.
+    import dataclasses
+
+    from delaytrack.scenario import KEYS, Lemniscate, Noise, Plant
+
+    for cls, section in ((Lemniscate, "reference"), (Noise, "noise"), (Plant, "plant")):
+        names = {f.name for f in dataclasses.fields(cls)}
+        assert names == {k.split(".", 1)[1] for k in KEYS if k.startswith(section + ".")}, cls
+    # Their defaults are the schema's where it has one.
+    plant = delaytrack.paper_scenario().plant
+    assert plant == Plant() and plant.wheel_radius == 0.033
+
+
+def test_a_scenario_is_validated_once_and_taken_as_it_is():
+    # The core's validated value is what simulate, the Tracker and the batch
+    # runner take: a delaytrack.Scenario is one.
+    from delaytrack import _core
+
+    s = delaytrack.paper_scenario().with_(duration=1.0)
+    assert isinstance(s, _core.Scenario)
+    out = _core.simulate(s)
+    assert out["t"][-1] == 1.0
+    assert _core.Tracker(s, 0.01).stages == 3
+    # A document round-trips: the core's normalised document makes the same scenario.
+    assert delaytrack.Scenario(s.document()) == s
+
+
+def test_scenario_error_is_one_class_with_key_and_problem():
+    from delaytrack import _core
+
+    err = _core.scenario_error("simulation.step", "must be > 0")
+    assert isinstance(err, ScenarioError) and isinstance(err, ValueError)
+    assert (err.key, err.problem, str(err)) == ("simulation.step", "must be > 0", "simulation.step: must be > 0")
+    import pickle
+
+    again = pickle.loads(pickle.dumps(err))
+    assert (again.key, again.problem) == (err.key, err.problem)
+
+
+def test_documents_nested_too_deep_are_refused_by_name():
+    deep: object = 1.0
+    for _ in range(2000):
+        deep = [deep]
+    with pytest.raises(ScenarioError) as info:
+        delaytrack.paper_scenario().with_(initial_pose=deep)
+    assert info.value.key == "robot.initial_pose" and "levels deep" in info.value.problem

@@ -48,7 +48,7 @@ def test_grid_rows_follow_the_spec_and_match_the_core(tmp_path):
     for m in ("converged", "rms_position_error", "settling_time", "peak_linear_speed", "peak_angular_speed"):
         assert m in c
     # Row 4 (k = (2, 5, 2), n = 3) is exactly the core's own run of it.
-    base = spec.base.to_core()
+    base = spec.base
     direct = _core.run_batch(
         base,
         {
@@ -103,15 +103,15 @@ def test_noise_overrides_in_one_batch_equal_runs_with_the_noise_set():
     base = paper_scenario().with_(step=0.01, duration=5.0)
     seeds = np.array([3, 17, 3, 900], dtype=np.int64)
     position = np.array([1e-3, 1e-3, 2e-3, 1e-3])
-    batch = _core.run_batch(base.to_core(), {"noise.seed": seeds, "noise.position": position})
+    batch = _core.run_batch(base, {"noise.seed": seeds, "noise.position": position})
     for i in range(len(seeds)):
         one = base.with_(noise=Noise(position=float(position[i]), heading=0.0, seed=int(seeds[i])))
-        alone = _core.run_batch(one.to_core(), {})
+        alone = _core.run_batch(one, {})
         for m in ("rms_position_error", "peak_angular_speed", "final_prediction_error"):
             assert batch[m][i] == alone[m][0], (i, m)
     assert batch["rms_position_error"][0] != batch["rms_position_error"][1]  # the seed matters
     with pytest.raises(ScenarioError, match="noise.seed"):
-        _core.run_batch(base.to_core(), {"noise.seed": np.array([-1], dtype=np.int64)})
+        _core.run_batch(base, {"noise.seed": np.array([-1], dtype=np.int64)})
 
 
 def test_dask_cluster_gives_the_local_rows(tmp_path):

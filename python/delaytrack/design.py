@@ -265,7 +265,7 @@ def design(
     step = _positive("step", step)
     tolerance = _positive("tolerance", tolerance)
     base = _base(scenario)
-    d = _core.design_bounds(delay, list(gains), base.to_core())
+    d = _core.design_bounds(delay, list(gains), base)
     report = dict(
         delay=d["delay"],
         gains=gains,
@@ -323,7 +323,7 @@ def _n_min(delay: float, hbar_max: float) -> int:
 
 def _runs(base: Scenario, overrides: dict[str, np.ndarray], tolerance: float) -> dict[str, np.ndarray]:
     cols = {k: np.ascontiguousarray(v) for k, v in overrides.items()}
-    return _core.run_batch(base.to_core(), cols, tolerance=tolerance)
+    return _core.run_batch(base, cols, tolerance=tolerance)
 
 
 def empirical_hbar_max(
@@ -645,7 +645,7 @@ def stability_map(
     report: Progress | None = bar("stability map") if progress is True else (progress or None)
     total = L * H
     parts: list[dict[str, np.ndarray]] = []
-    bounds_cfg = base.to_core()
+    bounds_cfg = base
     start = time.perf_counter()
     edges = np.linspace(0, total, max(1, min(chunks, total)) + 1).astype(int)
     if report:

@@ -1,14 +1,19 @@
-"""Scenario files: TOML in, a validated :class:`Scenario` out (DESIGN §3).
+"""Scenario files: TOML in, a validated :class:`Scenario` out.
 
 A scenario describes one closed-loop run: the robot's initial pose and
 limits, the input delay ``h``, the reference path, the predictor (the chain
-(10)–(12) of Báez-Hernández et al. 2023, or none), the tracking law (37) and
-the integration grid. All quantities are SI: metres, radians, seconds.
+(10)–(12) of Báez-Hernández et al. 2023, or a baseline), the tracking law
+(37) and the integration grid. All quantities are SI: metres, radians,
+seconds. Every key, its type, default, unit and rule is defined once, in the
+core's schema (``docs/scenario.md`` is generated from it by :func:`key_page`,
+``make scenario-keys``); this module reads the TOML and
+hands the core plain values, which the core validates once.
 
 Every refusal is a :class:`ScenarioError` (a ``ValueError``) whose message
-begins with the dotted key at fault, e.g. ``simulation.step: ...``.
+begins with the dotted key at fault, e.g. ``simulation.step: ...``, and whose
+``.key`` and ``.problem`` attributes hold the two parts.
 
-Example file (``scenarios/paper.toml``)::
+Example file (``scenarios/paper.toml``, the paper's case)::
 
     name = "paper"
     [robot]
@@ -35,34 +40,44 @@ Example file (``scenarios/paper.toml``)::
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 import os
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from delaytrack import _core
 
 ScenarioError = _core.ScenarioError
+scenario_error = _core.scenario_error
 
-PREDICTOR_KINDS = ("subpredictor", "none", "open-loop", "alvarez-aguirre")
-REFERENCE_KINDS = ("lemniscate",)
-INITIAL_KINDS = ("zero", "measured")
-ERROR_KINDS = ("paper", "robot-frame")
+SCHEMA: tuple[dict[str, Any], ...] = tuple(_core.schema())
+"""Every scenario key (``_core.schema()``): dicts with ``key``, ``type``,
+``kind``, ``choices``, ``default``, ``unit``, ``field``, ``sweep``, ``doc``."""
+
+SECTIONS: tuple[dict[str, Any], ...] = tuple(_core.sections())
+"""The sections of a scenario file, in file order."""
+
+KEYS: dict[str, dict[str, Any]] = {k["key"]: k for k in SCHEMA}
+"""The schema by dotted key."""
 
 
-def scenario_error(key: str, problem: str) -> ScenarioError:
-    """A :class:`ScenarioError` for ``key`` with ``.key`` and ``.problem`` set."""
-    err = ScenarioError(f"{key}: {problem}")
-    err.key = key
-    err.problem = problem
-    return err
+def _choices(key: str) -> tuple[str, ...]:
+    return tuple(KEYS[key]["choices"])
+
+
+PREDICTOR_KINDS = _choices("predictor.kind")
+REFERENCE_KINDS = _choices("reference.kind")
 
 
 @dataclass(frozen=True)
 class Lemniscate:
-    """The paper's path ``xd = A cos(pt)``, ``yd = B sin(2pt)`` (m, m, rad/s)."""
+    """``[reference]`` of kind ``"lemniscate"``: the paper's path (35),
+    ``xd = A cos(pt)``, ``yd = B sin(2pt)`` (m, m, rad/s)."""
 
     A: float = 0.7
     B: float = 0.4
@@ -72,8 +87,9 @@ class Lemniscate:
 
 @dataclass(frozen=True)
 class Noise:
-    """Pose measurement noise: zero-mean Gaussian, drawn once per step and
-    held over it, seeded (a motion-capture system is σ ≈ 1 mm, 0.005 rad)."""
+    """``[noise]``: pose measurement noise, zero-mean Gaussian, drawn once per
+    step and held over it, seeded (a motion-capture system is σ ≈ 1 mm,
+    0.005 rad)."""
 
     position: float = 0.0
     heading: float = 0.0
@@ -103,452 +119,206 @@ class Plant:
     drop_rate: float = 0.0
     drop_seed: int = 0
 
+    @functools.cached_property
+    def _firmware(self) -> _core.Scenario:
+        return Scenario(_core.paper_document(), plant=self)
+
     def received(self, v: float, omega: float) -> tuple[float, float]:
         """The command ``(v, ω)`` (m/s, rad/s) as the robot's firmware leaves
         it: truncated toward zero to ``command_resolution`` (as a C cast of
-        ``v / resolution`` does), then clamped to the speed limits; the
-        core's ``PlantSpec::received``, for the Python robots."""
-        if self.command_resolution:
-            inv = 1.0 / self.command_resolution
-            v, omega = math.trunc(v * inv) / inv, math.trunc(omega * inv) / inv
-        if self.max_linear_speed:
-            v = min(max(v, -self.max_linear_speed), self.max_linear_speed)
-        if self.max_angular_speed:
-            omega = min(max(omega, -self.max_angular_speed), self.max_angular_speed)
-        return v, omega
+        ``v / resolution`` does), then clamped to the speed limits (the
+        core's rule, the one the simulator applies)."""
+        return self._firmware.received(v, omega)
 
 
 WAFFLE_PI = Plant(command_resolution=0.01, max_linear_speed=0.26, max_angular_speed=1.82)
 """The Turtlebot3 Waffle Pi's firmware limits and command truncation."""
 
+#: The classes that stand for a whole section, by the Python field that
+#: holds it (the reference by its kind).
+SECTION_TYPES: dict[str, tuple[type, ...]] = {"reference": (Lemniscate,), "noise": (Noise,), "plant": (Plant,)}
+_REFERENCE_BY_KIND: dict[str, type] = {"lemniscate": Lemniscate}
+
 
 @dataclass(frozen=True)
-class Scenario:
-    """One closed-loop run, validated.
-
-    Built directly, by :meth:`with_` or from a file, a scenario is checked
-    when it is made, by the rules a scenario file's values meet (the same
-    messages, naming the dotted key: ``stages`` is ``predictor.stages``),
-    then by the core's; sequences are stored as tuples of floats.
-
-    Parameters
-    ----------
-    name : str
-        A label for plots and tables.
-    initial_pose : tuple of 3 floats
-        ``(x, y, θ)`` at t = 0, m, m, rad; the robot is at rest before.
-    delay : float
-        The input delay ``h`` of (3), s, > 0.
-    reference : Lemniscate
-        The desired path.
-    predictor : str
-        ``"subpredictor"`` (the chain (10)–(12)), ``"none"`` (the law acts on
-        the measured state), ``"open-loop"`` (the measured pose integrated
-        over the last h of commands) or ``"alvarez-aguirre"`` (the
-        predictor-observer of the paper's reference [25]).
-    stages : int
-        ``n ≥ 1``, the number of sub-predictors; ``h̄ = h/n``.
-    predictor_gains : tuple of triples
-        ``(λj1, λj2, λj3)``, 1/s, > 0: one triple for all stages or one per
-        stage (a bare triple is taken as the one for all stages).
-    initial : str
-        ``"zero"`` (ŵj(0) = 0) or ``"measured"`` (ŵj(0) = ξr(0)).
-    controller_gains : tuple of 3 floats
-        ``(k1, k2, k3)`` of (37), > 0.
-    error : str
-        ``"paper"`` (34) or ``"robot-frame"`` (Kanayama's).
-    duration, step : float
-        Run length and RK4 step, s; ``step`` divides ``h/n``.
-    max_linear_speed, max_angular_speed : float or None
-        Command saturation, m/s and rad/s (None: unlimited).
-    actual_delay : float or None
-        The delay the plant really applies, s (None: ``delay``; 0: the
-        delay-free plant). The predictor is designed for ``delay``.
-    noise : Noise or None
-        Pose measurement noise (None: exact measurements).
-    mode : str
-        ``"continuous"`` (the delay-differential loop, RK4) or ``"sampled"``
-        (the discrete :class:`delaytrack.Tracker` at ``control_period``
-        driving the plant through a zero-order hold; ``step`` is then the
-        plant's RK4 sub-step and divides ``control_period``).
-    control_period : float or None
-        Ts, s (sampled mode); h̄ = h/n must be a whole number of periods.
-    timestamps : str
-        ``"latest"`` (the newest pose is taken as current, the paper's
-        chain) or ``"fixed-age"`` (poses buffered to a fixed age D ≥ the
-        jitter bound; the chain compensates h + D, constant). Sampled mode.
-    jitter, jitter_seed : float, int
-        Pose latency uniform in [0, jitter) s, seeded (sampled mode):
-        the loop's delay is h(t) = h + latency.
-    plant : Plant
-        The robot's non-idealities (:class:`Plant`).
-    """
+class _Field:
+    """One attribute of :class:`Scenario`: a key, or a whole section."""
 
     name: str
-    initial_pose: tuple[float, float, float]
-    delay: float
-    reference: Lemniscate
-    predictor: str
-    stages: int
-    predictor_gains: tuple[tuple[float, float, float], ...]
-    initial: str
-    controller_gains: tuple[float, float, float]
-    error: str
-    duration: float
-    step: float
-    max_linear_speed: float | None = None
-    max_angular_speed: float | None = None
-    actual_delay: float | None = None
-    noise: Noise | None = None
-    mode: str = "continuous"
-    control_period: float | None = None
-    timestamps: str = "latest"
-    jitter: float = 0.0
-    jitter_seed: int = 0
-    plant: Plant = field(default_factory=Plant)
-    source: Path | None = field(default=None, compare=False)
+    key: str | None  # the dotted key, for an attribute that is one key
+    section: dict[str, Any] | None  # the section, for one that is a section
 
-    def __post_init__(self) -> None:
-        # The file's rules, then the core's: a Scenario that exists is valid.
-        for key, value in _check(self._document(), self.name).items():
-            object.__setattr__(self, key, value)
-        _core.validate(self.to_core())
 
-    def _document(self) -> dict[str, Any]:
-        """The fields as a scenario file's TOML document would hold them
-        (:meth:`_keyed`, nested, unset options left out)."""
-        for attr, cls, what in (("reference", Lemniscate, "a Lemniscate"), ("plant", Plant, "a Plant")):
-            value = getattr(self, attr)
-            if not isinstance(value, cls):
-                raise scenario_error(attr, f"must be {what}, not {type(value).__name__} {value!r}")
-        if self.noise is not None and not isinstance(self.noise, Noise):
-            raise scenario_error("noise", f"must be a Noise or None, not {type(self.noise).__name__} {self.noise!r}")
-        doc: dict[str, Any] = {"name": self.name}
-        for key, value in self._keyed().items():
-            section, name = key.split(".")
-            if value is None and (key in _OPTIONAL_KEYS or section in ("noise", "plant")):
-                continue
-            doc.setdefault(section, {})[name] = value
-        return doc
+def _fields() -> dict[str, _Field]:
+    out = {k["field"]: _Field(k["field"], k["key"], None) for k in SCHEMA if k["field"]}
+    out.update({s["field"]: _Field(s["field"], None, s) for s in SECTIONS if s["field"]})
+    return out
 
-    def _keyed(self) -> dict[str, Any]:
-        """Every field under its dotted scenario key (DESIGN §3), as plain
-        lists and numbers; ``None`` for an option not set."""
-        noise = self.noise
-        fields_by_key = {
-            "robot.initial_pose": self.initial_pose,
-            "robot.max_linear_speed": self.max_linear_speed,
-            "robot.max_angular_speed": self.max_angular_speed,
-            "delay.input": self.delay,
-            "delay.actual": self.actual_delay,
-            "delay.jitter": self.jitter,
-            "delay.jitter_seed": self.jitter_seed,
-            "noise.position": None if noise is None else noise.position,
-            "noise.heading": None if noise is None else noise.heading,
-            "noise.seed": None if noise is None else noise.seed,
-            "reference.kind": self.reference.kind,
-            "reference.A": self.reference.A,
-            "reference.B": self.reference.B,
-            "reference.p": self.reference.p,
-            "predictor.kind": self.predictor,
-            "predictor.stages": self.stages,
-            "predictor.gains": self.predictor_gains,
-            "predictor.initial": self.initial,
-            "controller.gains": self.controller_gains,
-            "controller.error": self.error,
-            "simulation.duration": self.duration,
-            "simulation.step": self.step,
-            "simulation.mode": self.mode,
-            "simulation.control_period": self.control_period,
-            "simulation.timestamps": self.timestamps,
-            **{f"plant.{k}": getattr(self.plant, k) for k in _SCHEMA["plant"]},
-        }
-        return {k: _plain(v) for k, v in fields_by_key.items()}
 
-    def to_core(self) -> dict[str, Any]:
-        """The plain dict the Rust core reads (dotted scenario keys)."""
-        return {"name": self.name, **self._keyed()}
+FIELDS: dict[str, _Field] = _fields()
+"""The attributes of :class:`Scenario` and what each holds (from the schema)."""
 
-    def with_(self, **changes: Any) -> "Scenario":
-        """A copy with fields replaced, validated again.
+
+def _frozen(value: Any) -> Any:
+    """Lists as tuples, all the way down (a scenario's values are immutable)."""
+    if isinstance(value, list):
+        return tuple(_frozen(v) for v in value)
+    return value
+
+
+def _section_table(obj: Any) -> dict[str, Any]:
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if getattr(obj, f.name) is not None}
+
+
+def _apply(doc: dict[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
+    """``doc`` (a scenario document, changed in place) with the fields of
+    ``changes`` set: a key's value, or a section's object; None unsets."""
+    for name, value in changes.items():
+        f = FIELDS.get(name)
+        if f is None:
+            raise scenario_error(name, f"unknown field (expected one of: {', '.join(sorted(FIELDS))})")
+        if f.section is not None:
+            section = f.section["name"]
+            types = SECTION_TYPES[name]
+            if value is None and f.section["off_when_absent"]:
+                doc.pop(section, None)
+            elif isinstance(value, types):
+                doc[section] = _section_table(value)
+            elif isinstance(value, Mapping):
+                doc[section] = dict(value)
+            else:
+                names = " or a ".join(t.__name__ for t in types) + (" or None" if f.section["off_when_absent"] else "")
+                raise scenario_error(name, f"must be a {names}, not {type(value).__name__} {value!r}")
+            continue
+        assert f.key is not None
+        section, _, key = f.key.rpartition(".")
+        table = doc.setdefault(section, {}) if section else doc
+        if value is None:
+            table.pop(key, None)
+        else:
+            table[key] = value  # tuples and numpy values are the core's to read
+    # A kind without a chain takes one stage: the chain's count does not
+    # carry over when only the kind changes (a file that leaves it out gets 1).
+    if changes.get("predictor", "subpredictor") != "subpredictor" and "stages" not in changes:
+        doc.get("predictor", {}).pop("stages", None)
+    return doc
+
+
+class Scenario(_core.Scenario):
+    """One closed-loop run, validated once by the core.
+
+    ``Scenario(document, source=None, **fields)``: ``document`` is a scenario
+    file's TOML as plain values (a dict of sections; see ``docs/scenario.md``
+    for every key), ``fields`` change it by attribute name (below); or
+    ``Scenario(**fields)`` with every required field. The core checks the
+    values against its schema and as a whole; a Scenario that exists is
+    valid, and ``simulate``, :class:`delaytrack.Tracker` and the batch runner
+    take it as it is.
+
+    Attributes (read-only; lists come as tuples, unset options as None):
+    ``name``; ``initial_pose`` (x, y, θ at t = 0, m, m, rad);
+    ``max_linear_speed``, ``max_angular_speed`` (m/s, rad/s); ``delay`` (the
+    input delay h of (3), s); ``actual_delay`` (the plant's, s; None:
+    ``delay``); ``jitter``, ``jitter_seed``; ``noise`` (:class:`Noise` or
+    None); ``reference`` (:class:`Lemniscate`); ``predictor`` (the kind);
+    ``stages`` (n, h̄ = h/n); ``predictor_gains`` (triples (λj1, λj2, λj3),
+    1/s); ``initial``; ``controller_gains`` ((k1, k2, k3) of (37));
+    ``error``; ``duration``, ``step`` (s); ``mode``; ``control_period`` (s);
+    ``timestamps``; ``plant`` (:class:`Plant`); ``source`` (the file, or None).
+
+    Raises
+    ------
+    ScenarioError
+        An unknown field, or a value refused (the message names the dotted
+        key, e.g. ``predictor.gains`` for ``predictor_gains``).
+    """
+
+    source: Path | None
+
+    def __new__(cls, document: Mapping[str, Any] | None = None, *, source: Path | None = None, **fields: Any) -> Scenario:
+        doc = _plain_document(document)
+        self = super().__new__(cls, _apply(doc, fields))
+        object.__setattr__(self, "source", source)
+        return self
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        pass  # everything happened in __new__
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"a Scenario is immutable; use with_({name}=...)")
+
+    def __getattr__(self, name: str) -> Any:
+        f = FIELDS.get(name)
+        if f is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        if f.key is not None:
+            return _frozen(self.get(f.key))
+        assert f.section is not None
+        table = self.document().get(f.section["name"])
+        if table is None:
+            return None
+        cls = _REFERENCE_BY_KIND[table["kind"]] if name == "reference" else SECTION_TYPES[name][0]
+        return cls(**{k: _frozen(v) for k, v in table.items()})
+
+    def __dir__(self) -> list[str]:
+        return sorted(set(super().__dir__()) | set(FIELDS))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, _core.Scenario):
+            return NotImplemented
+        return bool(self.document() == other.document())
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"Scenario(name={self.name!r}, delay={self.delay!r}, predictor={self.predictor!r}, stages={self.stages!r})"
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Pickled as its document (a Dask worker rebuilds and revalidates it).
+        return (_rebuild, (self.document(), self.source))
+
+    def with_(self, **changes: Any) -> Scenario:
+        """A copy with fields replaced (None unsets an option), validated again.
 
         Switching ``predictor`` to a kind without stages without giving
-        ``stages`` sets ``stages = 1``, as a file that leaves it out gets
-        (the chain's count does not carry over; any other count is refused
-        for those kinds, in a file too).
-
-        Raises
-        ------
-        ScenarioError
-            An unknown field, or a value refused (the message names the
-            dotted key, e.g. ``predictor.gains`` for ``predictor_gains``).
+        ``stages`` sets ``stages = 1``, as a file that leaves it out gets.
         """
-        names = [f.name for f in fields(self)]
-        for key in changes:
-            if key not in names:
-                raise scenario_error(key, f"unknown field (expected one of: {', '.join(names)})")
-        if changes.get("predictor", "subpredictor") != "subpredictor" and "stages" not in changes:
-            changes["stages"] = 1
-        return replace(self, **changes)
+        return type(self)(_apply(self.document(), changes), source=self.source)
+
+    def with_keys(self, changes: Mapping[str, Any]) -> Scenario:
+        """A copy with dotted scenario keys set (None unsets), validated again."""
+        return _rebuild(self.with_values(dict(changes)).document(), self.source)
 
     @property
     def plant_delay(self) -> float:
         """The delay the plant applies, s."""
-        return self.delay if self.actual_delay is None else self.actual_delay
+        return float(self.delay if self.actual_delay is None else self.actual_delay)
 
     @property
     def stage_delay(self) -> float:
         """``h̄ = h/n``, s."""
-        return self.delay / (self.stages if self.predictor == "subpredictor" else 1)
-
-    def validate(self) -> None:
-        """Runs the core's checks (h > 0, gains > 0, step divides h/n, ...)."""
-        _core.validate(self.to_core())
+        return float(self.delay / (self.stages if self.predictor == "subpredictor" else 1))
 
 
-# --- reading -----------------------------------------------------------------
-
-_SCHEMA: dict[str, set[str]] = {
-    "robot": {"initial_pose", "max_linear_speed", "max_angular_speed"},
-    "delay": {"input", "actual", "jitter", "jitter_seed"},
-    "noise": {"position", "heading", "seed"},
-    "reference": {"kind", "A", "B", "p"},
-    "predictor": {"kind", "stages", "gains", "initial"},
-    "controller": {"gains", "error"},
-    "simulation": {"duration", "step", "mode", "control_period", "timestamps"},
-    "plant": {
-        "command_resolution",
-        "max_linear_speed",
-        "max_angular_speed",
-        "lag",
-        "drive",
-        "wheel_radius",
-        "wheel_separation",
-        "max_wheel_speed",
-        "drop_rate",
-        "drop_seed",
-    },
-}
-
-MODES = ("continuous", "sampled")
-TIMESTAMP_MODES = ("latest", "fixed-age")
-DRIVES = ("unicycle", "differential")
+def _rebuild(document: dict[str, Any], source: Path | None) -> Scenario:
+    return Scenario(document, source=source)
 
 
-def _nonnegative(key: str, value: Any) -> float:
-    x = _number(key, value)
-    if x < 0:
-        raise scenario_error(key, f"must be >= 0, not {value!r}")
-    return x
-
-
-def _seed(key: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise scenario_error(key, f"must be an integer >= 0, not {value!r}")
-    return value
-
-
-def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise scenario_error(key, f"must be a number, not {type(value).__name__} {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise scenario_error(key, f"must be a finite number, not {value!r}")
-    return x
-
-
-def _positive(key: str, value: Any) -> float:
-    x = _number(key, value)
-    if x <= 0:
-        raise scenario_error(key, f"must be > 0, not {value!r}")
-    return x
-
-
-def _vector(key: str, value: Any, length: int, positive: bool = False) -> tuple[float, ...]:
-    if not isinstance(value, list):
-        raise scenario_error(key, f"must be a list of {length} numbers, not {type(value).__name__} {value!r}")
-    if len(value) != length:
-        raise scenario_error(key, f"must have {length} numbers, not {len(value)}")
-    conv = _positive if positive else _number
-    return tuple(conv(key, v) for v in value)
-
-
-def _choice(key: str, value: Any, options: tuple[str, ...]) -> str:
-    if not isinstance(value, str):
-        raise scenario_error(key, f"must be a string, one of {', '.join(options)}")
-    if value not in options:
-        raise scenario_error(key, f"unknown value {value!r} (expected one of: {', '.join(options)})")
-    return value
-
-
-def _table(doc: dict[str, Any], name: str, required: bool = True) -> dict[str, Any]:
-    if name not in doc:
-        if required:
-            raise scenario_error(name, "section is missing")
+def _plain_document(document: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A mutable copy of a document's top level and sections."""
+    if document is None:
         return {}
-    t = doc[name]
-    if not isinstance(t, dict):
-        raise scenario_error(name, "must be a table ([" + name + "])")
-    for k in t:
-        if k not in _SCHEMA[name]:
-            raise scenario_error(f"{name}.{k}", f"unknown key (expected one of: {', '.join(sorted(_SCHEMA[name]))})")
-    return t
+    if not isinstance(document, Mapping):
+        raise scenario_error("scenario", f"must be a table of sections, not {type(document).__name__} {document!r}")
+    return {k: dict(v) if isinstance(v, Mapping) else v for k, v in document.items()}
 
 
-def _required(table: dict[str, Any], section: str, key: str) -> Any:
-    if key not in table:
-        raise scenario_error(f"{section}.{key}", "is missing")
-    return table[key]
-
-
-_OPTIONAL_KEYS = frozenset({"robot.max_linear_speed", "robot.max_angular_speed", "delay.actual", "simulation.control_period"})
-"""Keys a file may leave out (``None`` in a :class:`Scenario`), besides the
-``[noise]`` and ``[plant]`` tables."""
-
-
-def _plain(value: Any) -> Any:
-    """Tuples and numpy values as the lists and numbers TOML gives."""
-    if isinstance(value, (tuple, list)):
-        return [_plain(v) for v in value]
-    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
-        return _plain(value.tolist())
-    return value
-
-
-def parse_scenario(doc: dict[str, Any], name: str = "scenario", source: Path | None = None) -> Scenario:
-    """Validates a parsed TOML document and returns the :class:`Scenario`."""
-    return Scenario(**_check(doc, name), source=source)
-
-
-def _check(doc: dict[str, Any], name: str) -> dict[str, Any]:
-    """A scenario document's values, checked and converted: the
-    :class:`Scenario` fields (all but ``source``)."""
-    for k in doc:
-        if k != "name" and k not in _SCHEMA:
-            raise scenario_error(k, f"unknown key (expected name or one of: {', '.join(_SCHEMA)})")
-    if "name" in doc:
-        if not isinstance(doc["name"], str):
-            raise scenario_error("name", "must be a string")
-        name = doc["name"]
-
-    robot = _table(doc, "robot")
-    pose = _vector("robot.initial_pose", _required(robot, "robot", "initial_pose"), 3)
-    vmax = robot.get("max_linear_speed")
-    wmax = robot.get("max_angular_speed")
-    vmax = None if vmax is None else _positive("robot.max_linear_speed", vmax)
-    wmax = None if wmax is None else _positive("robot.max_angular_speed", wmax)
-
-    delay_table = _table(doc, "delay")
-    delay = _positive("delay.input", _required(delay_table, "delay", "input"))
-    actual = delay_table.get("actual")
-    if actual is not None:
-        actual = _nonnegative("delay.actual", actual)
-
-    noise = None
-    noise_table = _table(doc, "noise", required=False)
-    if noise_table:
-        noise = Noise(
-            position=_nonnegative("noise.position", noise_table.get("position", 0.0)),
-            heading=_nonnegative("noise.heading", noise_table.get("heading", 0.0)),
-            seed=_seed("noise.seed", noise_table.get("seed", 0)),
-        )
-
-    ref = _table(doc, "reference")
-    _choice("reference.kind", _required(ref, "reference", "kind"), REFERENCE_KINDS)
-    reference = Lemniscate(
-        A=_number("reference.A", _required(ref, "reference", "A")),
-        B=_number("reference.B", _required(ref, "reference", "B")),
-        p=_positive("reference.p", _required(ref, "reference", "p")),
-    )
-
-    pred = _table(doc, "predictor")
-    kind = _choice("predictor.kind", pred.get("kind", "subpredictor"), PREDICTOR_KINDS)
-    stages_raw = pred.get("stages", None if kind == "subpredictor" else 1)
-    if stages_raw is None:
-        raise scenario_error("predictor.stages", "is missing")
-    if isinstance(stages_raw, bool) or not isinstance(stages_raw, int):
-        raise scenario_error("predictor.stages", f"must be an integer, not {stages_raw!r}")
-    if stages_raw < 1:
-        raise scenario_error("predictor.stages", f"must be at least 1, not {stages_raw}")
-    if kind != "subpredictor" and stages_raw != 1:
-        raise scenario_error("predictor.stages", f"only the sub-predictor chain has stages; {kind!r} takes 1")
-    gains_raw = pred.get("gains", [1.0, 1.0, 1.0] if kind in ("none", "open-loop") else None)
-    if gains_raw is None:
-        raise scenario_error("predictor.gains", "is missing")
-    if isinstance(gains_raw, list) and gains_raw and all(isinstance(g, list) for g in gains_raw):
-        if len(gains_raw) not in (1, stages_raw):
-            raise scenario_error(
-                "predictor.gains", f"has {len(gains_raw)} triples; give one for all stages or one per stage ({stages_raw})"
-            )
-        gains = tuple(_vector("predictor.gains", g, 3, positive=True) for g in gains_raw)
-    else:
-        gains = (_vector("predictor.gains", gains_raw, 3, positive=True),)
-    initial = _choice("predictor.initial", pred.get("initial", "zero"), INITIAL_KINDS)
-
-    ctl = _table(doc, "controller")
-    kgains = _vector("controller.gains", _required(ctl, "controller", "gains"), 3, positive=True)
-    error = _choice("controller.error", ctl.get("error", "paper"), ERROR_KINDS)
-
-    sim = _table(doc, "simulation")
-    duration = _positive("simulation.duration", _required(sim, "simulation", "duration"))
-    step = _positive("simulation.step", _required(sim, "simulation", "step"))
-    mode = _choice("simulation.mode", sim.get("mode", "continuous"), MODES)
-    period = sim.get("control_period")
-    period = None if period is None else _positive("simulation.control_period", period)
-    stamps = _choice("simulation.timestamps", sim.get("timestamps", "latest"), TIMESTAMP_MODES)
-    jitter = _number("delay.jitter", delay_table.get("jitter", 0.0))
-    if jitter < 0:
-        raise scenario_error("delay.jitter", f"must be >= 0, not {jitter!r}")
-    jitter_seed = _seed("delay.jitter_seed", delay_table.get("jitter_seed", 0))
-
-    pt = _table(doc, "plant", required=False)
-    pkw: dict[str, Any] = {}
-    for key in (
-        "command_resolution",
-        "max_linear_speed",
-        "max_angular_speed",
-        "lag",
-        "wheel_radius",
-        "wheel_separation",
-        "max_wheel_speed",
-    ):
-        if key in pt:
-            pkw[key] = _positive(f"plant.{key}", pt[key])
-    if "drive" in pt:
-        pkw["drive"] = _choice("plant.drive", pt["drive"], DRIVES)
-    if "drop_rate" in pt:
-        rate = _number("plant.drop_rate", pt["drop_rate"])
-        if not 0 <= rate < 1:
-            raise scenario_error("plant.drop_rate", f"must be in [0, 1), not {rate!r}")
-        pkw["drop_rate"] = rate
-    if "drop_seed" in pt:
-        pkw["drop_seed"] = _seed("plant.drop_seed", pt["drop_seed"])
-    plant = Plant(**pkw)
-
-    return dict(
-        name=name,
-        initial_pose=pose,  # type: ignore[arg-type]
-        delay=delay,
-        reference=reference,
-        predictor=kind,
-        stages=stages_raw,
-        predictor_gains=gains,  # type: ignore[arg-type]
-        initial=initial,
-        controller_gains=kgains,  # type: ignore[arg-type]
-        error=error,
-        duration=duration,
-        step=step,
-        max_linear_speed=vmax,
-        max_angular_speed=wmax,
-        actual_delay=actual,
-        noise=noise,
-        mode=mode,
-        control_period=period,
-        timestamps=stamps,
-        jitter=jitter,
-        jitter_seed=jitter_seed,
-        plant=plant,
-    )
+def parse_scenario(doc: Mapping[str, Any], name: str = "scenario", source: Path | None = None) -> Scenario:
+    """Validates a parsed TOML document and returns the :class:`Scenario`
+    (``name`` if the document has none)."""
+    plain = _plain_document(doc)
+    plain.setdefault("name", name)
+    return Scenario(plain, source=source)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -574,7 +344,7 @@ def load_scenario(path: str | Path) -> Scenario:
     return parse_scenario(doc, name=path.stem, source=path)
 
 
-def as_scenario(value: Scenario | str | Path, name: str = "scenario") -> Scenario:
+def as_scenario(value: Scenario | str | os.PathLike[str], name: str = "scenario") -> Scenario:
     """``value`` if it is a :class:`Scenario`, else the scenario file it names.
 
     Raises
@@ -591,16 +361,32 @@ def as_scenario(value: Scenario | str | Path, name: str = "scenario") -> Scenari
 
 
 def paper_scenario() -> Scenario:
-    """The paper's case (§V), as ``scenarios/paper.toml`` holds it."""
-    return parse_scenario(
-        {
-            "name": "paper",
-            "robot": {"initial_pose": [0.7, -0.5, math.pi / 2]},
-            "delay": {"input": 0.12},
-            "reference": {"kind": "lemniscate", "A": 0.7, "B": 0.4, "p": math.pi / 20},
-            "predictor": {"kind": "subpredictor", "stages": 3, "gains": [4.0, 4.0, 4.0], "initial": "zero"},
-            "controller": {"gains": [1.0, 5.0, 2.0], "error": "paper"},
-            "simulation": {"duration": 60.0, "step": 0.001},
-        },
-        name="paper",
-    )
+    """The paper's case (§V): ``scenarios/paper.toml``, the one copy, as the
+    core holds it."""
+    return Scenario(_core.paper_document())
+
+
+KEY_PAGE_HEAD = """# Scenario files
+
+A scenario file is TOML: one table per section, every quantity in SI units
+(metres, radians, seconds). `scenarios/paper.toml` is the paper's case
+(§V). Every key below is checked when the file is read; a refusal names the
+dotted key (`simulation.step: ...`) and the command line exits with status 2.
+
+The rules that join several keys are checked as well: `simulation.step`
+divides h̄ = h/n (one step per stage at least), `simulation.duration` is a
+whole number of steps, `predictor.gains` holds one triple or one per stage,
+`delay.actual` is a whole number of steps, the sampled mode's keys are used
+only with `simulation.mode = "sampled"`, and a run takes at most 10⁸ steps.
+
+This page is generated from the core's schema (`crates/delaytrack-core/src/schema.rs`)
+by `make scenario-keys`; a test checks that it is current.
+
+"""
+
+
+def key_page() -> str:
+    """``docs/scenario.md``: the key table, from the core's schema."""
+    sections = "\n".join(f"- `[{s['name']}]`{' (optional)' if not s['required'] else ''}: {s['doc']}" for s in SECTIONS)
+    return KEY_PAGE_HEAD + "## Sections\n\n" + sections + "\n\n## Keys\n\n" + _core.key_table()
+

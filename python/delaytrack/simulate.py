@@ -133,7 +133,7 @@ def simulate(scenario: Scenario | str | Path) -> SimulationResult:
         The closed loop diverged (``.time`` says when).
     """
     scenario = as_scenario(scenario)
-    out = _core.simulate(scenario.to_core())
+    out = _core.simulate(scenario)
     return SimulationResult(
         scenario=scenario,
         t=out["t"],

@@ -85,30 +85,8 @@ import numpy as np
 
 from delaytrack import _core
 from delaytrack.progress import Progress
-from delaytrack.scenario import Scenario, ScenarioError, load_scenario, paper_scenario, scenario_error
+from delaytrack.scenario import KEYS, Scenario, ScenarioError, load_scenario, paper_scenario, scenario_error
 
-#: Keys the core's batch runner overrides per run, and their kind.
-BATCH_KEYS = {
-    "delay.input": "float",
-    "simulation.step": "float",
-    "simulation.duration": "float",
-    "predictor.stages": "int",
-    "predictor.gains": "triple",
-    "controller.gains": "triple",
-    "robot.initial_pose": "triple",
-    "noise.seed": "int",
-    "noise.position": "float",
-    "noise.heading": "float",
-}
-#: Other keys of known kind (the rest are taken as given and checked by the core).
-OTHER_KINDS = {
-    "delay.actual": "float",
-    "robot.max_linear_speed": "float",
-    "robot.max_angular_speed": "float",
-    "reference.A": "float",
-    "reference.B": "float",
-    "reference.p": "float",
-}
 METRICS = (
     "converged",
     "rms_position_error",
@@ -159,21 +137,9 @@ class SweepSpec:
 # --- reading a spec -------------------------------------------------------------------
 
 
-def _kind(key: str, base: dict[str, Any]) -> str:
-    if key in BATCH_KEYS:
-        return BATCH_KEYS[key]
-    if key in OTHER_KINDS:
-        return OTHER_KINDS[key]
-    v = base[key]
-    if isinstance(v, bool):
-        return "bool"
-    if isinstance(v, int):
-        return "int"
-    if isinstance(v, float):
-        return "float"
-    if isinstance(v, str):
-        return "str"
-    return "any"
+def _kind(key: str) -> str:
+    """The kind of one value of ``key`` (the schema's): float, int, str or triple."""
+    return str(KEYS[key]["kind"])
 
 
 def _value(name: str, kind: str, v: Any) -> Any:
@@ -272,10 +238,9 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
     params = doc.get("parameters")
     if not isinstance(params, dict) or not params:
         raise scenario_error("parameters", "must be a non-empty table ([parameters]) of scenario keys")
-    core = base.to_core()
     keys = tuple(params)
     for key in keys:
-        if key not in core or key in ("name", "reference.kind"):
+        if key not in KEYS or not KEYS[key]["sweep"]:
             raise scenario_error(f"parameters.{key}", "is not a scenario key that can be swept")
     if mode == "grid":
         for k in ("samples", "seed"):
@@ -286,13 +251,13 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             vals = params[key]
             if not isinstance(vals, list) or not vals:
                 raise scenario_error(f"parameters.{key}", "must be a non-empty list of values in grid mode")
-            axes.append([_value(f"parameters.{key}", _kind(key, core), v) for v in vals])
+            axes.append([_value(f"parameters.{key}", _kind(key), v) for v in vals])
         runs = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes)]
     else:
         samples = _int_option(doc, "samples", None, 1)
         seed = _int_option(doc, "seed", 0, 0)
         rng = np.random.default_rng(seed)
-        columns = [_draw(f"parameters.{k}", _kind(k, core), params[k], samples, rng) for k in keys]
+        columns = [_draw(f"parameters.{k}", _kind(k), params[k], samples, rng) for k in keys]
         runs = [dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)]
     # Check every distinct run against the core's rules (all its values
     # together: a step must divide h/n whichever of them is swept).
@@ -303,14 +268,14 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             continue
         seen.add(fp)
         try:
-            _core.validate(_apply(dict(core), run))
+            base.with_values(_plain_run(run))
         except ScenarioError as e:
             key = getattr(e, "key", "")
             name = f"parameters.{key}" if key in keys else (key or "parameters")
             problem = getattr(e, "problem", str(e))
             shown = ", ".join(f"{k} = {list(v) if isinstance(v, tuple) else v!r}" for k, v in run.items())
             raise scenario_error(name, f"{problem} (run {i}: {shown})") from None
-    blob = json.dumps({"base": core, "runs": runs, "summary": summary, "chunk": chunk}, sort_keys=True, default=list)
+    blob = json.dumps({"base": base.document(), "runs": runs, "summary": summary, "chunk": chunk}, sort_keys=True, default=list)
     return SweepSpec(base, keys, runs, summary, chunk, hashlib.sha256(blob.encode()).hexdigest()[:16])
 
 
@@ -331,46 +296,23 @@ def load_spec(path: str | Path) -> SweepSpec:
 # --- running --------------------------------------------------------------------------
 
 
-def _apply(config: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
-    """The core config dict with ``values`` set (noise keys completed)."""
-    for k, v in values.items():
-        if k == "predictor.gains":
-            v = [list(v)]
-        elif isinstance(v, tuple):
-            v = list(v)
-        config[k] = v
-    if any(k.startswith("noise.") for k in values):
-        for k, default in (("noise.position", 0.0), ("noise.heading", 0.0), ("noise.seed", 0)):
-            if config.get(k) is None:
-                config[k] = default
-    return config
+def _plain_run(run: dict[str, Any]) -> dict[str, Any]:
+    """One run's values as the core takes them (tuples as lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in run.items()}
 
 
-def run_chunk(config: dict[str, Any], runs: list[dict[str, Any]], summary: dict[str, float]) -> dict[str, np.ndarray]:
-    """Runs one chunk: the core's batch per group of runs that share the
-    values the batch cannot override, results in the chunk's order.
+def run_chunk(config: Scenario, runs: list[dict[str, Any]], summary: dict[str, float]) -> dict[str, np.ndarray]:
+    """Runs one chunk through the core's batch runner, each run the base
+    scenario with its values set, results in the chunk's order.
 
     A module-level function of plain arguments, so a Dask worker can run it.
     """
-    out = {m: np.empty(len(runs), dtype=bool if m == "converged" else float) for m in METRICS}
-    groups: dict[str, list[int]] = {}
-    for i, run in enumerate(runs):
-        fixed = {k: v for k, v in run.items() if k not in BATCH_KEYS}
-        groups.setdefault(json.dumps(fixed, sort_keys=True, default=list), []).append(i)
-    for fixed_json, idx in groups.items():
-        cfg = _apply(dict(config), json.loads(fixed_json))
-        cols: dict[str, np.ndarray] = {}
-        for key, kind in BATCH_KEYS.items():
-            if key in runs[idx[0]]:
-                vals = [runs[i][key] for i in idx]
-                dtype = np.int64 if kind == "int" else np.float64
-                cols[key] = np.ascontiguousarray(np.asarray(vals, dtype=dtype))
-        if not cols:  # one override column is needed to set the batch length
-            cols["simulation.step"] = np.full(len(idx), float(cfg["simulation.step"]))
-        res = _core.run_batch(cfg, cols, **summary)
-        for m in METRICS:
-            out[m][idx] = res[m]
-    return out
+    keys = list(runs[0]) if runs else []
+    cols: dict[str, Any] = {key: [_plain_run(r)[key] for r in runs] for key in keys}
+    if not cols:  # one override column is needed to set the batch length
+        cols["simulation.step"] = [config.step] * len(runs)
+    res = _core.run_batch(config, cols, **summary)
+    return {m: np.asarray(res[m]) for m in METRICS}
 
 
 def _table(spec: SweepSpec, start: int, runs: list[dict[str, Any]], res: dict[str, np.ndarray]) -> Any:
@@ -494,7 +436,7 @@ def run_sweep(
     out.parent.mkdir(parents=True, exist_ok=True)
     parts, done = _prepare(spec, out)
     chunks = spec.chunks()
-    config = spec.base.to_core()
+    config = spec.base
     todo = [k for k in range(len(chunks)) if k not in done]
     total = len(spec.runs)
     count = sum(len(chunks[k]) for k in done)

@@ -1,7 +1,12 @@
-//! A scenario: the plain configuration of one closed-loop run (DESIGN §3),
-//! validated once here, and [`simulate`], which runs it.
+//! A scenario: the plain configuration of one closed-loop run
+//! (docs/scenario.md), validated once here, and [`simulate`], which runs it.
 //!
-//! Every refusal is a [`ConfigError`] naming the scenario key.
+//! Every refusal is a [`ConfigError`] naming the scenario key. The keys, their
+//! types and per-key rules are [`crate::schema`]'s; this module holds the
+//! rules that join several keys and builds the loop from the result.
+
+mod document;
+pub use document::{ValidScenario, PAPER_TOML};
 
 use crate::baselines::{AlvarezAguirrePredictor, OpenLoopPredictor};
 use crate::control::{CommandLimits, ErrorDefinition, TrackingLaw};
@@ -11,6 +16,7 @@ use crate::model::Pose;
 use crate::plant::{KinematicUnicycle, Plant, PlantSpec, RobotPlant};
 use crate::predictor::{FixedChain, InitialPrediction, NoPredictor, Predictor, SubpredictorChain};
 use crate::reference::{Lemniscate, RefPoint, Reference};
+use crate::rules::{finite_entries, positive, positive_triples, whole_steps};
 use crate::sim::{ClosedLoop, Grid};
 use crate::trajectory::{Recorder, Trajectory};
 
@@ -164,29 +170,10 @@ pub struct Scenario {
 impl Scenario {
     /// The paper's case (§V): h = 0.12 s, n = 3, λ = (4, 4, 4), pose
     /// (0.7, −0.5, π/2), the lemniscate, 60 s at 1 ms; k = (1, 5, 2) is ours
-    /// (Table 1 is not in the text).
+    /// (Table 1 is not in the text). Read from `scenarios/paper.toml`
+    /// ([`PAPER_TOML`]), the one copy.
     pub fn paper() -> Self {
-        Self {
-            name: "paper".into(),
-            initial_pose: [0.7, -0.5, std::f64::consts::FRAC_PI_2],
-            max_linear_speed: None,
-            max_angular_speed: None,
-            delay: 0.12,
-            actual_delay: None,
-            noise: None,
-            reference: ReferenceSpec::Lemniscate(Lemniscate::PAPER),
-            predictor: PredictorSpec {
-                kind: PredictorKind::Subpredictor,
-                stages: 3,
-                gains: vec![[4.0, 4.0, 4.0]],
-                initial: InitialPrediction::Zero,
-            },
-            controller_gains: [1.0, 5.0, 2.0],
-            error: ErrorDefinition::Paper,
-            duration: 60.0,
-            step: 1e-3,
-            deploy: DeploySpec::default(),
-        }
+        Self::from_toml(PAPER_TOML).expect("scenarios/paper.toml is a valid scenario")
     }
 
     /// The per-stage gain triples (a single triple repeated n times).
@@ -208,9 +195,7 @@ impl Scenario {
 
     /// Checks every value and returns the time grid and the law.
     pub fn validate(&self) -> Result<(Grid, TrackingLaw), ConfigError> {
-        for (i, v) in self.initial_pose.iter().enumerate() {
-            finite("robot.initial_pose", *v, i)?;
-        }
+        finite_entries("robot.initial_pose", &self.initial_pose)?;
         positive("delay.input", self.delay)?;
         positive("simulation.step", self.step)?;
         positive("simulation.duration", self.duration)?;
@@ -232,8 +217,8 @@ impl Scenario {
         }
         match self.reference {
             ReferenceSpec::Lemniscate(l) => {
-                finite_scalar("reference.A", l.a)?;
-                finite_scalar("reference.B", l.b)?;
+                crate::rules::finite("reference.A", l.a)?;
+                crate::rules::finite("reference.B", l.b)?;
                 positive("reference.p", l.p)?;
                 if l.a == 0.0 && l.b == 0.0 {
                     return Err(ConfigError::new("reference.A", "A and B cannot both be 0 (the path would not move)"));
@@ -243,16 +228,7 @@ impl Scenario {
         if self.predictor.stages < 1 {
             return Err(ConfigError::new("predictor.stages", "must be at least 1"));
         }
-        for (j, g) in self.predictor.gains.iter().enumerate() {
-            for (i, l) in g.iter().enumerate() {
-                if !(l.is_finite() && *l > 0.0) {
-                    return Err(ConfigError::new(
-                        "predictor.gains",
-                        format!("triple {} entry {} = {l} must be a finite number > 0", j + 1, i + 1),
-                    ));
-                }
-            }
-        }
+        positive_triples("predictor.gains", &self.predictor.gains)?;
         let n = match self.predictor.kind {
             PredictorKind::Subpredictor => self.predictor.stages,
             _ => 1,
@@ -271,14 +247,14 @@ impl Scenario {
             // has to divide Ts (checked in `validate_deploy`).
             ((self.delay / self.step).round() as usize / n).max(1)
         } else {
-            whole_multiple(per_stage, self.step).ok_or_else(|| {
+            whole_steps(per_stage, self.step).ok_or_else(|| {
                 ConfigError::new(
                     "simulation.step",
                     format!("{} s does not divide h/n = {} s into a whole number of steps", self.step, per_stage),
                 )
             })?
         };
-        let steps = whole_multiple(self.duration, self.step).ok_or_else(|| {
+        let steps = whole_steps(self.duration, self.step).ok_or_else(|| {
             ConfigError::new("simulation.duration", format!("{} s is not a whole number of steps of {} s", self.duration, self.step))
         })?;
         let limits = CommandLimits {
@@ -289,9 +265,9 @@ impl Scenario {
         let plant_delay = match self.actual_delay {
             None => m * n,
             Some(a) if a.is_finite() && a == 0.0 => 0,
-            Some(a) if a.is_finite() && a > 0.0 => whole_multiple(a, self.step)
+            Some(a) if a.is_finite() && a > 0.0 => whole_steps(a, self.step)
                 .ok_or_else(|| ConfigError::new("delay.actual", format!("{a} s is not a whole number of steps of {} s", self.step)))?,
-            Some(a) => return Err(ConfigError::new("delay.actual", format!("{a} must be a finite number >= 0"))),
+            Some(a) => return Err(crate::rules::non_negative("delay.actual", a).unwrap_err()),
         };
         if let Some(noise) = self.noise {
             PoseNoise::new(noise.position, noise.heading, noise.seed)?;
@@ -304,12 +280,8 @@ impl Scenario {
     fn validate_deploy(&self) -> Result<(), ConfigError> {
         let d = &self.deploy;
         d.plant.validate()?;
-        if !(d.jitter.is_finite() && d.jitter >= 0.0) {
-            return Err(ConfigError::new("delay.jitter", format!("{} must be a finite number >= 0", d.jitter)));
-        }
-        if !(d.drop_rate.is_finite() && (0.0..1.0).contains(&d.drop_rate)) {
-            return Err(ConfigError::new("plant.drop_rate", format!("{} must be a number in [0, 1)", d.drop_rate)));
-        }
+        crate::rules::non_negative("delay.jitter", d.jitter)?;
+        crate::rules::fraction("plant.drop_rate", d.drop_rate)?;
         match d.mode {
             SimulationMode::Continuous => {
                 let only = |key: &str| ConfigError::new(key, "is supported only with simulation.mode = \"sampled\"");
@@ -330,13 +302,13 @@ impl Scenario {
                 let ts =
                     d.control_period.ok_or_else(|| ConfigError::new("simulation.control_period", "is required with mode = \"sampled\""))?;
                 positive("simulation.control_period", ts)?;
-                whole_multiple(ts, self.step).ok_or_else(|| {
+                whole_steps(ts, self.step).ok_or_else(|| {
                     ConfigError::new(
                         "simulation.step",
                         format!("{} s does not divide the control period {ts} s into whole steps", self.step),
                     )
                 })?;
-                whole_multiple(self.duration, ts).ok_or_else(|| {
+                whole_steps(self.duration, ts).ok_or_else(|| {
                     ConfigError::new(
                         "simulation.duration",
                         format!("{} s is not a whole number of control periods of {ts} s", self.duration),
@@ -451,6 +423,11 @@ pub const MAX_RECORDED_ROWS: usize = 20_000_000;
 /// Runs a scenario and records every step.
 pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {
     let (grid, law) = scenario.validate()?;
+    simulate_valid(scenario, grid, &law)
+}
+
+/// [`simulate`] of a scenario already validated into `grid` and `law`.
+fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw) -> Result<Trajectory, SimError> {
     if grid.steps >= MAX_RECORDED_ROWS {
         return Err(ConfigError::new(
             "simulation.duration",
@@ -466,41 +443,7 @@ pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {
     if scenario.deploy.mode == SimulationMode::Sampled {
         return crate::sampled::simulate_sampled(scenario);
     }
-    scenario.with_loop(&grid, RecordRun { scenario, grid, law: &law })?
-}
-
-/// `Some(k)` when `total ≈ k · step` for a whole `k ≥ 1` (relative 1e-9).
-fn whole_multiple(total: f64, step: f64) -> Option<usize> {
-    let k = (total / step).round();
-    if (1.0..1e12).contains(&k) && (k * step - total).abs() <= 1e-9 * total.abs() {
-        Some(k as usize)
-    } else {
-        None
-    }
-}
-
-fn finite(key: &str, v: f64, index: usize) -> Result<(), ConfigError> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(ConfigError::new(key, format!("entry {} = {v} is not a finite number", index + 1)))
-    }
-}
-
-fn finite_scalar(key: &str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(ConfigError::new(key, format!("{v} is not a finite number")))
-    }
-}
-
-pub(crate) fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(key, format!("{v} must be a finite number > 0")))
-    }
+    scenario.with_loop(&grid, RecordRun { scenario, grid, law })?
 }
 
 #[cfg(test)]

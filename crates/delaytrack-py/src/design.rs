@@ -3,13 +3,16 @@
 //! around every long call.
 
 use delaytrack_core as core;
+use delaytrack_core::schema;
 use delaytrack_core::stability;
-use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::{cfg, scenario_error, scenario_from_dict};
+use crate::convert::to_value;
+use crate::errors::{cfg, scenario_error};
+use crate::scenario::PyScenario;
 
 fn theorem1_dict<'py>(py: Python<'py>, t: &core::Theorem1Bound) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -26,7 +29,7 @@ fn theorem1_dict<'py>(py: Python<'py>, t: &core::Theorem1Bound) -> PyResult<Boun
 }
 
 /// Every delay bound for delay `h` (s) and one gain triple for all stages,
-/// with Lemma 2 driven by the reference of the scenario dict `config` over
+/// with Lemma 2 driven by the reference of the `Scenario` `config` over
 /// `horizon` s (default: one lap). Returns a dict of plain numbers (see
 /// `delaytrack.design`).
 #[pyfunction]
@@ -35,11 +38,10 @@ fn design_bounds<'py>(
     py: Python<'py>,
     delay: f64,
     gains: [f64; 3],
-    config: &Bound<'py, PyDict>,
+    config: PyRef<'py, PyScenario>,
     horizon: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let scenario = scenario_from_dict(config)?;
-    let reference = scenario.reference;
+    let reference = config.scenario().reference;
     let horizon = horizon.unwrap_or_else(|| stability::reference_period(&reference));
     let b = cfg(py, py.detach(|| stability::design_bounds(delay, &gains, &reference, horizon)))?;
     let d = PyDict::new(py);
@@ -69,7 +71,7 @@ fn design_bounds<'py>(
 fn map_bounds<'py>(
     py: Python<'py>,
     gains: PyReadonlyArray2<'py, f64>,
-    config: &Bound<'py, PyDict>,
+    config: PyRef<'py, PyScenario>,
     horizon: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let view = gains.as_array();
@@ -77,7 +79,7 @@ fn map_bounds<'py>(
         return Err(PyValueError::new_err(format!("gains must have shape (N, 3), not {:?}", view.shape())));
     }
     let triples: Vec<[f64; 3]> = view.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
-    let reference = scenario_from_dict(config)?.reference;
+    let reference = config.scenario().reference;
     let horizon = horizon.unwrap_or_else(|| stability::reference_period(&reference));
     type Columns = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, f64);
     let (c1, t1, sc, fo, omega_max) = cfg(
@@ -104,36 +106,43 @@ fn map_bounds<'py>(
     Ok(d)
 }
 
-/// The scenario's noise, switched on (all zero) if it was off.
-fn noise(s: &mut core::Scenario) -> &mut core::scenario::NoiseSpec {
-    s.noise.get_or_insert(core::scenario::NoiseSpec { position: 0.0, heading: 0.0, seed: 0 })
-}
-
-/// One override column of `run_batch`.
-enum Column<'py> {
-    Scalar(PyReadonlyArray1<'py, f64>),
-    Int(PyReadonlyArray1<'py, i64>),
-    Triple(PyReadonlyArray2<'py, f64>),
-}
-
-impl Column<'_> {
-    fn len(&self) -> usize {
-        match self {
-            Self::Scalar(a) => a.as_array().len(),
-            Self::Int(a) => a.as_array().len(),
-            Self::Triple(a) => a.as_array().nrows(),
+/// One run's override values, key by key: `overrides` maps dotted
+/// scenario keys to N values each (a numpy array, (N,) or (N, 3), or a
+/// list), and run `i` takes the `i`-th of each.
+fn override_rows(overrides: &Bound<'_, PyDict>) -> PyResult<Vec<Vec<(&'static str, core::Value)>>> {
+    let py = overrides.py();
+    let mut columns: Vec<(&'static str, Vec<core::Value>)> = Vec::new();
+    for (k, v) in overrides.iter() {
+        let key: String = k.extract()?;
+        let spec = schema::key_spec(&key).ok_or_else(|| scenario_error(py, &key, "is not a scenario key"))?;
+        if !spec.sweep {
+            return Err(scenario_error(py, &key, "cannot be varied run by run"));
         }
+        if let Ok(a) = v.cast::<numpy::PyUntypedArray>() {
+            if a.ndim() == 0 {
+                return Err(PyValueError::new_err(format!("overrides[{key:?}] must hold one value per run, not a 0-d array")));
+            }
+        }
+        let values = match to_value(&v, &key)? {
+            core::Value::List(values) => values,
+            _ => return Err(PyValueError::new_err(format!("overrides[{key:?}] must hold one value per run (an array or a list)"))),
+        };
+        columns.push((spec.key, values));
     }
+    let n = columns.first().map_or(1, |(_, c)| c.len());
+    if let Some((key, _)) = columns.iter().find(|(_, c)| c.len() != n) {
+        return Err(PyValueError::new_err(format!("overrides[{key:?}] has a different length from the others ({n})")));
+    }
+    Ok((0..n).map(|i| columns.iter().map(|(k, c)| (*k, c[i].clone())).collect()).collect())
 }
 
-/// Runs the scenario dict `config` once per row of `overrides` and returns
-/// one summary per run, as arrays of length N in the rows' order.
+/// Runs the validated `Scenario` `config` once per row of `overrides` and
+/// returns one summary per run, as arrays of length N in the rows' order.
 ///
-/// `overrides` maps scenario keys to columns of N values: `delay.input`,
-/// `simulation.step`, `simulation.duration`, `noise.position`,
-/// `noise.heading` (float64 (N,)), `predictor.stages`, `noise.seed` (int64
-/// (N,)), `predictor.gains`, `controller.gains`,
-/// `robot.initial_pose` (float64 (N, 3)). The runs go on rayon's pool with
+/// `overrides` maps dotted scenario keys (any key the schema lets a sweep
+/// vary) to N values: float64 or int64 arrays (N,), float64 (N, 3) for
+/// triples, or lists. Each run is the scenario with its row's values set,
+/// checked by the same rules as a file. The runs go on rayon's pool with
 /// the GIL released. Returns `converged` (bool), `final_prediction_error`,
 /// `prediction_error_trend`, `rms_position_error`, `tail`, `settling_time`,
 /// `peak_linear_speed`, `peak_angular_speed`, `diverged_at`, `end_time`
@@ -143,7 +152,7 @@ impl Column<'_> {
 #[allow(clippy::too_many_arguments)]
 fn run_batch<'py>(
     py: Python<'py>,
-    config: &Bound<'py, PyDict>,
+    config: PyRef<'py, PyScenario>,
     overrides: &Bound<'py, PyDict>,
     tolerance: f64,
     final_window: f64,
@@ -151,67 +160,13 @@ fn run_batch<'py>(
     blow_up: f64,
     tail: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let base = scenario_from_dict(config)?;
-    let mut columns: Vec<(String, Column<'py>)> = Vec::new();
-    for (k, v) in overrides.iter() {
-        let key: String = k.extract()?;
-        let col = match key.as_str() {
-            "delay.input" | "simulation.step" | "simulation.duration" | "noise.position" | "noise.heading" => {
-                v.extract().map(Column::Scalar)
-            }
-            "predictor.stages" | "noise.seed" => v.extract().map(Column::Int),
-            "predictor.gains" | "controller.gains" | "robot.initial_pose" => v.extract().map(Column::Triple),
-            other => return Err(scenario_error(py, other, "cannot be swept by run_batch")),
-        }
-        .map_err(|_| PyValueError::new_err(format!("overrides[{key:?}] has the wrong dtype or shape")))?;
-        if let Column::Triple(a) = &col {
-            if a.as_array().ncols() != 3 {
-                return Err(PyValueError::new_err(format!("overrides[{key:?}] must have shape (N, 3)")));
-            }
-        }
-        columns.push((key, col));
-    }
-    let n = columns.first().map_or(1, |(_, c)| c.len());
-    if let Some((key, _)) = columns.iter().find(|(_, c)| c.len() != n) {
-        return Err(PyValueError::new_err(format!("overrides[{key:?}] has a different length from the others ({n})")));
-    }
-    let mut scenarios = vec![base; n];
-    for (key, col) in &columns {
-        for (i, s) in scenarios.iter_mut().enumerate() {
-            match (key.as_str(), col) {
-                ("delay.input", Column::Scalar(a)) => s.delay = a.as_array()[i],
-                ("simulation.step", Column::Scalar(a)) => s.step = a.as_array()[i],
-                ("simulation.duration", Column::Scalar(a)) => s.duration = a.as_array()[i],
-                // A noise key turns the noise on with the others at zero
-                // (as the sweep's spec does) unless the scenario sets them.
-                ("noise.position", Column::Scalar(a)) => noise(s).position = a.as_array()[i],
-                ("noise.heading", Column::Scalar(a)) => noise(s).heading = a.as_array()[i],
-                ("noise.seed", Column::Int(a)) => {
-                    let k = a.as_array()[i];
-                    if k < 0 {
-                        return Err(scenario_error(py, "noise.seed", &format!("{k} must be at least 0 (run {i})")));
-                    }
-                    noise(s).seed = k as u64;
-                }
-                ("predictor.stages", Column::Int(a)) => {
-                    let k = a.as_array()[i];
-                    if k < 1 {
-                        return Err(scenario_error(py, "predictor.stages", &format!("{k} must be at least 1 (run {i})")));
-                    }
-                    s.predictor.stages = k as usize;
-                }
-                (k, Column::Triple(a)) => {
-                    let view = a.as_array();
-                    let g = [view[[i, 0]], view[[i, 1]], view[[i, 2]]];
-                    match k {
-                        "predictor.gains" => s.predictor.gains = vec![g],
-                        "controller.gains" => s.controller_gains = g,
-                        _ => s.initial_pose = g,
-                    }
-                }
-                _ => unreachable!("columns are typed by key above"),
-            }
-        }
+    let rows = override_rows(overrides)?;
+    let base = &config.inner;
+    let mut scenarios = Vec::with_capacity(rows.len());
+    for (i, row) in rows.iter().enumerate() {
+        let run = if row.is_empty() { Ok(base.clone()) } else { base.with_values(row) };
+        let run = run.map_err(|e| scenario_error(py, &e.key, &format!("{} (run {i})", e.problem)))?;
+        scenarios.push(run.into_scenario());
     }
     let options = core::SummaryOptions { tolerance, final_window, settle_radius, blow_up, tail, ..Default::default() };
     let summaries = py

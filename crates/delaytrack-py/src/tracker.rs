@@ -1,65 +1,19 @@
 //! `delaytrack.Tracker`: the core's discrete tracker (delaytrack_core::tracker)
-//! as a Python class, and the `[plant]`/sampled-mode keys of the scenario dict.
+//! as a Python class.
 
 use delaytrack_core as core;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::{cfg, get_opt, scenario_error, scenario_from_dict};
-
-/// The deployment keys of the binding's dict (`simulation.mode`, `plant.*`,
-/// `delay.jitter`, ...); absent keys are the defaults (all off).
-pub(crate) fn deploy_from_dict(d: &Bound<'_, PyDict>) -> PyResult<core::DeploySpec> {
-    let py = d.py();
-    let mode = match get_opt::<String>(d, "simulation.mode", "a string")?.as_deref() {
-        None | Some("continuous") => core::SimulationMode::Continuous,
-        Some("sampled") => core::SimulationMode::Sampled,
-        Some(o) => {
-            return Err(scenario_error(py, "simulation.mode", &format!("unknown mode {o:?} (expected \"continuous\" or \"sampled\")")))
-        }
-    };
-    let timestamps = match get_opt::<String>(d, "simulation.timestamps", "a string")?.as_deref() {
-        None | Some("latest") => core::Timestamps::Latest,
-        Some("fixed-age") => core::Timestamps::FixedAge,
-        Some(o) => {
-            return Err(scenario_error(py, "simulation.timestamps", &format!("unknown mode {o:?} (expected \"latest\" or \"fixed-age\")")))
-        }
-    };
-    let drive = match get_opt::<String>(d, "plant.drive", "a string")?.as_deref() {
-        None | Some("unicycle") => core::Drive::Unicycle,
-        Some("differential") => core::Drive::Differential,
-        Some(o) => {
-            return Err(scenario_error(py, "plant.drive", &format!("unknown drive {o:?} (expected \"unicycle\" or \"differential\")")))
-        }
-    };
-    let base = core::PlantSpec::default();
-    Ok(core::DeploySpec {
-        mode,
-        control_period: get_opt(d, "simulation.control_period", "a number")?,
-        timestamps,
-        plant: core::PlantSpec {
-            command_resolution: get_opt(d, "plant.command_resolution", "a number")?,
-            max_linear_speed: get_opt(d, "plant.max_linear_speed", "a number")?,
-            max_angular_speed: get_opt(d, "plant.max_angular_speed", "a number")?,
-            lag: get_opt(d, "plant.lag", "a number")?,
-            drive,
-            wheel_radius: get_opt(d, "plant.wheel_radius", "a number")?.unwrap_or(base.wheel_radius),
-            wheel_separation: get_opt(d, "plant.wheel_separation", "a number")?.unwrap_or(base.wheel_separation),
-            max_wheel_speed: get_opt(d, "plant.max_wheel_speed", "a number")?,
-        },
-        jitter: get_opt(d, "delay.jitter", "a number")?.unwrap_or(0.0),
-        jitter_seed: get_opt(d, "delay.jitter_seed", "an integer >= 0")?.unwrap_or(0),
-        drop_rate: get_opt(d, "plant.drop_rate", "a number")?.unwrap_or(0.0),
-        drop_seed: get_opt(d, "plant.drop_seed", "an integer >= 0")?.unwrap_or(0),
-    })
-}
+use crate::errors::cfg;
+use crate::scenario::PyScenario;
 
 /// The discrete tracker: the chain (10)–(12), discretized by exact
 /// zero-order hold over one control period, and the law (37) aimed at the
 /// reference at t + h. Feed it the latest pose every control tick.
 ///
 /// ``Tracker(scenario, control_period, pose_age=None, timeout=0.5)``:
-/// `scenario` a `delaytrack.Scenario` (or its `to_core()` dict); the
+/// `scenario` a validated `Scenario` (`delaytrack.Scenario.to_core()`); the
 /// period Ts (s) must divide h̄ = (h + pose_age)/n into whole ticks;
 /// `pose_age` D (s) turns on the fixed-age mode; `timeout` (s): stop after
 /// this long without a pose.
@@ -72,12 +26,9 @@ pub struct Tracker {
 impl Tracker {
     #[new]
     #[pyo3(signature = (scenario, control_period, pose_age=None, timeout=0.5))]
-    fn new(scenario: &Bound<'_, PyAny>, control_period: f64, pose_age: Option<f64>, timeout: f64) -> PyResult<Self> {
+    fn new(scenario: PyRef<'_, PyScenario>, control_period: f64, pose_age: Option<f64>, timeout: f64) -> PyResult<Self> {
         let py = scenario.py();
-        let dict = if scenario.hasattr("to_core")? { scenario.call_method0("to_core")? } else { scenario.clone() };
-        let dict = dict.cast_into::<PyDict>().map_err(|_| scenario_error(py, "scenario", "must be a Scenario or its to_core() dict"))?;
-        let s = scenario_from_dict(&dict)?;
-        let mut c = cfg(py, core::TrackerConfig::from_scenario(&s, control_period, pose_age))?;
+        let mut c = cfg(py, core::TrackerConfig::from_scenario(scenario.scenario(), control_period, pose_age))?;
         c.timeout = timeout;
         Ok(Self { inner: cfg(py, core::Tracker::new(c))? })
     }
@@ -165,16 +116,7 @@ impl Tracker {
     }
 }
 
-/// The fixed age D (s) a sampled scenario's `fixed-age` mode uses (None
-/// without jitter).
-#[pyfunction]
-fn fixed_age(config: &Bound<'_, PyDict>) -> PyResult<Option<f64>> {
-    let s = scenario_from_dict(config)?;
-    cfg(config.py(), core::sampled::fixed_age(&s))
-}
-
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Tracker>()?;
-    m.add_function(wrap_pyfunction!(fixed_age, m)?)?;
     Ok(())
 }

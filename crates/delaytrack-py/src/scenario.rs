@@ -1,0 +1,164 @@
+//! `delaytrack._core.Scenario`: a scenario document validated once by the
+//! core, which `simulate`, `Tracker`, `run_batch` and the design functions
+//! take as it is; and the schema (every key, its type, default, unit and
+//! rule) for the Python package and the docs.
+
+use delaytrack_core as core;
+use delaytrack_core::schema;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert::{to_python, to_value};
+use crate::errors::cfg;
+
+/// A validated scenario.
+///
+/// ``Scenario(document)``: `document` is the scenario file's TOML as plain
+/// Python (a dict of sections; lists, numbers, strings). It is checked key by
+/// key against the schema, then as a whole; `ScenarioError` names the key at
+/// fault.
+#[pyclass(module = "delaytrack._core", name = "Scenario", frozen, subclass)]
+pub struct PyScenario {
+    pub(crate) inner: core::ValidScenario,
+}
+
+impl PyScenario {
+    pub(crate) fn scenario(&self) -> &core::Scenario {
+        self.inner.scenario()
+    }
+
+    fn doc(&self) -> &core::Document {
+        self.inner.document().expect("a Scenario made in Python has its document")
+    }
+}
+
+#[pymethods]
+impl PyScenario {
+    #[new]
+    fn new(document: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let py = document.py();
+        let value = to_value(document, "")?;
+        Ok(Self { inner: cfg(py, core::ValidScenario::from_value(&value))? })
+    }
+
+    /// The document, every default filled in, as a dict of sections.
+    fn document<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.doc().to_value())
+    }
+
+    /// The value of the dotted `key` (None: unset).
+    fn get<'py>(&self, py: Python<'py>, key: &str) -> PyResult<Option<Bound<'py, PyAny>>> {
+        if schema::key_spec(key).is_none() {
+            return Err(crate::errors::scenario_error(py, key, "is not a scenario key"));
+        }
+        self.doc().get(key).map(|v| to_python(py, v)).transpose()
+    }
+
+    /// A copy with the dotted keys of `changes` set (None: unset), validated again.
+    fn with_values(&self, changes: &Bound<'_, PyDict>) -> PyResult<Self> {
+        let py = changes.py();
+        let mut document = self.doc().clone();
+        for (k, v) in changes.iter() {
+            let key: String = k.extract()?;
+            let value = if v.is_none() { None } else { Some(to_value(&v, &key)?) };
+            cfg(py, document.set(&key, value.as_ref()))?;
+        }
+        Ok(Self { inner: cfg(py, core::ValidScenario::from_document(document))? })
+    }
+
+    #[getter]
+    fn name(&self) -> String {
+        self.scenario().name.clone()
+    }
+
+    /// The fixed age D (s) a sampled scenario's `fixed-age` mode uses (None
+    /// without jitter).
+    fn fixed_age(&self, py: Python<'_>) -> PyResult<Option<f64>> {
+        cfg(py, core::sampled::fixed_age(self.scenario()))
+    }
+
+    /// The command `(v, ω)` (m/s, rad/s) as the scenario's robot firmware
+    /// leaves it: truncated to `plant.command_resolution`, then clamped to
+    /// the plant's speed limits.
+    fn received(&self, v: f64, omega: f64) -> (f64, f64) {
+        let u = self.scenario().deploy.plant.received([v, omega]);
+        (u[0], u[1])
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Scenario(name={:?})", self.scenario().name)
+    }
+}
+
+/// Every scenario key, in file order: a list of dicts with `key`,
+/// `section`, `name`, `type` (in words), `kind` (`"float"`, `"int"`,
+/// `"triple"`, `"str"`), `choices`, `default` (in words), `required`,
+/// `unit`, `rule` (in words), `field` (the `delaytrack.Scenario`
+/// attribute), `sweep` and `doc`.
+#[pyfunction(name = "schema")]
+fn schema_keys<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    schema::KEYS
+        .iter()
+        .map(|k| {
+            let d = PyDict::new(py);
+            d.set_item("key", k.key)?;
+            d.set_item("section", k.section())?;
+            d.set_item("name", k.name())?;
+            d.set_item("type", k.kind.describe())?;
+            d.set_item("kind", k.kind.sweep_kind())?;
+            let choices: Vec<&str> = match k.kind {
+                schema::Kind::Choice(options) => options.to_vec(),
+                _ => Vec::new(),
+            };
+            d.set_item("choices", choices)?;
+            d.set_item("default", k.default.describe())?;
+            d.set_item("required", k.default == schema::Default::Required)?;
+            d.set_item("unit", k.unit)?;
+            d.set_item("field", k.field)?;
+            d.set_item("sweep", k.sweep)?;
+            d.set_item("doc", k.doc)?;
+            Ok(d)
+        })
+        .collect()
+}
+
+/// The sections, in file order: dicts with `name`, `required`,
+/// `off_when_absent`, `field` and `doc`.
+#[pyfunction]
+fn sections<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    schema::SECTIONS
+        .iter()
+        .map(|s| {
+            let d = PyDict::new(py);
+            d.set_item("name", s.name)?;
+            d.set_item("required", s.required)?;
+            d.set_item("off_when_absent", s.off_when_absent)?;
+            d.set_item("field", s.field)?;
+            d.set_item("doc", s.doc)?;
+            Ok(d)
+        })
+        .collect()
+}
+
+/// The key table of docs/scenario.md (Markdown), from the schema.
+#[pyfunction]
+fn key_table() -> String {
+    schema::markdown_table()
+}
+
+/// The paper's scenario (§V) as a document: `scenarios/paper.toml`, the one
+/// copy, compiled into the core.
+#[pyfunction]
+fn paper_document(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    let value = cfg(py, core::Value::from_toml(core::PAPER_TOML))?;
+    to_python(py, &value)
+}
+
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyScenario>()?;
+    m.add_function(wrap_pyfunction!(schema_keys, m)?)?;
+    m.add_function(wrap_pyfunction!(sections, m)?)?;
+    m.add_function(wrap_pyfunction!(key_table, m)?)?;
+    m.add_function(wrap_pyfunction!(paper_document, m)?)?;
+    Ok(())
+}
