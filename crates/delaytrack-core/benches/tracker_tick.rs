@@ -3,10 +3,10 @@
 //! on the lemniscate (a fresh, accepted pose every tick).
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use delaytrack_core::{PoseSample, Scenario, Tracker, TrackerConfig};
+use delaytrack_core::{PoseSample, Scenario, Tracker};
 
 fn tick(c: &mut Criterion) {
-    let cfg = TrackerConfig::from_scenario(&Scenario::paper(), 0.01, None).unwrap();
+    let cfg = Scenario::paper().tracker_config(0.01, None).unwrap();
     let mut tr = Tracker::new(cfg).unwrap();
     let mut k = 0u64;
     c.bench_function("tracker_tick", |b| {

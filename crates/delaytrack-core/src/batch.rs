@@ -23,8 +23,8 @@ use crate::measurement::Measurement;
 use crate::model::Pose;
 use crate::plant::Plant;
 use crate::predictor::Predictor;
-use crate::reference::Reference;
-use crate::scenario::{LoopVisitor, ReferenceSpec, Scenario};
+use crate::reference::{Reference, ReferenceSpec};
+use crate::scenario::{LoopVisitor, Scenario};
 use crate::sim::{ClosedLoop, Grid, Observer, Sample};
 
 /// How a run is summarised and judged.
@@ -519,7 +519,7 @@ mod tests {
     #[test]
     fn no_predictor_compares_the_prediction_h_later() {
         let mut s = short(4.0, 0.1, 5.0);
-        s.predictor.kind = crate::scenario::PredictorKind::None;
+        s.predictor.kind = crate::predictor::PredictorKind::None;
         let sum = run_one(&s, &SummaryOptions::default()).unwrap();
         // ξr(t) used as ξr(t + h) while moving: a prediction error of about vd·h.
         assert!(!sum.converged && sum.final_prediction_error > 1e-3, "{sum:?}");

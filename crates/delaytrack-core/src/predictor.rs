@@ -8,6 +8,37 @@
 use crate::error::ConfigError;
 use crate::model::{Command, Pose};
 
+/// Which predictor feeds the law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PredictorKind {
+    /// The law acts on the measured state; the delay is ignored.
+    None,
+    /// The chain (10)–(12).
+    Subpredictor,
+    /// The measured pose carried forward over the last h of commands
+    /// ([`crate::baselines::OpenLoopPredictor`]).
+    OpenLoop,
+    /// The predictor-observer of the paper's reference \[25\]
+    /// ([`crate::baselines::AlvarezAguirrePredictor`]).
+    AlvarezAguirre,
+}
+
+impl PredictorKind {
+    /// Parses the scenario spelling.
+    pub fn parse(s: &str) -> Result<Self, ConfigError> {
+        match s {
+            "none" => Ok(Self::None),
+            "subpredictor" => Ok(Self::Subpredictor),
+            "open-loop" => Ok(Self::OpenLoop),
+            "alvarez-aguirre" => Ok(Self::AlvarezAguirre),
+            other => Err(ConfigError::new(
+                "predictor.kind",
+                format!("unknown predictor {other:?} (expected \"subpredictor\", \"none\", \"open-loop\" or \"alvarez-aguirre\")"),
+            )),
+        }
+    }
+}
+
 /// The stored past, as seen from the current evaluation time `t`. Lags are
 /// counted in integration steps (the simulator's or the tracker's), so a
 /// predictor asks for `u(t − lag·Δ)` or its own state at `t − lag·Δ`.

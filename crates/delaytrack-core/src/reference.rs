@@ -278,6 +278,29 @@ impl Lemniscate {
     }
 }
 
+/// The desired path of a scenario (`[reference]`): one of the paths above,
+/// as a value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReferenceSpec {
+    Lemniscate(Lemniscate),
+}
+
+impl Reference for ReferenceSpec {
+    #[inline]
+    fn at(&self, t: f64) -> RefPoint {
+        match self {
+            Self::Lemniscate(l) => l.at(t),
+        }
+    }
+
+    #[inline]
+    fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        match self {
+            Self::Lemniscate(l) => l.sample(t0, dt, out),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -17,59 +17,55 @@
 
 use crate::error::{ConfigError, SimError};
 use crate::measurement::{uniform, Exact, Measurement, PoseNoise};
-use crate::model::{body_to_world, Command};
-use crate::plant::{KinematicUnicycle, Plant, RobotPlant};
+use crate::model::{body_to_world, Command, Pose};
+use crate::plant::{KinematicUnicycle, Plant, PlantSpec, RobotPlant};
 use crate::reference::Reference;
-use crate::scenario::{Scenario, Timestamps};
 use crate::tracker::{periods, PoseSample, Tracker, TrackerConfig};
 use crate::trajectory::Trajectory;
 
-/// The fixed age D the `fixed-age` mode buffers poses to: the smallest
-/// whole number of periods ≥ the jitter bound J for which (h + D)/n is a
-/// whole number of periods (None when J = 0: nothing to compensate).
-pub fn fixed_age(s: &Scenario) -> Result<Option<f64>, ConfigError> {
-    let d = &s.deploy;
-    let ts = d.control_period.ok_or_else(|| ConfigError::new("simulation.control_period", "is required with mode = \"sampled\""))?;
-    if d.jitter == 0.0 {
-        return Ok(None);
-    }
-    let h = periods(s.delay, ts)
-        .ok_or_else(|| ConfigError::new("delay.input", format!("{} s is not a whole number of control periods of {ts} s", s.delay)))?;
-    let n = match s.predictor.kind {
-        crate::scenario::PredictorKind::Subpredictor => s.predictor.stages,
-        _ => 1,
-    };
-    let mut age = (d.jitter / ts - 1e-9).ceil().max(1.0) as usize;
-    while !(h + age).is_multiple_of(n) {
-        age += 1;
-    }
-    Ok(Some(age as f64 * ts))
+/// The plain parts of one sampled run: the tracker, the plant and what
+/// happens to the poses on the way. A scenario builds it
+/// (`Scenario::sampled_run`, once the scenario is validated); nothing here
+/// knows of scenario files.
+#[derive(Debug, Clone)]
+pub struct SampledRun {
+    /// The tracker (`period` is the control period Ts, s; `reference` the
+    /// path the run is recorded against).
+    pub tracker: TrackerConfig,
+    /// The plant the held commands drive (`[plant]`).
+    pub plant: PlantSpec,
+    /// The robot's world pose at t = 0, (m, m, rad).
+    pub initial_pose: Pose,
+    /// Run length, s: a whole number of control periods.
+    pub duration: f64,
+    /// The plant's RK4 sub-step, s: divides Ts.
+    pub step: f64,
+    /// The delay the plant applies, s (None: the tracker's h; 0: none); a
+    /// whole number of control periods.
+    pub actual_delay: Option<f64>,
+    /// Jitter bound J, s: each pose arrives after a latency uniform in [0, J).
+    pub jitter: f64,
+    pub jitter_seed: u64,
+    /// Probability that a pose sample is lost, in [0, 1).
+    pub drop_rate: f64,
+    pub drop_seed: u64,
+    /// Pose measurement noise (None: exact poses).
+    pub noise: Option<PoseNoise>,
 }
 
-/// The tracker a sampled scenario runs.
-pub fn build_tracker(s: &Scenario) -> Result<Tracker, ConfigError> {
-    let ts = s.deploy.control_period.ok_or_else(|| ConfigError::new("simulation.control_period", "is required with mode = \"sampled\""))?;
-    let age = match s.deploy.timestamps {
-        Timestamps::Latest => None,
-        Timestamps::FixedAge => fixed_age(s)?,
-    };
-    Tracker::new(TrackerConfig::from_scenario(s, ts, age)?)
-}
-
-/// Runs a sampled scenario and records one row per tick.
-pub fn simulate_sampled(s: &Scenario) -> Result<Trajectory, SimError> {
-    s.validate()?;
-    match s.noise {
-        None => run(s, &Exact),
-        Some(n) => run(s, &PoseNoise::new(n.position, n.heading, n.seed)?),
+/// Runs a sampled loop and records one row per tick.
+pub fn simulate_sampled(run: &SampledRun) -> Result<Trajectory, SimError> {
+    match &run.noise {
+        None => run_measured(run, &Exact),
+        Some(noise) => run_measured(run, noise),
     }
 }
 
-fn run<M: Measurement>(s: &Scenario, meas: &M) -> Result<Trajectory, SimError> {
-    if s.deploy.plant.is_ideal() {
-        run_plant(s, meas, &KinematicUnicycle)
+fn run_measured<M: Measurement>(run: &SampledRun, meas: &M) -> Result<Trajectory, SimError> {
+    if run.plant.is_ideal() {
+        run_plant(run, meas, &KinematicUnicycle)
     } else {
-        run_plant(s, meas, &RobotPlant { spec: s.deploy.plant })
+        run_plant(run, meas, &RobotPlant { spec: run.plant })
     }
 }
 
@@ -77,15 +73,14 @@ fn run<M: Measurement>(s: &Scenario, meas: &M) -> Result<Trajectory, SimError> {
 const DROP: u64 = 1;
 const LATENCY: u64 = 2;
 
-fn run_plant<M: Measurement, Pl: Plant>(s: &Scenario, meas: &M, plant: &Pl) -> Result<Trajectory, SimError> {
-    let d = &s.deploy;
-    let ts = d.control_period.expect("validated");
-    let mut tracker = build_tracker(s)?;
-    let ticks = periods(s.duration, ts).expect("validated");
-    let sub = periods(ts, s.step).expect("validated");
+fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, meas: &M, plant: &Pl) -> Result<Trajectory, SimError> {
+    let ts = run.tracker.period;
+    let mut tracker = Tracker::new(run.tracker.clone())?;
+    let ticks = periods(run.duration, ts).expect("validated");
+    let sub = periods(ts, run.step).expect("validated");
     let dt = ts / sub as f64;
-    let plant_delay = match s.actual_delay {
-        None => periods(s.delay, ts),
+    let plant_delay = match run.actual_delay {
+        None => periods(run.tracker.delay, ts),
         Some(0.0) => Some(0),
         Some(a) => periods(a, ts),
     }
@@ -97,26 +92,26 @@ fn run_plant<M: Measurement, Pl: Plant>(s: &Scenario, meas: &M, plant: &Pl) -> R
     let p = plant.dim();
     assert!(p <= 8, "plant state too large");
     let mut x = [0.0; 8];
-    plant.initial_state(&s.initial_pose, &mut x[..p]);
+    plant.initial_state(&run.initial_pose, &mut x[..p]);
     // Commands on their way to the robot, and the captured samples still
     // in flight (stamp, noisy world pose, arrival time; NaN arrival: lost).
     let mut queue: Vec<Command> = vec![[0.0; 2]; plant_delay + 1];
-    let flight = (d.jitter / ts).ceil() as usize + 2;
+    let flight = (run.jitter / ts).ceil() as usize + 2;
     let mut captured: Vec<(PoseSample, f64)> = vec![(PoseSample { stamp: f64::NAN, pose: [0.0; 3] }, f64::NAN); flight];
     for k in 0..=ticks {
         let t = k as f64 * ts;
         let body = plant.body_pose(&x[..p]);
         // 1. Capture.
         let noisy = body_to_world(&meas.measure(k, &body));
-        let lost = d.drop_rate > 0.0 && uniform(d.drop_seed, DROP, k as u64) < d.drop_rate;
-        let arrival = if lost { f64::NAN } else { t + d.jitter * uniform(d.jitter_seed, LATENCY, k as u64) };
+        let lost = run.drop_rate > 0.0 && uniform(run.drop_seed, DROP, k as u64) < run.drop_rate;
+        let arrival = if lost { f64::NAN } else { t + run.jitter * uniform(run.jitter_seed, LATENCY, k as u64) };
         captured[k % flight] = (PoseSample { stamp: t, pose: noisy }, arrival);
         // 2. The newest sample arrived by t.
         let newest =
             (0..flight.min(k + 1)).map(|back| captured[(k - back) % flight]).find(|(_, arr)| *arr <= t + 1e-12).map(|(smp, _)| smp);
         let u = tracker.update(t, newest);
         queue[k % (plant_delay + 1)] = u;
-        let r = s.reference.at(t);
+        let r = run.tracker.reference.at(t);
         tr.t.push(t);
         tr.pose.extend_from_slice(&body_to_world(&body));
         tr.body.extend_from_slice(&body);

@@ -10,62 +10,16 @@ use crate::measurement::{Exact, Measurement, PoseNoise};
 use crate::model::Pose;
 use crate::plant::{KinematicUnicycle, Plant, PlantSpec, RobotPlant};
 use crate::predictor::{FixedChain, InitialPrediction, NoPredictor, Predictor, SubpredictorChain};
-use crate::reference::{Lemniscate, RefPoint, Reference};
+use crate::reference::Lemniscate;
+use crate::sampled::SampledRun;
 use crate::sim::{ClosedLoop, Grid};
+use crate::tracker::{Tracker, TrackerConfig};
 use crate::trajectory::{Recorder, Trajectory};
 
-/// The desired path.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ReferenceSpec {
-    Lemniscate(Lemniscate),
-}
-
-impl Reference for ReferenceSpec {
-    #[inline]
-    fn at(&self, t: f64) -> RefPoint {
-        match self {
-            Self::Lemniscate(l) => l.at(t),
-        }
-    }
-
-    #[inline]
-    fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        match self {
-            Self::Lemniscate(l) => l.sample(t0, dt, out),
-        }
-    }
-}
-
-/// Which predictor feeds the law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PredictorKind {
-    /// The law acts on the measured state; the delay is ignored.
-    None,
-    /// The chain (10)–(12).
-    Subpredictor,
-    /// The measured pose carried forward over the last h of commands
-    /// ([`crate::baselines::OpenLoopPredictor`]).
-    OpenLoop,
-    /// The predictor-observer of the paper's reference \[25\]
-    /// ([`crate::baselines::AlvarezAguirrePredictor`]).
-    AlvarezAguirre,
-}
-
-impl PredictorKind {
-    /// Parses the scenario spelling.
-    pub fn parse(s: &str) -> Result<Self, ConfigError> {
-        match s {
-            "none" => Ok(Self::None),
-            "subpredictor" => Ok(Self::Subpredictor),
-            "open-loop" => Ok(Self::OpenLoop),
-            "alvarez-aguirre" => Ok(Self::AlvarezAguirre),
-            other => Err(ConfigError::new(
-                "predictor.kind",
-                format!("unknown predictor {other:?} (expected \"subpredictor\", \"none\", \"open-loop\" or \"alvarez-aguirre\")"),
-            )),
-        }
-    }
-}
+// The scenario's path and predictor kinds live with the paths and the
+// predictors; here too, as the scenario's fields use them.
+pub use crate::predictor::PredictorKind;
+pub use crate::reference::ReferenceSpec;
 
 /// `[predictor]`.
 #[derive(Debug, Clone, PartialEq)]
@@ -342,7 +296,7 @@ impl Scenario {
                         format!("{} s is not a whole number of control periods of {ts} s", self.duration),
                     )
                 })?;
-                crate::sampled::build_tracker(self)?;
+                Tracker::new(self.sampled_tracker_config()?)?;
             }
         }
         Ok(())
@@ -412,6 +366,97 @@ impl Scenario {
     }
 }
 
+/// The scenario as the deployable parts: the [`Tracker`]'s configuration and
+/// the sampled run ([`crate::sampled`]). The tracker knows nothing of
+/// scenarios; these build its plain configuration from one.
+impl Scenario {
+    /// The tracker of the scenario's `[delay]`, `[reference]`,
+    /// `[predictor]`, `[controller]` and `[robot]` limits, at control period
+    /// `period` (s), with the fixed-age mode's measurement age `pose_age`
+    /// (s; None: the latest pose is taken as the current one).
+    pub fn tracker_config(&self, period: f64, pose_age: Option<f64>) -> Result<TrackerConfig, ConfigError> {
+        let limits = CommandLimits {
+            linear: self.max_linear_speed.unwrap_or(f64::INFINITY),
+            angular: self.max_angular_speed.unwrap_or(f64::INFINITY),
+        };
+        let law = TrackingLaw::new(self.controller_gains, self.error, limits)?;
+        let gains = match self.predictor.kind {
+            PredictorKind::Subpredictor => self.stage_gains()?,
+            PredictorKind::None => Vec::new(),
+            _ => {
+                return Err(ConfigError::new(
+                    "predictor.kind",
+                    "the discrete tracker runs the sub-predictor chain (\"subpredictor\") or none (\"none\")",
+                ))
+            }
+        };
+        Ok(TrackerConfig {
+            period,
+            delay: self.delay,
+            pose_age,
+            gains,
+            initial: self.predictor.initial,
+            law,
+            reference: self.reference,
+            timeout: 0.5,
+            command_resolution: self.deploy.plant.command_resolution,
+            robot_limits: CommandLimits {
+                linear: self.deploy.plant.max_linear_speed.unwrap_or(f64::INFINITY),
+                angular: self.deploy.plant.max_angular_speed.unwrap_or(f64::INFINITY),
+            },
+        })
+    }
+
+    /// The fixed age D (s) the sampled loop's `fixed-age` mode buffers poses
+    /// to ([`crate::tracker::fixed_age`]; None without jitter).
+    pub fn fixed_age(&self) -> Result<Option<f64>, ConfigError> {
+        let ts = self.sampled_period()?;
+        let n = match self.predictor.kind {
+            PredictorKind::Subpredictor => self.predictor.stages,
+            _ => 1,
+        };
+        crate::tracker::fixed_age(self.delay, ts, self.deploy.jitter, n)
+    }
+
+    /// The parts of a validated sampled scenario's run.
+    pub fn sampled_run(&self) -> Result<SampledRun, ConfigError> {
+        let noise = match self.noise {
+            None => None,
+            Some(n) => Some(PoseNoise::new(n.position, n.heading, n.seed)?),
+        };
+        let d = &self.deploy;
+        Ok(SampledRun {
+            tracker: self.sampled_tracker_config()?,
+            plant: d.plant,
+            initial_pose: self.initial_pose,
+            duration: self.duration,
+            step: self.step,
+            actual_delay: self.actual_delay,
+            jitter: d.jitter,
+            jitter_seed: d.jitter_seed,
+            drop_rate: d.drop_rate,
+            drop_seed: d.drop_seed,
+            noise,
+        })
+    }
+
+    /// The tracker a sampled scenario runs: at `[simulation] control_period`,
+    /// with the fixed age of `timestamps = "fixed-age"`.
+    fn sampled_tracker_config(&self) -> Result<TrackerConfig, ConfigError> {
+        let ts = self.sampled_period()?;
+        let age = match self.deploy.timestamps {
+            Timestamps::Latest => None,
+            Timestamps::FixedAge => self.fixed_age()?,
+        };
+        self.tracker_config(ts, age)
+    }
+
+    /// `[simulation] control_period`, required in sampled mode.
+    fn sampled_period(&self) -> Result<f64, ConfigError> {
+        self.deploy.control_period.ok_or_else(|| ConfigError::new("simulation.control_period", "is required with mode = \"sampled\""))
+    }
+}
+
 /// What to do with a built closed loop (see [`Scenario::with_loop`]).
 /// `lag_steps` is how far ahead, in steps, the recorded states estimate:
 /// h̄ for each chain stage, the plant's delay for the prediction of a
@@ -464,7 +509,7 @@ pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {
         .into());
     }
     if scenario.deploy.mode == SimulationMode::Sampled {
-        return crate::sampled::simulate_sampled(scenario);
+        return crate::sampled::simulate_sampled(&scenario.sampled_run()?);
     }
     scenario.with_loop(&grid, RecordRun { scenario, grid, law: &law })?
 }

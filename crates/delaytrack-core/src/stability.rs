@@ -31,8 +31,7 @@
 use std::f64::consts::{E, FRAC_PI_2};
 
 use crate::error::ConfigError;
-use crate::reference::Reference;
-use crate::scenario::ReferenceSpec;
+use crate::reference::{Reference, ReferenceSpec};
 
 /// One stage's gains `(λj1, λj2, λj3)`, 1/s.
 pub type StageGains = [f64; 3];

@@ -68,8 +68,7 @@ use crate::history::RingBuffer;
 use crate::model::{body_to_world, world_to_body, wrap_angle, Command, Pose};
 use crate::plant::for_truncation;
 use crate::predictor::InitialPrediction;
-use crate::reference::{RefPoint, Reference};
-use crate::scenario::{PredictorKind, ReferenceSpec, Scenario};
+use crate::reference::{RefPoint, Reference, ReferenceSpec};
 
 /// Counts of what the tracker did with its input (see the module's rules).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -128,41 +127,6 @@ pub struct TrackerConfig {
 }
 
 impl TrackerConfig {
-    /// The tracker of a scenario's `[delay]`, `[reference]`, `[predictor]`,
-    /// `[controller]` and `[robot]` limits, at control period `period`.
-    pub fn from_scenario(s: &Scenario, period: f64, pose_age: Option<f64>) -> Result<Self, ConfigError> {
-        let limits = crate::control::CommandLimits {
-            linear: s.max_linear_speed.unwrap_or(f64::INFINITY),
-            angular: s.max_angular_speed.unwrap_or(f64::INFINITY),
-        };
-        let law = TrackingLaw::new(s.controller_gains, s.error, limits)?;
-        let gains = match s.predictor.kind {
-            PredictorKind::Subpredictor => s.stage_gains()?,
-            PredictorKind::None => Vec::new(),
-            _ => {
-                return Err(ConfigError::new(
-                    "predictor.kind",
-                    "the discrete tracker runs the sub-predictor chain (\"subpredictor\") or none (\"none\")",
-                ))
-            }
-        };
-        Ok(Self {
-            period,
-            delay: s.delay,
-            pose_age,
-            gains,
-            initial: s.predictor.initial,
-            law,
-            reference: s.reference,
-            timeout: 0.5,
-            command_resolution: s.deploy.plant.command_resolution,
-            robot_limits: CommandLimits {
-                linear: s.deploy.plant.max_linear_speed.unwrap_or(f64::INFINITY),
-                angular: s.deploy.plant.max_angular_speed.unwrap_or(f64::INFINITY),
-            },
-        })
-    }
-
     /// The total delay the chain compensates, `H = h + D`, s.
     pub fn horizon(&self) -> f64 {
         self.delay + self.pose_age.unwrap_or(0.0)
@@ -177,6 +141,25 @@ pub(crate) fn periods(total: f64, step: f64) -> Option<usize> {
     } else {
         None
     }
+}
+
+/// The fixed age D (s) the fixed-age mode buffers poses to, for latencies
+/// below the jitter bound `jitter` J (s): the smallest whole number of
+/// periods ≥ J for which (h + D)/n is a whole number of periods, with `delay`
+/// h (s), `period` Ts (s) and `stages` n (1 without a chain). None when
+/// J = 0: nothing to compensate.
+pub fn fixed_age(delay: f64, period: f64, jitter: f64, stages: usize) -> Result<Option<f64>, ConfigError> {
+    if jitter == 0.0 {
+        return Ok(None);
+    }
+    let h = periods(delay, period)
+        .ok_or_else(|| ConfigError::new("delay.input", format!("{delay} s is not a whole number of control periods of {period} s")))?;
+    let n = stages.max(1);
+    let mut age = (jitter / period - 1e-9).ceil().max(1.0) as usize;
+    while !(h + age).is_multiple_of(n) {
+        age += 1;
+    }
+    Ok(Some(age as f64 * period))
 }
 
 /// The discrete tracker (see the module docs).
@@ -570,13 +553,30 @@ mod tests {
         assert_eq!(on_grid(0.3, 0.01, f64::INFINITY).1, 0.3);
     }
 
+    /// The paper's case (§V) as plain values: h = 0.12 s, n = 3,
+    /// λ = (4, 4, 4), k = (1, 5, 2), the lemniscate, no limits.
+    fn paper_config(ts: f64, initial: InitialPrediction) -> TrackerConfig {
+        TrackerConfig {
+            period: ts,
+            delay: 0.12,
+            pose_age: None,
+            gains: vec![[4.0; 3]; 3],
+            initial,
+            law: TrackingLaw::new([1.0, 5.0, 2.0], crate::control::ErrorDefinition::Paper, CommandLimits::NONE).unwrap(),
+            reference: ReferenceSpec::Lemniscate(crate::reference::Lemniscate::PAPER),
+            timeout: 0.5,
+            command_resolution: None,
+            robot_limits: CommandLimits::NONE,
+        }
+    }
+
     fn paper_tracker(ts: f64) -> Tracker {
-        Tracker::new(TrackerConfig::from_scenario(&Scenario::paper(), ts, None).unwrap()).unwrap()
+        Tracker::new(paper_config(ts, InitialPrediction::Zero)).unwrap()
     }
 
     #[test]
     fn period_that_does_not_divide_hbar_names_periods_that_do() {
-        let err = Tracker::new(TrackerConfig::from_scenario(&Scenario::paper(), 0.015, None).unwrap()).unwrap_err();
+        let err = Tracker::new(paper_config(0.015, InitialPrediction::Zero)).unwrap_err();
         assert_eq!(err.key, "simulation.control_period");
         assert!(err.problem.contains("0.013333") && err.problem.contains("0.02"), "{}", err.problem);
     }
@@ -587,12 +587,8 @@ mod tests {
         // measured initial state the prediction stays exact (all zero
         // injection) while the robot, driven by the same delayed commands,
         // moves. Checked by running the tracker against the exact unicycle.
-        let s = Scenario {
-            predictor: crate::PredictorSpec { initial: InitialPrediction::Measured, ..Scenario::paper().predictor },
-            ..Scenario::paper()
-        };
-        let mut tr = Tracker::new(TrackerConfig::from_scenario(&s, 0.01, None).unwrap()).unwrap();
-        let mut body = world_to_body(&s.initial_pose);
+        let mut tr = Tracker::new(paper_config(0.01, InitialPrediction::Measured)).unwrap();
+        let mut body = world_to_body(&[0.7, -0.5, std::f64::consts::FRAC_PI_2]);
         let mut past = vec![[0.0; 2]; 12];
         let mut worst: f64 = 0.0;
         let mut preds = Vec::new();

@@ -77,7 +77,7 @@ impl Tracker {
         let dict = if scenario.hasattr("to_core")? { scenario.call_method0("to_core")? } else { scenario.clone() };
         let dict = dict.cast_into::<PyDict>().map_err(|_| scenario_error(py, "scenario", "must be a Scenario or its to_core() dict"))?;
         let s = scenario_from_dict(&dict)?;
-        let mut c = cfg(py, core::TrackerConfig::from_scenario(&s, control_period, pose_age))?;
+        let mut c = cfg(py, s.tracker_config(control_period, pose_age))?;
         c.timeout = timeout;
         Ok(Self { inner: cfg(py, core::Tracker::new(c))? })
     }
@@ -170,7 +170,7 @@ impl Tracker {
 #[pyfunction]
 fn fixed_age(config: &Bound<'_, PyDict>) -> PyResult<Option<f64>> {
     let s = scenario_from_dict(config)?;
-    cfg(config.py(), core::sampled::fixed_age(&s))
+    cfg(config.py(), s.fixed_age())
 }
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
