@@ -17,6 +17,10 @@
 //! [`batch`] (many runs on rayon, summarised); [`tracker`] (the deployable
 //! discrete tracker); [`sampled`] (the tracker driving the plant through a
 //! zero-order hold).
+//!
+//! Each module imports only modules of lower layers (no cycles): the layers
+//! and what each module may import are in docs/architecture.md, and
+//! tests/architecture.rs checks the sources against them.
 
 pub mod baselines;
 pub mod batch;
