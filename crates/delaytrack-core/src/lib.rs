@@ -17,6 +17,10 @@
 //! [`batch`] (many runs on rayon, summarised); [`tracker`] (the deployable
 //! discrete tracker); [`sampled`] (the tracker driving the plant through a
 //! zero-order hold).
+//!
+//! Each module imports only modules of lower layers (no cycles): the layers
+//! and what each module may import are in docs/architecture.md, and
+//! tests/architecture.rs checks the sources against them.
 
 pub mod baselines;
 pub mod batch;
@@ -43,9 +47,10 @@ pub use batch::{run_batch, BatchError, RunSummary, SummaryOptions};
 pub use control::{CommandLimits, ErrorDefinition, TrackingLaw};
 pub use error::{ConfigError, SimError};
 pub use plant::{Drive, PlantSpec};
-pub use predictor::{InitialPrediction, NoPredictor, Past, Predictor, SubpredictorChain};
-pub use reference::{Lemniscate, RefPoint, Reference};
-pub use scenario::{simulate, PredictorKind, PredictorSpec, ReferenceSpec, Scenario};
+pub use predictor::{InitialPrediction, NoPredictor, Past, Predictor, PredictorKind, SubpredictorChain};
+pub use reference::{Lemniscate, RefPoint, Reference, ReferenceSpec};
+pub use sampled::SampledRun;
+pub use scenario::{simulate, PredictorSpec, Scenario};
 pub use scenario::{DeploySpec, SimulationMode, Timestamps, ValidScenario, PAPER_TOML};
 pub use schema::{Document, Value};
 pub use stability::{design_bounds, DesignBounds, Theorem1Bound};

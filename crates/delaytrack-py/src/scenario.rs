@@ -74,7 +74,7 @@ impl PyScenario {
     /// The fixed age D (s) a sampled scenario's `fixed-age` mode uses (None
     /// without jitter).
     fn fixed_age(&self, py: Python<'_>) -> PyResult<Option<f64>> {
-        cfg(py, core::sampled::fixed_age(self.scenario()))
+        cfg(py, self.scenario().fixed_age())
     }
 
     /// The command `(v, ω)` (m/s, rad/s) as the scenario's robot firmware

@@ -28,7 +28,7 @@ impl Tracker {
     #[pyo3(signature = (scenario, control_period, pose_age=None, timeout=0.5))]
     fn new(scenario: PyRef<'_, PyScenario>, control_period: f64, pose_age: Option<f64>, timeout: f64) -> PyResult<Self> {
         let py = scenario.py();
-        let mut c = cfg(py, core::TrackerConfig::from_scenario(scenario.scenario(), control_period, pose_age))?;
+        let mut c = cfg(py, scenario.scenario().tracker_config(control_period, pose_age))?;
         c.timeout = timeout;
         Ok(Self { inner: cfg(py, core::Tracker::new(c))? })
     }
