@@ -126,11 +126,11 @@ def test_simulate_reads_a_path(paper_path):
 
 @pytest.mark.parametrize("kind", ["none", "open-loop", "alvarez-aguirre"])
 def test_kinds_without_a_chain_write_no_stage_columns(kind):
-    # The README's CSV note names every such kind.
+    # The docs' CSV note (docs/numerics.md) names every such kind.
     from pathlib import Path
 
     r = delaytrack.simulate(delaytrack.paper_scenario().with_(predictor=kind, duration=1.0))
     assert not [c for c in r.columns() if c.startswith("w")] and r.stage_states.shape == (1001, 0)
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
-    note = readme.split("### The CSV", 1)[1].split("\n## ", 1)[0]
+    page = (Path(__file__).resolve().parent.parent / "docs" / "numerics.md").read_text(encoding="utf-8")
+    note = page.split("## The trajectory CSV", 1)[1].split("\n## ", 1)[0]
     assert f'`"{kind}"`' in " ".join(note.split()), note

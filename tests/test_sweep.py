@@ -210,7 +210,7 @@ def test_example_spec_loads():
 
 def _documented_specs() -> dict[str, str]:
     # The random-mode examples as documented: the module docstring's SPEC
-    # block and the README's random spec (Sweeps).
+    # block and the design tool page's random spec (docs/design-tool.md).
     import textwrap
     from pathlib import Path
 
@@ -218,14 +218,14 @@ def _documented_specs() -> dict[str, str]:
 
     doc = delaytrack.sweep.__doc__
     block = doc.split("SPEC format (TOML)::\n")[1].split("\nA parameter is")[0]
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
-    blocks = [b.split("```")[0] for b in readme.split("```toml\n")[1:]]
+    page = (Path(__file__).resolve().parent.parent / "docs" / "design-tool.md").read_text(encoding="utf-8")
+    blocks = [b.split("```")[0] for b in page.split("```toml\n")[1:]]
     random_blocks = [b for b in blocks if 'mode = "random"' in b and "[parameters]" in b]
     assert len(random_blocks) == 1
-    return {"docstring": textwrap.dedent(block), "README": random_blocks[0]}
+    return {"docstring": textwrap.dedent(block), "docs": random_blocks[0]}
 
 
-@pytest.mark.parametrize("where", ["docstring", "README"])
+@pytest.mark.parametrize("where", ["docstring", "docs"])
 def test_documented_random_spec_runs(tmp_path, where):
     import tomllib
     from pathlib import Path
