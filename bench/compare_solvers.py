@@ -1,6 +1,6 @@
 """The paper's closed loop in three general DDE solvers, against delaytrack's core.
 
-The system (DESIGN §1; scenarios/paper.toml: h = 0.12 s, n = 3, λ = 4,
+The system (docs/numerics.md, "The model"; scenarios/paper.toml: h = 0.12 s, n = 3, λ = 4,
 k = (1, 5, 2), 60 s, initial "zero", error "paper") has 12 states: the
 body-frame plant ξr = (xr, yr, θ) (5) driven by ``u(t − h)`` and the chain
 ŵ1..ŵ3 (10)–(12) driven by ``u(t − (n−j)h̄)`` and ``ŵj(t − h̄)``. The command

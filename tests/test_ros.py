@@ -131,7 +131,7 @@ def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(tmp_path)
     # commands onto the robot's 0.01 grid and feeding its chain the grid
     # value; 2.1 mm when only the sending was rounded, 18 mm when the robot's
     # int32(v·100) truncation biased every command toward zero. Pinned at
-    # 1 cm, under the 2 cm, with room for a loaded machine's timing.
+    # 1 cm, with room for a loaded machine's timing.
     assert rms < 0.01, f"RMS over the last 10 s: {rms * 1e3:.1f} mm"
     assert len([p for p in data["/pose"] if p["valid"]]) > 2000  # 100 Hz for 30 s
     # Every command sent is in the log: the node's own count matches.

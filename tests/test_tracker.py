@@ -41,7 +41,7 @@ def test_tracker_matches_the_sampled_simulation(paper):
 
 @pytest.mark.parametrize("error", ["paper", "robot-frame"])
 def test_tracker_reference_and_tracking_error_by_hand(paper, error):
-    # The lemniscate (DESIGN §1) and es (34) written out with Python's math,
+    # The lemniscate (35) (docs/numerics.md) and es (34) written out with Python's math,
     # independently of the core, at a few times and world poses.
     s = paper.with_(error=error)
     tr = delaytrack.Tracker(s, 0.01)

@@ -1,43 +1,198 @@
-"""Type stub of the compiled module ``delaytrack._core`` (crates/delaytrack-py)."""
+"""Type stub of the compiled module ``delaytrack._core`` (crates/delaytrack-py).
 
+What crosses the boundary: a scenario document (plain values) in, a
+validated :class:`Scenario` out; runs take that value and return the
+TypedDicts below (SI units throughout)."""
+
+from collections.abc import Mapping, Sequence
 from os import PathLike
-from typing import Any
+from typing import Any, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import disjoint_base
 
 __version__: str
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "SimulationError",
+    "Tracker",
+    "__version__",
+    "design_bounds",
+    "key_table",
+    "map_bounds",
+    "paper_document",
+    "run_batch",
+    "scenario_error",
+    "schema",
+    "sections",
+    "simulate",
+    "write_csv",
+]
+
+_FloatArray = npt.NDArray[np.float64]
 
 class ScenarioError(ValueError):
-    """A scenario value was refused."""
+    """A scenario value was refused: ``key: problem``."""
 
     key: str
     problem: str
 
 class SimulationError(RuntimeError):
-    """The closed loop diverged."""
+    """A well-formed run failed (the closed loop diverged)."""
 
     time: float
 
-def validate(config: dict[str, Any]) -> None: ...
-def simulate(config: dict[str, Any]) -> dict[str, Any]: ...
-def write_csv(path: str | PathLike[str], header: list[str], table: npt.NDArray[np.float64]) -> None: ...
-def design_bounds(delay: float, gains: list[float], config: dict[str, Any], horizon: float | None = None) -> dict[str, Any]: ...
-def map_bounds(gains: npt.NDArray[np.float64], config: dict[str, Any], horizon: float | None = None) -> dict[str, Any]: ...
+def scenario_error(key: str, problem: str) -> ScenarioError: ...
+
+_Document = Mapping[str, Any]
+"""A scenario file's TOML as plain values: a dict of sections (docs/scenario.md)."""
+
+@disjoint_base
+class Scenario:
+    """A scenario document validated once by the core."""
+
+    def __new__(cls, document: _Document) -> Scenario: ...
+    def document(self) -> dict[str, Any]: ...
+    def get(self, key: str) -> Any: ...
+    def with_values(self, changes: Mapping[str, Any]) -> Scenario: ...
+    @property
+    def name(self) -> str: ...
+    def fixed_age(self) -> float | None: ...
+    def received(self, v: float, omega: float) -> tuple[float, float]: ...
+
+class _KeySpec(TypedDict):
+    """One scenario key of the core's schema."""
+
+    key: str
+    section: str
+    name: str
+    type: str
+    kind: str
+    choices: list[str]
+    default: str
+    required: bool
+    unit: str
+    field: str
+    sweep: bool
+    doc: str
+
+class _SectionSpec(TypedDict):
+    """One section of a scenario file."""
+
+    name: str
+    required: bool
+    off_when_absent: bool
+    field: str
+    doc: str
+
+def schema() -> list[_KeySpec]: ...
+def sections() -> list[_SectionSpec]: ...
+def key_table() -> str: ...
+def paper_document() -> dict[str, Any]: ...
+
+class _Trajectory(TypedDict):
+    """``simulate``'s rows: one per step."""
+
+    stages: int
+    t: _FloatArray
+    pose: _FloatArray
+    body: _FloatArray
+    command: _FloatArray
+    reference: _FloatArray
+    stage_states: _FloatArray
+    prediction: _FloatArray
+    tracking_error: _FloatArray
+
+def simulate(scenario: Scenario) -> _Trajectory: ...
+def write_csv(path: str | PathLike[str], header: list[str], table: _FloatArray) -> None: ...
+
+class _Theorem1(TypedDict):
+    hbar_max: float
+    first_term: float
+    heading_term: float
+    alpha: float
+    beta: float
+    epsilon: float
+    eta: float
+    p_bar: float
+    evaluations: int
+
+class _DesignBounds(TypedDict):
+    """Every delay bound for one delay and gain triple (s, rad/s)."""
+
+    delay: float
+    gains: list[float]
+    lambda_j: float
+    n_min: int
+    hbar_max_corollary1: float
+    hbar_max_theorem1: float
+    hbar_max_scalar: float
+    hbar_max_frozen_omega: float
+    omega_max: float
+    n_min_theorem1: int
+    n_min_scalar: int
+    n_min_frozen_omega: int
+    horizon: float
+    theorem1: _Theorem1
+
+class _MapBounds(TypedDict):
+    """Per-stage bounds for N gain triples (s, arrays (N,))."""
+
+    corollary1: _FloatArray
+    theorem1: _FloatArray
+    scalar: _FloatArray
+    frozen_omega: _FloatArray
+    omega_max: float
+
+def design_bounds(delay: float, gains: Sequence[float], config: Scenario, horizon: float | None = None) -> _DesignBounds: ...
+def map_bounds(gains: _FloatArray, config: Scenario, horizon: float | None = None) -> _MapBounds: ...
+
+class _BatchSummaries(TypedDict):
+    """One summary per run, arrays (N,); NaN where a value does not exist."""
+
+    converged: npt.NDArray[np.bool_]
+    final_prediction_error: _FloatArray
+    prediction_error_trend: _FloatArray
+    rms_position_error: _FloatArray
+    tail: _FloatArray
+    settling_time: _FloatArray
+    peak_linear_speed: _FloatArray
+    peak_angular_speed: _FloatArray
+    diverged_at: _FloatArray
+    end_time: _FloatArray
+
 def run_batch(
-    config: dict[str, Any],
-    overrides: dict[str, npt.NDArray[Any]],
+    config: Scenario,
+    overrides: Mapping[str, npt.NDArray[Any] | Sequence[Any]],
     tolerance: float = 1e-6,
     final_window: float = 1.0,
     settle_radius: float = 0.01,
     blow_up: float = 1e3,
     tail: float | None = None,
-) -> dict[str, npt.NDArray[Any]]: ...
+) -> _BatchSummaries: ...
 
+class _TrackerStats(TypedDict):
+    """Counts of accepted and rejected input."""
+
+    ticks: int
+    accepted: int
+    nonfinite: int
+    out_of_order: int
+    repeated: int
+    future: int
+    too_old: int
+    blind_ticks: int
+    stopped_ticks: int
+    waiting_ticks: int
+    refused_ticks: int
+
+@final
 class Tracker:
     """The discrete tracker (crates/delaytrack-core/src/tracker.rs)."""
 
-    def __init__(self, scenario: Any, control_period: float, pose_age: float | None = None, timeout: float = 0.5) -> None: ...
+    def __new__(cls, scenario: Scenario, control_period: float, pose_age: float | None = None, timeout: float = 0.5) -> Tracker: ...
     def update(self, t: float, pose: tuple[float, float, float] | None = None, stamp: float | None = None) -> tuple[float, float]: ...
     def reset(self) -> None: ...
     def reference(self, t: float) -> tuple[float, float, float]: ...
@@ -53,6 +208,4 @@ class Tracker:
     @property
     def horizon(self) -> float: ...
     @property
-    def stats(self) -> dict[str, int]: ...
-
-def fixed_age(config: dict[str, Any]) -> float | None: ...
+    def stats(self) -> _TrackerStats: ...

@@ -48,18 +48,18 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from delaytrack import _core
 
 ScenarioError = _core.ScenarioError
 scenario_error = _core.scenario_error
 
-SCHEMA: tuple[dict[str, Any], ...] = tuple(_core.schema())
+SCHEMA: tuple[dict[str, Any], ...] = tuple(dict(k) for k in _core.schema())
 """Every scenario key (``_core.schema()``): dicts with ``key``, ``type``,
 ``kind``, ``choices``, ``default``, ``unit``, ``field``, ``sweep``, ``doc``."""
 
-SECTIONS: tuple[dict[str, Any], ...] = tuple(_core.sections())
+SECTIONS: tuple[dict[str, Any], ...] = tuple(dict(s) for s in _core.sections())
 """The sections of a scenario file, in file order."""
 
 KEYS: dict[str, dict[str, Any]] = {k["key"]: k for k in SCHEMA}
@@ -237,7 +237,7 @@ class Scenario(_core.Scenario):
 
     def __new__(cls, document: Mapping[str, Any] | None = None, *, source: Path | None = None, **fields: Any) -> Scenario:
         doc = _plain_document(document)
-        self = super().__new__(cls, _apply(doc, fields))
+        self = cast(Scenario, super().__new__(cls, _apply(doc, fields)))
         object.__setattr__(self, "source", source)
         return self
 
@@ -321,7 +321,7 @@ def parse_scenario(doc: Mapping[str, Any], name: str = "scenario", source: Path 
     return Scenario(plain, source=source)
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Reads and validates a scenario TOML file.
 
     Raises
@@ -389,4 +389,3 @@ def key_page() -> str:
     """``docs/scenario.md``: the key table, from the core's schema."""
     sections = "\n".join(f"- `[{s['name']}]`{' (optional)' if not s['required'] else ''}: {s['doc']}" for s in SECTIONS)
     return KEY_PAGE_HEAD + "## Sections\n\n" + sections + "\n\n## Keys\n\n" + _core.key_table()
-

@@ -101,7 +101,7 @@ class SimulationResult:
         return np.hypot(self.pose[:, 0] - self.reference[:, 0], self.pose[:, 1] - self.reference[:, 1])
 
     def columns(self) -> list[str]:
-        """The CSV header (DESIGN §3)."""
+        """The CSV header (docs/numerics.md, "The trajectory CSV")."""
         cols = ["t", "x", "y", "theta", "v", "omega", "x_ref", "y_ref", "theta_ref"]
         for j in range(1, self.stages + 1):
             cols += [f"w{j}_1", f"w{j}_2", f"w{j}_3"]
@@ -112,7 +112,7 @@ class SimulationResult:
         return np.column_stack([self.t, self.pose, self.command, self.reference, self.stage_states, self.tracking_error])
 
     def to_csv(self, path: str | Path) -> Path:
-        """Writes ``trajectory.csv`` columns (DESIGN §3) to ``path``, numbers in
+        """Writes ``trajectory.csv`` columns (docs/numerics.md, "The trajectory CSV") to ``path``, numbers in
         the shortest form that reads back to the same double."""
         path = Path(path)
         _core.write_csv(path, self.columns(), np.ascontiguousarray(self.table()))

@@ -2,7 +2,7 @@
 //! virtual robot (35) that moves along it.
 //!
 //! From a path `(xd, yd)(t)` with analytic derivatives the virtual robot's
-//! heading and inputs follow (DESIGN §1):
+//! heading and inputs follow (docs/numerics.md, "Reference and preview"):
 //! `θd = atan2(ẏd, ẋd)`, `vd = √(ẋd² + ẏd²)`, `ωd = (ẋd ÿd − ẏd ẍd)/(ẋd² + ẏd²)`.
 
 use crate::model::Pose;

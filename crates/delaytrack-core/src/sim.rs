@@ -1,5 +1,5 @@
 //! The closed loop as a delay-differential system, integrated by fixed-step
-//! RK4 (DESIGN §2).
+//! RK4 (docs/numerics.md, "Integrating the delay system").
 //!
 //! State `y = [plant | predictor]`. All delays are whole multiples of the
 //! step `Δ` (h̄ = m Δ, h = n m Δ), so delayed values are needed only at grid

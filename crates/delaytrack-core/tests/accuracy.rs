@@ -1,5 +1,5 @@
 //! Accuracy of the closed-loop integrator and of the chain, on the paper's
-//! scenario (issue: core, item 5).
+//! scenario (docs/numerics.md, "Accuracy").
 
 use delaytrack_core::{simulate, InitialPrediction, Scenario, Trajectory};
 

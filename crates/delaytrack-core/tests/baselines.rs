@@ -1,5 +1,5 @@
 //! The baseline predictors, noise and delay mismatch on the paper's scenario
-//! (issue: reproduce the paper, item 2).
+//! (docs/paper.md).
 
 use delaytrack_core::scenario::NoiseSpec;
 use delaytrack_core::{simulate, InitialPrediction, PredictorKind, Scenario, Trajectory};
