@@ -8,7 +8,7 @@ console block: ``$ delaytrack ``) is run through the installed ``delaytrack``
 command in such a directory and must exit 0; when a console block shows the
 command's output, the output must match it line for line.
 
-A block is skipped only when the line before its fence is a marker comment
+A block is left out only when the line before its fence is a marker comment
 ``<!-- not run: why -->`` (hardware, a network, or a long run).
 """
 
@@ -138,18 +138,27 @@ def test_readme_links_point_at_files():
     assert targets and not missing, missing
 
 
-@pytest.mark.parametrize("block", PYTHON, ids=[b.id for b in PYTHON])
+def test_blocks_not_run_say_why():
+    # A block left out of the runs below says why in its marker (hardware,
+    # a network, a long run), and the marker is the only way to leave one out.
+    for b in ALL:
+        if b.skipped:
+            marker = b.page.read_text(encoding="utf-8")
+            assert re.search(r"<!--\s*not run:\s*\S", marker), b.id
+
+
+RUN_PYTHON = [b for b in PYTHON if not b.skipped]
+RUN_SHELL = [b for b in SHELL if not b.skipped]
+
+
+@pytest.mark.parametrize("block", RUN_PYTHON, ids=[b.id for b in RUN_PYTHON])
 def test_python_example_runs(block: Block, workdir: Path):
-    if block.skipped:
-        pytest.skip("marked not run")
     p = subprocess.run([sys.executable, "-c", block.text], cwd=workdir, env=_env(), capture_output=True, text=True, timeout=TIMEOUT)
     assert p.returncode == 0, f"{block.id}\n{p.stdout}\n{p.stderr}"
 
 
-@pytest.mark.parametrize("block", SHELL, ids=[b.id for b in SHELL])
+@pytest.mark.parametrize("block", RUN_SHELL, ids=[b.id for b in RUN_SHELL])
 def test_shell_example_runs(block: Block, workdir: Path):
-    if block.skipped:
-        pytest.skip("marked not run")
     for cmd, shown in commands(block):
         argv = shlex.split(cmd, comments=True)
         assert argv[-1] != "&", f"{block.id}: a background command; mark the block <!-- not run: ... -->"
