@@ -38,18 +38,24 @@ tracking for non-holonomic mobile robots", IEEE Access 11 (2023) 124272.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 import numpy as np
 
 from delaytrack import _core
 from delaytrack.progress import Progress, bar
 from delaytrack.scenario import Scenario, ScenarioError, as_scenario, paper_scenario, scenario_error
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from delaytrack._core import _BatchSummaries, _Theorem1
 
 DEFAULT_DURATION = 20.0
 """Length of each simulated run, s."""
@@ -78,7 +84,8 @@ def _gains(value: Any) -> tuple[float, float, float]:
         raise scenario_error("gains", f"must be three numbers (λj1, λj2, λj3), not {value!r}") from None
     if len(items) != 3:
         raise scenario_error("gains", f"must be three numbers (λj1, λj2, λj3), not {len(items)}")
-    return tuple(_positive("gains", g) for g in items)  # type: ignore[return-value]
+    g1, g2, g3 = (_positive("gains", g) for g in items)
+    return g1, g2, g3
 
 
 def _base(scenario: Scenario | str | Path | None) -> Scenario:
@@ -95,7 +102,7 @@ def _stage_step(hbar: np.ndarray, step: float) -> np.ndarray:
 
 def _whole_duration(duration: float, steps: np.ndarray) -> np.ndarray:
     """``duration`` rounded up to a whole number of each run's step."""
-    return np.ceil(duration / steps * (1 - 1e-12)) * steps
+    return steps * np.ceil(duration / steps * (1 - 1e-12))
 
 
 # --- the bounds --------------------------------------------------------------
@@ -151,7 +158,7 @@ class DesignReport:
     n_min_theorem1: int
     n_min_scalar: int
     n_min_frozen_omega: int
-    theorem1: dict[str, float]
+    theorem1: _Theorem1
     horizon: float
     hbar_max_empirical: float | None = None
     n_min_empirical: int | None = None
@@ -266,7 +273,7 @@ def design(
     tolerance = _positive("tolerance", tolerance)
     base = _base(scenario)
     d = _core.design_bounds(delay, list(gains), base)
-    report = dict(
+    report = DesignReport(
         delay=d["delay"],
         gains=gains,
         lambda_j=d["lambda_j"],
@@ -279,14 +286,14 @@ def design(
         n_min_theorem1=int(d["n_min_theorem1"]),
         n_min_scalar=int(d["n_min_scalar"]),
         n_min_frozen_omega=int(d["n_min_frozen_omega"]),
-        theorem1=dict(d["theorem1"]),
+        theorem1=d["theorem1"].copy(),
         horizon=d["horizon"],
     )
     if not simulate:
-        return DesignReport(**report)
+        return report
     duration = max(DEFAULT_DURATION, 60.0 / min(gains)) if duration is None else _positive("duration", duration)
     emp = empirical_hbar_max(gains, scenario=base, duration=duration, step=step, tolerance=tolerance, upper=1.5 * d["hbar_max_scalar"])
-    n = report["n_min"]
+    n = report.n_min
     chain = _runs(
         base,
         {
@@ -299,17 +306,19 @@ def design(
         tolerance,
     )
     hbar_emp = emp["hbar_max"]
-    report["hbar_max_empirical"] = hbar_emp
-    report["n_min_empirical"] = None if hbar_emp is None else _n_min(delay, hbar_emp)
-    report["simulation"] = {
-        "duration": duration,
-        "step": step,
-        "tolerance": tolerance,
-        "runs": emp["runs"],
-        "converged_at_n_min": bool(chain["converged"][0]),
-        "final_prediction_error_at_n_min": float(chain["final_prediction_error"][0]),
-    }
-    return DesignReport(**report)
+    return dataclasses.replace(
+        report,
+        hbar_max_empirical=hbar_emp,
+        n_min_empirical=None if hbar_emp is None else _n_min(delay, hbar_emp),
+        simulation={
+            "duration": duration,
+            "step": step,
+            "tolerance": tolerance,
+            "runs": emp["runs"],
+            "converged_at_n_min": bool(chain["converged"][0]),
+            "final_prediction_error_at_n_min": float(chain["final_prediction_error"][0]),
+        },
+    )
 
 
 def _n_min(delay: float, hbar_max: float) -> int:
@@ -321,7 +330,7 @@ def _n_min(delay: float, hbar_max: float) -> int:
     return n
 
 
-def _runs(base: Scenario, overrides: dict[str, np.ndarray], tolerance: float) -> dict[str, np.ndarray]:
+def _runs(base: Scenario, overrides: dict[str, np.ndarray], tolerance: float) -> _BatchSummaries:
     cols = {k: np.ascontiguousarray(v) for k, v in overrides.items()}
     return _core.run_batch(base, cols, tolerance=tolerance)
 
@@ -407,7 +416,8 @@ def empirical_hbar_max(
 
 # --- the map -----------------------------------------------------------------
 
-_SUMMARY_FIELDS = (
+# The run summaries a map keeps, in the order of its CSV columns.
+_SummaryField = Literal[
     "converged",
     "final_prediction_error",
     "prediction_error_trend",
@@ -416,7 +426,8 @@ _SUMMARY_FIELDS = (
     "settling_time",
     "peak_linear_speed",
     "peak_angular_speed",
-)
+]
+_SUMMARY_FIELDS: tuple[_SummaryField, ...] = get_args(_SummaryField)
 
 
 @dataclass(frozen=True)
@@ -503,7 +514,7 @@ class StabilityMap:
         (``"stages"``)."""
         if self.axis == "hbar":
             return dict(self.bounds)
-        return {k: self.delay / v for k, v in self.bounds.items()}  # type: ignore[operator]
+        return {k: self.delay / v for k, v in self.bounds.items()}
 
     def to_csv(self, path: str | Path) -> Path:
         """The grid, one row per run: ``lambda, hbar, stages, delay`` and the
@@ -513,6 +524,7 @@ class StabilityMap:
         lam = np.repeat(self.lambdas, H)
         hbar = self.hbar.ravel()
         if self.axis == "hbar":
+            assert self.stages is not None  # a (λ, h̄) map fixes n
             n = np.full(L * H, float(self.stages))
         else:
             n = np.tile(self.values.astype(float), L)
@@ -531,7 +543,7 @@ class StabilityMap:
         _core.write_csv(path, header, np.ascontiguousarray(np.column_stack(cols)))
         return path
 
-    def plot(self):  # noqa: ANN201 - matplotlib Figure
+    def plot(self) -> Figure:
         """The map with the bounds overlaid (:func:`delaytrack.plots.stability_map`)."""
         from delaytrack import plots
 
@@ -644,7 +656,7 @@ def stability_map(
         raise scenario_error("chunks", f"must be an integer >= 1, not {chunks!r}")
     report: Progress | None = bar("stability map") if progress is True else (progress or None)
     total = L * H
-    parts: list[dict[str, np.ndarray]] = []
+    parts: list[_BatchSummaries] = []
     bounds_cfg = base
     start = time.perf_counter()
     edges = np.linspace(0, total, max(1, min(chunks, total)) + 1).astype(int)
@@ -656,8 +668,9 @@ def stability_map(
             report(int(b), total)
     wall = time.perf_counter() - start
     joined = {f: np.concatenate([p[f] for p in parts]).reshape(L, H) for f in _SUMMARY_FIELDS}
-    bounds = _core.map_bounds(np.ascontiguousarray(np.repeat(lam[:, None], 3, axis=1)), bounds_cfg)
-    omega_max = float(bounds.pop("omega_max"))
+    mb = _core.map_bounds(np.ascontiguousarray(np.repeat(lam[:, None], 3, axis=1)), bounds_cfg)
+    bounds = {"corollary1": mb["corollary1"], "theorem1": mb["theorem1"], "scalar": mb["scalar"], "frozen_omega": mb["frozen_omega"]}
+    omega_max = float(mb["omega_max"])
     return StabilityMap(
         axis=axis,
         lambdas=lam,

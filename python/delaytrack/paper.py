@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -38,6 +39,9 @@ from delaytrack import plots
 from delaytrack import plots as figures
 from delaytrack.scenario import Noise, Scenario, paper_scenario
 from delaytrack.simulate import SimulationError, SimulationResult, simulate
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 LONG_DELAY = 1.7
 #: Step for the h = 1.7 s runs: divides h/3 = 0.5667 s, h = 1.7 s and 1.1 h.
@@ -52,7 +56,7 @@ class Method:
     """One predictor with its gains, and the stability condition they meet."""
 
     label: str
-    changes: dict
+    changes: dict[str, Any]
     condition: str
 
 
@@ -60,8 +64,8 @@ def corollary1_gain(hbar: float) -> float:
     """The largest gain with two significant digits below 1/(e h̄) (31)."""
     bound = 1.0 / (math.e * hbar)
     digits = 1 - math.floor(math.log10(bound))
-    g = math.floor(bound * 10**digits) / 10**digits
-    return g if g < bound else g - 10**-digits
+    g = math.floor(bound * 10.0**digits) / 10.0**digits
+    return g if g < bound else g - 10.0**-digits
 
 
 def methods_for(h: float) -> list[Method]:
@@ -146,7 +150,10 @@ def equal_gain_methods(h: float, lam: float = EQUAL_GAIN) -> list[Method]:
         hbar = h / m.changes["stages"]
         # [25]: one stage over all of h, its gains called k.
         sym, span = ("k", "h") if m.label.startswith("alvarez") else ("λ", "h̄")
-        rel = lambda bound, hbar=hbar: "<" if hbar < bound else ">"  # noqa: E731
+
+        def rel(bound: float, hbar: float = hbar) -> str:
+            return "<" if hbar < bound else ">"
+
         out.append(
             Method(
                 m.label,
@@ -205,7 +212,8 @@ CONDITIONS: dict[str, Callable[[Scenario], Scenario]] = {
 
 def lap_time(s: Scenario) -> float:
     """One lap of the lemniscate, 2π/p, s."""
-    return 2 * math.pi / s.reference.p
+    p: float = s.reference.p
+    return 2 * math.pi / p
 
 
 def metrics(r: SimulationResult) -> dict[str, float]:
@@ -239,7 +247,6 @@ def metrics(r: SimulationResult) -> dict[str, float]:
     k = round(s.plant_delay / s.step)
     i = len(r.t) - 1 - k
     pred = r.prediction[i]
-    true = r.body[-1]
     # Body-frame positions differ by a rotation only when headings differ;
     # compare in the world frame.
     c, sn = math.cos(pred[2]), math.sin(pred[2])
@@ -282,7 +289,7 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
         written[name] = plots.save(fig(paper), out / f"{name}.png")
         log(f"wrote {written[name]}")
 
-    rows = []
+    rows: list[_Row] = []
     long_runs: dict[str, tuple[Method, SimulationResult]] = {}
     for h in (paper_scenario().delay, LONG_DELAY):
         base = base_scenario(h)
@@ -290,7 +297,7 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
             for cond, alter in CONDITIONS.items():
                 s = alter(base.with_(**method.changes))
                 r, failure = _run(s)
-                row = {"delay": h, "method": method.label, "condition": cond, "gains": method.condition}
+                row: _Row = {"delay": h, "method": method.label, "condition": cond, "gains": method.condition}
                 if r is None:
                     row.update(dict.fromkeys(METRICS, math.nan))
                     row["note"] = failure
@@ -325,8 +332,8 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
             row["note"] = failure
             rows.append(row)
             equal_runs[lam][method.label] = (method, r, failure)
-    fig = fig13_equal_gains({k: (m, r, "") for k, (m, r) in long_runs.items()}, equal_runs[EQUAL_GAIN], EQUAL_GAIN)
-    written["fig13_equal_gains"] = plots.save(fig, out / "fig13_equal_gains.png")
+    fig13_equal = fig13_equal_gains({k: (m, r, "") for k, (m, r) in long_runs.items()}, equal_runs[EQUAL_GAIN], EQUAL_GAIN)
+    written["fig13_equal_gains"] = plots.save(fig13_equal, out / "fig13_equal_gains.png")
     log(f"wrote {written['fig13_equal_gains']}")
     slow = {lam: equal_runs[lam]["chain n = 1"][1] for lam in EQUAL_GAINS if lam != EQUAL_GAIN}
     explanation = fig13_text(rows, stage_bounds(LONG_DELAY, EQUAL_GAIN), {lam: lap_rms(r) for lam, r in slow.items() if r is not None})
@@ -340,8 +347,11 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
 METRICS = ["rms_last_lap", "settle_time", "peak_v", "peak_omega", "omega_roughness", "prediction_miss"]
 COLUMNS = ["delay", "method", "condition", *METRICS, "gains", "note"]
 
+_Row = dict[str, Any]
+"""One row of the results table: each of :data:`COLUMNS` to its value (a float, or a str)."""
 
-def _write_csv(rows: list[dict], path: Path) -> Path:
+
+def _write_csv(rows: list[_Row], path: Path) -> Path:
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
         w.writeheader()
@@ -356,7 +366,7 @@ def _fmt(x: float, scale: float = 1.0, digits: int = 3) -> str:
     return f"{x * scale:.{digits}g}"
 
 
-def _write_md(rows: list[dict], path: Path, extra: str = "") -> Path:
+def _write_md(rows: list[_Row], path: Path, extra: str = "") -> Path:
     lines = [
         "# Predictors compared on the paper's lemniscate",
         "",
@@ -366,9 +376,11 @@ def _write_md(rows: list[dict], path: Path, extra: str = "") -> Path:
         f" {MISMATCH:g} h while the predictor is designed for h.",
         f"Runs of {TABLE_DURATION:g} s (three laps), from the paper's initial pose with the predictor started at zero.",
         "RMS over the last lap (40 s); settle: time after which the position error stays below 1 cm"
-        " (— never); ω roughness: RMS step-to-step change of ω over the last lap; prediction miss: distance between the pose predicted at T − h and the pose reached at T.",
+        " (— never); ω roughness: RMS step-to-step change of ω over the last lap;"
+        " prediction miss: distance between the pose predicted at T − h and the pose reached at T.",
         "",
-        "| h [s] | method | condition | RMS last lap [mm] | settle [s] | peak \\|v\\| [m/s] | peak \\|ω\\| [rad/s] | ω roughness [mrad/s] | prediction miss [mm] | gains and their condition |",
+        "| h [s] | method | condition | RMS last lap [mm] | settle [s] | peak \\|v\\| [m/s] | peak \\|ω\\| [rad/s]"
+        " | ω roughness [mrad/s] | prediction miss [mm] | gains and their condition |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -420,7 +432,7 @@ def fig13_equal_gains(
     at_bound: dict[str, tuple[Method, SimulationResult | None, str]],
     equal: dict[str, tuple[Method, SimulationResult | None, str]],
     lam: float,
-):
+) -> Figure:
     """Fig. 13 twice: each method at its own Corollary 1 bound (left) and
     every method at the one gain ``lam`` (right); X–Y paths (top) and the
     position error against time, log scale (bottom).
@@ -504,7 +516,7 @@ def fig13_equal_gains(
     return fig
 
 
-def fig13_text(rows: list[dict], b: StageBounds, slow: dict[float, list[float]]) -> str:
+def fig13_text(rows: list[_Row], b: StageBounds, slow: dict[float, list[float]]) -> str:
     """What the two Fig. 13 figures show, with the numbers of ``rows`` (the
     results table), the per-stage bounds ``b`` at the equal gain, and
     ``slow``: for each other equal gain, n = 1's RMS error lap by lap, m."""

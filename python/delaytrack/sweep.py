@@ -24,7 +24,7 @@ SPEC format (TOML)::
     blow_up = 1e3
     tail = 40.0                 # RMS window, s (default: the last lap)
 
-    [parameters]                # dotted scenario keys (DESIGN §3)
+    [parameters]                # dotted scenario keys (docs/scenario.md)
     "controller.gains" = [[1.0, 5.0, 2.0], [2.0, 5.0, 2.0]]   # a list: grid values, or random choices
     "predictor.stages" = { low = 2, high = 4 }                # random: integers, inclusive
     "predictor.gains" = { low = [2.0, 2.0, 2.0], high = [8.0, 8.0, 8.0] }  # random: uniform in the box, 1/s
@@ -79,7 +79,7 @@ import tomllib
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -87,7 +87,8 @@ from delaytrack import _core
 from delaytrack.progress import Progress
 from delaytrack.scenario import KEYS, Scenario, ScenarioError, load_scenario, paper_scenario, scenario_error
 
-METRICS = (
+# The run summaries a sweep keeps, in the order of its table's columns.
+_Metric = Literal[
     "converged",
     "rms_position_error",
     "settling_time",
@@ -96,7 +97,8 @@ METRICS = (
     "final_prediction_error",
     "diverged_at",
     "end_time",
-)
+]
+METRICS: tuple[_Metric, ...] = get_args(_Metric)
 SUMMARY_KEYS = {"tolerance", "settle_radius", "final_window", "blow_up", "tail"}
 TOP_KEYS = {"scenario", "mode", "samples", "seed", "chunk", "summary", "parameters"}
 
@@ -375,14 +377,14 @@ def _finish(parts: Path, count: int, out: Path) -> Path:
 
 
 def _local(
-    spec: SweepSpec, config: dict[str, Any], todo: Iterable[int], chunks: list[list[dict[str, Any]]]
+    spec: SweepSpec, config: Scenario, todo: Iterable[int], chunks: list[list[dict[str, Any]]]
 ) -> Iterable[tuple[int, dict[str, np.ndarray]]]:
     for k in todo:
         yield k, run_chunk(config, chunks[k], spec.summary)
 
 
 def _dask(
-    spec: SweepSpec, config: dict[str, Any], todo: list[int], chunks: list[list[dict[str, Any]]], scheduler: Any
+    spec: SweepSpec, config: Scenario, todo: list[int], chunks: list[list[dict[str, Any]]], scheduler: Any
 ) -> Iterable[tuple[int, dict[str, np.ndarray]]]:
     try:
         from distributed import Client, as_completed
