@@ -8,6 +8,7 @@
 use crate::error::ConfigError;
 use crate::model::{body_to_world, world_to_body, Pose};
 use crate::predictor::{InitialPrediction, Past, Predictor};
+use crate::rules::positive_entries;
 
 /// Open-loop prediction: the measured pose carried forward over the
 /// commands of the last `h` seconds (what Autoware's MPC and Nav2's MPPI
@@ -105,11 +106,7 @@ pub struct AlvarezAguirrePredictor {
 impl AlvarezAguirrePredictor {
     /// A predictor with gains `(kx, ky, kθ)` (1/s, > 0) over `delay_steps ≥ 1`.
     pub fn new(gains: [f64; 3], initial: InitialPrediction, delay_steps: usize) -> Result<Self, ConfigError> {
-        for (i, k) in gains.iter().enumerate() {
-            if !(k.is_finite() && *k > 0.0) {
-                return Err(ConfigError::new("predictor.gains", format!("entry {} = {k} must be a finite number > 0", i + 1)));
-            }
-        }
+        positive_entries("predictor.gains", &gains)?;
         if delay_steps == 0 {
             return Err(ConfigError::new("delay.input", "must span at least one step"));
         }

@@ -1,10 +1,11 @@
 //! The tracking law (36)/(37) fed by a (predicted) body-frame state, with
-//! the two error definitions of DESIGN §1.
+//! the two error definitions of docs/numerics.md ("The tracking law").
 
 use crate::error::ConfigError;
 use crate::fastmath::{sin_cos_sinc_with, MulAdd, Unfused};
 use crate::model::{wrap_angle, Command, Pose};
 use crate::reference::RefPoint;
+use crate::rules::{positive_entries, positive_limit};
 
 /// How the position error `(e1, e2)` is formed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,18 +83,12 @@ pub struct TrackingLaw {
 }
 
 impl TrackingLaw {
-    /// Validates the gains (all finite and > 0, as Theorem 2 asks).
+    /// Validates the gains (all finite and > 0, as Theorem 2 asks) and the
+    /// limits (> 0; +∞: unlimited).
     pub fn new(gains: [f64; 3], error: ErrorDefinition, limits: CommandLimits) -> Result<Self, ConfigError> {
-        for (i, k) in gains.iter().enumerate() {
-            if !(k.is_finite() && *k > 0.0) {
-                return Err(ConfigError::new("controller.gains", format!("k{} = {k} must be a finite number > 0", i + 1)));
-            }
-        }
-        for (key, lim) in [("robot.max_linear_speed", limits.linear), ("robot.max_angular_speed", limits.angular)] {
-            if lim.is_nan() || lim <= 0.0 {
-                return Err(ConfigError::new(key, format!("{lim} must be > 0")));
-            }
-        }
+        positive_entries("controller.gains", &gains)?;
+        positive_limit("robot.max_linear_speed", limits.linear)?;
+        positive_limit("robot.max_angular_speed", limits.angular)?;
         Ok(Self { gains, error, limits })
     }
 

@@ -12,6 +12,7 @@ use std::cell::Cell;
 
 use crate::error::ConfigError;
 use crate::model::Pose;
+use crate::rules::non_negative;
 
 /// Turns the true body-frame state into the measured one.
 pub trait Measurement {
@@ -76,11 +77,8 @@ struct StepNoise {
 impl PoseNoise {
     /// Validates σs (finite, ≥ 0).
     pub fn new(position: f64, heading: f64, seed: u64) -> Result<Self, ConfigError> {
-        for (key, v) in [("noise.position", position), ("noise.heading", heading)] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(ConfigError::new(key, format!("{v} must be a finite number >= 0")));
-            }
-        }
+        non_negative("noise.position", position)?;
+        non_negative("noise.heading", heading)?;
         Ok(Self { position, heading, seed, last: [Cell::new(None), Cell::new(None)] })
     }
 

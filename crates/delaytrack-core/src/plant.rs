@@ -161,11 +161,7 @@ impl PlantSpec {
         ];
         let req = [("plant.wheel_radius", Some(self.wheel_radius)), ("plant.wheel_separation", Some(self.wheel_separation))];
         for (key, v) in opt.into_iter().chain(req) {
-            if let Some(v) = v {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(crate::error::ConfigError::new(key, format!("{v} must be a finite number > 0")));
-                }
-            }
+            crate::rules::positive_or_off(key, v)?;
         }
         Ok(())
     }

@@ -7,6 +7,7 @@
 
 use crate::error::ConfigError;
 use crate::model::{Command, Pose};
+use crate::rules::positive_triples;
 
 /// Which predictor feeds the law.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,7 +52,7 @@ pub trait Past {
     fn state(&self, lag: usize) -> &[f64];
 }
 
-/// How the predictor state starts at t = 0 (and before it, DESIGN §1).
+/// How the predictor state starts at t = 0 (and before it: docs/numerics.md, "Histories before t = 0").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InitialPrediction {
     /// `ŵj(0) = 0` for every stage.
@@ -153,16 +154,7 @@ impl SubpredictorChain {
         if gains.is_empty() {
             return Err(ConfigError::new("predictor.stages", "must be at least 1"));
         }
-        for (j, g) in gains.iter().enumerate() {
-            for (i, l) in g.iter().enumerate() {
-                if !(l.is_finite() && *l > 0.0) {
-                    return Err(ConfigError::new(
-                        "predictor.gains",
-                        format!("stage {} gain λ{}{} = {l} must be a finite number > 0", j + 1, j + 1, i + 1),
-                    ));
-                }
-            }
-        }
+        positive_triples("predictor.gains", &gains)?;
         if steps_per_stage == 0 {
             return Err(ConfigError::new("simulation.step", "h/n must span at least one step"));
         }

@@ -24,6 +24,16 @@ pub fn positive(key: &str, v: f64) -> Result<f64, ConfigError> {
     }
 }
 
+/// `v` if it is a number > 0, +∞ allowed: a limit, where +∞ is "unlimited"
+/// (the law's command limits of (37), [`crate::control::CommandLimits`]).
+pub fn positive_limit(key: &str, v: f64) -> Result<f64, ConfigError> {
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(ConfigError::new(key, format!("must be a number > 0 (infinity: unlimited), not {v}")))
+    }
+}
+
 /// `v` if it is a finite number ≥ 0.
 pub fn non_negative(key: &str, v: f64) -> Result<f64, ConfigError> {
     if v.is_finite() && v >= 0.0 {
@@ -98,6 +108,10 @@ mod tests {
         assert_eq!(positive("k", 2.0), Ok(2.0));
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert_eq!(positive("k", bad).unwrap_err().problem, format!("must be a finite number > 0, not {bad}"));
+        }
+        assert_eq!(positive_limit("k", f64::INFINITY), Ok(f64::INFINITY));
+        for bad in [0.0, -1.0, f64::NAN, f64::NEG_INFINITY] {
+            assert_eq!(positive_limit("k", bad).unwrap_err().problem, format!("must be a number > 0 (infinity: unlimited), not {bad}"));
         }
         assert_eq!(non_negative("k", 0.0), Ok(0.0));
         assert!(non_negative("k", -1e-300).is_err());

@@ -32,25 +32,13 @@ use std::f64::consts::{E, FRAC_PI_2};
 
 use crate::error::ConfigError;
 use crate::reference::{Reference, ReferenceSpec};
+use crate::rules::{positive, positive_entries};
 
 /// One stage's gains `(λj1, λj2, λj3)`, 1/s.
 pub type StageGains = [f64; 3];
 
 fn check_gains(gains: &StageGains) -> Result<(), ConfigError> {
-    for (i, l) in gains.iter().enumerate() {
-        if !(l.is_finite() && *l > 0.0) {
-            return Err(ConfigError::new("predictor.gains", format!("λ{} = {l} must be a finite number > 0", i + 1)));
-        }
-    }
-    Ok(())
-}
-
-fn check_positive(key: &str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(key, format!("{v} must be a finite number > 0")))
-    }
+    positive_entries("predictor.gains", gains)
 }
 
 /// `λj = max(λj1, λj2) = ‖Λj‖`, the gain of the 2-D channel (23a).
@@ -98,8 +86,8 @@ pub fn frozen_omega_hbar_max(gains: &StageGains, omega: f64) -> Result<f64, Conf
 
 /// The least number of stages `n ≥ 1` with `h/n < hbar_max` (strictly).
 pub fn min_stages(delay: f64, hbar_max: f64) -> Result<usize, ConfigError> {
-    check_positive("delay", delay)?;
-    check_positive("hbar_max", hbar_max)?;
+    positive("delay", delay)?;
+    positive("hbar_max", hbar_max)?;
     let guess = (delay / hbar_max).floor();
     if guess >= 1e12 {
         return Err(ConfigError::new("delay", format!("{delay} s needs more than 10^12 stages of {hbar_max} s")));
@@ -214,8 +202,8 @@ pub const LEMMA2_MAX_STEPS: usize = 10_000_000;
 /// relative error stays below 1e-7) and the reference (Δ ≤ 50 ms against
 /// a 40 s lap).
 fn lemma2_grid(alpha: f64, horizon: f64) -> Result<(usize, f64), ConfigError> {
-    check_positive("alpha", alpha)?;
-    check_positive("horizon", horizon)?;
+    positive("alpha", alpha)?;
+    positive("horizon", horizon)?;
     let span = horizon.min(20.0 / alpha);
     let steps = (span / (0.025 / alpha).min(0.05)).ceil();
     if steps > LEMMA2_MAX_STEPS as f64 {
@@ -323,7 +311,7 @@ fn golden_max<F: FnMut(f64) -> f64>(mut f: F, mut a: f64, mut b: f64, iters: usi
 /// below Corollary 1's bound converges.)
 pub fn theorem1_hbar_max<W: Fn(f64) -> f64>(gains: &StageGains, omega: &W, horizon: f64) -> Result<Theorem1Bound, ConfigError> {
     check_gains(gains)?;
-    check_positive("horizon", horizon)?;
+    positive("horizon", horizon)?;
     let lam = lambda_j(gains);
     let heading = heading_hbar_max(gains);
     let eta = 1.0;
@@ -452,9 +440,9 @@ pub struct DesignBounds {
 /// the reference whose `ωd(t)` drives Lemma 2 over `[0, horizon]` (one lap,
 /// [`reference_period`], is the natural choice).
 pub fn design_bounds(delay: f64, gains: &StageGains, reference: &ReferenceSpec, horizon: f64) -> Result<DesignBounds, ConfigError> {
-    check_positive("delay", delay)?;
+    positive("delay", delay)?;
     check_gains(gains)?;
-    check_positive("horizon", horizon)?;
+    positive("horizon", horizon)?;
     let omega = reference_omega(reference);
     let c1 = corollary1_hbar_max(gains)?;
     let t1 = theorem1_hbar_max(gains, &omega, horizon)?;

@@ -69,6 +69,7 @@ use crate::model::{body_to_world, world_to_body, wrap_angle, Command, Pose};
 use crate::plant::for_truncation;
 use crate::predictor::InitialPrediction;
 use crate::reference::{RefPoint, Reference, ReferenceSpec};
+use crate::rules::{positive, positive_or_off, positive_triples};
 
 /// Counts of what the tracker did with its input (see the module's rules).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -199,31 +200,16 @@ impl Tracker {
     /// whole ticks (the error says which periods would).
     pub fn new(cfg: TrackerConfig) -> Result<Self, ConfigError> {
         let ts = cfg.period;
-        if !(ts.is_finite() && ts > 0.0) {
-            return Err(ConfigError::new("simulation.control_period", format!("{ts} must be a finite number > 0")));
-        }
-        if !(cfg.delay.is_finite() && cfg.delay > 0.0) {
-            return Err(ConfigError::new("delay.input", format!("{} must be a finite number > 0", cfg.delay)));
-        }
-        if !(cfg.timeout.is_finite() && cfg.timeout > 0.0) {
-            return Err(ConfigError::new("timeout", format!("{} must be a finite number > 0", cfg.timeout)));
-        }
-        if let Some(q) = cfg.command_resolution {
-            if !(q.is_finite() && q > 0.0) {
-                return Err(ConfigError::new("plant.command_resolution", format!("{q} must be a finite number > 0")));
-            }
-        }
+        positive("simulation.control_period", ts)?;
+        positive("delay.input", cfg.delay)?;
+        positive("timeout", cfg.timeout)?;
+        positive_or_off("plant.command_resolution", cfg.command_resolution)?;
         let h_ticks = periods(cfg.delay, ts).ok_or_else(|| fit_error("delay.input", "h", cfg.delay, ts))?;
-        let age_ticks = match cfg.pose_age {
+        let age_ticks = match positive_or_off("delay.pose_age", cfg.pose_age)? {
             None => 0,
-            Some(d) if d.is_finite() && d > 0.0 => periods(d, ts).ok_or_else(|| fit_error("delay.pose_age", "D", d, ts))?,
-            Some(d) => return Err(ConfigError::new("delay.pose_age", format!("{d} must be a finite number > 0"))),
+            Some(d) => periods(d, ts).ok_or_else(|| fit_error("delay.pose_age", "D", d, ts))?,
         };
-        for (j, g) in cfg.gains.iter().enumerate() {
-            if g.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
-                return Err(ConfigError::new("predictor.gains", format!("stage {} gains {g:?} must be finite and > 0", j + 1)));
-            }
-        }
+        positive_triples("predictor.gains", &cfg.gains)?;
         let n = cfg.gains.len();
         let horizon = cfg.horizon();
         let m = if n == 0 {
