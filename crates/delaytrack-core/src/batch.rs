@@ -6,7 +6,8 @@
 //! the number of threads (each run is deterministic and independent). A
 //! run that blows up is a summary with `diverged_at` set, never an error;
 //! only a scenario the core refuses is an error ([`BatchError`], naming its
-//! index).
+//! index). [`run_batch_valid`] takes [`ValidScenario`]s, which are not
+//! validated again.
 //!
 //! The summaries come from [`SummaryObserver`], which keeps `O(h/Δ)`
 //! numbers: a ring of the last `h` seconds of stage states (to form the
@@ -24,7 +25,8 @@ use crate::model::Pose;
 use crate::plant::Plant;
 use crate::predictor::Predictor;
 use crate::reference::{Reference, ReferenceSpec};
-use crate::scenario::{LoopVisitor, Scenario};
+use crate::rules::{positive, positive_or_off};
+use crate::scenario::{LoopVisitor, Scenario, SimulationMode, ValidScenario};
 use crate::sim::{ClosedLoop, Grid, Observer, Sample};
 
 /// How a run is summarised and judged.
@@ -65,15 +67,9 @@ impl SummaryOptions {
             ("settle_radius", self.settle_radius),
             ("blow_up", self.blow_up),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(ConfigError::new(key, format!("{v} must be a finite number > 0")));
-            }
+            positive(key, v)?;
         }
-        if let Some(t) = self.tail {
-            if !(t.is_finite() && t > 0.0) {
-                return Err(ConfigError::new("tail", format!("{t} must be a finite number > 0")));
-            }
-        }
+        positive_or_off("tail", self.tail)?;
         Ok(())
     }
 }
@@ -361,10 +357,29 @@ pub fn reference_lap(reference: &ReferenceSpec) -> Option<f64> {
 pub fn run_one(scenario: &Scenario, options: &SummaryOptions) -> Result<RunSummary, ConfigError> {
     options.validate()?;
     let (grid, law) = scenario.validate()?;
-    if scenario.deploy.mode != crate::scenario::SimulationMode::Continuous {
+    continuous_only(scenario)?;
+    summarise(scenario, grid, &law, options)
+}
+
+/// [`run_one`] of a validated scenario (nothing validated again but the
+/// options).
+pub fn run_one_valid(scenario: &ValidScenario, options: &SummaryOptions) -> Result<RunSummary, ConfigError> {
+    options.validate()?;
+    continuous_only(scenario.scenario())?;
+    summarise(scenario.scenario(), scenario.grid(), scenario.law(), options)
+}
+
+/// Batches summarise the continuous loop (10)–(12), (37) only.
+fn continuous_only(scenario: &Scenario) -> Result<(), ConfigError> {
+    if scenario.deploy.mode != SimulationMode::Continuous {
         return Err(ConfigError::new("simulation.mode", "batches run the continuous loop only"));
     }
-    scenario.with_loop(&grid, Summarise { scenario, law: &law, grid, options })?
+    Ok(())
+}
+
+/// Runs a validated scenario's loop under a [`SummaryObserver`].
+fn summarise(scenario: &Scenario, grid: Grid, law: &TrackingLaw, options: &SummaryOptions) -> Result<RunSummary, ConfigError> {
+    scenario.with_loop(&grid, Summarise { scenario, law, grid, options })?
 }
 
 /// Runs a built loop under a [`SummaryObserver`].
@@ -397,14 +412,36 @@ impl LoopVisitor for Summarise<'_> {
 }
 
 /// Runs every scenario on rayon's pool and returns their summaries in the
-/// slice's order. Every scenario is validated before any runs.
+/// slice's order. Every scenario is validated (once) before any runs.
 pub fn run_batch(scenarios: &[Scenario], options: &SummaryOptions) -> Result<Vec<RunSummary>, BatchError> {
     let refuse = |index: usize, error: ConfigError| BatchError { index, name: scenarios[index].name.clone(), error };
     options.validate().map_err(|e| refuse(0, e))?;
+    let valid = scenarios
+        .iter()
+        .enumerate()
+        .map(|(i, s)| ValidScenario::new(s.clone()).map_err(|e| refuse(i, e)))
+        .collect::<Result<Vec<_>, _>>()?;
+    run_all(&valid, options)
+}
+
+/// [`run_batch`] of validated scenarios (as the binding and a sweep hold
+/// them, [`ValidScenario::with_values`]): nothing is validated again but
+/// the options and the mode.
+pub fn run_batch_valid(scenarios: &[ValidScenario], options: &SummaryOptions) -> Result<Vec<RunSummary>, BatchError> {
+    let refuse = |index: usize, error: ConfigError| BatchError { index, name: scenarios[index].scenario().name.clone(), error };
+    options.validate().map_err(|e| refuse(0, e))?;
+    run_all(scenarios, options)
+}
+
+/// Every scenario continuous (checked before any runs), then all run on
+/// rayon's pool, in the slice's order.
+fn run_all(scenarios: &[ValidScenario], options: &SummaryOptions) -> Result<Vec<RunSummary>, BatchError> {
+    let refuse = |index: usize, error: ConfigError| BatchError { index, name: scenarios[index].scenario().name.clone(), error };
     for (i, s) in scenarios.iter().enumerate() {
-        s.validate().map_err(|e| refuse(i, e))?;
+        continuous_only(s.scenario()).map_err(|e| refuse(i, e))?;
     }
-    let results: Vec<Result<RunSummary, ConfigError>> = scenarios.par_iter().map(|s| run_one(s, options)).collect();
+    let results: Vec<Result<RunSummary, ConfigError>> =
+        scenarios.par_iter().map(|s| summarise(s.scenario(), s.grid(), s.law(), options)).collect();
     results.into_iter().enumerate().map(|(i, r)| r.map_err(|e| refuse(i, e))).collect()
 }
 
@@ -503,6 +540,26 @@ mod tests {
         let again = run_batch(&scenarios, &opts).unwrap();
         assert!(batch.iter().zip(&again).all(|(a, b)| same(a, b)));
         assert!(batch.iter().any(|b| b.converged) && batch.iter().any(|b| b.diverged_at.is_some()));
+        // Validated scenarios run to the same summaries, bit for bit.
+        let valid: Vec<ValidScenario> = scenarios.iter().map(|s| ValidScenario::new(s.clone()).unwrap()).collect();
+        let from_valid = run_batch_valid(&valid, &opts).unwrap();
+        assert!(batch.iter().zip(&from_valid).all(|(a, b)| same(a, b)));
+        assert!(valid.iter().zip(&batch).all(|(v, b)| same(&run_one_valid(v, &opts).unwrap(), b)));
+    }
+
+    #[test]
+    fn validated_scenarios_are_refused_by_index_for_the_mode_and_the_options() {
+        let mut sampled = short(4.0, 0.1, 5.0);
+        sampled.deploy.mode = SimulationMode::Sampled;
+        sampled.deploy.control_period = Some(0.05);
+        let valid = [ValidScenario::new(short(4.0, 0.1, 5.0)).unwrap(), ValidScenario::new(sampled.clone()).unwrap()];
+        let err = run_batch_valid(&valid, &SummaryOptions::default()).unwrap_err();
+        assert_eq!((err.index, err.error.key.as_str()), (1, "simulation.mode"));
+        // The same refusal as the scenarios' own batch.
+        let plain = run_batch(&[short(4.0, 0.1, 5.0), sampled], &SummaryOptions::default()).unwrap_err();
+        assert_eq!((plain.index, plain.error), (err.index, err.error));
+        let opts = SummaryOptions { tail: Some(0.0), ..SummaryOptions::default() };
+        assert_eq!(run_batch_valid(&valid[..1], &opts).unwrap_err().error.key, "tail");
     }
 
     #[test]

@@ -53,19 +53,28 @@ pub struct SampledRun {
     pub noise: Option<PoseNoise>,
 }
 
-/// Runs a sampled loop and records one row per tick.
+/// Runs a sampled loop and records one row per tick (the tracker built
+/// from `run.tracker` here).
 pub fn simulate_sampled(run: &SampledRun) -> Result<Trajectory, SimError> {
+    simulate_sampled_with(run, Tracker::new(run.tracker.clone())?)
+}
+
+/// [`simulate_sampled`] with the tracker already built: `tracker` is
+/// `Tracker::new(run.tracker)`, not yet updated (what a validated scenario
+/// keeps, so that its runs do not build it again).
+pub fn simulate_sampled_with(run: &SampledRun, tracker: Tracker) -> Result<Trajectory, SimError> {
+    debug_assert!(tracker.config() == &run.tracker && tracker.stats() == Default::default(), "the run's own tracker, fresh");
     match &run.noise {
-        None => run_measured(run, &Exact),
-        Some(noise) => run_measured(run, noise),
+        None => run_measured(run, tracker, &Exact),
+        Some(noise) => run_measured(run, tracker, noise),
     }
 }
 
-fn run_measured<M: Measurement>(run: &SampledRun, meas: &M) -> Result<Trajectory, SimError> {
+fn run_measured<M: Measurement>(run: &SampledRun, tracker: Tracker, meas: &M) -> Result<Trajectory, SimError> {
     if run.plant.is_ideal() {
-        run_plant(run, meas, &KinematicUnicycle)
+        run_plant(run, tracker, meas, &KinematicUnicycle)
     } else {
-        run_plant(run, meas, &RobotPlant { spec: run.plant })
+        run_plant(run, tracker, meas, &RobotPlant { spec: run.plant })
     }
 }
 
@@ -73,9 +82,8 @@ fn run_measured<M: Measurement>(run: &SampledRun, meas: &M) -> Result<Trajectory
 const DROP: u64 = 1;
 const LATENCY: u64 = 2;
 
-fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, meas: &M, plant: &Pl) -> Result<Trajectory, SimError> {
+fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, mut tracker: Tracker, meas: &M, plant: &Pl) -> Result<Trajectory, SimError> {
     let ts = run.tracker.period;
-    let mut tracker = Tracker::new(run.tracker.clone())?;
     let ticks = periods(run.duration, ts).expect("validated");
     let sub = periods(ts, run.step).expect("validated");
     let dt = ts / sub as f64;

@@ -15,7 +15,7 @@ use crate::measurement::{Exact, Measurement, PoseNoise};
 use crate::model::Pose;
 use crate::plant::{KinematicUnicycle, Plant, PlantSpec, RobotPlant};
 use crate::predictor::{FixedChain, InitialPrediction, NoPredictor, Predictor, SubpredictorChain};
-use crate::rules::{finite_entries, positive, positive_triples, whole_steps};
+use crate::rules::{finite_entries, non_negative, positive, positive_triples, whole_steps};
 use crate::sampled::SampledRun;
 use crate::sim::{ClosedLoop, Grid};
 use crate::tracker::{Tracker, TrackerConfig};
@@ -48,7 +48,7 @@ pub struct NoiseSpec {
 /// `[simulation] mode`: how the loop is run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum SimulationMode {
-    /// The delay-differential closed loop, RK4 (DESIGN §2).
+    /// The delay-differential closed loop, RK4 (docs/numerics.md, "Integrating the delay system").
     #[default]
     Continuous,
     /// The discrete [`crate::tracker::Tracker`] at `control_period`, driving
@@ -148,6 +148,13 @@ impl Scenario {
 
     /// Checks every value and returns the time grid and the law.
     pub fn validate(&self) -> Result<(Grid, TrackingLaw), ConfigError> {
+        self.validated().map(|(grid, law, _)| (grid, law))
+    }
+
+    /// [`Scenario::validate`], with the tracker a sampled scenario's check
+    /// built (`None` in continuous mode), kept so that its run does not
+    /// build it again.
+    fn validated(&self) -> Result<(Grid, TrackingLaw, Option<Tracker>), ConfigError> {
         finite_entries("robot.initial_pose", &self.initial_pose)?;
         positive("delay.input", self.delay)?;
         positive("simulation.step", self.step)?;
@@ -194,7 +201,7 @@ impl Scenario {
         }
         self.check_gain_count()?;
         let per_stage = self.delay / n as f64;
-        self.validate_deploy()?;
+        let tracker = self.validate_deploy()?;
         let m = if self.deploy.mode == SimulationMode::Sampled {
             // The tracker checks h̄ against Ts; the plant's sub-step only
             // has to divide Ts (checked in `validate_deploy`).
@@ -217,23 +224,23 @@ impl Scenario {
         let law = TrackingLaw::new(self.controller_gains, self.error, limits)?;
         let plant_delay = match self.actual_delay {
             None => m * n,
-            Some(a) if a.is_finite() && a == 0.0 => 0,
-            Some(a) if a.is_finite() && a > 0.0 => whole_steps(a, self.step)
+            Some(a) if non_negative("delay.actual", a)? == 0.0 => 0,
+            Some(a) => whole_steps(a, self.step)
                 .ok_or_else(|| ConfigError::new("delay.actual", format!("{a} s is not a whole number of steps of {} s", self.step)))?,
-            Some(a) => return Err(crate::rules::non_negative("delay.actual", a).unwrap_err()),
         };
         if let Some(noise) = self.noise {
             PoseNoise::new(noise.position, noise.heading, noise.seed)?;
         }
-        Ok((Grid { step: self.step, steps, delay_steps: plant_delay, horizon_steps: m * n }, law))
+        Ok((Grid { step: self.step, steps, delay_steps: plant_delay, horizon_steps: m * n }, law, tracker))
     }
 
     /// The deployment options: sampled mode's period, the plant, jitter,
-    /// drops (these two only in sampled mode).
-    fn validate_deploy(&self) -> Result<(), ConfigError> {
+    /// drops (these two only in sampled mode). A sampled scenario's tracker
+    /// is checked by building it: it is returned.
+    fn validate_deploy(&self) -> Result<Option<Tracker>, ConfigError> {
         let d = &self.deploy;
         d.plant.validate()?;
-        crate::rules::non_negative("delay.jitter", d.jitter)?;
+        non_negative("delay.jitter", d.jitter)?;
         crate::rules::fraction("plant.drop_rate", d.drop_rate)?;
         match d.mode {
             SimulationMode::Continuous => {
@@ -267,10 +274,10 @@ impl Scenario {
                         format!("{} s is not a whole number of control periods of {ts} s", self.duration),
                     )
                 })?;
-                Tracker::new(self.sampled_tracker_config()?)?;
+                return Ok(Some(Tracker::new(self.sampled_tracker_config()?)?));
             }
         }
-        Ok(())
+        Ok(None)
     }
 
     /// Number of chain stages a run records (0 for predictors without).
@@ -391,13 +398,19 @@ impl Scenario {
 
     /// The parts of a validated sampled scenario's run.
     pub fn sampled_run(&self) -> Result<SampledRun, ConfigError> {
+        self.sampled_run_of(self.sampled_tracker_config()?)
+    }
+
+    /// The parts of the sampled run of this scenario with the tracker
+    /// `tracker` (the one of [`Scenario::sampled_tracker_config`]).
+    fn sampled_run_of(&self, tracker: TrackerConfig) -> Result<SampledRun, ConfigError> {
         let noise = match self.noise {
             None => None,
             Some(n) => Some(PoseNoise::new(n.position, n.heading, n.seed)?),
         };
         let d = &self.deploy;
         Ok(SampledRun {
-            tracker: self.sampled_tracker_config()?,
+            tracker,
             plant: d.plant,
             initial_pose: self.initial_pose,
             duration: self.duration,
@@ -466,12 +479,13 @@ pub const MAX_RECORDED_ROWS: usize = 20_000_000;
 
 /// Runs a scenario and records every step.
 pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {
-    let (grid, law) = scenario.validate()?;
-    simulate_valid(scenario, grid, &law)
+    let (grid, law, tracker) = scenario.validated()?;
+    simulate_valid(scenario, grid, &law, tracker.as_ref())
 }
 
-/// [`simulate`] of a scenario already validated into `grid` and `law`.
-fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw) -> Result<Trajectory, SimError> {
+/// [`simulate`] of a scenario already validated into `grid`, `law` and, in
+/// sampled mode, the built `tracker` (cloned here, not built again).
+fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw, tracker: Option<&Tracker>) -> Result<Trajectory, SimError> {
     if grid.steps >= MAX_RECORDED_ROWS {
         return Err(ConfigError::new(
             "simulation.duration",
@@ -484,8 +498,9 @@ fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw) -> Result<
         )
         .into());
     }
-    if scenario.deploy.mode == SimulationMode::Sampled {
-        return crate::sampled::simulate_sampled(&scenario.sampled_run()?);
+    if let Some(tracker) = tracker {
+        let run = scenario.sampled_run_of(tracker.config().clone())?;
+        return crate::sampled::simulate_sampled_with(&run, tracker.clone());
     }
     scenario.with_loop(&grid, RecordRun { scenario, grid, law })?
 }

@@ -2,11 +2,12 @@
 //! gives the tracker plain values, `Scenario::fixed_age` the fixed-age
 //! mode's D, `Scenario::sampled_run` the parts of a sampled run.
 
-use delaytrack_core::scenario::{DeploySpec, SimulationMode, Timestamps};
+use delaytrack_core::sampled::simulate_sampled;
+use delaytrack_core::scenario::{DeploySpec, NoiseSpec, SimulationMode, Timestamps};
 use delaytrack_core::tracker::fixed_age;
 use delaytrack_core::{
     simulate, CommandLimits, ErrorDefinition, InitialPrediction, Lemniscate, PlantSpec, PredictorKind, ReferenceSpec, Scenario,
-    TrackerConfig, TrackingLaw,
+    TrackerConfig, TrackerStats, TrackingLaw, ValidScenario,
 };
 
 #[test]
@@ -82,4 +83,41 @@ fn a_sampled_run_carries_the_scenarios_tracker_and_plant() {
     assert_eq!((run.duration, run.step, run.jitter, run.jitter_seed), (2.0, 1e-3, 0.02, 9));
     // The run the scenario simulates is this one.
     assert_eq!(simulate(&s).unwrap(), delaytrack_core::sampled::simulate_sampled(&run).unwrap());
+}
+
+#[test]
+fn a_valid_sampled_scenario_keeps_the_tracker_it_built_and_runs_from_copies() {
+    let mut s = Scenario::paper();
+    s.duration = 2.0;
+    s.noise = Some(NoiseSpec { position: 1e-3, heading: 5e-3, seed: 7 });
+    s.deploy = DeploySpec {
+        mode: SimulationMode::Sampled,
+        control_period: Some(0.01),
+        timestamps: Timestamps::FixedAge,
+        jitter: 0.02,
+        jitter_seed: 9,
+        drop_rate: 0.1,
+        drop_seed: 3,
+        ..DeploySpec::default()
+    };
+    let v = ValidScenario::new(s.clone()).unwrap();
+    let run = s.sampled_run().unwrap();
+    let kept = v.sampled_tracker().expect("a sampled scenario keeps its tracker");
+    assert_eq!((kept.config(), kept.stats()), (&run.tracker, TrackerStats::default()));
+    // Its run is the scenario's run, bit for bit, and leaves the kept
+    // tracker fresh: a second run is the same.
+    let a = v.simulate().unwrap();
+    assert_eq!(a, simulate(&s).unwrap());
+    assert_eq!(a, simulate_sampled(&run).unwrap());
+    assert_eq!(v.sampled_tracker().unwrap().stats(), TrackerStats::default());
+    assert_eq!(v.simulate().unwrap(), a);
+    // A continuous scenario has none.
+    assert!(ValidScenario::new(Scenario::paper()).unwrap().sampled_tracker().is_none());
+}
+
+#[test]
+fn a_valid_scenario_may_be_shared_between_threads() {
+    // The batch runner's pool and the binding's Python object need it.
+    fn shared<T: Send + Sync>() {}
+    shared::<ValidScenario>();
 }

@@ -12,6 +12,7 @@ use crate::predictor::InitialPrediction;
 use crate::reference::Lemniscate;
 use crate::schema::{Document, Value};
 use crate::sim::Grid;
+use crate::tracker::Tracker;
 use crate::trajectory::Trajectory;
 use crate::{DeploySpec, PredictorKind, ReferenceSpec};
 
@@ -136,28 +137,35 @@ impl Scenario {
     }
 }
 
-/// A scenario validated once, with what validation found: the time grid and
-/// the law, and the document it came from (defaults filled in).
+/// A scenario validated once, with what validation found and built: the
+/// time grid, the law, a sampled scenario's tracker, and the document it
+/// came from (defaults filled in).
 #[derive(Debug, Clone)]
 pub struct ValidScenario {
     document: Option<Document>,
     scenario: Scenario,
     grid: Grid,
     law: TrackingLaw,
+    /// Sampled mode: the tracker validation built, not yet updated (each
+    /// run starts from a copy).
+    tracker: Option<Tracker>,
 }
 
 impl ValidScenario {
     /// Validates a scenario built in code (it has no document).
     pub fn new(scenario: Scenario) -> Result<Self, ConfigError> {
-        let (grid, law) = scenario.validate()?;
-        Ok(Self { document: None, scenario, grid, law })
+        Self::validated(None, scenario)
     }
 
     /// Builds and validates the scenario of a checked document.
     pub fn from_document(mut document: Document) -> Result<Self, ConfigError> {
         let scenario = Scenario::from_document(&mut document)?;
-        let (grid, law) = scenario.validate()?;
-        Ok(Self { document: Some(document), scenario, grid, law })
+        Self::validated(Some(document), scenario)
+    }
+
+    fn validated(document: Option<Document>, scenario: Scenario) -> Result<Self, ConfigError> {
+        let (grid, law, tracker) = scenario.validated()?;
+        Ok(Self { document, scenario, grid, law, tracker })
     }
 
     /// Checks a document tree against the schema, then as a whole.
@@ -192,9 +200,16 @@ impl ValidScenario {
         &self.law
     }
 
-    /// Runs it and records every step (no validation again).
+    /// The tracker a sampled scenario runs, as validation built it (`None`
+    /// in continuous mode).
+    pub fn sampled_tracker(&self) -> Option<&Tracker> {
+        self.tracker.as_ref()
+    }
+
+    /// Runs it and records every step (no validation again; a sampled run
+    /// starts from a copy of [`ValidScenario::sampled_tracker`]).
     pub fn simulate(&self) -> Result<Trajectory, SimError> {
-        super::simulate_valid(&self.scenario, self.grid, &self.law)
+        super::simulate_valid(&self.scenario, self.grid, &self.law, self.tracker.as_ref())
     }
 
     /// The scenario, for the callers that take one by value.
