@@ -54,9 +54,7 @@ impl Grid {
     /// the chain, `n` stages of its `h̄` spanning the horizon (`n·m =
     /// horizon_steps`: the law aims where the chain predicts).
     fn check<P: Predictor>(&self, predictor: &P) -> Result<(), ConfigError> {
-        if !(self.step.is_finite() && self.step > 0.0) {
-            return Err(ConfigError::new("grid.step", format!("{} must be a finite number > 0", self.step)));
-        }
+        crate::rules::positive("grid.step", self.step)?;
         if let Some(chain) = predictor.as_chain() {
             let span = chain.len() * chain.steps_per_stage();
             if span != self.horizon_steps {

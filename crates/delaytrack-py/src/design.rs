@@ -166,11 +166,11 @@ fn run_batch<'py>(
     for (i, row) in rows.iter().enumerate() {
         let run = if row.is_empty() { Ok(base.clone()) } else { base.with_values(row) };
         let run = run.map_err(|e| scenario_error(py, &e.key, &format!("{} (run {i})", e.problem)))?;
-        scenarios.push(run.into_scenario());
+        scenarios.push(run);
     }
     let options = core::SummaryOptions { tolerance, final_window, settle_radius, blow_up, tail, ..Default::default() };
     let summaries = py
-        .detach(|| core::run_batch(&scenarios, &options))
+        .detach(|| core::batch::run_batch_valid(&scenarios, &options))
         .map_err(|e| scenario_error(py, &e.error.key, &format!("{} (run {}; {})", e.error.problem, e.index, e.name)))?;
     let out = PyDict::new(py);
     let col = |f: &dyn Fn(&core::RunSummary) -> f64| summaries.iter().map(f).collect::<Vec<f64>>();
