@@ -13,6 +13,11 @@ PAPER = ROOT / "scenarios" / "paper.toml"
 
 
 @pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return ROOT
+
+
+@pytest.fixture(scope="session")
 def paper_path() -> Path:
     return PAPER
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import delaytrack
@@ -56,7 +57,7 @@ BAD = [
     ("gains = [4.0, 4.0, 4.0]", "gains = [4.0, 0.0, 4.0]", "predictor.gains", "> 0"),
     ("gains = [1.0, 5.0, 2.0]", "gains = [1.0, 5.0, -2.0]", "controller.gains", "> 0"),
     ('kind = "subpredictor"', 'kind = "smith"', "predictor.kind", "unknown value"),
-    ('kind = "lemniscate"', 'kind = "circle"', "reference.kind", "unknown value"),
+    ('kind = "lemniscate"', 'kind = "spiral"', "reference.kind", "unknown value"),
     ('error = "paper"', 'error = "world"', "controller.error", "unknown value"),
     ('initial = "zero"', 'initial = "random"', "predictor.initial", "unknown value"),
     ("initial_pose = [0.7, -0.5, 1.5707963267948966]", "initial_pose = [0.7, -0.5]", "robot.initial_pose", "3 numbers"),
@@ -223,7 +224,7 @@ def test_every_key_of_the_schema_is_read_from_a_file(tmp_path):
     from delaytrack.scenario import KEYS
 
     for key, spec in KEYS.items():
-        if key == "name" or not spec["required"]:
+        if key == "name" or not spec["required"] or spec["only"] is not None:
             continue
         section, name = key.split(".")
         assert f"[{section}]" in PAPER_TOML and f"\n{name} = " in PAPER_TOML, key
@@ -237,11 +238,24 @@ def test_section_objects_hold_exactly_their_sections_keys():
     # their fields are those sections' keys in the schema, no more, no fewer.
     import dataclasses
 
-    from delaytrack.scenario import KEYS, Lemniscate, Noise, Plant
+    from delaytrack.scenario import KEYS, Circle, Lemniscate, Noise, Plant
 
-    for cls, section in ((Lemniscate, "reference"), (Noise, "noise"), (Plant, "plant")):
+    def keys_of(section: str, kind: str | None = None) -> set[str]:
+        # The section's keys that belong to this kind (or to every kind).
+        return {
+            k.split(".", 1)[1]
+            for k, spec in KEYS.items()
+            if k.startswith(section + ".") and (spec["only"] is None or spec["only"] == ["reference.kind", kind])
+        }
+
+    for cls, section, kind in (
+        (Lemniscate, "reference", "lemniscate"),
+        (Circle, "reference", "circle"),
+        (Noise, "noise", None),
+        (Plant, "plant", None),
+    ):
         names = {f.name for f in dataclasses.fields(cls)}
-        assert names == {k.split(".", 1)[1] for k in KEYS if k.startswith(section + ".")}, cls
+        assert names == keys_of(section, kind), cls
     # Their defaults are the schema's where it has one.
     plant = delaytrack.paper_scenario().plant
     assert plant == Plant() and plant.wheel_radius == 0.033
@@ -280,3 +294,52 @@ def test_documents_nested_too_deep_are_refused_by_name():
     with pytest.raises(ScenarioError) as info:
         delaytrack.paper_scenario().with_(initial_pose=deep)
     assert info.value.key == "robot.initial_pose" and "levels deep" in info.value.problem
+
+
+# --- the circle: a reference kind with keys of its own ---
+
+
+def test_a_circle_file_is_read_and_tracked(repo_root):
+    from delaytrack.scenario import Circle
+
+    s = load_scenario(repo_root / "scenarios" / "circle.toml")
+    assert s.reference == Circle(center=(0.0, 0.0), radius=0.5, rate=0.2, phase=0.0)
+    r = delaytrack.simulate(s.with_(duration=40.0))
+    # The desired point by hand, (R cos(rate t), R sin(rate t)) at t = 10 s.
+    i = 10_000
+    assert abs(r.reference[i, 0] - 0.5 * math.cos(2.0)) < 1e-12 and abs(r.reference[i, 1] - 0.5 * math.sin(2.0)) < 1e-12
+    # The chain tracks it through h = 0.12 s: the position error over the
+    # last 10 s of 40 s is below a millimetre (measured: 0.30 mm RMS, and
+    # 0.07 mm at t = 40 s, the file's "within 0.1 mm after 40 s").
+    err = np.hypot(r.pose[-10_000:, 0] - r.reference[-10_000:, 0], r.pose[-10_000:, 1] - r.reference[-10_000:, 1])
+    assert np.sqrt(np.mean(err**2)) < 1e-3
+
+
+@pytest.mark.parametrize(
+    "edit_from,edit_to,key,words",
+    [
+        ("radius = 0.5 ", "radius = 0.0 ", "reference.radius", "> 0"),
+        ("rate = 0.2 ", "rate = 0.0 ", "reference.rate", "other than 0"),
+        ("center = [0.0, 0.0] ", "center = [0.0] ", "reference.center", "2 numbers"),
+        ("radius = 0.5 ", "radius = 0.5\nA = 0.7 ", "reference.A", 'applies only with reference.kind = "lemniscate"'),
+        ("radius = 0.5 ", "", "reference.radius", "is missing"),
+    ],
+)
+def test_circle_keys_are_checked_by_name(tmp_path, repo_root, edit_from, edit_to, key, words):
+    text = (repo_root / "scenarios" / "circle.toml").read_text(encoding="utf-8")
+    assert edit_from in text
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write(tmp_path, text.replace(edit_from, edit_to, 1)))
+    assert info.value.key == key and words in info.value.problem, str(info.value)
+
+
+def test_with_switches_the_reference_kind():
+    from delaytrack.scenario import Circle
+
+    s = delaytrack.paper_scenario().with_(reference=Circle(radius=0.7, rate=-0.15), duration=2.0)
+    assert s.reference.kind == "circle" and s.get("reference.A") is None
+    # The tracker's reference is the same circle, clockwise at 0.15 rad/s.
+    tr = delaytrack.Tracker(s, 0.01)
+    x, y, th = tr.reference(1.0)
+    assert abs(x - 0.7 * math.cos(-0.15)) < 1e-12 and abs(y - 0.7 * math.sin(-0.15)) < 1e-12
+    assert abs(th - (-0.15 - math.pi / 2)) < 1e-12

@@ -13,10 +13,11 @@ ahead, and a tracking law fed by that estimate.
 
 from delaytrack._core import ScenarioError, SimulationError, Tracker, __version__
 from delaytrack.design import DesignReport, StabilityMap, design, stability_map
-from delaytrack.scenario import WAFFLE_PI, Lemniscate, Plant, Scenario, load_scenario, paper_scenario, parse_scenario
+from delaytrack.scenario import WAFFLE_PI, Circle, Lemniscate, Plant, Scenario, load_scenario, paper_scenario, parse_scenario
 from delaytrack.simulate import SimulationResult, simulate
 
 __all__ = [
+    "Circle",
     "DesignReport",
     "Lemniscate",
     "Plant",

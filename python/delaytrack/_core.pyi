@@ -76,6 +76,7 @@ class _KeySpec(TypedDict):
     unit: str
     field: str
     sweep: bool
+    only: list[str] | None
     doc: str
 
 class _SectionSpec(TypedDict):

@@ -86,6 +86,20 @@ class Lemniscate:
 
 
 @dataclass(frozen=True)
+class Circle:
+    """``[reference]`` of kind ``"circle"``: the point at t is
+    ``(cx + R cos(rate·t + phase), cy + R sin(rate·t + phase))`` (m), driven
+    forward: ``vd = R·|rate|``, ``ωd = rate`` (rad/s, > 0 counter-clockwise),
+    ``θd`` the direction of motion."""
+
+    center: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.5
+    rate: float = 0.2
+    phase: float = 0.0
+    kind: str = "circle"
+
+
+@dataclass(frozen=True)
 class Noise:
     """``[noise]``: pose measurement noise, zero-mean Gaussian, drawn once per
     step and held over it, seeded (a motion-capture system is σ ≈ 1 mm,
@@ -136,8 +150,9 @@ WAFFLE_PI = Plant(command_resolution=0.01, max_linear_speed=0.26, max_angular_sp
 
 #: The classes that stand for a whole section, by the Python field that
 #: holds it (the reference by its kind).
-SECTION_TYPES: dict[str, tuple[type, ...]] = {"reference": (Lemniscate,), "noise": (Noise,), "plant": (Plant,)}
-_REFERENCE_BY_KIND: dict[str, type] = {"lemniscate": Lemniscate}
+SECTION_TYPES: dict[str, tuple[type, ...]] = {"reference": (Lemniscate, Circle), "noise": (Noise,), "plant": (Plant,)}
+REFERENCE_TYPES: dict[str, type] = {"lemniscate": Lemniscate, "circle": Circle}
+"""The class of each reference kind."""
 
 
 @dataclass(frozen=True)
@@ -220,7 +235,7 @@ class Scenario(_core.Scenario):
     ``max_linear_speed``, ``max_angular_speed`` (m/s, rad/s); ``delay`` (the
     input delay h of (3), s); ``actual_delay`` (the plant's, s; None:
     ``delay``); ``jitter``, ``jitter_seed``; ``noise`` (:class:`Noise` or
-    None); ``reference`` (:class:`Lemniscate`); ``predictor`` (the kind);
+    None); ``reference`` (:class:`Lemniscate` or :class:`Circle`); ``predictor`` (the kind);
     ``stages`` (n, h̄ = h/n); ``predictor_gains`` (triples (λj1, λj2, λj3),
     1/s); ``initial``; ``controller_gains`` ((k1, k2, k3) of (37));
     ``error``; ``duration``, ``step`` (s); ``mode``; ``control_period`` (s);
@@ -257,7 +272,7 @@ class Scenario(_core.Scenario):
         table = self.document().get(f.section["name"])
         if table is None:
             return None
-        cls = _REFERENCE_BY_KIND[table["kind"]] if name == "reference" else SECTION_TYPES[name][0]
+        cls = REFERENCE_TYPES[table["kind"]] if name == "reference" else SECTION_TYPES[name][0]
         return cls(**{k: _frozen(v) for k, v in table.items()})
 
     def __dir__(self) -> list[str]:

@@ -345,9 +345,7 @@ impl PastRows {
 
 /// The period of a reference, if it has one (s).
 pub fn reference_lap(reference: &ReferenceSpec) -> Option<f64> {
-    match reference {
-        ReferenceSpec::Lemniscate(l) => Some(std::f64::consts::TAU / l.p),
-    }
+    Some(reference.period())
 }
 
 /// Runs one scenario and summarises it.

@@ -48,7 +48,7 @@ pub use control::{CommandLimits, ErrorDefinition, TrackingLaw};
 pub use error::{ConfigError, SimError};
 pub use plant::{Drive, PlantSpec};
 pub use predictor::{InitialPrediction, NoPredictor, Past, Predictor, PredictorKind, SubpredictorChain};
-pub use reference::{Lemniscate, RefPoint, Reference, ReferenceSpec};
+pub use reference::{Circle, Lemniscate, RefPoint, Reference, ReferenceSpec};
 pub use sampled::SampledRun;
 pub use scenario::{simulate, PredictorSpec, Scenario};
 pub use scenario::{DeploySpec, SimulationMode, Timestamps, ValidScenario, PAPER_TOML};

@@ -278,11 +278,48 @@ impl Lemniscate {
     }
 }
 
+/// A circle driven at a constant rate: the point at `t` is
+/// `(cx + R cos(rate·t + phase), cy + R sin(rate·t + phase))`, driven
+/// forward, so that `vd = R·|rate|`, `ωd = rate` and `θd` is the direction
+/// of motion (counter-clockwise for `rate > 0`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Circle {
+    /// Centre `(cx, cy)`, m.
+    pub center: [f64; 2],
+    /// Radius R, m, > 0.
+    pub radius: f64,
+    /// Angular rate, rad/s, ≠ 0.
+    pub rate: f64,
+    /// Angle of the starting point, rad.
+    pub phase: f64,
+}
+
+impl Reference for Circle {
+    #[inline]
+    fn at(&self, t: f64) -> RefPoint {
+        let (s, c) = crate::fastmath::sin_cos(self.rate * t + self.phase);
+        let (r, w) = (self.radius, self.rate);
+        RefPoint::from_path(self.center[0] + r * c, self.center[1] + r * s, -r * w * s, r * w * c, -r * w * w * c, -r * w * w * s)
+    }
+}
+
 /// The desired path of a scenario (`[reference]`): one of the paths above,
 /// as a value.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ReferenceSpec {
     Lemniscate(Lemniscate),
+    Circle(Circle),
+}
+
+impl ReferenceSpec {
+    /// One lap, s: the natural horizon of Lemma 2's `P(t)` and of a run's
+    /// summary.
+    pub fn period(&self) -> f64 {
+        match self {
+            Self::Lemniscate(l) => std::f64::consts::TAU / l.p,
+            Self::Circle(c) => std::f64::consts::TAU / c.rate.abs(),
+        }
+    }
 }
 
 impl Reference for ReferenceSpec {
@@ -290,6 +327,7 @@ impl Reference for ReferenceSpec {
     fn at(&self, t: f64) -> RefPoint {
         match self {
             Self::Lemniscate(l) => l.at(t),
+            Self::Circle(c) => c.at(t),
         }
     }
 
@@ -297,7 +335,32 @@ impl Reference for ReferenceSpec {
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         match self {
             Self::Lemniscate(l) => l.sample(t0, dt, out),
+            Self::Circle(c) => c.sample(t0, dt, out),
         }
+    }
+}
+
+#[cfg(test)]
+mod circle_tests {
+    use super::*;
+
+    #[test]
+    fn a_circle_is_driven_forward_at_its_rate() {
+        // By hand: R = 2, rate = 0.5 rad/s, centre (1, -1), phase 0: at t = 0
+        // the point (3, -1), heading +y (π/2), vd = R·|rate| = 1, ωd = 0.5.
+        let c = Circle { center: [1.0, -1.0], radius: 2.0, rate: 0.5, phase: 0.0 };
+        let p = c.at(0.0);
+        assert!((p.x - 3.0).abs() < 1e-15 && (p.y + 1.0).abs() < 1e-15);
+        assert!((p.theta - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        assert!((p.v - 1.0).abs() < 1e-15 && (p.omega - 0.5).abs() < 1e-15);
+        // Clockwise: heading -y at the same point, ωd = rate < 0.
+        let cw = Circle { rate: -0.5, ..c }.at(0.0);
+        assert!((cw.theta + std::f64::consts::FRAC_PI_2).abs() < 1e-15 && (cw.omega + 0.5).abs() < 1e-15);
+        // A quarter lap later (t = π) the point is (1, 1), heading −x.
+        let q = c.at(std::f64::consts::PI);
+        assert!((q.x - 1.0).abs() < 1e-12 && (q.y - 1.0).abs() < 1e-12);
+        assert!((q.theta.abs() - std::f64::consts::PI).abs() < 1e-12);
+        assert_eq!(ReferenceSpec::Circle(c).period(), 4.0 * std::f64::consts::PI);
     }
 }
 

@@ -52,6 +52,15 @@ pub fn fraction(key: &str, v: f64) -> Result<f64, ConfigError> {
     }
 }
 
+/// `v` if it is a finite number other than 0.
+pub fn non_zero(key: &str, v: f64) -> Result<f64, ConfigError> {
+    if v.is_finite() && v != 0.0 {
+        Ok(v)
+    } else {
+        Err(ConfigError::new(key, format!("must be a finite number other than 0, not {v}")))
+    }
+}
+
 /// `None`, or `Some(v)` with `v` finite and > 0 (an option that is off when
 /// absent).
 pub fn positive_or_off(key: &str, v: Option<f64>) -> Result<Option<f64>, ConfigError> {

@@ -184,6 +184,12 @@ impl Scenario {
                     return Err(ConfigError::new("reference.A", "A and B cannot both be 0 (the path would not move)"));
                 }
             }
+            ReferenceSpec::Circle(c) => {
+                finite_entries("reference.center", &c.center)?;
+                positive("reference.radius", c.radius)?;
+                crate::rules::non_zero("reference.rate", c.rate)?;
+                crate::rules::finite("reference.phase", c.phase)?;
+            }
         }
         if self.predictor.stages < 1 {
             return Err(ConfigError::new("predictor.stages", "must be at least 1"));

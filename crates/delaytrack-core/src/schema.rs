@@ -60,6 +60,8 @@ pub enum Rule {
     NonNegative,
     /// In [0, 1).
     Fraction,
+    /// Finite and not 0 (a rate whose sign is a direction).
+    NonZero,
 }
 
 impl Rule {
@@ -69,6 +71,7 @@ impl Rule {
             Self::Positive => rules::positive(key, v),
             Self::NonNegative => rules::non_negative(key, v),
             Self::Fraction => rules::fraction(key, v),
+            Self::NonZero => rules::non_zero(key, v),
         }
     }
 
@@ -79,6 +82,7 @@ impl Rule {
             Self::Positive => "> 0",
             Self::NonNegative => "≥ 0",
             Self::Fraction => "in [0, 1)",
+            Self::NonZero => "finite, ≠ 0",
         }
     }
 }
@@ -179,6 +183,11 @@ pub struct KeySpec {
     pub field: &'static str,
     /// Whether a sweep (and the batch runner) may vary it run by run.
     pub sweep: bool,
+    /// `Some((key, value))`: the key belongs to that choice of another key
+    /// only (`reference.radius` to `reference.kind = "circle"`); given with
+    /// another, it is refused, and its default and requirement apply only
+    /// with that one.
+    pub only: Option<(&'static str, &'static str)>,
     /// What it means, in a line.
     pub doc: &'static str,
 }
@@ -305,7 +314,10 @@ pub const SECTIONS: &[SectionSpec] = &[
 /// The predictor kinds (`predictor.kind`).
 pub const PREDICTOR_KINDS: &[&str] = &["subpredictor", "none", "open-loop", "alvarez-aguirre"];
 /// The reference kinds (`reference.kind`).
-pub const REFERENCE_KINDS: &[&str] = &["lemniscate"];
+pub const REFERENCE_KINDS: &[&str] = &["lemniscate", "circle"];
+
+const LEMNISCATE: Option<(&str, &str)> = Some(("reference.kind", "lemniscate"));
+const CIRCLE: Option<(&str, &str)> = Some(("reference.kind", "circle"));
 
 /// Every key of a scenario file, in file order: the one definition the
 /// reader, the binding, the sweep and the docs' key table use.
@@ -317,6 +329,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "name",
         sweep: false,
+        only: None,
         doc: "a label for plots and tables",
     },
     KeySpec {
@@ -326,6 +339,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m, m, rad",
         field: "initial_pose",
         sweep: true,
+        only: None,
         doc: "(x, y, θ) at t = 0; the robot is at rest before",
     },
     KeySpec {
@@ -335,6 +349,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m/s",
         field: "max_linear_speed",
         sweep: true,
+        only: None,
         doc: "the law's command saturation",
     },
     KeySpec {
@@ -344,6 +359,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "rad/s",
         field: "max_angular_speed",
         sweep: true,
+        only: None,
         doc: "the law's command saturation",
     },
     KeySpec {
@@ -353,6 +369,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "s",
         field: "delay",
         sweep: true,
+        only: None,
         doc: "the input delay h the predictor is designed for",
     },
     KeySpec {
@@ -362,6 +379,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "s",
         field: "actual_delay",
         sweep: true,
+        only: None,
         doc: "the delay the plant really applies (0: none), a whole number of steps (sampled: of control periods)",
     },
     KeySpec {
@@ -371,6 +389,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "s",
         field: "jitter",
         sweep: true,
+        only: None,
         doc: "pose latency uniform in [0, J); > 0 only with `simulation.mode = \"sampled\"`",
     },
     KeySpec {
@@ -380,6 +399,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "jitter_seed",
         sweep: true,
+        only: None,
         doc: "seed of the latency draws",
     },
     KeySpec {
@@ -389,6 +409,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m",
         field: "",
         sweep: true,
+        only: None,
         doc: "σ of the position noise",
     },
     KeySpec {
@@ -398,6 +419,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "rad",
         field: "",
         sweep: true,
+        only: None,
         doc: "σ of the heading noise",
     },
     KeySpec {
@@ -407,6 +429,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "",
         sweep: true,
+        only: None,
         doc: "seed of the noise draws",
     },
     KeySpec {
@@ -416,7 +439,8 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "",
         sweep: false,
-        doc: "the path: `\"lemniscate\"`, xd = A cos(pt), yd = B sin(2pt) (35)",
+        only: None,
+        doc: "the path: `\"lemniscate\"`, xd = A cos(pt), yd = B sin(2pt) (35); `\"circle\"`, driven forward at a constant rate",
     },
     KeySpec {
         key: "reference.A",
@@ -425,6 +449,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m",
         field: "",
         sweep: true,
+        only: LEMNISCATE,
         doc: "the lemniscate's x amplitude (A and B not both 0)",
     },
     KeySpec {
@@ -434,6 +459,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m",
         field: "",
         sweep: true,
+        only: LEMNISCATE,
         doc: "the lemniscate's y amplitude",
     },
     KeySpec {
@@ -443,7 +469,48 @@ pub const KEYS: &[KeySpec] = &[
         unit: "rad/s",
         field: "",
         sweep: true,
+        only: LEMNISCATE,
         doc: "the lemniscate's angular rate",
+    },
+    KeySpec {
+        key: "reference.center",
+        kind: Kind::Numbers { len: 2, rule: Rule::Finite },
+        default: Default::Required,
+        unit: "m",
+        field: "",
+        sweep: true,
+        only: CIRCLE,
+        doc: "the circle's centre (cx, cy)",
+    },
+    KeySpec {
+        key: "reference.radius",
+        kind: Kind::Number(Rule::Positive),
+        default: Default::Required,
+        unit: "m",
+        field: "",
+        sweep: true,
+        only: CIRCLE,
+        doc: "the circle's radius R; vd = R·|rate|",
+    },
+    KeySpec {
+        key: "reference.rate",
+        kind: Kind::Number(Rule::NonZero),
+        default: Default::Required,
+        unit: "rad/s",
+        field: "",
+        sweep: true,
+        only: CIRCLE,
+        doc: "the angular rate, ωd (> 0: counter-clockwise)",
+    },
+    KeySpec {
+        key: "reference.phase",
+        kind: Kind::Number(Rule::Finite),
+        default: Default::Number(0.0),
+        unit: "rad",
+        field: "",
+        sweep: true,
+        only: CIRCLE,
+        doc: "the angle of the point at t = 0: (cx + R cos φ, cy + R sin φ)",
     },
     KeySpec {
         key: "predictor.kind",
@@ -452,6 +519,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "predictor",
         sweep: true,
+        only: None,
         doc: "the chain (10)–(12); `\"none\"` (the law on the measured state), `\"open-loop\"` (the pose carried over the last h of \
               commands), `\"alvarez-aguirre\"` (the predictor-observer of the paper's [25]); sampled mode: the first two",
     },
@@ -462,6 +530,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "stages",
         sweep: true,
+        only: None,
         doc: "n, the number of sub-predictors (h̄ = h/n); only 1 for the other kinds",
     },
     KeySpec {
@@ -471,6 +540,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "1/s",
         field: "predictor_gains",
         sweep: true,
+        only: None,
         doc: "(λj1, λj2, λj3): one triple for every stage, or one per stage",
     },
     KeySpec {
@@ -480,6 +550,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "initial",
         sweep: true,
+        only: None,
         doc: "ŵj(0) = 0, or ŵj(0) = ξr(0)",
     },
     KeySpec {
@@ -489,6 +560,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "k1, k3: 1/s; k2: rad/m²",
         field: "controller_gains",
         sweep: true,
+        only: None,
         doc: "(k1, k2, k3) of (37)",
     },
     KeySpec {
@@ -498,6 +570,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "error",
         sweep: true,
+        only: None,
         doc: "the tracking error: the paper's (34), or Kanayama's robot-frame error",
     },
     KeySpec {
@@ -507,6 +580,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "s",
         field: "duration",
         sweep: true,
+        only: None,
         doc: "run length, a whole number of steps (sampled: of control periods)",
     },
     KeySpec {
@@ -516,6 +590,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "s",
         field: "step",
         sweep: true,
+        only: None,
         doc: "the RK4 step; divides h/n (sampled: the plant's sub-step, divides `control_period`)",
     },
     KeySpec {
@@ -525,6 +600,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "mode",
         sweep: true,
+        only: None,
         doc: "the delay-differential loop, or the discrete `Tracker` driving the plant through a zero-order hold",
     },
     KeySpec {
@@ -534,6 +610,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "s",
         field: "control_period",
         sweep: true,
+        only: None,
         doc: "Ts, sampled mode only; h and h̄ = h/n whole numbers of it",
     },
     KeySpec {
@@ -543,6 +620,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "timestamps",
         sweep: true,
+        only: None,
         doc: "the newest pose taken as current, or poses buffered to a fixed age D ≥ the jitter (sampled only)",
     },
     KeySpec {
@@ -552,6 +630,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m/s, rad/s",
         field: "",
         sweep: true,
+        only: None,
         doc: "truncation of the command to this grid (Turtlebot3: 0.01)",
     },
     KeySpec {
@@ -561,6 +640,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m/s",
         field: "",
         sweep: true,
+        only: None,
         doc: "the robot's clamp (Waffle Pi: 0.26)",
     },
     KeySpec {
@@ -570,6 +650,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "rad/s",
         field: "",
         sweep: true,
+        only: None,
         doc: "the robot's clamp (Waffle Pi: 1.82)",
     },
     KeySpec {
@@ -579,6 +660,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "s",
         field: "",
         sweep: true,
+        only: None,
         doc: "first-order actuator lag τ",
     },
     KeySpec {
@@ -588,6 +670,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "",
         sweep: true,
+        only: None,
         doc: "the command as the body velocity, or two wheels",
     },
     KeySpec {
@@ -597,6 +680,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m",
         field: "",
         sweep: true,
+        only: None,
         doc: "r (differential drive)",
     },
     KeySpec {
@@ -606,6 +690,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "m",
         field: "",
         sweep: true,
+        only: None,
         doc: "L (differential drive)",
     },
     KeySpec {
@@ -615,6 +700,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "rad/s",
         field: "",
         sweep: true,
+        only: None,
         doc: "each wheel's clamp (differential drive)",
     },
     KeySpec {
@@ -624,6 +710,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "",
         sweep: true,
+        only: None,
         doc: "probability that a pose sample is lost; > 0 only when sampled",
     },
     KeySpec {
@@ -633,6 +720,7 @@ pub const KEYS: &[KeySpec] = &[
         unit: "",
         field: "",
         sweep: true,
+        only: None,
         doc: "seed of the drops",
     },
 ];
@@ -644,6 +732,16 @@ pub fn key_spec(key: &str) -> Option<&'static KeySpec> {
 
 fn key_index(key: &str) -> Option<usize> {
     KEYS.iter().position(|k| k.key == key)
+}
+
+/// Whether `spec` belongs to the document's choices (see [`KeySpec::only`]).
+fn applies(spec: &KeySpec, values: &[Option<Value>]) -> bool {
+    spec.only.is_none_or(|(key, choice)| matches!(key_index(key).and_then(|i| values[i].as_ref()), Some(Value::Str(s)) if s == choice))
+}
+
+fn not_here(spec: &KeySpec) -> ConfigError {
+    let (key, choice) = spec.only.unwrap_or_default();
+    ConfigError::new(spec.key, format!("applies only with {key} = \"{choice}\""))
 }
 
 /// A scenario document checked key by key: one value per dotted key of
@@ -693,6 +791,12 @@ impl Document {
             }
         }
         for (i, spec) in KEYS.iter().enumerate() {
+            if !applies(spec, &values) {
+                if values[i].is_some() {
+                    return Err(not_here(spec));
+                }
+                continue;
+            }
             let section_on =
                 SECTIONS.iter().position(|s| s.name == spec.section()).is_none_or(|s| present[s] || !SECTIONS[s].off_when_absent);
             if values[i].is_none() && section_on {
@@ -715,6 +819,9 @@ impl Document {
     /// other keys at their defaults (σ = 0, seed 0).
     pub fn set(&mut self, key: &str, value: Option<&Value>) -> Result<(), ConfigError> {
         let i = key_index(key).ok_or_else(|| ConfigError::new(key, "is not a scenario key"))?;
+        if value.is_some() && !applies(&KEYS[i], &self.values) {
+            return Err(not_here(&KEYS[i]));
+        }
         self.values[i] = value.map(|v| KEYS[i].check(v)).transpose()?;
         let section = KEYS[i].section();
         if value.is_some() && SECTIONS.iter().any(|s| s.name == section && s.off_when_absent) {
@@ -784,6 +891,13 @@ impl Document {
         }
     }
 
+    pub(crate) fn numbers2(&self, key: &str) -> Option<[f64; 2]> {
+        match self.get(key) {
+            Some(Value::List(l)) if l.len() == 2 => Some([l[0].as_f64()?, l[1].as_f64()?]),
+            _ => None,
+        }
+    }
+
     pub(crate) fn numbers3(&self, key: &str) -> Option<[f64; 3]> {
         match self.get(key) {
             Some(Value::List(l)) if l.len() == 3 => Some([l[0].as_f64()?, l[1].as_f64()?, l[2].as_f64()?]),
@@ -817,10 +931,13 @@ pub fn markdown_table() -> String {
             Kind::Triples => "> 0".into(),
             Kind::Str => String::new(),
         };
-        let default = match spec.default {
+        let mut default = match spec.default {
             Default::Text(s) => format!("`\"{s}\"`"),
             d => d.describe(),
         };
+        if let Some((key, choice)) = spec.only {
+            default = format!("{default}, with `{key} = \"{choice}\"` only");
+        }
         out.push_str(&format!(
             "| `{}` | {} | {} | {} | {} | {} |\n",
             spec.key,
@@ -884,6 +1001,35 @@ mod tests {
         on.set("noise.seed", Some(&Value::Int(3))).unwrap();
         assert_eq!(on.number("noise.position"), Some(0.0));
         assert_eq!(on.set("noise.seed", Some(&Value::Int(-1))).unwrap_err().key, "noise.seed");
+    }
+
+    #[test]
+    fn keys_of_one_kind_are_refused_with_another() {
+        let circle = |extra: &[(&str, Value)]| {
+            let mut reference = vec![
+                ("kind", Value::Str("circle".into())),
+                ("center", nums(&[0.0, 0.0])),
+                ("radius", Value::Float(1.0)),
+                ("rate", Value::Float(0.2)),
+            ];
+            reference.extend(extra.iter().cloned());
+            table(&[
+                ("robot", table(&[("initial_pose", nums(&[0.0, 0.0, 0.0]))])),
+                ("delay", table(&[("input", Value::Float(0.1))])),
+                ("reference", table(&reference)),
+                ("predictor", table(&[("stages", Value::Int(1)), ("gains", nums(&[1.0, 1.0, 1.0]))])),
+                ("controller", table(&[("gains", nums(&[1.0, 5.0, 2.0]))])),
+                ("simulation", table(&[("duration", Value::Int(1)), ("step", Value::Float(0.01))])),
+            ])
+        };
+        let d = Document::from_value(&circle(&[])).unwrap();
+        assert_eq!(d.number("reference.phase"), Some(0.0));
+        assert!(d.get("reference.A").is_none());
+        let e = Document::from_value(&circle(&[("A", Value::Float(0.7))])).unwrap_err();
+        assert_eq!((e.key.as_str(), e.problem.as_str()), ("reference.A", "applies only with reference.kind = \"lemniscate\""));
+        assert_eq!(Document::from_value(&circle(&[("rate", Value::Float(0.0))])).unwrap_err().key, "reference.rate");
+        let mut d = d;
+        assert_eq!(d.set("reference.p", Some(&Value::Float(0.1))).unwrap_err().key, "reference.p");
     }
 
     #[test]

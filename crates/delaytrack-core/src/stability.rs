@@ -385,15 +385,14 @@ pub fn reference_omega(reference: &ReferenceSpec) -> impl Fn(f64) -> f64 + Sync 
                 (dx * ddy - dy * ddx) / speed_sq
             }
         }
+        ReferenceSpec::Circle(c) => c.rate,
     }
 }
 
 /// The period of a scenario's reference (s): one lap, the natural horizon
 /// for Lemma 2's `P(t)`.
 pub fn reference_period(reference: &ReferenceSpec) -> f64 {
-    match reference {
-        ReferenceSpec::Lemniscate(l) => std::f64::consts::TAU / l.p,
-    }
+    reference.period()
 }
 
 /// [`theorem1_hbar_max`] for many gain triples on rayon's pool, in order,

@@ -93,8 +93,8 @@ impl PyScenario {
 /// Every scenario key, in file order: a list of dicts with `key`,
 /// `section`, `name`, `type` (in words), `kind` (`"float"`, `"int"`,
 /// `"triple"`, `"str"`), `choices`, `default` (in words), `required`,
-/// `unit`, `rule` (in words), `field` (the `delaytrack.Scenario`
-/// attribute), `sweep` and `doc`.
+/// `unit`, `field` (the `delaytrack.Scenario` attribute), `sweep`, `only`
+/// (`[key, choice]` when the key belongs to one choice of another) and `doc`.
 #[pyfunction(name = "schema")]
 fn schema_keys<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
     schema::KEYS
@@ -116,6 +116,7 @@ fn schema_keys<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
             d.set_item("unit", k.unit)?;
             d.set_item("field", k.field)?;
             d.set_item("sweep", k.sweep)?;
+            d.set_item("only", k.only.map(|(key, choice)| vec![key, choice]))?;
             d.set_item("doc", k.doc)?;
             Ok(d)
         })

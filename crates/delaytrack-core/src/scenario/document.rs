@@ -9,7 +9,7 @@ use crate::control::{ErrorDefinition, TrackingLaw};
 use crate::error::{ConfigError, SimError};
 use crate::plant::{Drive, PlantSpec};
 use crate::predictor::InitialPrediction;
-use crate::reference::Lemniscate;
+use crate::reference::{Circle, Lemniscate};
 use crate::schema::{Document, Value};
 use crate::sim::Grid;
 use crate::tracker::Tracker;
@@ -70,6 +70,12 @@ impl Scenario {
             Some("lemniscate") => {
                 ReferenceSpec::Lemniscate(Lemniscate { a: number("reference.A")?, b: number("reference.B")?, p: number("reference.p")? })
             }
+            Some("circle") => ReferenceSpec::Circle(Circle {
+                center: doc.numbers2("reference.center").ok_or_else(|| ConfigError::new("reference.center", "is missing"))?,
+                radius: number("reference.radius")?,
+                rate: number("reference.rate")?,
+                phase: doc.number("reference.phase").unwrap_or(0.0),
+            }),
             other => return Err(ConfigError::new("reference.kind", format!("unknown value {other:?}"))),
         };
         let noise = doc.has_section("noise").then(|| NoiseSpec {
