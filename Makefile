@@ -1,7 +1,7 @@
 # delaytrack — build, test, demo, bench.
 #
 # Everything installs into .venv in the repository root; nothing is needed
-# beforehand but python3 (>= 3.10) and a Rust toolchain (cargo).
+# beforehand but python3 (>= 3.11: tomllib) and a Rust toolchain (cargo).
 
 PYTHON ?= python3
 VENV := .venv
