@@ -85,6 +85,7 @@ scenario-keys: install
 
 docs: install
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+	RUSTDOCFLAGS="-D warnings" cargo doc --no-deps -p delaytrack-core
 
 clean:
 	rm -rf $(VENV) target results
