@@ -1,5 +1,5 @@
-//! Baseline predictors to compare the chain with (issue "Reproduce the
-//! paper"): the open-loop predictor most robot stacks use, and the
+//! Baseline predictors to compare the chain with (docs/paper.md): the
+//! open-loop predictor most robot stacks use, and the
 //! predictor-observer of the paper's reference \[25\].
 //!
 //! Both estimate ξr(t + h) for the design delay `h` and plug into the same
