@@ -36,7 +36,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from delaytrack import plots
-from delaytrack import plots as figures
 from delaytrack.scenario import Noise, Scenario, paper_scenario
 from delaytrack.simulate import SimulationError, SimulationResult, simulate
 
@@ -280,11 +279,11 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
 
     paper = simulate(paper_scenario())
     for name, fig in [
-        ("fig5_prediction_errors", figures.fig5_prediction_errors),
-        ("fig6_tracking_errors", figures.fig6_tracking_errors),
-        ("fig7_injection_errors", figures.fig7_injection_errors),
-        ("fig8_commands", figures.fig8_commands),
-        ("fig12_xy", figures.fig12_xy),
+        ("fig5_prediction_errors", plots.fig5_prediction_errors),
+        ("fig6_tracking_errors", plots.fig6_tracking_errors),
+        ("fig7_injection_errors", plots.fig7_injection_errors),
+        ("fig8_commands", plots.fig8_commands),
+        ("fig12_xy", plots.fig12_xy),
     ]:
         written[name] = plots.save(fig(paper), out / f"{name}.png")
         log(f"wrote {written[name]}")
@@ -308,7 +307,7 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
                 if h == LONG_DELAY and cond == "exact" and r is not None:
                     long_runs[method.label] = (method, r)
 
-    fig13 = figures.xy_comparison(
+    fig13 = plots.xy_comparison(
         {
             f"{label}: {long_runs[label][0].condition.split(':')[0]}": long_runs[label][1]
             for label in ("alvarez-aguirre [25]", "chain n = 1", "chain n = 3")
