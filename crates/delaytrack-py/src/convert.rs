@@ -47,7 +47,13 @@ fn to_value_at(obj: &Bound<'_, PyAny>, path: &str, depth: usize) -> PyResult<cor
             if v.is_none() {
                 continue;
             }
-            let dotted = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
+            // A document is named down to `section.key`; what nests inside a
+            // key's value is named by that key.
+            let dotted = match depth {
+                0 => key.clone(),
+                1 => format!("{path}.{key}"),
+                _ => path.to_string(),
+            };
             entries.push((key, to_value_at(&v, &dotted, depth + 1)?));
         }
         return Ok(core::Value::Table(entries));
