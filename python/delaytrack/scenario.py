@@ -249,11 +249,13 @@ class Scenario(_core.Scenario):
     """
 
     source: Path | None
+    _document: dict[str, Any]  # the core's document, read once: the attributes' source
 
     def __new__(cls, document: Mapping[str, Any] | None = None, *, source: Path | None = None, **fields: Any) -> Scenario:
         doc = _plain_document(document)
         self = cast(Scenario, super().__new__(cls, _apply(doc, fields)))
         object.__setattr__(self, "source", source)
+        object.__setattr__(self, "_document", super(Scenario, self).document())
         return self
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -267,9 +269,10 @@ class Scenario(_core.Scenario):
         if f is None:
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
         if f.key is not None:
-            return _frozen(self.get(f.key))
+            section, _, key = f.key.rpartition(".")
+            return _frozen((self._document.get(section, {}) if section else self._document).get(key))
         assert f.section is not None
-        table = self.document().get(f.section["name"])
+        table = self._document.get(f.section["name"])
         if table is None:
             return None
         cls = REFERENCE_TYPES[table["kind"]] if name == "reference" else SECTION_TYPES[name][0]
@@ -281,7 +284,8 @@ class Scenario(_core.Scenario):
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, _core.Scenario):
             return NotImplemented
-        return bool(self.document() == other.document())
+        theirs = other._document if isinstance(other, Scenario) else other.document()
+        return bool(self._document == theirs)
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -290,7 +294,7 @@ class Scenario(_core.Scenario):
 
     def __reduce__(self) -> tuple[Any, ...]:
         # Pickled as its document (a Dask worker rebuilds and revalidates it).
-        return (_rebuild, (self.document(), self.source))
+        return (_rebuild, (self._document, self.source))
 
     def with_(self, **changes: Any) -> Scenario:
         """A copy with fields replaced (None unsets an option), validated again.
@@ -298,11 +302,7 @@ class Scenario(_core.Scenario):
         Switching ``predictor`` to a kind without stages without giving
         ``stages`` sets ``stages = 1``, as a file that leaves it out gets.
         """
-        return type(self)(_apply(self.document(), changes), source=self.source)
-
-    def with_keys(self, changes: Mapping[str, Any]) -> Scenario:
-        """A copy with dotted scenario keys set (None unsets), validated again."""
-        return _rebuild(self.with_values(dict(changes)).document(), self.source)
+        return type(self)(_apply(_plain_document(self._document), changes), source=self.source)
 
     @property
     def plant_delay(self) -> float:

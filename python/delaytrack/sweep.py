@@ -270,7 +270,7 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             continue
         seen.add(fp)
         try:
-            base.with_values(_plain_run(run))
+            base.with_values(run)
         except ScenarioError as e:
             key = getattr(e, "key", "")
             name = f"parameters.{key}" if key in keys else (key or "parameters")
@@ -298,11 +298,6 @@ def load_spec(path: str | Path) -> SweepSpec:
 # --- running --------------------------------------------------------------------------
 
 
-def _plain_run(run: dict[str, Any]) -> dict[str, Any]:
-    """One run's values as the core takes them (tuples as lists)."""
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in run.items()}
-
-
 def run_chunk(config: Scenario, runs: list[dict[str, Any]], summary: dict[str, float]) -> dict[str, np.ndarray]:
     """Runs one chunk through the core's batch runner, each run the base
     scenario with its values set, results in the chunk's order.
@@ -310,7 +305,7 @@ def run_chunk(config: Scenario, runs: list[dict[str, Any]], summary: dict[str, f
     A module-level function of plain arguments, so a Dask worker can run it.
     """
     keys = list(runs[0]) if runs else []
-    cols: dict[str, Any] = {key: [_plain_run(r)[key] for r in runs] for key in keys}
+    cols: dict[str, Any] = {key: [r[key] for r in runs] for key in keys}  # the core reads tuples as lists
     if not cols:  # one override column is needed to set the batch length
         cols["simulation.step"] = [config.step] * len(runs)
     res = _core.run_batch(config, cols, **summary)
