@@ -10,8 +10,18 @@ Channels (one JSON object per message, times in seconds):
 ``/prediction``     the pose the law acted on, world frame: ``t, x, y, theta``
 ``/tracking_error`` ``t, e1, e2, e3`` (the law's error definition) and
                     ``x_ref, y_ref, theta_ref``
-``/event``          ``t``, ``message``: safety stops, resumes, start and end
+``/event``          ``t``, ``message``: safety stops, resumes, start and end,
+                    reference paths accepted and refused
+``/reference_path`` the next 10 s of the reference, every second: ``t``, and
+                    ``stamp``, ``x``, ``y`` (arrays: the ROS time of each
+                    point, its position)
+``/predicted_pose`` the chain's prediction of the pose at t + h, world frame,
+                    every tick: ``t``, ``stamp`` (the ROS time of t + h),
+                    ``x, y, theta``
 ==================  ==============================================================
+
+The last two are written when the node publishes them; :func:`read_log`
+gives them only when a log holds them (logs older than they are do not).
 
 Messages are written unchunked and the file is flushed every second, so a
 killed process loses at most the last second; :func:`read_log` reads a file
@@ -37,16 +47,25 @@ CHANNELS: dict[str, list[str]] = {
     "/prediction": ["t", "x", "y", "theta"],
     "/tracking_error": ["t", "e1", "e2", "e3", "x_ref", "y_ref", "theta_ref"],
     "/event": ["t", "message"],
+    "/reference_path": ["t", "stamp", "x", "y"],
+    "/predicted_pose": ["t", "stamp", "x", "y", "theta"],
 }
+
+#: Channels :func:`read_log` lists only when the log holds messages on them.
+OPTIONAL_CHANNELS = ("/reference_path", "/predicted_pose")
 
 _MAGIC = b"\x89MCAP0\r\n"
 """The eight bytes every MCAP file starts with."""
 
 _TYPES = {"reason": "string", "message": "string", "valid": "boolean"}
+_ARRAYS = {"/reference_path": ("stamp", "x", "y")}
+"""Fields that hold an array of numbers, by channel."""
 
 
-def _schema(fields: list[str]) -> bytes:
-    props = {f: {"type": _TYPES.get(f, "number")} for f in fields}
+def _schema(topic: str, fields: list[str]) -> bytes:
+    props: dict[str, Any] = {f: {"type": _TYPES.get(f, "number")} for f in fields}
+    for f in _ARRAYS.get(topic, ()):
+        props[f] = {"type": "array", "items": {"type": "number"}}
     return json.dumps({"type": "object", "properties": props}).encode()
 
 
@@ -60,7 +79,9 @@ class FlightLog:
         self._writer.start(profile="", library="delaytrack")
         self._channels: dict[str, int] = {}
         for topic, fields in CHANNELS.items():
-            sid = self._writer.register_schema(name=f"delaytrack{topic.replace('/', '.')}", encoding="jsonschema", data=_schema(fields))
+            sid = self._writer.register_schema(
+                name=f"delaytrack{topic.replace('/', '.')}", encoding="jsonschema", data=_schema(topic, fields)
+            )
             self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         self.counts = dict.fromkeys(CHANNELS, 0)
         self._flush_every = flush_every
@@ -104,7 +125,7 @@ def read_log(path: str | Path) -> dict[str, list[dict[str, Any]]]:
         The file does not start with the MCAP magic and header record.
     """
     path = Path(path)
-    out: dict[str, list[dict[str, Any]]] = {topic: [] for topic in CHANNELS}
+    out: dict[str, list[dict[str, Any]]] = {topic: [] for topic in CHANNELS if topic not in OPTIONAL_CHANNELS}
     topics: dict[int, str] = {}
     with path.open("rb") as f:
         head = f.read(len(_MAGIC))

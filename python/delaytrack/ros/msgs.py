@@ -6,9 +6,10 @@ positional); every nested type carries its own DDS type name.
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float64, int32, uint32
+from cyclonedds.idl.types import array, float64, int32, sequence, uint32
 
 
 @dataclass
@@ -99,6 +100,21 @@ class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
     child_frame_id: str = ""
     pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
     twist: TwistWithCovariance = field(default_factory=TwistWithCovariance)
+
+
+if TYPE_CHECKING:
+    PoseStampedSequence = list[PoseStamped]
+else:
+    # cyclonedds's IDL sequence annotation: to the type checker, a list.
+    PoseStampedSequence = sequence[PoseStamped]
+
+
+@dataclass
+class Path(IdlStruct, typename="nav_msgs::msg::dds_::Path_"):
+    """nav_msgs/Path: poses in ``header.frame_id``, each stamped with its time."""
+
+    header: Header = field(default_factory=Header)
+    poses: PoseStampedSequence = field(default_factory=list)
 
 
 def quaternion_from_yaw(yaw: float) -> Quaternion:

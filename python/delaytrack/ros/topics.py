@@ -25,6 +25,12 @@ def domain_id() -> int:
     return value
 
 
+#: The node's live reference in (nav_msgs/Path) and, for viewers, the
+#: reference it will follow and the pose it predicts (see delaytrack.ros.node).
+PATH_TOPIC = "/delaytrack/reference"
+REFERENCE_PATH_TOPIC = "/delaytrack/reference_path"
+PREDICTED_POSE_TOPIC = "/delaytrack/predicted_pose"
+
 #: Sensor data (vrpn_mocap, the robot's odometry readers): best effort, keep last 5.
 SENSOR_QOS = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5), Policy.Durability.Volatile)
 #: Commands (cmd_vel, as turtlebot3_node subscribes): reliable, keep last 10.
@@ -33,3 +39,15 @@ COMMAND_QOS = Qos(
     Policy.History.KeepLast(10),
     Policy.Durability.Volatile,
 )
+#: Paths (/delaytrack/reference in, /delaytrack/reference_path out): reliable,
+#: keep last 1, transient local, so a path published before its reader starts
+#: still reaches it (the QoS ROS 2 gives latched topics such as /map).
+PATH_QOS = Qos(
+    Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)),
+    Policy.History.KeepLast(1),
+    Policy.Durability.TransientLocal,
+)
+#: The node's state for viewers (/delaytrack/predicted_pose): reliable, keep
+#: last 10, volatile; matches the reliable and the best-effort readers (RViz,
+#: Foxglove) alike.
+STATE_QOS = COMMAND_QOS
