@@ -184,6 +184,19 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     node.add_argument(
         "--pose-timeout", type=_positive, default=0.2, metavar="S", help="zero velocity when no pose for this long (default 0.2)"
     )
+    node.add_argument(
+        "--reference",
+        type=Path,
+        metavar="FILE",
+        help="the path to track instead of the scenario's: a [reference] table (TOML) or a CSV of t,x,y (t = 0: the first pose)",
+    )
+    node.add_argument(
+        "--path-speed",
+        type=_positive,
+        default=0.15,
+        metavar="M/S",
+        help="cruise speed of a live path with zero stamps, unless the reference is waypoints (default 0.15)",
+    )
     robot = sub.add_parser("sim-robot", help="a simulated Turtlebot3 Waffle Pi on the same topics")
     robot.add_argument(
         "--initial-pose", type=_pose, default=None, metavar="X,Y,THETA", help="start pose (default: the paper's 0.7,-0.5,pi/2)"
@@ -230,6 +243,14 @@ def _node(args: argparse.Namespace) -> int:
         from delaytrack.ros.node import main as node_main
     except ImportError as e:
         raise UsageError(f"the ROS 2 node needs the extra delaytrack[ros] (cyclonedds): {e}") from None
+    if args.reference is not None:
+        from delaytrack.ros.node import load_reference
+
+        try:
+            scenario = scenario.with_(reference=load_reference(args.reference))
+        except ScenarioError as e:
+            name = str(args.reference)
+            raise ScenarioError(str(e) if str(e).startswith(name) else f"{name}: {e}") from None
     try:
         config = NodeConfig(
             scenario=scenario,
@@ -242,6 +263,7 @@ def _node(args: argparse.Namespace) -> int:
             log=args.log,
             duration=args.duration,
             pose_timeout=args.pose_timeout,
+            path_speed=args.path_speed,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
         )

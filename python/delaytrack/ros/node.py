@@ -19,26 +19,63 @@ measured pose (its command history no longer matches what the wheels got).
 SIGINT or SIGTERM: zero velocity, log closed, exit 0.
 
 Clock. The reference starts (t = 0) at the first valid pose; t is the node's
-monotonic clock since then. Pose stamps are only compared with each other.
+monotonic clock since then (the reference clock: ``--reference`` files and
+the tracker are timed on it). Pose stamps are only compared with each other;
+a path's stamps (ROS time) are mapped onto the reference clock through the
+wall clock, ``t = stamp − now_wall + now_ref``.
+
+Reference. The scenario's ``[reference]``, or the one ``--reference`` gives
+(:func:`load_reference`), until a path arrives on ``/delaytrack/reference``
+(nav_msgs/Path, reliable and transient local). A command computed at t acts
+at t + h, so an accepted path takes effect from ``max(first stamp, t + h)``
+and the tracker blends its reference into it over :data:`PATH_BLEND` s
+(:func:`reference_from_path` says how a path becomes a reference and when
+one is refused; a refused path leaves the reference as it was).
+
+Viewers. Every second the next 10 s of the reference goes out on
+``/delaytrack/reference_path`` (nav_msgs/Path, transient local) and every
+tick the chain's prediction of the pose at t + h on
+``/delaytrack/predicted_pose`` (geometry_msgs/PoseStamped), both in the
+frame of the received poses, so RViz and Foxglove draw them as they are.
 """
 
 from __future__ import annotations
 
 import collections
 import math
+import os
 import signal
+import sys
 import threading
 import time
+import tomllib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from delaytrack.ros import msgs
-from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
-from delaytrack.scenario import WAFFLE_PI, Scenario
+from delaytrack.ros.topics import (
+    COMMAND_QOS,
+    PATH_QOS,
+    PATH_TOPIC,
+    PREDICTED_POSE_TOPIC,
+    REFERENCE_PATH_TOPIC,
+    SENSOR_QOS,
+    STATE_QOS,
+    dds_topic_name,
+    domain_id,
+)
+from delaytrack.scenario import WAFFLE_PI, Scenario, ScenarioError, scenario_error
 
 if TYPE_CHECKING:
     from delaytrack._core import Tracker
+
+
+#: Time over which the tracker's reference moves into a new path, s.
+PATH_BLEND = 1.0
+#: Length, spacing and period of the reference published for viewers, s.
+PREVIEW_LENGTH, PREVIEW_STEP, PREVIEW_PERIOD = 10.0, 0.1, 1.0
 
 
 def _firmware_limit(value: float | None) -> float:
@@ -62,13 +99,16 @@ class NodeConfig:
     log: Path | None = None
     duration: float | None = None
     pose_timeout: float = 0.2
+    #: Cruise speed of a path with zero stamps when the scenario's reference
+    #: is not a waypoints one (whose ``speed`` is used), m/s.
+    path_speed: float = 0.15
     max_linear_speed: float = _firmware_limit(WAFFLE_PI.max_linear_speed)
     max_angular_speed: float = _firmware_limit(WAFFLE_PI.max_angular_speed)
 
     def __post_init__(self) -> None:
         if self.pose_type not in ("pose", "odom"):
             raise ValueError(f"--pose-type must be pose or odom, not {self.pose_type!r}")
-        for name in ("rate", "pose_timeout", "max_linear_speed", "max_angular_speed"):
+        for name in ("rate", "pose_timeout", "path_speed", "max_linear_speed", "max_angular_speed"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name.replace('_', '-')} must be a finite number > 0, not {value!r}")
@@ -85,12 +125,137 @@ def make_tracker(scenario: Scenario, period: float) -> Tracker:
     return Tracker(scenario, period)
 
 
+def load_reference(path: Path) -> dict[str, Any]:
+    """The reference ``--reference`` names, as a ``[reference]`` table.
+
+    ``path`` is a CSV of ``t, x, y`` (s, m, m; a ``.csv`` file; a header row
+    and ``#`` comments allowed), which becomes the ``samples`` kind (a spline
+    through the rows, at rest at the last one after it), or a TOML file
+    holding a ``[reference]`` table (a whole scenario file, whose other
+    sections are ignored, or that table alone). A relative ``path`` of the
+    ``file`` kind is made absolute against the directory of ``path``. The
+    times are the node's reference clock (t = 0 at the first valid pose).
+    The core checks the table when the scenario takes it.
+
+    Raises
+    ------
+    ScenarioError
+        The file cannot be read, is neither, or a row is malformed; the
+        message begins with the file's name.
+    """
+    name = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise scenario_error(name, "no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise scenario_error(name, f"cannot read: {e}") from None
+    if path.suffix.lower() == ".csv":
+        return _csv_reference(name, text)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise scenario_error(name, f"not valid TOML ({e}); a CSV of t,x,y must end in .csv") from None
+    table = doc.get("reference", doc if "kind" in doc else None)
+    if not isinstance(table, dict):
+        raise scenario_error(name, "no [reference] table")
+    table = dict(table)
+    if table.get("kind") == "file" and isinstance(table.get("path"), str) and not os.path.isabs(table["path"]):
+        table["path"] = os.path.abspath(os.path.join(path.parent, table["path"]))
+    return table
+
+
+def _csv_reference(name: str, text: str) -> dict[str, Any]:
+    rows: list[tuple[float, float, float]] = []
+    header = False
+    for number, line in enumerate(text.splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        if len(cells) != 3:
+            raise scenario_error(name, f"line {number}: expected 3 columns t,x,y, not {len(cells)}")
+        try:
+            t, x, y = (float(c) for c in cells)
+        except ValueError:
+            if rows or header:
+                raise scenario_error(name, f"line {number}: {line.strip()!r} is not three numbers") from None
+            header = True  # the first row may name the columns
+            continue
+        if not all(math.isfinite(v) for v in (t, x, y)):
+            raise scenario_error(name, f"line {number}: {line.strip()!r} is not finite")
+        if rows and t <= rows[-1][0]:
+            raise scenario_error(name, f"line {number}: t = {t:g} s is not after the row before (t = {rows[-1][0]:g} s)")
+        rows.append((t, x, y))
+    if len(rows) < 2:
+        raise scenario_error(name, f"needs at least 2 rows of t,x,y, has {len(rows)}")
+    return {"kind": "samples", "t": [r[0] for r in rows], "x": [r[1] for r in rows], "y": [r[2] for r in rows]}
+
+
+class PathRefused(ValueError):
+    """A nav_msgs/Path that cannot be a reference (the message says why)."""
+
+
+def reference_from_path(
+    path: msgs.Path,
+    now: float,
+    clock: Callable[[float], float],
+    delay: float,
+    timing: Mapping[str, Any],
+    frame: str | None = None,
+) -> tuple[dict[str, Any], float]:
+    """The reference a path received at ``now`` stands for, and the time it
+    takes effect (both on the reference clock, s).
+
+    A command computed at ``now`` acts at ``now + delay`` (h of (3)), the
+    earliest a new reference can take effect. Stamps all zero: the points
+    timed as ``waypoints`` (``timing``: ``speed`` and optionally ``accel``),
+    from rest at ``now + delay``. Otherwise each stamp (ROS time, s; mapped
+    by ``clock``) is its point's time: the ``samples`` kind, effective from
+    ``max(first stamp, now + delay)`` and at rest at its last point after
+    its last stamp. Orientations are not used: the heading is the path's
+    tangent.
+
+    Raises
+    ------
+    PathRefused
+        Fewer than 2 poses, a value not finite, stamps zero and not, stamps
+        not increasing, a path that ended before ``now``, or a frame other
+        than ``frame`` (the poses', when both are named).
+    """
+    poses = list(path.poses)
+    if len(poses) < 2:
+        raise PathRefused(f"{len(poses)} poses (at least 2)")
+    if frame and path.header.frame_id and path.header.frame_id != frame:
+        raise PathRefused(f"frame {path.header.frame_id!r}, but the poses are in {frame!r}")
+    for k, p in enumerate(poses):
+        q, o = p.pose.position, p.pose.orientation
+        if not all(math.isfinite(v) for v in (q.x, q.y, q.z, o.x, o.y, o.z, o.w)):
+            raise PathRefused(f"pose {k} is not finite")
+    points = [[p.pose.position.x, p.pose.position.y] for p in poses]
+    stamps = [p.header.stamp.to_seconds() for p in poses]
+    if all(s == 0.0 for s in stamps):
+        start = now + delay
+        return {"kind": "waypoints", "points": points, **timing, "closed": False, "start": start}, start
+    if any(s == 0.0 for s in stamps):
+        raise PathRefused("some stamps are zero and some not (all zero: the node times the path; none: the stamps do)")
+    for k in range(1, len(stamps)):
+        if stamps[k] <= stamps[k - 1]:
+            raise PathRefused(f"stamp of pose {k} ({stamps[k]:.6f} s) is not after pose {k - 1}'s ({stamps[k - 1]:.6f} s)")
+    t = [clock(s) for s in stamps]
+    if t[-1] <= now:
+        raise PathRefused(f"stamps in the past: the path ended {now - t[-1]:.3f} s before it arrived")
+    start = max(t[0], now + delay)
+    return {"kind": "samples", "t": t, "x": [p[0] for p in points], "y": [p[1] for p in points]}, start
+
+
 @dataclass
 class Stats:
     poses: int = 0
     invalid_poses: int = 0
     commands: int = 0
     stops: int = 0
+    paths_accepted: int = 0
+    paths_refused: int = 0
     #: Age of the pose a command was computed from when it was published, s.
     latencies: list[float] = field(default_factory=list)
     #: Time from the tick's start (poses taken) to publication, s.
@@ -116,6 +281,13 @@ class ControllerNode:
         self._pose_reader = DataReader(self._dp, Topic(self._dp, dds_topic_name(config.pose_topic), pose_type), qos=SENSOR_QOS)
         cmd_type = msgs.TwistStamped if config.stamped else msgs.Twist
         self._cmd_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.cmd_topic), cmd_type), qos=COMMAND_QOS)
+        path_topic = Topic(self._dp, dds_topic_name(PATH_TOPIC), msgs.Path)
+        self._path_reader = DataReader(self._dp, path_topic, qos=PATH_QOS)
+        preview_topic = Topic(self._dp, dds_topic_name(REFERENCE_PATH_TOPIC), msgs.Path)
+        self._preview_writer = DataWriter(self._dp, preview_topic, qos=PATH_QOS)
+        predicted_topic = Topic(self._dp, dds_topic_name(PREDICTED_POSE_TOPIC), msgs.PoseStamped)
+        self._predicted_writer = DataWriter(self._dp, predicted_topic, qos=STATE_QOS)
+        self._timing = self._path_timing(config)
         self.log = FlightLog(config.log) if config.log else None
         self.stats = Stats()
         self.stop_event = threading.Event()
@@ -125,6 +297,17 @@ class ControllerNode:
         self._last_valid_arrival = -math.inf
         self._latest: tuple[float, tuple[float, float, float]] | None = None
         self._stopped_for: str | None = "waiting for the first pose"
+        self._frame = ""  # the received poses' frame
+        self._next_preview = 0.0
+
+    @staticmethod
+    def _path_timing(config: NodeConfig) -> dict[str, Any]:
+        """How a path with zero stamps is timed: the scenario's waypoints
+        speed and acceleration, or ``path_speed``."""
+        table = config.scenario.document().get("reference", {})
+        if table.get("kind") == "waypoints":
+            return {k: table[k] for k in ("speed", "accel") if k in table}
+        return {"speed": config.path_speed}
 
     # -- helpers ------------------------------------------------------------
 
@@ -184,13 +367,75 @@ class ControllerNode:
                 continue
             self._last_stamp = stamp
             self._last_valid_arrival = arrival
+            self._frame = header.frame_id
             self._latest = (stamp, xyz)
             problem = None
         return problem
 
+    def _clock(self, stamp: float) -> float:
+        """A ROS time (s) on the reference clock (s)."""
+        assert self._t0 is not None
+        now = time.monotonic()
+        return stamp - time.time() + (now - self._t0)
+
+    def _read_paths(self, t: float) -> None:
+        """Takes the paths that arrived; each accepted one becomes the reference."""
+        for sample in self._path_reader.take(N=10):
+            if not isinstance(sample, msgs.Path):
+                continue
+            try:
+                ref, start = reference_from_path(sample, t, self._clock, self.config.scenario.delay, self._timing, self._frame)
+                self.tracker.set_reference(ref, start, PATH_BLEND)  # type: ignore[attr-defined]
+            except (PathRefused, ScenarioError) as e:
+                self.stats.paths_refused += 1
+                message = f"path refused: {e}"
+                print(f"delaytrack node: {message}", file=sys.stderr, flush=True)
+                self._event(message)
+                continue
+            self.stats.paths_accepted += 1
+            self._event(f"path accepted: {len(sample.poses)} poses ({ref['kind']}), from t = {start:.3f} s")
+
+    def _predicted_pose(self) -> tuple[float, float, float]:
+        """The chain's prediction of the world pose at t + h (x, y, θ)."""
+        getter = getattr(self.tracker, "predicted_pose", None)
+        if getter is not None:
+            x, y, th = getter
+            return float(x), float(y), float(th)
+        # The body-frame prediction (4), turned into the world frame.
+        xr, yr, th = self.tracker.prediction
+        return math.cos(th) * xr - math.sin(th) * yr, math.sin(th) * xr + math.cos(th) * yr, th
+
+    def _stamped(self, stamp: float, x: float, y: float, theta: float) -> msgs.PoseStamped:
+        header = msgs.Header(stamp=msgs.Time.from_seconds(stamp), frame_id=self._frame)
+        return msgs.PoseStamped(header=header, pose=msgs.Pose(position=msgs.Point(x=x, y=y), orientation=msgs.quaternion_from_yaw(theta)))
+
+    def _publish_preview(self, t: float, wall: float) -> None:
+        """The next :data:`PREVIEW_LENGTH` s of the reference, for viewers."""
+        n = round(PREVIEW_LENGTH / PREVIEW_STEP)
+        stamps, xs, ys, poses = [], [], [], []
+        for k in range(n + 1):
+            x, y, th = self.tracker.reference(t + k * PREVIEW_STEP)
+            stamps.append(wall + k * PREVIEW_STEP)
+            xs.append(x)
+            ys.append(y)
+            poses.append(self._stamped(stamps[-1], x, y, th))
+        header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=self._frame)
+        self._preview_writer.write(msgs.Path(header=header, poses=poses))
+        if self.log:
+            self.log.write("/reference_path", t=t, stamp=stamps, x=xs, y=ys)
+
     def _tick(self) -> None:
-        arrival = time.monotonic()
+        arrival, wall = time.monotonic(), time.time()
+        self._control(arrival, wall)
+        if self._t0 is not None and arrival - self._t0 >= self._next_preview:
+            t = arrival - self._t0
+            self._next_preview = max(self._next_preview + PREVIEW_PERIOD, t)
+            self._publish_preview(t, wall)
+
+    def _control(self, arrival: float, wall: float) -> None:
         problem = self._read_poses(arrival)
+        if self._t0 is not None:
+            self._read_paths(arrival - self._t0)
         if problem is not None:
             self._stop(problem)
             return
@@ -215,7 +460,8 @@ class ControllerNode:
             return
         v = max(-self.config.max_linear_speed, min(self.config.max_linear_speed, v))
         w = max(-self.config.max_angular_speed, min(self.config.max_angular_speed, w))
-        self._log_state(t, pose)
+        predicted = self._predicted_pose()
+        self._log_state(t, pose, predicted)
         self._queue.append((arrival + self.config.inject_delay, v, w, stamp))
         now = time.monotonic()
         while self._queue and self._queue[0][0] <= now + 1e-6:
@@ -224,13 +470,17 @@ class ControllerNode:
             if self.config.inject_delay == 0.0:
                 self.stats.latencies.append(time.time() - qstamp)
                 self.stats.compute.append(time.monotonic() - arrival)
+        # For viewers, after the command: the pose the law acted on, at the
+        # ROS time it is predicted for.
+        h = self.config.scenario.delay
+        self._predicted_writer.write(self._stamped(wall + h, *predicted))
+        if self.log:
+            self.log.write("/predicted_pose", t=t, stamp=wall + h, x=predicted[0], y=predicted[1], theta=predicted[2])
 
-    def _log_state(self, t: float, pose: tuple[float, float, float]) -> None:
+    def _log_state(self, t: float, pose: tuple[float, float, float], predicted: tuple[float, float, float]) -> None:
         if not self.log:
             return
-        # The tracker's prediction is body frame (4); the log is world frame.
-        xr, yr, th = self.tracker.prediction
-        x, y = math.cos(th) * xr - math.sin(th) * yr, math.sin(th) * xr + math.cos(th) * yr
+        x, y, th = predicted
         self.log.write("/prediction", t=t, x=x, y=y, theta=th)
         xd, yd, thd = self.tracker.reference(t)
         e = self.tracker.tracking_error(t, pose)
@@ -279,6 +529,7 @@ def main(config: NodeConfig) -> int:
     signal.signal(signal.SIGTERM, stop)
     stats = node.run()
     print(f"delaytrack node: {stats.poses} poses ({stats.invalid_poses} refused), {stats.commands} commands, {stats.stops} safety stops")
+    print(f"reference paths: {stats.paths_accepted} accepted, {stats.paths_refused} refused")
     if stats.latencies:
         lat = sorted(stats.latencies)
         median, p99 = lat[len(lat) // 2], lat[min(len(lat) - 1, int(0.99 * len(lat)))]
