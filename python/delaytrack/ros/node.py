@@ -26,7 +26,9 @@ wall clock, ``t = stamp − now_wall + now_ref``.
 
 Reference. The scenario's ``[reference]``, or the one ``--reference`` gives
 (:func:`load_reference`), until a path arrives on ``/delaytrack/reference``
-(nav_msgs/Path, reliable and transient local). A command computed at t acts
+(nav_msgs/Path: a reliable, transient-local reader, so a path published
+before the node starts still arrives, and a volatile one for publishers
+with ROS 2's default QoS; a path both take is used once). A command computed at t acts
 at t + h, so an accepted path takes effect from ``max(first stamp, t + h)``
 and the tracker blends its reference into it over :data:`PATH_BLEND` s
 (:func:`reference_from_path` says how a path becomes a reference and when
@@ -52,13 +54,14 @@ import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from delaytrack.ros import msgs
 from delaytrack.ros.topics import (
     COMMAND_QOS,
     PATH_QOS,
     PATH_TOPIC,
+    PATH_VOLATILE_QOS,
     PREDICTED_POSE_TOPIC,
     REFERENCE_PATH_TOPIC,
     SENSOR_QOS,
@@ -282,7 +285,8 @@ class ControllerNode:
         cmd_type = msgs.TwistStamped if config.stamped else msgs.Twist
         self._cmd_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.cmd_topic), cmd_type), qos=COMMAND_QOS)
         path_topic = Topic(self._dp, dds_topic_name(PATH_TOPIC), msgs.Path)
-        self._path_reader = DataReader(self._dp, path_topic, qos=PATH_QOS)
+        self._path_readers = [DataReader(self._dp, path_topic, qos=qos) for qos in (PATH_QOS, PATH_VOLATILE_QOS)]
+        self._seen_paths: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
         preview_topic = Topic(self._dp, dds_topic_name(REFERENCE_PATH_TOPIC), msgs.Path)
         self._preview_writer = DataWriter(self._dp, preview_topic, qos=PATH_QOS)
         predicted_topic = Topic(self._dp, dds_topic_name(PREDICTED_POSE_TOPIC), msgs.PoseStamped)
@@ -378,11 +382,24 @@ class ControllerNode:
         now = time.monotonic()
         return stamp - time.time() + (now - self._t0)
 
+    def _take_paths(self) -> list[msgs.Path]:
+        """The paths that arrived, in the order they were sent; one that
+        both readers took (a transient-local writer) once."""
+        fresh: list[tuple[int, msgs.Path]] = []
+        for reader in self._path_readers:
+            for sample in reader.take(N=10):
+                if not isinstance(sample, msgs.Path):
+                    continue
+                info = cast(Any, sample).sample_info  # set by cyclonedds on each sample taken
+                key = (info.publication_handle, info.source_timestamp)
+                if key not in self._seen_paths:
+                    self._seen_paths.append(key)
+                    fresh.append((info.source_timestamp, sample))
+        return [sample for _, sample in sorted(fresh, key=lambda pair: pair[0])]
+
     def _read_paths(self, t: float) -> None:
         """Takes the paths that arrived; each accepted one becomes the reference."""
-        for sample in self._path_reader.take(N=10):
-            if not isinstance(sample, msgs.Path):
-                continue
+        for sample in self._take_paths():
             try:
                 ref, start = reference_from_path(sample, t, self._clock, self.config.scenario.delay, self._timing, self._frame)
                 self.tracker.set_reference(ref, start, PATH_BLEND)  # type: ignore[attr-defined]

@@ -47,6 +47,14 @@ PATH_QOS = Qos(
     Policy.History.KeepLast(1),
     Policy.Durability.TransientLocal,
 )
+#: A second reader of /delaytrack/reference: reliable, keep last 1, volatile.
+#: A transient-local reader matches only transient-local writers; this one
+#: matches the ROS 2 default (volatile) as well, e.g. a planner's /plan.
+PATH_VOLATILE_QOS = Qos(
+    Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)),
+    Policy.History.KeepLast(1),
+    Policy.Durability.Volatile,
+)
 #: The node's state for viewers (/delaytrack/predicted_pose): reliable, keep
 #: last 10, volatile; matches the reliable and the best-effort readers (RViz,
 #: Foxglove) alike.
