@@ -32,7 +32,8 @@ with ROS 2's default QoS; a path both take is used once). A command computed at 
 at t + h, so an accepted path takes effect from ``max(first stamp, t + h)``
 and the tracker blends its reference into it over :data:`PATH_BLEND` s
 (:func:`reference_from_path` says how a path becomes a reference and when
-one is refused; a refused path leaves the reference as it was).
+one is refused; a refused path leaves the reference as it was, a path
+equal to the one being followed is ignored).
 
 Viewers. Every second the next 10 s of the reference goes out on
 ``/delaytrack/reference_path`` (nav_msgs/Path, transient local) and every
@@ -259,6 +260,8 @@ class Stats:
     stops: int = 0
     paths_accepted: int = 0
     paths_refused: int = 0
+    #: Paths equal to the one being followed, ignored.
+    paths_repeated: int = 0
     #: Age of the pose a command was computed from when it was published, s.
     latencies: list[float] = field(default_factory=list)
     #: Time from the tick's start (poses taken) to publication, s.
@@ -287,6 +290,7 @@ class ControllerNode:
         path_topic = Topic(self._dp, dds_topic_name(PATH_TOPIC), msgs.Path)
         self._path_readers = [DataReader(self._dp, path_topic, qos=qos) for qos in (PATH_QOS, PATH_VOLATILE_QOS)]
         self._seen_paths: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
+        self._following: tuple[Any, ...] | None = None  # the accepted path's frame, stamps and points
         preview_topic = Topic(self._dp, dds_topic_name(REFERENCE_PATH_TOPIC), msgs.Path)
         self._preview_writer = DataWriter(self._dp, preview_topic, qos=PATH_QOS)
         predicted_topic = Topic(self._dp, dds_topic_name(PREDICTED_POSE_TOPIC), msgs.PoseStamped)
@@ -400,6 +404,15 @@ class ControllerNode:
     def _read_paths(self, t: float) -> None:
         """Takes the paths that arrived; each accepted one becomes the reference."""
         for sample in self._take_paths():
+            # A publisher that repeats its path (a latched topic republished,
+            # `ros2 topic pub` at its rate) must not restart it from rest.
+            same = (
+                sample.header.frame_id,
+                *((p.header.stamp.sec, p.header.stamp.nanosec, p.pose.position.x, p.pose.position.y) for p in sample.poses),
+            )
+            if same == self._following:
+                self.stats.paths_repeated += 1
+                continue
             try:
                 ref, start = reference_from_path(sample, t, self._clock, self.config.scenario.delay, self._timing, self._frame)
                 self.tracker.set_reference(ref, start, PATH_BLEND)  # type: ignore[attr-defined]
@@ -410,6 +423,7 @@ class ControllerNode:
                 self._event(message)
                 continue
             self.stats.paths_accepted += 1
+            self._following = same
             self._event(f"path accepted: {len(sample.poses)} poses ({ref['kind']}), from t = {start:.3f} s")
 
     def _predicted_pose(self) -> tuple[float, float, float]:
@@ -546,7 +560,7 @@ def main(config: NodeConfig) -> int:
     signal.signal(signal.SIGTERM, stop)
     stats = node.run()
     print(f"delaytrack node: {stats.poses} poses ({stats.invalid_poses} refused), {stats.commands} commands, {stats.stops} safety stops")
-    print(f"reference paths: {stats.paths_accepted} accepted, {stats.paths_refused} refused")
+    print(f"reference paths: {stats.paths_accepted} accepted, {stats.paths_refused} refused, {stats.paths_repeated} repeats ignored")
     if stats.latencies:
         lat = sorted(stats.latencies)
         median, p99 = lat[len(lat) // 2], lat[min(len(lat) - 1, int(0.99 * len(lat)))]
