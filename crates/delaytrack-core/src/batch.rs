@@ -345,7 +345,7 @@ impl PastRows {
 
 /// The period of a reference, if it has one (s).
 pub fn reference_lap(reference: &ReferenceSpec) -> Option<f64> {
-    Some(reference.period())
+    reference.period()
 }
 
 /// Runs one scenario and summarises it.

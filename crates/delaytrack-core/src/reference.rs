@@ -5,7 +5,17 @@
 //! heading and inputs follow (docs/numerics.md, "Reference and preview"):
 //! `θd = atan2(ẏd, ẋd)`, `vd = √(ẋd² + ẏd²)`, `ωd = (ẋd ÿd − ẏd ẍd)/(ẋd² + ẏd²)`.
 
+use std::sync::Arc;
+
 use crate::model::Pose;
+
+mod joined;
+mod samples;
+mod waypoints;
+
+pub use joined::Joined;
+pub use samples::{Samples, MAX_FILE_SPEED, MIN_FILE_ROWS};
+pub use waypoints::{WaypointOptions, Waypoints};
 
 /// The virtual robot at one instant: pose (m, m, rad), heading's cosine and
 /// sine, its body-frame position (4), and inputs (m/s, rad/s).
@@ -42,6 +52,28 @@ impl RefPoint {
         Self::with_heading(x, y, heading(dy, dx), dx / v, dy / v, v, omega)
     }
 
+    /// The virtual robot of a path point and its first three derivatives
+    /// (`[p, ṗ, p̈, p⃛]`, each `[x, y]`) by the flatness map. Where the path
+    /// is at rest (`ṗ = 0`) the heading is the direction it moves off in,
+    /// that of the first non-zero derivative (`p̈`, else `p⃛`; else 0), and
+    /// `ωd = 0`: no division by a zero speed.
+    #[inline]
+    pub fn from_jet(j: [[f64; 2]; 4]) -> Self {
+        let [p, d1, d2, d3] = j;
+        let speed_sq = d1[0] * d1[0] + d1[1] * d1[1];
+        // Rest, to within rounding of the derivative's size.
+        let scale = d2[0].hypot(d2[1]) + d3[0].hypot(d3[1]);
+        if speed_sq > (1e-12 * scale).powi(2) && speed_sq > 0.0 {
+            return Self::from_path(p[0], p[1], d1[0], d1[1], d2[0], d2[1]);
+        }
+        let dir = if d2 != [0.0; 2] { d2 } else { d3 };
+        let norm = dir[0].hypot(dir[1]);
+        if norm == 0.0 {
+            return Self::with_heading(p[0], p[1], 0.0, 1.0, 0.0, 0.0, 0.0);
+        }
+        Self::with_heading(p[0], p[1], heading(dir[1], dir[0]), dir[0] / norm, dir[1] / norm, speed_sq.sqrt(), 0.0)
+    }
+
     /// The virtual robot at `(x, y)` heading `theta` (with its cosine and
     /// sine) at speeds `(v, omega)`.
     #[inline(always)]
@@ -68,7 +100,7 @@ impl RefPoint {
 /// `atan2`, whose result may round to `−π` itself (for a direction just
 /// below the negative x axis), which is taken as `π`.
 #[inline]
-fn heading(dy: f64, dx: f64) -> f64 {
+pub(crate) fn heading(dy: f64, dx: f64) -> f64 {
     let th = crate::fastmath::atan2(dy, dx);
     if th <= -std::f64::consts::PI {
         std::f64::consts::PI
@@ -91,6 +123,10 @@ pub trait Reference {
             *o = self.at(t0 + k as f64 * dt);
         }
     }
+
+    /// The path's position, velocity and acceleration at `t`: `[p, ṗ, p̈]`,
+    /// each `[x, y]` (m, m/s, m/s²).
+    fn jet(&self, t: f64) -> [[f64; 2]; 3];
 }
 
 /// The lemniscate of the paper (§V): `xd = A cos(pt)`, `yd = B sin(2pt)`.
@@ -124,6 +160,13 @@ impl Reference for Lemniscate {
             -self.a * p * p * c1,
             -4.0 * self.b * p * p * s2,
         )
+    }
+
+    fn jet(&self, t: f64) -> [[f64; 2]; 3] {
+        let (s1, c1) = crate::fastmath::sin_cos(self.p * t);
+        let (s2, c2) = (2.0 * s1 * c1, c1 * c1 - s1 * s1);
+        let p = self.p;
+        [[self.a * c1, self.b * s2], [-self.a * p * s1, 2.0 * self.b * p * c2], [-self.a * p * p * c1, -4.0 * self.b * p * p * s2]]
     }
 
     /// The same points as [`Lemniscate::at`] without a sine or an arctangent
@@ -301,24 +344,88 @@ impl Reference for Circle {
         let (r, w) = (self.radius, self.rate);
         RefPoint::from_path(self.center[0] + r * c, self.center[1] + r * s, -r * w * s, r * w * c, -r * w * w * c, -r * w * w * s)
     }
+
+    fn jet(&self, t: f64) -> [[f64; 2]; 3] {
+        let (s, c) = crate::fastmath::sin_cos(self.rate * t + self.phase);
+        let (r, w) = (self.radius, self.rate);
+        [[self.center[0] + r * c, self.center[1] + r * s], [-r * w * s, r * w * c], [-r * w * w * c, -r * w * w * s]]
+    }
 }
 
 /// The desired path of a scenario (`[reference]`): one of the paths above,
-/// as a value.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// as a value (the ones that hold data share it: a clone is cheap).
+#[derive(Debug, Clone, PartialEq)]
 pub enum ReferenceSpec {
     Lemniscate(Lemniscate),
     Circle(Circle),
+    Waypoints(Arc<Waypoints>),
+    /// Timed samples: the `file` and `samples` kinds.
+    Samples(Arc<Samples>),
+    /// A path handed over to another while a tracker runs.
+    Joined(Arc<Joined>),
 }
 
 impl ReferenceSpec {
-    /// One lap, s: the natural horizon of Lemma 2's `P(t)` and of a run's
-    /// summary.
-    pub fn period(&self) -> f64 {
+    /// One lap, s, for the paths that repeat: the natural horizon of
+    /// Lemma 2's `P(t)` and of a run's summary. `None` for a path that ends.
+    pub fn period(&self) -> Option<f64> {
         match self {
-            Self::Lemniscate(l) => std::f64::consts::TAU / l.p,
-            Self::Circle(c) => std::f64::consts::TAU / c.rate.abs(),
+            Self::Lemniscate(l) => Some(std::f64::consts::TAU / l.p),
+            Self::Circle(c) => Some(std::f64::consts::TAU / c.rate.abs()),
+            Self::Waypoints(w) => w.lap(),
+            Self::Samples(_) => None,
+            Self::Joined(j) => j.new.period(),
         }
+    }
+
+    /// The time the path's motion covers, s, from 0: one lap of a path
+    /// that repeats (once its ramp from rest is over), else until it comes
+    /// to rest at its end.
+    pub fn horizon(&self) -> f64 {
+        match self {
+            Self::Lemniscate(_) | Self::Circle(_) => self.period().unwrap_or(0.0),
+            Self::Waypoints(w) => match (w.lap(), w.end()) {
+                (Some(lap), _) => w.ramp() + lap,
+                (None, end) => end.unwrap_or(0.0),
+            },
+            Self::Samples(s) => s.span().1,
+            Self::Joined(j) => j.new.horizon().max(j.start + j.length),
+        }
+    }
+
+    /// Where the path ends (open waypoints, samples), s: a run needing it
+    /// later is refused for a sampled path. `None`: defined for all time.
+    pub fn defined_until(&self) -> Option<f64> {
+        match self {
+            Self::Samples(s) => Some(s.span().1),
+            Self::Joined(j) => j.new.defined_until(),
+            _ => None,
+        }
+    }
+
+    /// The largest `vd` and `|ωd|` over `[t0, t1]`, sampled every `dt` s,
+    /// with the times they occur: `((v, t_v), (ω, t_ω))`.
+    pub fn peaks(&self, t0: f64, t1: f64, dt: f64) -> ((f64, f64), (f64, f64)) {
+        let mut best = ((0.0f64, t0), (0.0f64, t0));
+        let steps = ((t1 - t0) / dt).ceil().max(0.0) as usize;
+        let mut block = vec![RefPoint::default(); 256];
+        let mut k = 0;
+        while k <= steps {
+            let len = (steps + 1 - k).min(block.len());
+            let start = t0 + k as f64 * dt;
+            self.sample(start, dt, &mut block[..len]);
+            for (i, r) in block[..len].iter().enumerate() {
+                let t = start + i as f64 * dt;
+                if r.v > best.0 .0 {
+                    best.0 = (r.v, t);
+                }
+                if r.omega.abs() > best.1 .0 {
+                    best.1 = (r.omega.abs(), t);
+                }
+            }
+            k += len;
+        }
+        best
     }
 }
 
@@ -328,6 +435,9 @@ impl Reference for ReferenceSpec {
         match self {
             Self::Lemniscate(l) => l.at(t),
             Self::Circle(c) => c.at(t),
+            Self::Waypoints(w) => w.at(t),
+            Self::Samples(s) => s.at(t),
+            Self::Joined(j) => j.at(t),
         }
     }
 
@@ -336,6 +446,19 @@ impl Reference for ReferenceSpec {
         match self {
             Self::Lemniscate(l) => l.sample(t0, dt, out),
             Self::Circle(c) => c.sample(t0, dt, out),
+            Self::Waypoints(w) => w.sample(t0, dt, out),
+            Self::Samples(s) => s.sample(t0, dt, out),
+            Self::Joined(j) => j.sample(t0, dt, out),
+        }
+    }
+
+    fn jet(&self, t: f64) -> [[f64; 2]; 3] {
+        match self {
+            Self::Lemniscate(l) => l.jet(t),
+            Self::Circle(c) => c.jet(t),
+            Self::Waypoints(w) => w.jet(t),
+            Self::Samples(s) => s.jet(t),
+            Self::Joined(j) => j.jet(t),
         }
     }
 }
@@ -360,7 +483,7 @@ mod circle_tests {
         let q = c.at(std::f64::consts::PI);
         assert!((q.x - 1.0).abs() < 1e-12 && (q.y - 1.0).abs() < 1e-12);
         assert!((q.theta.abs() - std::f64::consts::PI).abs() < 1e-12);
-        assert_eq!(ReferenceSpec::Circle(c).period(), 4.0 * std::f64::consts::PI);
+        assert_eq!(ReferenceSpec::Circle(c).period(), Some(4.0 * std::f64::consts::PI));
     }
 }
 

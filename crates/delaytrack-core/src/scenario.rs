@@ -151,6 +151,46 @@ impl Scenario {
         self.validated().map(|(grid, law, _)| (grid, law))
     }
 
+    /// The reference against the robot's limits (`robot.max_linear_speed`,
+    /// `robot.max_angular_speed`, and the firmware's `plant.*` ones) over
+    /// the run, `[0, duration + h]`: refused when its peak `vd` or `|ωd|`
+    /// exceeds a limit (naming the peak, when it occurs and the limit);
+    /// above [`FEASIBILITY_MARGIN`] of one, the warnings to print (the law
+    /// needs room to correct).
+    pub fn feasibility(&self) -> Result<Vec<String>, ConfigError> {
+        let limit = |a: Option<f64>, b: Option<f64>, key_a: &'static str, key_b: &'static str| match (a, b) {
+            (Some(a), Some(b)) if b < a => Some((b, key_b)),
+            (Some(a), _) => Some((a, key_a)),
+            (None, Some(b)) => Some((b, key_b)),
+            (None, None) => None,
+        };
+        let plant = &self.deploy.plant;
+        let linear = limit(self.max_linear_speed, plant.max_linear_speed, "robot.max_linear_speed", "plant.max_linear_speed");
+        let angular = limit(self.max_angular_speed, plant.max_angular_speed, "robot.max_angular_speed", "plant.max_angular_speed");
+        if linear.is_none() && angular.is_none() {
+            return Ok(Vec::new());
+        }
+        let horizon = self.duration + self.delay;
+        let ((v, tv), (w, tw)) = self.reference.peaks(0.0, horizon, FEASIBILITY_STEP.min(horizon / 16.0));
+        let mut warnings = Vec::new();
+        for (peak, at, lim, what, unit) in [(v, tv, linear, "vd", "m/s"), (w, tw, angular, "|ωd|", "rad/s")] {
+            let Some((lim, key)) = lim else { continue };
+            if peak > lim {
+                return Err(ConfigError::new(
+                    "reference",
+                    format!("its peak {what} = {peak:.4} {unit} at t = {at:.3} s exceeds {key} = {lim} {unit}; slow the path down"),
+                ));
+            }
+            if peak > FEASIBILITY_MARGIN * lim {
+                warnings.push(format!(
+                    "reference: its peak {what} = {peak:.4} {unit} at t = {at:.3} s is {:.0} % of {key} = {lim} {unit}; the law has little room to correct",
+                    100.0 * peak / lim
+                ));
+            }
+        }
+        Ok(warnings)
+    }
+
     /// [`Scenario::validate`], with the tracker a sampled scenario's check
     /// built (`None` in continuous mode), kept so that its run does not
     /// build it again.
@@ -175,7 +215,7 @@ impl Scenario {
                 ));
             }
         }
-        match self.reference {
+        match &self.reference {
             ReferenceSpec::Lemniscate(l) => {
                 crate::rules::finite("reference.A", l.a)?;
                 crate::rules::finite("reference.B", l.b)?;
@@ -189,6 +229,21 @@ impl Scenario {
                 positive("reference.radius", c.radius)?;
                 crate::rules::non_zero("reference.rate", c.rate)?;
                 crate::rules::finite("reference.phase", c.phase)?;
+            }
+            // Checked as they were built.
+            ReferenceSpec::Waypoints(_) | ReferenceSpec::Samples(_) | ReferenceSpec::Joined(_) => {}
+        }
+        if let Some(end) = self.reference.defined_until() {
+            // The law aims at ξd(t + h): the run needs the path until duration + h.
+            let needed = self.duration + self.delay;
+            if end < needed - 1e-9 * needed {
+                return Err(ConfigError::new(
+                    "simulation.duration",
+                    format!(
+                        "{} s needs the reference until {needed} s (duration + h), and it ends at {end} s; shorten the run or extend the path",
+                        self.duration
+                    ),
+                ));
             }
         }
         if self.predictor.stages < 1 {
@@ -381,7 +436,7 @@ impl Scenario {
             gains,
             initial: self.predictor.initial,
             law,
-            reference: self.reference,
+            reference: self.reference.clone(),
             timeout: 0.5,
             command_resolution: self.deploy.plant.command_resolution,
             robot_limits: CommandLimits {
@@ -478,6 +533,13 @@ impl LoopVisitor for RecordRun<'_> {
 /// computing), so that a mistyped step or duration is an error rather than
 /// a run that never ends or an allocation that fails.
 pub const MAX_STEPS: usize = 100_000_000;
+
+/// The fraction of a robot limit above which a reference runs with a
+/// warning ([`Scenario::feasibility`]).
+pub const FEASIBILITY_MARGIN: f64 = 0.8;
+
+/// The sampling step of [`Scenario::feasibility`], s.
+const FEASIBILITY_STEP: f64 = 0.005;
 
 /// The most rows [`simulate`] records: 2·10⁷ (5.5 hours at 1 ms, 4.3 GB of
 /// [`Trajectory`]); longer runs are summarised ([`crate::batch`]).

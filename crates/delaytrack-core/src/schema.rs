@@ -106,6 +106,11 @@ pub enum Kind {
     /// Gain triples > 0: one triple for every stage, or a list of triples
     /// (stored as a list of lists).
     Triples,
+    Bool,
+    /// A list of points `[x, y]`, finite (at least one).
+    Points,
+    /// A list of finite numbers (at least one).
+    Series,
 }
 
 impl Kind {
@@ -117,6 +122,9 @@ impl Kind {
             Self::Str | Self::Choice(_) => "string".into(),
             Self::Numbers { len, .. } => format!("{len} numbers"),
             Self::Triples => "3 numbers, or n triples".into(),
+            Self::Bool => "boolean".into(),
+            Self::Points => "list of [x, y]".into(),
+            Self::Series => "list of numbers".into(),
         }
     }
 
@@ -128,6 +136,9 @@ impl Kind {
             Self::Integer { .. } => "int",
             Self::Str | Self::Choice(_) => "str",
             Self::Numbers { .. } | Self::Triples => "triple",
+            Self::Bool => "bool",
+            Self::Points => "points",
+            Self::Series => "series",
         }
     }
 }
@@ -142,6 +153,7 @@ pub enum Default {
     Number(f64),
     Integer(i64),
     Text(&'static str),
+    Flag(bool),
     /// Filled in from other keys, as described
     /// ([`crate::scenario::ValidScenario`]).
     Depends(&'static str),
@@ -153,6 +165,7 @@ impl Default {
             Self::Number(x) => Some(Value::Float(x)),
             Self::Integer(i) => Some(Value::Int(i)),
             Self::Text(s) => Some(Value::Str(s.to_string())),
+            Self::Flag(b) => Some(Value::Bool(b)),
             Self::Required | Self::Off(_) | Self::Depends(_) => None,
         }
     }
@@ -165,6 +178,7 @@ impl Default {
             Self::Number(x) => format!("{x}"),
             Self::Integer(i) => format!("{i}"),
             Self::Text(s) => format!("\"{s}\""),
+            Self::Flag(b) => format!("{b}"),
         }
     }
 }
@@ -239,6 +253,28 @@ impl KeySpec {
                 };
                 Ok(Value::List(triples.iter().map(|t| Value::list_of_numbers(t)).collect()))
             }
+            Kind::Bool => match value {
+                Value::Bool(_) => Ok(value.clone()),
+                _ => Err(wrong("true or false")),
+            },
+            Kind::Points => match value {
+                Value::List(items) if !items.is_empty() => Ok(Value::List(
+                    items
+                        .iter()
+                        .enumerate()
+                        .map(|(i, p)| {
+                            numbers(key, p, 2, Rule::Finite)
+                                .map(|xy| Value::list_of_numbers(&xy))
+                                .map_err(|e| ConfigError::new(key, format!("point {}: {}", i + 1, e.problem)))
+                        })
+                        .collect::<Result<_, _>>()?,
+                )),
+                _ => Err(wrong("a list of points [x, y]")),
+            },
+            Kind::Series => match value {
+                Value::List(items) if !items.is_empty() => Ok(Value::list_of_numbers(&numbers(key, value, items.len(), Rule::Finite)?)),
+                _ => Err(wrong("a list of numbers")),
+            },
         }
     }
 }
@@ -314,10 +350,13 @@ pub const SECTIONS: &[SectionSpec] = &[
 /// The predictor kinds (`predictor.kind`).
 pub const PREDICTOR_KINDS: &[&str] = &["subpredictor", "none", "open-loop", "alvarez-aguirre"];
 /// The reference kinds (`reference.kind`).
-pub const REFERENCE_KINDS: &[&str] = &["lemniscate", "circle"];
+pub const REFERENCE_KINDS: &[&str] = &["lemniscate", "circle", "waypoints", "file", "samples"];
 
 const LEMNISCATE: Option<(&str, &str)> = Some(("reference.kind", "lemniscate"));
 const CIRCLE: Option<(&str, &str)> = Some(("reference.kind", "circle"));
+const WAYPOINTS: Option<(&str, &str)> = Some(("reference.kind", "waypoints"));
+const FILE: Option<(&str, &str)> = Some(("reference.kind", "file"));
+const SAMPLES: Option<(&str, &str)> = Some(("reference.kind", "samples"));
 
 /// Every key of a scenario file, in file order: the one definition the
 /// reader, the binding, the sweep and the docs' key table use.
@@ -440,7 +479,9 @@ pub const KEYS: &[KeySpec] = &[
         field: "",
         sweep: false,
         only: None,
-        doc: "the path: `\"lemniscate\"`, xd = A cos(pt), yd = B sin(2pt) (35); `\"circle\"`, driven forward at a constant rate",
+        doc: "the path: `\"lemniscate\"`, xd = A cos(pt), yd = B sin(2pt) (35); `\"circle\"`, driven forward at a constant rate; \
+              `\"waypoints\"`, a smooth curve through points at a cruise speed; `\"file\"`, timed samples t, x, y from a CSV file; \
+              `\"samples\"`, timed samples given in the document",
     },
     KeySpec {
         key: "reference.A",
@@ -511,6 +552,96 @@ pub const KEYS: &[KeySpec] = &[
         sweep: true,
         only: CIRCLE,
         doc: "the angle of the point at t = 0: (cx + R cos φ, cy + R sin φ)",
+    },
+    KeySpec {
+        key: "reference.points",
+        kind: Kind::Points,
+        default: Default::Required,
+        unit: "m",
+        field: "",
+        sweep: false,
+        only: WAYPOINTS,
+        doc: "the points [x, y] the curve passes through, in order (at least 2; 3 when closed; no two consecutive equal)",
+    },
+    KeySpec {
+        key: "reference.speed",
+        kind: Kind::Number(Rule::Positive),
+        default: Default::Required,
+        unit: "m/s",
+        field: "",
+        sweep: true,
+        only: WAYPOINTS,
+        doc: "the cruise speed: vd ≤ speed (lower where the robot's limits or the turns ask for it)",
+    },
+    KeySpec {
+        key: "reference.accel",
+        kind: Kind::Number(Rule::Positive),
+        default: Default::Number(0.5),
+        unit: "m/s²",
+        field: "",
+        sweep: true,
+        only: WAYPOINTS,
+        doc: "the largest acceleration of the reference point, turns included",
+    },
+    KeySpec {
+        key: "reference.closed",
+        kind: Kind::Bool,
+        default: Default::Flag(false),
+        unit: "",
+        field: "",
+        sweep: false,
+        only: WAYPOINTS,
+        doc: "true: through the points again and again (a closed curve); false: from rest at the first to rest at the last",
+    },
+    KeySpec {
+        key: "reference.start",
+        kind: Kind::Number(Rule::NonNegative),
+        default: Default::Number(0.0),
+        unit: "s",
+        field: "",
+        sweep: true,
+        only: WAYPOINTS,
+        doc: "when the reference sets off from rest at the first point",
+    },
+    KeySpec {
+        key: "reference.path",
+        kind: Kind::Str,
+        default: Default::Required,
+        unit: "",
+        field: "",
+        sweep: false,
+        only: FILE,
+        doc: "a CSV file of rows t, x, y (s, m, m; relative to the scenario file), t increasing, at least 6 rows, covering the run and h",
+    },
+    KeySpec {
+        key: "reference.t",
+        kind: Kind::Series,
+        default: Default::Required,
+        unit: "s",
+        field: "",
+        sweep: false,
+        only: SAMPLES,
+        doc: "the sample times, increasing (at least 2)",
+    },
+    KeySpec {
+        key: "reference.x",
+        kind: Kind::Series,
+        default: Default::Required,
+        unit: "m",
+        field: "",
+        sweep: false,
+        only: SAMPLES,
+        doc: "the samples' x",
+    },
+    KeySpec {
+        key: "reference.y",
+        kind: Kind::Series,
+        default: Default::Required,
+        unit: "m",
+        field: "",
+        sweep: false,
+        only: SAMPLES,
+        doc: "the samples' y",
     },
     KeySpec {
         key: "predictor.kind",
@@ -905,6 +1036,48 @@ impl Document {
         }
     }
 
+    pub(crate) fn flag(&self, key: &str) -> Option<bool> {
+        match self.get(key) {
+            Some(Value::Bool(b)) => Some(*b),
+            _ => None,
+        }
+    }
+
+    pub(crate) fn series(&self, key: &str) -> Option<Vec<f64>> {
+        match self.get(key) {
+            Some(Value::List(l)) => l.iter().map(Value::as_f64).collect(),
+            _ => None,
+        }
+    }
+
+    pub(crate) fn points(&self, key: &str) -> Option<Vec<[f64; 2]>> {
+        match self.get(key) {
+            Some(Value::List(l)) => l
+                .iter()
+                .map(|p| match p {
+                    Value::List(p) if p.len() == 2 => Some([p[0].as_f64()?, p[1].as_f64()?]),
+                    _ => None,
+                })
+                .collect(),
+            _ => None,
+        }
+    }
+
+    /// A copy with section `name` replaced by `table` (a [`Value::Table`]
+    /// of its keys), checked again as a whole document: how a whole
+    /// `[reference]` is swapped.
+    pub fn with_section(&self, name: &str, table: &Value) -> Result<Self, ConfigError> {
+        if !SECTIONS.iter().any(|s| s.name == name) {
+            return Err(ConfigError::new(name, "is not a section"));
+        }
+        let Value::Table(mut top) = self.to_value() else { unreachable!("a document is a table") };
+        match top.iter_mut().find(|(n, _)| n == name) {
+            Some(entry) => entry.1 = table.clone(),
+            None => top.push((name.to_string(), table.clone())),
+        }
+        Self::from_value(&Value::Table(top))
+    }
+
     pub(crate) fn triples(&self, key: &str) -> Option<Vec<[f64; 3]>> {
         match self.get(key) {
             Some(Value::List(l)) => l
@@ -929,7 +1102,8 @@ pub fn markdown_table() -> String {
             Kind::Integer { min } => format!("≥ {min}"),
             Kind::Choice(options) => quoted(options).iter().map(|o| format!("`{o}`")).collect::<Vec<_>>().join(", "),
             Kind::Triples => "> 0".into(),
-            Kind::Str => String::new(),
+            Kind::Points | Kind::Series => "finite".into(),
+            Kind::Str | Kind::Bool => String::new(),
         };
         let mut default = match spec.default {
             Default::Text(s) => format!("`\"{s}\"`"),

@@ -386,13 +386,15 @@ pub fn reference_omega(reference: &ReferenceSpec) -> impl Fn(f64) -> f64 + Sync 
             }
         }
         ReferenceSpec::Circle(c) => c.rate,
+        other => other.at(t).omega,
     }
 }
 
-/// The period of a scenario's reference (s): one lap, the natural horizon
-/// for Lemma 2's `P(t)`.
+/// The natural horizon for Lemma 2's `P(t)` (s): one lap of a reference
+/// that repeats, the time until it comes to rest for one that ends
+/// ([`ReferenceSpec::horizon`]).
 pub fn reference_period(reference: &ReferenceSpec) -> f64 {
-    reference.period()
+    reference.horizon()
 }
 
 /// [`theorem1_hbar_max`] for many gain triples on rayon's pool, in order,

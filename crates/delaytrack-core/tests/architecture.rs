@@ -17,8 +17,8 @@ use std::path::{Path, PathBuf};
 /// The layers, lowest first. A module may import only modules of lower
 /// layers.
 const LAYERS: &[(&str, &[&str])] = &[
-    // CPU feature probe, elementary functions, the error types.
-    ("foundation", &["cpu", "error", "fastmath"]),
+    // CPU feature probe, elementary functions, interpolating splines, the error types.
+    ("foundation", &["cpu", "error", "fastmath", "spline"]),
     // The unicycle and its frames: (1), (3)-(5); the rules a configuration value meets.
     ("model", &["model", "rules"]),
     // The parts of a loop: path (35), history, measurement, plant, predictors (10)-(12).

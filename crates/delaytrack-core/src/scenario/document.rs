@@ -9,7 +9,9 @@ use crate::control::{ErrorDefinition, TrackingLaw};
 use crate::error::{ConfigError, SimError};
 use crate::plant::{Drive, PlantSpec};
 use crate::predictor::InitialPrediction;
-use crate::reference::{Circle, Lemniscate};
+use std::sync::Arc;
+
+use crate::reference::{Circle, Lemniscate, Samples, WaypointOptions, Waypoints};
 use crate::schema::{Document, Value};
 use crate::sim::Grid;
 use crate::tracker::Tracker;
@@ -45,6 +47,13 @@ impl Scenario {
     /// `predictor.gains` for the kinds without a chain). The cross-key
     /// rules are [`Scenario::validate`]'s.
     pub fn from_document(doc: &mut Document) -> Result<Self, ConfigError> {
+        Self::from_document_with(doc, None)
+    }
+
+    /// [`Scenario::from_document`], taking `reuse` as the reference (one
+    /// built from the same `[reference]` and robot limits) instead of
+    /// building it again.
+    fn from_document_with(doc: &mut Document, reuse: Option<&ReferenceSpec>) -> Result<Self, ConfigError> {
         doc.fill("name", Value::Str("scenario".into()));
         let kind = PredictorKind::parse(doc.text("predictor.kind").unwrap_or("subpredictor"))?;
         let chain = kind == PredictorKind::Subpredictor;
@@ -66,17 +75,9 @@ impl Scenario {
         }
         let number = |key: &str| doc.number(key).ok_or_else(|| ConfigError::new(key, "is missing"));
         let seed = |key: &str| doc.integer(key).unwrap_or(0) as u64;
-        let reference = match doc.text("reference.kind") {
-            Some("lemniscate") => {
-                ReferenceSpec::Lemniscate(Lemniscate { a: number("reference.A")?, b: number("reference.B")?, p: number("reference.p")? })
-            }
-            Some("circle") => ReferenceSpec::Circle(Circle {
-                center: doc.numbers2("reference.center").ok_or_else(|| ConfigError::new("reference.center", "is missing"))?,
-                radius: number("reference.radius")?,
-                rate: number("reference.rate")?,
-                phase: doc.number("reference.phase").unwrap_or(0.0),
-            }),
-            other => return Err(ConfigError::new("reference.kind", format!("unknown value {other:?}"))),
+        let reference = match reuse {
+            Some(r) => r.clone(),
+            None => reference_of(doc)?,
         };
         let noise = doc.has_section("noise").then(|| NoiseSpec {
             position: doc.number("noise.position").unwrap_or(0.0),
@@ -143,6 +144,58 @@ impl Scenario {
     }
 }
 
+/// The reference of a checked document's `[reference]` (the waypoints
+/// timed with `robot.max_linear_speed` and `robot.max_angular_speed`).
+fn reference_of(doc: &Document) -> Result<ReferenceSpec, ConfigError> {
+    let number = |key: &str| doc.number(key).ok_or_else(|| ConfigError::new(key, "is missing"));
+Ok(match doc.text("reference.kind") {
+        Some("lemniscate") => {
+            ReferenceSpec::Lemniscate(Lemniscate { a: number("reference.A")?, b: number("reference.B")?, p: number("reference.p")? })
+        }
+        Some("circle") => ReferenceSpec::Circle(Circle {
+            center: doc.numbers2("reference.center").ok_or_else(|| ConfigError::new("reference.center", "is missing"))?,
+            radius: number("reference.radius")?,
+            rate: number("reference.rate")?,
+            phase: doc.number("reference.phase").unwrap_or(0.0),
+        }),
+        Some("waypoints") => {
+            let points = doc.points("reference.points").ok_or_else(|| ConfigError::new("reference.points", "is missing"))?;
+            let limit = |key: &str| doc.number(key).unwrap_or(f64::INFINITY);
+            let options = WaypointOptions {
+                speed: number("reference.speed")?,
+                accel: doc.number("reference.accel").unwrap_or(0.5),
+                closed: doc.flag("reference.closed").unwrap_or(false),
+                start: doc.number("reference.start").unwrap_or(0.0),
+                max_linear_speed: limit("robot.max_linear_speed"),
+                max_angular_speed: limit("robot.max_angular_speed"),
+            };
+            ReferenceSpec::Waypoints(Arc::new(Waypoints::new(&points, options)?))
+        }
+        Some("file") => {
+            let path = doc.text("reference.path").ok_or_else(|| ConfigError::new("reference.path", "is missing"))?;
+            ReferenceSpec::Samples(Arc::new(Samples::from_csv(std::path::Path::new(path))?))
+        }
+        Some("samples") => {
+            let series = |key: &str| doc.series(key).ok_or_else(|| ConfigError::new(key, "is missing"));
+            let (t, x, y) = (series("reference.t")?, series("reference.x")?, series("reference.y")?);
+            ReferenceSpec::Samples(Arc::new(Samples::new("reference.t", &t, &x, &y)?))
+        }
+        other => return Err(ConfigError::new("reference.kind", format!("unknown value {other:?}"))),
+    })
+}
+
+/// Keys whose change builds the reference again.
+fn remakes_reference(key: &str) -> bool {
+    key.starts_with("reference") || matches!(key, "robot.max_linear_speed" | "robot.max_angular_speed")
+}
+
+/// Keys whose change checks the reference against the limits again.
+fn rechecks_feasibility(key: &str) -> bool {
+    remakes_reference(key)
+        || key.starts_with("plant")
+        || matches!(key, "simulation.duration" | "delay.input")
+}
+
 /// A scenario validated once, with what validation found and built: the
 /// time grid, the law, a sampled scenario's tracker, and the document it
 /// came from (defaults filled in).
@@ -155,23 +208,44 @@ pub struct ValidScenario {
     /// Sampled mode: the tracker validation built, not yet updated (each
     /// run starts from a copy).
     tracker: Option<Tracker>,
+    /// What [`Scenario::feasibility`] found: the warnings, or why a run
+    /// of it is refused (a design of it is not).
+    feasibility: Result<Vec<String>, ConfigError>,
 }
 
 impl ValidScenario {
     /// Validates a scenario built in code (it has no document).
     pub fn new(scenario: Scenario) -> Result<Self, ConfigError> {
-        Self::validated(None, scenario)
+        Self::validated(None, scenario, None)
     }
 
     /// Builds and validates the scenario of a checked document.
-    pub fn from_document(mut document: Document) -> Result<Self, ConfigError> {
-        let scenario = Scenario::from_document(&mut document)?;
-        Self::validated(Some(document), scenario)
+    pub fn from_document(document: Document) -> Result<Self, ConfigError> {
+        Self::built(document, None, None)
     }
 
-    fn validated(document: Option<Document>, scenario: Scenario) -> Result<Self, ConfigError> {
+    /// Builds and validates, taking the reference and the warnings of
+    /// another scenario where the document leaves them as they were.
+    fn built(
+        mut document: Document,
+        reference: Option<&ReferenceSpec>,
+        feasibility: Option<&Result<Vec<String>, ConfigError>>,
+    ) -> Result<Self, ConfigError> {
+        let scenario = Scenario::from_document_with(&mut document, reference)?;
+        Self::validated(Some(document), scenario, feasibility)
+    }
+
+    fn validated(
+        document: Option<Document>,
+        scenario: Scenario,
+        feasibility: Option<&Result<Vec<String>, ConfigError>>,
+    ) -> Result<Self, ConfigError> {
         let (grid, law, tracker) = scenario.validated()?;
-        Ok(Self { document, scenario, grid, law, tracker })
+        let feasibility = match feasibility {
+            Some(f) => f.clone(),
+            None => scenario.feasibility(),
+        };
+        Ok(Self { document, scenario, grid, law, tracker, feasibility })
     }
 
     /// Checks a document tree against the schema, then as a whole.
@@ -186,7 +260,25 @@ impl ValidScenario {
         for (key, value) in changes {
             document.set(key, Some(value))?;
         }
-        Self::from_document(document)
+        // A sweep over gains or delays keeps the path: it is not built (a
+        // file read, a spline solved) or checked against the limits again.
+        let reference = (!changes.iter().any(|(k, _)| remakes_reference(k))).then_some(&self.scenario.reference);
+        let feasibility = (!changes.iter().any(|(k, _)| rechecks_feasibility(k))).then_some(&self.feasibility);
+        Self::built(document, reference, feasibility)
+    }
+
+    /// A copy with section `name` replaced by `table` (the keys of a whole
+    /// `[reference]`, say), validated again.
+    pub fn with_section(&self, name: &str, table: &Value) -> Result<Self, ConfigError> {
+        let document = self.document.as_ref().ok_or_else(|| ConfigError::new("scenario", "was built in code, not from a document"))?;
+        Self::from_document(document.with_section(name, table)?)
+    }
+
+    /// The reference against the robot's limits ([`Scenario::feasibility`]):
+    /// the warnings (a peak above 80 % of a limit), one line each, or the
+    /// refusal of a run (a peak above a limit).
+    pub fn feasibility(&self) -> Result<&[String], ConfigError> {
+        self.feasibility.as_deref().map_err(Clone::clone)
     }
 
     pub fn scenario(&self) -> &Scenario {
@@ -215,6 +307,7 @@ impl ValidScenario {
     /// Runs it and records every step (no validation again; a sampled run
     /// starts from a copy of [`ValidScenario::sampled_tracker`]).
     pub fn simulate(&self) -> Result<Trajectory, SimError> {
+        self.feasibility()?;
         super::simulate_valid(&self.scenario, self.grid, &self.law, self.tracker.as_ref())
     }
 

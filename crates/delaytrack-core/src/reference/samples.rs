@@ -1,0 +1,144 @@
+//! The `file` and `samples` references: a path given as timed samples
+//! `(t, x, y)`, interpolated by the quintic spline in t through them
+//! (docs/numerics.md, "Sampled paths").
+//!
+//! Between the first and the last sample the flatness map (35) applies to
+//! the spline; where it is at rest (`ẋ = ẏ = 0`, as at a sampled stop) the
+//! heading is the direction in which it moves off (that of the first
+//! non-zero derivative) and `ωd = 0`. Before the first sample the
+//! reference rests on the first point, after the last on the last.
+
+use super::{RefPoint, Reference};
+use crate::error::ConfigError;
+use crate::spline::PlanarSpline;
+
+/// The fastest a file's step may imply, m/s: a faster one is a typo or a
+/// unit mistake (millimetres for metres).
+pub const MAX_FILE_SPEED: f64 = 10.0;
+
+/// The fewest rows of a `file` reference (the quintic spline's not-a-knot
+/// ends need six).
+pub const MIN_FILE_ROWS: usize = 6;
+
+/// A path through timed samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Samples {
+    curve: PlanarSpline,
+    /// First and last sample times, s.
+    first: f64,
+    last: f64,
+}
+
+impl Samples {
+    /// The path through `(t[i], x[i], y[i])` (s, m, m): at least 2
+    /// samples, `t` strictly increasing, every value finite. Refusals name
+    /// `key` and the (1-based) sample.
+    pub fn new(key: &str, t: &[f64], x: &[f64], y: &[f64]) -> Result<Self, ConfigError> {
+        if t.len() != x.len() || t.len() != y.len() {
+            return Err(ConfigError::new(key, format!("t, x and y must have one length, not {}, {} and {}", t.len(), x.len(), y.len())));
+        }
+        if t.len() < 2 {
+            return Err(ConfigError::new(key, format!("needs at least 2 samples, not {}", t.len())));
+        }
+        for i in 0..t.len() {
+            if !(t[i].is_finite() && x[i].is_finite() && y[i].is_finite()) {
+                return Err(ConfigError::new(key, format!("sample {}: ({}, {}, {}) is not finite", i + 1, t[i], x[i], y[i])));
+            }
+            if i > 0 && !(t[i] > t[i - 1]) {
+                return Err(ConfigError::new(key, format!("sample {}: t = {} s does not increase (after {} s)", i + 1, t[i], t[i - 1])));
+            }
+        }
+        let points: Vec<[f64; 2]> = x.iter().zip(y).map(|(&a, &b)| [a, b]).collect();
+        let curve = PlanarSpline::open(t, &points).map_err(|e| ConfigError::new(key, e.to_string()))?;
+        Ok(Self { curve, first: t[0], last: t[t.len() - 1] })
+    }
+
+    /// The samples of a CSV file with columns `t, x, y` (s, m, m; further
+    /// columns ignored; a first row that is not numbers is a header; blank
+    /// lines and lines starting with `#` are skipped). Refusals name
+    /// `reference.path` and the file's row: too few rows (fewer than
+    /// [`MIN_FILE_ROWS`]), a value that is not a finite number, `t` not
+    /// increasing, a step faster than [`MAX_FILE_SPEED`].
+    pub fn from_csv(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let key = "reference.path";
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::new(key, format!("cannot read {}: {e}", path.display())))?;
+        let (mut t, mut x, mut y): (Vec<f64>, Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new(), Vec::new());
+        let mut rows: Vec<usize> = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            let row = i + 1;
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let fields: Vec<&str> = line.split([',', ';', '\t']).map(str::trim).collect();
+            let numbers: Vec<Option<f64>> = fields.iter().take(3).map(|f| f.parse::<f64>().ok()).collect();
+            if rows.is_empty() && t.is_empty() && numbers.iter().all(Option::is_none) {
+                continue; // the header
+            }
+            let bad = |what: String| ConfigError::new(key, format!("{} row {row}: {what}", path.display()));
+            if fields.len() < 3 {
+                return Err(bad(format!("needs 3 columns t, x, y, not {}", fields.len())));
+            }
+            let mut v = [0.0; 3];
+            for (c, name) in ["t", "x", "y"].iter().enumerate() {
+                v[c] = numbers[c].filter(|n| n.is_finite()).ok_or_else(|| bad(format!("{name} = {:?} is not a finite number", fields[c])))?;
+            }
+            if let (Some(&tp), Some(&xp), Some(&yp)) = (t.last(), x.last(), y.last()) {
+                if !(v[0] > tp) {
+                    return Err(bad(format!("t = {} s does not increase (after {tp} s)", v[0])));
+                }
+                let speed = (v[1] - xp).hypot(v[2] - yp) / (v[0] - tp);
+                if speed > MAX_FILE_SPEED {
+                    return Err(bad(format!("the step from the row before implies {speed:.4} m/s, over {MAX_FILE_SPEED} m/s")));
+                }
+            }
+            t.push(v[0]);
+            x.push(v[1]);
+            y.push(v[2]);
+            rows.push(row);
+        }
+        if t.len() < MIN_FILE_ROWS {
+            return Err(ConfigError::new(key, format!("{} has {} rows of samples; a path takes at least {MIN_FILE_ROWS}", path.display(), t.len())));
+        }
+        Self::new(key, &t, &x, &y)
+    }
+
+    /// First and last sample times, s.
+    pub fn span(&self) -> (f64, f64) {
+        (self.first, self.last)
+    }
+
+    #[inline]
+    fn point(&self, t: f64, hint: &mut usize) -> RefPoint {
+        let inside = t.clamp(self.first, self.last);
+        let j = self.curve.jet(inside, hint);
+        if inside != t {
+            // At rest on an end point, heading as the path there.
+            let p = RefPoint::from_jet(j);
+            return RefPoint::with_heading(j[0][0], j[0][1], p.theta, p.cos_theta, p.sin_theta, 0.0, 0.0);
+        }
+        RefPoint::from_jet(j)
+    }
+}
+
+impl Reference for Samples {
+    fn at(&self, t: f64) -> RefPoint {
+        self.point(t, &mut 0)
+    }
+
+    fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        let mut hint = 0;
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.point(t0 + k as f64 * dt, &mut hint);
+        }
+    }
+
+    fn jet(&self, t: f64) -> [[f64; 2]; 3] {
+        let inside = t.clamp(self.first, self.last);
+        let j = self.curve.jet(inside, &mut 0);
+        if inside != t {
+            return [j[0], [0.0; 2], [0.0; 2]];
+        }
+        [j[0], j[1], j[2]]
+    }
+}
