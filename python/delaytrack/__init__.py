@@ -13,14 +13,30 @@ ahead, and a tracking law fed by that estimate.
 
 from delaytrack._core import ScenarioError, SimulationError, Tracker, __version__
 from delaytrack.design import DesignReport, StabilityMap, design, stability_map
-from delaytrack.scenario import WAFFLE_PI, Circle, Lemniscate, Plant, Scenario, load_scenario, paper_scenario, parse_scenario
+from delaytrack.scenario import (
+    WAFFLE_PI,
+    Circle,
+    File,
+    Lemniscate,
+    Plant,
+    ReferencePoints,
+    Samples,
+    Scenario,
+    Waypoints,
+    load_scenario,
+    paper_scenario,
+    parse_scenario,
+)
 from delaytrack.simulate import SimulationResult, simulate
 
 __all__ = [
     "Circle",
     "DesignReport",
+    "File",
     "Lemniscate",
     "Plant",
+    "ReferencePoints",
+    "Samples",
     "Scenario",
     "ScenarioError",
     "SimulationError",
@@ -28,6 +44,7 @@ __all__ = [
     "StabilityMap",
     "Tracker",
     "WAFFLE_PI",
+    "Waypoints",
     "__version__",
     "design",
     "load_scenario",

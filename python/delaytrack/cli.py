@@ -428,8 +428,14 @@ def _simulate(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
+    import warnings
+
     try:
-        result = simulate(scenario)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = simulate(scenario)
+        for w in caught:
+            print(f"delaytrack: warning: {w.message}", file=sys.stderr)
     except SimulationError as e:
         print(f"delaytrack: {args.scenario}: {e}", file=sys.stderr)
         return 1

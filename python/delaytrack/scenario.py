@@ -48,7 +48,9 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
+
+import numpy as np
 
 from delaytrack import _core
 
@@ -74,8 +76,31 @@ PREDICTOR_KINDS = _choices("predictor.kind")
 REFERENCE_KINDS = _choices("reference.kind")
 
 
+class ReferencePoints(NamedTuple):
+    """A reference at an array of times: ``x``, ``y`` (m), ``theta`` (rad,
+    in (−π, π]), ``v`` (m/s) and ``omega`` (rad/s), each an array like the
+    times (the flatness map of (35))."""
+
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+
+
+class _Reference:
+    """What every reference object can do."""
+
+    def at(self, t: Any) -> ReferencePoints:
+        """The reference at the times ``t`` (s, a number or an array) on its
+        own (a scenario's waypoints are also timed by the robot's limits:
+        :meth:`Scenario.reference_at` gives them as the run follows them)."""
+        times = np.atleast_1d(np.asarray(t, dtype=float))
+        return ReferencePoints(**_core.reference_at(_section_table(self), times))
+
+
 @dataclass(frozen=True)
-class Lemniscate:
+class Lemniscate(_Reference):
     """``[reference]`` of kind ``"lemniscate"``: the paper's path (35),
     ``xd = A cos(pt)``, ``yd = B sin(2pt)`` (m, m, rad/s)."""
 
@@ -86,7 +111,7 @@ class Lemniscate:
 
 
 @dataclass(frozen=True)
-class Circle:
+class Circle(_Reference):
     """``[reference]`` of kind ``"circle"``: the point at t is
     ``(cx + R cos(rate·t + phase), cy + R sin(rate·t + phase))`` (m), driven
     forward: ``vd = R·|rate|``, ``ωd = rate`` (rad/s, > 0 counter-clockwise),
@@ -97,6 +122,59 @@ class Circle:
     rate: float = 0.2
     phase: float = 0.0
     kind: str = "circle"
+
+
+@dataclass(frozen=True)
+class Waypoints(_Reference):
+    """``[reference]`` of kind ``"waypoints"``: a smooth (quintic spline,
+    C⁴) curve through ``points`` ((x, y) pairs, m, in order), driven from
+    rest at the first at a cruise speed ``vd ≤ speed`` (m/s) with the
+    reference point's acceleration at most ``accel`` (m/s², turns
+    included), to rest at the last; ``closed``: around and around instead.
+    It sets off at ``start`` (s). Within a scenario the robot's limits
+    (``robot.max_linear_speed``, ``robot.max_angular_speed``) also bound
+    ``vd`` and ``|ωd|``."""
+
+    points: tuple[tuple[float, float], ...] = ()
+    speed: float = 0.2
+    accel: float = 0.5
+    closed: bool = False
+    start: float = 0.0
+    kind: str = "waypoints"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "points", tuple(tuple(float(c) for c in p) for p in self.points))
+
+
+@dataclass(frozen=True)
+class File(_Reference):
+    """``[reference]`` of kind ``"file"``: timed samples from a CSV file of
+    rows ``t, x, y`` (s, m, m; a header row and further columns allowed),
+    interpolated by a quintic spline in t. A relative ``path`` in a scenario
+    file is relative to that file."""
+
+    path: str = ""
+    kind: str = "file"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "path", os.fspath(self.path))
+
+
+@dataclass(frozen=True)
+class Samples(_Reference):
+    """``[reference]`` of kind ``"samples"``: the path through timed samples
+    ``(t, x, y)`` (s, m, m; t increasing; arrays or lists), interpolated by
+    a quintic spline in t; at rest on the first sample before it and on the
+    last after it."""
+
+    t: tuple[float, ...] = ()
+    x: tuple[float, ...] = ()
+    y: tuple[float, ...] = ()
+    kind: str = "samples"
+
+    def __post_init__(self) -> None:
+        for name in ("t", "x", "y"):
+            object.__setattr__(self, name, tuple(float(v) for v in np.ravel(np.asarray(getattr(self, name), dtype=float))))
 
 
 @dataclass(frozen=True)
@@ -150,9 +228,9 @@ WAFFLE_PI = Plant(command_resolution=0.01, max_linear_speed=0.26, max_angular_sp
 
 #: The classes that stand for a whole section, by the Python field that
 #: holds it (the reference by its kind).
-SECTION_TYPES: dict[str, tuple[type, ...]] = {"reference": (Lemniscate, Circle), "noise": (Noise,), "plant": (Plant,)}
-REFERENCE_TYPES: dict[str, type] = {"lemniscate": Lemniscate, "circle": Circle}
+REFERENCE_TYPES: dict[str, type] = {"lemniscate": Lemniscate, "circle": Circle, "waypoints": Waypoints, "file": File, "samples": Samples}
 """The class of each reference kind."""
+SECTION_TYPES: dict[str, tuple[type, ...]] = {"reference": tuple(REFERENCE_TYPES.values()), "noise": (Noise,), "plant": (Plant,)}
 
 
 @dataclass(frozen=True)
@@ -235,7 +313,7 @@ class Scenario(_core.Scenario):
     ``max_linear_speed``, ``max_angular_speed`` (m/s, rad/s); ``delay`` (the
     input delay h of (3), s); ``actual_delay`` (the plant's, s; None:
     ``delay``); ``jitter``, ``jitter_seed``; ``noise`` (:class:`Noise` or
-    None); ``reference`` (:class:`Lemniscate` or :class:`Circle`); ``predictor`` (the kind);
+    None); ``reference`` (:class:`Lemniscate`, :class:`Circle`, :class:`Waypoints`, :class:`File` or :class:`Samples`); ``predictor`` (the kind);
     ``stages`` (n, h̄ = h/n); ``predictor_gains`` (triples (λj1, λj2, λj3),
     1/s); ``initial``; ``controller_gains`` ((k1, k2, k3) of (37));
     ``error``; ``duration``, ``step`` (s); ``mode``; ``control_period`` (s);
@@ -304,6 +382,12 @@ class Scenario(_core.Scenario):
         """
         return type(self)(_apply(_plain_document(self._document), changes), source=self.source)
 
+    def reference_at(self, t: Any) -> ReferencePoints:
+        """The scenario's reference at the times ``t`` (s), as the run
+        follows it (waypoints timed with the robot's limits too)."""
+        times = np.atleast_1d(np.asarray(t, dtype=float))
+        return ReferencePoints(**super().reference_at(times))
+
     @property
     def plant_delay(self) -> float:
         """The delay the plant applies, s."""
@@ -356,7 +440,17 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise scenario_error(str(path), f"not valid TOML: {e}") from None
-    return parse_scenario(doc, name=path.stem, source=path)
+    return parse_scenario(resolve_paths(doc, path.parent), name=path.stem, source=path)
+
+
+def resolve_paths(doc: dict[str, Any], base: Path) -> dict[str, Any]:
+    """``doc`` with a relative ``reference.path`` (a ``file`` reference's
+    CSV) made relative to ``base``, the directory of the file that names it."""
+    reference = doc.get("reference")
+    if isinstance(reference, dict) and reference.get("kind") == "file" and isinstance(reference.get("path"), str):
+        if not Path(reference["path"]).is_absolute():
+            doc = {**doc, "reference": {**reference, "path": str(base / reference["path"])}}
+    return doc
 
 
 def as_scenario(value: Scenario | str | os.PathLike[str], name: str = "scenario") -> Scenario:

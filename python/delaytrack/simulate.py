@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,6 +121,10 @@ class SimulationResult:
         return path
 
 
+class FeasibilityWarning(UserWarning):
+    """A reference close to the robot's limits (above 80 % of one)."""
+
+
 def simulate(scenario: Scenario | str | Path) -> SimulationResult:
     """Runs the closed loop of a scenario (or a scenario file).
 
@@ -128,11 +134,20 @@ def simulate(scenario: Scenario | str | Path) -> SimulationResult:
     Raises
     ------
     ScenarioError
-        The scenario is refused.
+        The scenario is refused (a reference whose peak ``vd`` or ``|ωd|``
+        exceeds the robot's limits among the reasons).
     SimulationError
         The closed loop diverged (``.time`` says when).
+
+    Warns
+    -----
+    FeasibilityWarning
+        The reference comes within 80 % of a robot limit: it runs, with
+        little room for the law to correct.
     """
     scenario = as_scenario(scenario)
+    for line in scenario.feasibility():
+        warnings.warn(line, FeasibilityWarning, stacklevel=2)
     out = _core.simulate(scenario)
     return SimulationResult(
         scenario=scenario,

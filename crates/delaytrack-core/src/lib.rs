@@ -52,7 +52,7 @@ pub use predictor::{InitialPrediction, NoPredictor, Past, Predictor, PredictorKi
 pub use reference::{Circle, Joined, Lemniscate, RefPoint, Reference, ReferenceSpec, Samples, WaypointOptions, Waypoints};
 pub use sampled::SampledRun;
 pub use scenario::{simulate, PredictorSpec, Scenario};
-pub use scenario::{DeploySpec, SimulationMode, Timestamps, ValidScenario, PAPER_TOML};
+pub use scenario::{reference_of_section, DeploySpec, SimulationMode, Timestamps, ValidScenario, PAPER_TOML};
 pub use schema::{Document, Value};
 pub use stability::{design_bounds, DesignBounds, Theorem1Bound};
 pub use tracker::{PoseSample, Tracker, TrackerConfig, TrackerStats};

@@ -6,7 +6,7 @@
 //! rules that join several keys and builds the loop from the result.
 
 mod document;
-pub use document::{ValidScenario, PAPER_TOML};
+pub use document::{reference_of_section, ValidScenario, PAPER_TOML};
 
 use crate::baselines::{AlvarezAguirrePredictor, OpenLoopPredictor};
 use crate::control::{CommandLimits, ErrorDefinition, TrackingLaw};
@@ -215,24 +215,7 @@ impl Scenario {
                 ));
             }
         }
-        match &self.reference {
-            ReferenceSpec::Lemniscate(l) => {
-                crate::rules::finite("reference.A", l.a)?;
-                crate::rules::finite("reference.B", l.b)?;
-                positive("reference.p", l.p)?;
-                if l.a == 0.0 && l.b == 0.0 {
-                    return Err(ConfigError::new("reference.A", "A and B cannot both be 0 (the path would not move)"));
-                }
-            }
-            ReferenceSpec::Circle(c) => {
-                finite_entries("reference.center", &c.center)?;
-                positive("reference.radius", c.radius)?;
-                crate::rules::non_zero("reference.rate", c.rate)?;
-                crate::rules::finite("reference.phase", c.phase)?;
-            }
-            // Checked as they were built.
-            ReferenceSpec::Waypoints(_) | ReferenceSpec::Samples(_) | ReferenceSpec::Joined(_) => {}
-        }
+        check_reference(&self.reference)?;
         if let Some(end) = self.reference.defined_until() {
             // The law aims at ξd(t + h): the run needs the path until duration + h.
             let needed = self.duration + self.delay;
@@ -544,6 +527,30 @@ const FEASIBILITY_STEP: f64 = 0.005;
 /// The most rows [`simulate`] records: 2·10⁷ (5.5 hours at 1 ms, 4.3 GB of
 /// [`Trajectory`]); longer runs are summarised ([`crate::batch`]).
 pub const MAX_RECORDED_ROWS: usize = 20_000_000;
+
+/// The per-kind rules of a reference built in code (a document's are
+/// checked as it is read; waypoints and samples as they are built).
+pub(crate) fn check_reference(reference: &ReferenceSpec) -> Result<(), ConfigError> {
+    match reference {
+        ReferenceSpec::Lemniscate(l) => {
+            crate::rules::finite("reference.A", l.a)?;
+            crate::rules::finite("reference.B", l.b)?;
+            positive("reference.p", l.p)?;
+            if l.a == 0.0 && l.b == 0.0 {
+                return Err(ConfigError::new("reference.A", "A and B cannot both be 0 (the path would not move)"));
+            }
+        }
+        ReferenceSpec::Circle(c) => {
+            finite_entries("reference.center", &c.center)?;
+            positive("reference.radius", c.radius)?;
+            crate::rules::non_zero("reference.rate", c.rate)?;
+            crate::rules::finite("reference.phase", c.phase)?;
+        }
+        // Checked as they were built.
+        ReferenceSpec::Waypoints(_) | ReferenceSpec::Samples(_) | ReferenceSpec::Joined(_) => {}
+    }
+    Ok(())
+}
 
 /// Runs a scenario and records every step.
 pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {

@@ -279,6 +279,26 @@ impl Tracker {
         }
     }
 
+    /// Hands the tracker a new path: from `start` (s, on the reference's
+    /// clock) over `blend` s the reference moves from the current one to
+    /// `new` by a smooth step ([`crate::reference::Joined`]), so the command
+    /// has no jump; after `start + blend` it is `new`. A hand-over already
+    /// complete by `start` is dropped from the chain of references, so a
+    /// tracker that is handed paths for hours does not keep them all.
+    pub fn set_reference(&mut self, new: ReferenceSpec, start: f64, blend: f64) -> Result<(), ConfigError> {
+        crate::rules::finite("start", start)?;
+        positive("blend", blend)?;
+        let mut old = self.cfg.reference.clone();
+        while let ReferenceSpec::Joined(j) = &old {
+            if j.start + j.length > start {
+                break;
+            }
+            old = j.new.clone();
+        }
+        self.cfg.reference = ReferenceSpec::Joined(std::sync::Arc::new(crate::reference::Joined { old, new, start, length: blend }));
+        Ok(())
+    }
+
     /// The virtual robot (35) at time `t` (s): the desired pose the law
     /// tracks, ξd(t), with its inputs.
     pub fn reference(&self, t: f64) -> RefPoint {

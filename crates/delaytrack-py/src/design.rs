@@ -41,7 +41,7 @@ fn design_bounds<'py>(
     config: PyRef<'py, PyScenario>,
     horizon: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let reference = config.scenario().reference;
+    let reference = config.scenario().reference.clone();
     let horizon = horizon.unwrap_or_else(|| stability::reference_period(&reference));
     let b = cfg(py, py.detach(|| stability::design_bounds(delay, &gains, &reference, horizon)))?;
     let d = PyDict::new(py);
@@ -79,7 +79,7 @@ fn map_bounds<'py>(
         return Err(PyValueError::new_err(format!("gains must have shape (N, 3), not {:?}", view.shape())));
     }
     let triples: Vec<[f64; 3]> = view.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
-    let reference = config.scenario().reference;
+    let reference = config.scenario().reference.clone();
     let horizon = horizon.unwrap_or_else(|| stability::reference_period(&reference));
     type Columns = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, f64);
     let (c1, t1, sc, fo, omega_max) = cfg(

@@ -5,6 +5,7 @@
 
 use delaytrack_core as core;
 use delaytrack_core::schema;
+use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -27,7 +28,7 @@ impl PyScenario {
         self.inner.scenario()
     }
 
-    fn doc(&self) -> &core::Document {
+    pub(crate) fn doc(&self) -> &core::Document {
         self.inner.document().expect("a Scenario made in Python has its document")
     }
 }
@@ -85,9 +86,55 @@ impl PyScenario {
         (u[0], u[1])
     }
 
+    /// The scenario's reference at the times `t` (s, an array), as the run
+    /// follows it (waypoints timed with the robot's limits): a dict of
+    /// arrays `x`, `y` (m), `theta` (rad, in (−π, π]), `v` (m/s), `omega`
+    /// (rad/s).
+    fn reference_at<'py>(&self, py: Python<'py>, t: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+        reference_points(py, &self.scenario().reference, t)
+    }
+
+    /// The reference against the robot's limits over the run: the warnings
+    /// (a peak `vd` or `|ωd|` above 80 % of a limit), one line each.
+    /// Raises `ScenarioError` where a peak exceeds a limit (a run of it is
+    /// refused; its design is not).
+    fn feasibility(&self, py: Python<'_>) -> PyResult<Vec<String>> {
+        cfg(py, self.inner.feasibility().map(<[String]>::to_vec))
+    }
+
     fn __repr__(&self) -> String {
         format!("Scenario(name={:?})", self.scenario().name)
     }
+}
+
+/// The points of `reference` at the times `t` as a dict of arrays.
+pub(crate) fn reference_points<'py>(
+    py: Python<'py>,
+    reference: &core::ReferenceSpec,
+    t: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use core::Reference;
+    let times = t.as_array().to_vec();
+    let points: Vec<core::RefPoint> = py.detach(|| times.iter().map(|&t| reference.at(t)).collect());
+    let d = PyDict::new(py);
+    let column = |f: fn(&core::RefPoint) -> f64| PyArray1::from_vec(py, points.iter().map(f).collect());
+    d.set_item("x", column(|p| p.x))?;
+    d.set_item("y", column(|p| p.y))?;
+    d.set_item("theta", column(|p| p.theta))?;
+    d.set_item("v", column(|p| p.v))?;
+    d.set_item("omega", column(|p| p.omega))?;
+    Ok(d)
+}
+
+/// The points at the times `t` (s, an array) of the reference whose
+/// `[reference]` table is `table` (a dict of its keys), on its own (no
+/// robot limits): a dict of arrays `x`, `y`, `theta`, `v`, `omega`.
+#[pyfunction]
+fn reference_at<'py>(py: Python<'py>, table: &Bound<'py, PyAny>, t: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+    let value = to_value(table, "reference")?;
+    let base = cfg(py, core::Value::from_toml(core::PAPER_TOML).and_then(|v| core::Document::from_value(&v)))?;
+    let reference = cfg(py, core::reference_of_section(&base, &value))?;
+    reference_points(py, &reference, t)
 }
 
 /// Every scenario key, in file order: a list of dicts with `key`,
@@ -161,5 +208,6 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sections, m)?)?;
     m.add_function(wrap_pyfunction!(key_table, m)?)?;
     m.add_function(wrap_pyfunction!(paper_document, m)?)?;
+    m.add_function(wrap_pyfunction!(reference_at, m)?)?;
     Ok(())
 }

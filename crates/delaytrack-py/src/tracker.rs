@@ -5,6 +5,7 @@ use delaytrack_core as core;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::convert::to_value;
 use crate::errors::cfg;
 use crate::scenario::PyScenario;
 
@@ -20,6 +21,9 @@ use crate::scenario::PyScenario;
 #[pyclass(module = "delaytrack._core", name = "Tracker")]
 pub struct Tracker {
     inner: core::Tracker,
+    /// The scenario's document: what a new `[reference]` table is read
+    /// against (the robot's limits time a waypoints path).
+    document: core::Document,
 }
 
 #[pymethods]
@@ -30,7 +34,28 @@ impl Tracker {
         let py = scenario.py();
         let mut c = cfg(py, scenario.scenario().tracker_config(control_period, pose_age))?;
         c.timeout = timeout;
-        Ok(Self { inner: cfg(py, core::Tracker::new(c))? })
+        Ok(Self { inner: cfg(py, core::Tracker::new(c))?, document: scenario.doc().clone() })
+    }
+
+    /// Hands the tracker a new path, `reference` a `[reference]` table (a
+    /// dict of its keys, as in a scenario file): from `start` (s, on the
+    /// tracker's clock) over `blend` s the reference moves smoothly from
+    /// the current one to it, so the command has no jump. Raises
+    /// `ScenarioError` naming the key of a bad table.
+    #[pyo3(signature = (reference, start, blend=1.0))]
+    fn set_reference(&mut self, reference: &Bound<'_, PyAny>, start: f64, blend: f64) -> PyResult<()> {
+        let py = reference.py();
+        let value = to_value(reference, "reference")?;
+        let spec = cfg(py, core::reference_of_section(&self.document, &value))?;
+        cfg(py, self.inner.set_reference(spec, start, blend))
+    }
+
+    /// The chain's prediction of the world pose at t + h, (x, y, θ) (m, m,
+    /// rad), that the last command used.
+    #[getter]
+    fn predicted_pose(&self) -> (f64, f64, f64) {
+        let p = core::tracker::prediction_world(&self.inner.prediction());
+        (p[0], p[1], p[2])
     }
 
     /// One control tick at time `t` (s) with the latest world pose

@@ -5,8 +5,12 @@
 //! Between the first and the last sample the flatness map (35) applies to
 //! the spline; where it is at rest (`ẋ = ẏ = 0`, as at a sampled stop) the
 //! heading is the direction in which it moves off (that of the first
-//! non-zero derivative) and `ωd = 0`. Before the first sample the
-//! reference rests on the first point, after the last on the last.
+//! non-zero derivative) and `ωd = 0`. Below [`REST_SPEED`] the turn rate
+//! is scaled down by `(vd/REST_SPEED)²`: near a stop the heading of
+//! interpolated samples (rounded to a micrometre, say) turns fast for no
+//! motion, which a robot would follow by spinning on the spot. Before the
+//! first sample the reference rests on the first point, after the last on
+//! the last.
 
 use super::{RefPoint, Reference};
 use crate::error::ConfigError;
@@ -19,6 +23,9 @@ pub const MAX_FILE_SPEED: f64 = 10.0;
 /// The fewest rows of a `file` reference (the quintic spline's not-a-knot
 /// ends need six).
 pub const MIN_FILE_ROWS: usize = 6;
+
+/// The speed below which a sampled path's turn rate is damped, m/s.
+pub const REST_SPEED: f64 = 1e-3;
 
 /// A path through timed samples.
 #[derive(Debug, Clone, PartialEq)]
@@ -117,7 +124,11 @@ impl Samples {
             let p = RefPoint::from_jet(j);
             return RefPoint::with_heading(j[0][0], j[0][1], p.theta, p.cos_theta, p.sin_theta, 0.0, 0.0);
         }
-        RefPoint::from_jet(j)
+        let mut p = RefPoint::from_jet(j);
+        if p.v < REST_SPEED {
+            p.omega *= (p.v / REST_SPEED) * (p.v / REST_SPEED);
+        }
+        p
     }
 }
 

@@ -184,6 +184,15 @@ Ok(match doc.text("reference.kind") {
     })
 }
 
+/// The reference of the `[reference]` table `table` (its keys as a
+/// document holds them), timed with the robot limits of `doc` and checked
+/// as a scenario's is: how a running tracker is handed a new path.
+pub fn reference_of_section(doc: &Document, table: &Value) -> Result<ReferenceSpec, ConfigError> {
+    let reference = reference_of(&doc.with_section("reference", table)?)?;
+    super::check_reference(&reference)?;
+    Ok(reference)
+}
+
 /// Keys whose change builds the reference again.
 fn remakes_reference(key: &str) -> bool {
     key.starts_with("reference") || matches!(key, "robot.max_linear_speed" | "robot.max_angular_speed")
