@@ -244,10 +244,10 @@ def _node(args: argparse.Namespace) -> int:
     except ImportError as e:
         raise UsageError(f"the ROS 2 node needs the extra delaytrack[ros] (cyclonedds): {e}") from None
     if args.reference is not None:
-        from delaytrack.ros.node import load_reference
+        from delaytrack.ros.node import load_reference, with_reference
 
         try:
-            scenario = scenario.with_(reference=load_reference(args.reference))
+            scenario = with_reference(scenario, load_reference(args.reference))
         except ScenarioError as e:
             name = str(args.reference)
             raise ScenarioError(str(e) if str(e).startswith(name) else f"{name}: {e}") from None

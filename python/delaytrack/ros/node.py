@@ -169,6 +169,43 @@ def load_reference(path: Path) -> dict[str, Any]:
     return table
 
 
+def with_reference(scenario: Scenario, table: Mapping[str, Any]) -> Scenario:
+    """``scenario`` with ``table`` as its ``[reference]``.
+
+    ``simulate`` needs the reference to last ``simulation.duration + h``; a
+    node runs until stopped and has no use for that key, and a timed
+    reference (``samples``, ``file``) rests at its last point after its
+    last sample. So a timed reference that ends sooner shortens
+    ``simulation.duration`` to fit (whole steps), and nothing else changes.
+
+    Raises
+    ------
+    ScenarioError
+        The core refuses the table (the message names the key).
+    """
+    changes: dict[str, Any] = {"reference": dict(table)}
+    end = _reference_end(table)
+    if end is not None and scenario.duration + scenario.delay > end:
+        steps = math.floor((end - scenario.delay) / scenario.step + 1e-9)
+        if steps >= 1:
+            changes["duration"] = steps * scenario.step
+    return scenario.with_(**changes)
+
+
+def _reference_end(table: Mapping[str, Any]) -> float | None:
+    """The last sample's time of a timed reference (s), or None."""
+    t = table.get("t")
+    if table.get("kind") == "samples" and isinstance(t, (list, tuple)) and t and isinstance(t[-1], (int, float)):
+        return float(t[-1])
+    if table.get("kind") == "file" and isinstance(table.get("path"), str):
+        try:
+            path = Path(table["path"])
+            return float(_csv_reference(str(path), path.read_text(encoding="utf-8"))["t"][-1])
+        except (OSError, UnicodeDecodeError, ScenarioError):
+            return None  # the core reads the file and says what is wrong
+    return None
+
+
 def _csv_reference(name: str, text: str) -> dict[str, Any]:
     rows: list[tuple[float, float, float]] = []
     header = False
@@ -415,7 +452,7 @@ class ControllerNode:
                 continue
             try:
                 ref, start = reference_from_path(sample, t, self._clock, self.config.scenario.delay, self._timing, self._frame)
-                self.tracker.set_reference(ref, start, PATH_BLEND)  # type: ignore[attr-defined]
+                self.tracker.set_reference(ref, start, PATH_BLEND)
             except (PathRefused, ScenarioError) as e:
                 self.stats.paths_refused += 1
                 message = f"path refused: {e}"
@@ -428,13 +465,8 @@ class ControllerNode:
 
     def _predicted_pose(self) -> tuple[float, float, float]:
         """The chain's prediction of the world pose at t + h (x, y, θ)."""
-        getter = getattr(self.tracker, "predicted_pose", None)
-        if getter is not None:
-            x, y, th = getter
-            return float(x), float(y), float(th)
-        # The body-frame prediction (4), turned into the world frame.
-        xr, yr, th = self.tracker.prediction
-        return math.cos(th) * xr - math.sin(th) * yr, math.sin(th) * xr + math.cos(th) * yr, th
+        x, y, th = self.tracker.predicted_pose
+        return x, y, th
 
     def _stamped(self, stamp: float, x: float, y: float, theta: float) -> msgs.PoseStamped:
         header = msgs.Header(stamp=msgs.Time.from_seconds(stamp), frame_id=self._frame)
