@@ -41,7 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, get_args
@@ -144,6 +144,13 @@ class DesignReport:
     simulation : dict or None
         How the empirical bound was found, and whether the full chain with
         ``n_min`` stages converged at ``h``.
+    reference : dict or None
+        The reference against the robot's limits over the horizon:
+        ``peak_v`` (m/s) and ``peak_v_at`` (s), ``peak_omega`` (largest
+        ``|ωd|``, rad/s) and ``peak_omega_at``, ``max_linear_speed`` and
+        ``max_angular_speed`` (the scenario's robot limits, None where
+        unset). A peak above a limit is refused by ``simulate`` and the node;
+        above 80 % of one they warn.
     """
 
     delay: float
@@ -163,6 +170,7 @@ class DesignReport:
     hbar_max_empirical: float | None = None
     n_min_empirical: int | None = None
     simulation: dict[str, Any] | None = field(default=None)
+    reference: dict[str, Any] | None = field(default=None)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain numbers, JSON-ready (None where not computed)."""
@@ -182,6 +190,8 @@ class DesignReport:
             "theorem1": dict(self.theorem1),
             "horizon": self.horizon,
         }
+        if self.reference is not None:
+            d["reference"] = dict(self.reference)
         if self.simulation is not None:
             d["hbar_max_empirical"] = self.hbar_max_empirical
             d["n_min_empirical"] = self.n_min_empirical
@@ -205,6 +215,8 @@ class DesignReport:
             f"  With ω frozen at max|ωd| = {self.omega_max:.3g} rad/s, π/(2(λj+|ω|)): "
             f"{self.hbar_max_frozen_omega:.4f} s  -> n >= {self.n_min_frozen_omega}",
         ]
+        if self.reference is not None:
+            lines.append(_describe_reference(self.reference, self.horizon))
         if self.simulation is not None:
             sim = self.simulation
             if self.hbar_max_empirical is None:
@@ -224,6 +236,37 @@ class DesignReport:
             f"sufficient conditions, {self.hbar_max_scalar / self.hbar_max_corollary1:.2f} times below the exact scalar margin."
         )
         return "\n".join(lines)
+
+
+def reference_peaks(scenario: Scenario, horizon: float, step: float = 0.005) -> dict[str, Any]:
+    """The largest ``vd`` and ``|ωd|`` of the scenario's reference over
+    ``[0, horizon]`` (sampled every ``step`` s, as the run's feasibility
+    check does), when they occur, and the robot's limits."""
+    t = np.arange(0.0, horizon + step / 2, step)
+    pts = scenario.reference_at(t)
+    iv, iw = int(np.argmax(pts.v)), int(np.argmax(np.abs(pts.omega)))
+    return {
+        "peak_v": float(pts.v[iv]),
+        "peak_v_at": float(t[iv]),
+        "peak_omega": float(abs(pts.omega[iw])),
+        "peak_omega_at": float(t[iw]),
+        "max_linear_speed": scenario.max_linear_speed,
+        "max_angular_speed": scenario.max_angular_speed,
+    }
+
+
+def _describe_reference(r: Mapping[str, Any], horizon: float) -> str:
+    def against(peak: float, limit: float | None, unit: str) -> str:
+        if limit is None:
+            return "no robot limit set"
+        verdict = "OVER the limit: refused" if peak > limit else ("above 80 %: warned" if peak > 0.8 * limit else "within")
+        return f"{100 * peak / limit:.0f} % of the robot's {limit:g} {unit}, {verdict}"
+
+    return (
+        f"Reference over {horizon:.4g} s: peak vd = {r['peak_v']:.4g} m/s at t = {r['peak_v_at']:.4g} s "
+        f"({against(r['peak_v'], r['max_linear_speed'], 'm/s')}); peak |ωd| = {r['peak_omega']:.4g} rad/s at "
+        f"t = {r['peak_omega_at']:.4g} s ({against(r['peak_omega'], r['max_angular_speed'], 'rad/s')})."
+    )
 
 
 def design(
@@ -288,6 +331,7 @@ def design(
         n_min_frozen_omega=int(d["n_min_frozen_omega"]),
         theorem1=d["theorem1"].copy(),
         horizon=d["horizon"],
+        reference=reference_peaks(base, d["horizon"]),
     )
     if not simulate:
         return report

@@ -313,7 +313,8 @@ class Scenario(_core.Scenario):
     ``max_linear_speed``, ``max_angular_speed`` (m/s, rad/s); ``delay`` (the
     input delay h of (3), s); ``actual_delay`` (the plant's, s; None:
     ``delay``); ``jitter``, ``jitter_seed``; ``noise`` (:class:`Noise` or
-    None); ``reference`` (:class:`Lemniscate`, :class:`Circle`, :class:`Waypoints`, :class:`File` or :class:`Samples`); ``predictor`` (the kind);
+    None); ``reference`` (:class:`Lemniscate`, :class:`Circle`, :class:`Waypoints`,
+    :class:`File` or :class:`Samples`); ``predictor`` (the kind);
     ``stages`` (n, h̄ = h/n); ``predictor_gains`` (triples (λj1, λj2, λj3),
     1/s); ``initial``; ``controller_gains`` ((k1, k2, k3) of (37));
     ``error``; ``duration``, ``step`` (s); ``mode``; ``control_period`` (s);
@@ -386,7 +387,7 @@ class Scenario(_core.Scenario):
         """The scenario's reference at the times ``t`` (s), as the run
         follows it (waypoints timed with the robot's limits too)."""
         times = np.atleast_1d(np.asarray(t, dtype=float))
-        return ReferencePoints(**super().reference_at(times))
+        return ReferencePoints(**self.reference_columns(times))
 
     @property
     def plant_delay(self) -> float:

@@ -65,6 +65,7 @@ impl std::fmt::Display for SplineError {
     }
 }
 
+#[allow(clippy::needless_range_loop)] // basis rows and columns by index, as in the collocation equations
 impl PlanarSpline {
     /// The open spline through `points[i]` at parameters `u[i]` (strictly
     /// increasing, at least 2), not-a-knot at both ends.
@@ -312,8 +313,13 @@ impl PlanarSpline {
     }
 }
 
+/// A pivot that is neither zero (to within 1e-300) nor NaN.
+fn usable_pivot(p: f64) -> bool {
+    p.abs().partial_cmp(&1e-300) == Some(std::cmp::Ordering::Greater)
+}
+
 fn increasing(u: &[f64]) -> Result<(), SplineError> {
-    match u.windows(2).position(|w| !(w[1] > w[0])) {
+    match u.windows(2).position(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater)) {
         Some(i) => Err(SplineError::NotIncreasing { at: i + 1 }),
         None => Ok(()),
     }
@@ -334,6 +340,7 @@ fn find_span(knots: &[f64], degree: usize, u: f64) -> usize {
 /// The nonzero B-splines of `degree` on `knots` at `u` in span `span`, and
 /// their derivatives up to `order`: `out[k][r]` is the k-th derivative of
 /// basis `span − degree + r` (Piegl and Tiller, *The NURBS Book*, A2.3).
+#[allow(clippy::needless_range_loop)] // the book's indices, kept as written
 fn basis_derivatives(knots: &[f64], degree: usize, span: usize, u: f64, order: usize, out: &mut [[f64; DEGREE + 1]; DEGREE + 1]) {
     let p = degree;
     let mut ndu = [[0.0; DEGREE + 1]; DEGREE + 1];
@@ -400,7 +407,7 @@ fn solve_banded(band: &mut [f64], n: usize, half: usize, rhs: &mut [[f64; 2]]) -
     let at = |i: usize, j: usize| i * w + j + half - i;
     for k in 0..n {
         let pivot = band[at(k, k)];
-        if !(pivot.abs() > 1e-300) {
+        if !usable_pivot(pivot) {
             return Err(SplineError::Singular);
         }
         for i in k + 1..(k + half + 1).min(n) {
@@ -436,7 +443,7 @@ fn solve_banded(band: &mut [f64], n: usize, half: usize, rhs: &mut [[f64; 2]]) -
 fn solve_dense(a: &mut [f64], n: usize, rhs: &mut [[f64; 2]]) -> Result<(), SplineError> {
     for k in 0..n {
         let p = (k..n).max_by(|&i, &j| a[i * n + k].abs().total_cmp(&a[j * n + k].abs())).unwrap_or(k);
-        if !(a[p * n + k].abs() > 1e-300) {
+        if !usable_pivot(a[p * n + k]) {
             return Err(SplineError::Singular);
         }
         if p != k {

@@ -15,8 +15,7 @@ const WAFFLE: (f64, f64) = (0.26, 1.82);
 fn course(closed: bool) -> Waypoints {
     // A rounded square of 2 m with a cut corner, and a spur.
     let points = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.2], [2.0, 1.0], [1.8, 2.0], [1.0, 2.1], [0.0, 2.0], [-0.2, 1.0]];
-    let options =
-        WaypointOptions { speed: 0.2, accel: 0.5, closed, start: 0.5, max_linear_speed: WAFFLE.0, max_angular_speed: WAFFLE.1 };
+    let options = WaypointOptions { speed: 0.2, accel: 0.5, closed, start: 0.5, max_linear_speed: WAFFLE.0, max_angular_speed: WAFFLE.1 };
     Waypoints::new(&points, options).unwrap()
 }
 
@@ -51,8 +50,11 @@ fn every_kind_meets_the_flatness_identities() {
     let open = course(false);
     let closed = course(true);
     let end = open.end().unwrap();
-    let cases: [(&str, &dyn Reference, f64, f64); 3] =
-        [("open waypoints", &open, 0.5, end), ("closed waypoints", &closed, 0.5, 0.5 + 2.0 * closed.lap().unwrap()), ("samples", &sampled, 0.0, 40.0)];
+    let cases: [(&str, &dyn Reference, f64, f64); 3] = [
+        ("open waypoints", &open, 0.5, end),
+        ("closed waypoints", &closed, 0.5, 0.5 + 2.0 * closed.lap().unwrap()),
+        ("samples", &sampled, 0.0, 40.0),
+    ];
     for (name, r, from, to) in cases {
         let n = 4000;
         let mut worst = [0.0f64; 3];
@@ -165,8 +167,10 @@ fn a_sampled_circle_is_the_circle() {
 fn rk4_keeps_fourth_order_on_sampled_paths_and_waypoints() {
     // Steps of 40, 20 and 10 ms against 0.5 ms, 20 s (as for the circle).
     let circle = Circle { center: [0.2, -0.1], radius: 0.5, rate: 0.2, phase: 0.3 };
-    let references =
-        [("samples", ReferenceSpec::Samples(Arc::new(circle_samples(&circle, 0.01, 21.0)))), ("waypoints", ReferenceSpec::Waypoints(Arc::new(course(true))))];
+    let references = [
+        ("samples", ReferenceSpec::Samples(Arc::new(circle_samples(&circle, 0.01, 21.0)))),
+        ("waypoints", ReferenceSpec::Waypoints(Arc::new(course(true)))),
+    ];
     for (name, reference) in references {
         let start = reference.at(0.0);
         let end = |step: f64| {
@@ -183,7 +187,8 @@ fn rk4_keeps_fourth_order_on_sampled_paths_and_waypoints() {
             Trajectory::row(&tr.pose, 3, tr.len() - 1).to_vec()
         };
         let fine = end(0.04 / 80.0);
-        let errors: Vec<f64> = [0.04, 0.02, 0.01].iter().map(|&dt| end(dt).iter().zip(&fine).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).collect();
+        let errors: Vec<f64> =
+            [0.04, 0.02, 0.01].iter().map(|&dt| end(dt).iter().zip(&fine).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).collect();
         for pair in errors.windows(2) {
             assert!(pair[0] / pair[1] >= 12.0, "{name}: halving the step cut the error only {:.2}× ({errors:?})", pair[0] / pair[1]);
         }
@@ -216,7 +221,11 @@ fn bad_references_are_refused_naming_the_key() {
     let good_rows: String = (0..=700).map(|k| format!("{},{},0\n", k as f64 * 0.1, k as f64 * 0.01)).collect();
     let cases: Vec<(String, &str, &str)> = vec![
         ("kind = \"waypoints\"\npoints = [[0, 0]]\nspeed = 0.1".into(), "reference.points", "at least 2"),
-        ("kind = \"waypoints\"\npoints = [[0, 0], [1, 0], [1, 0], [2, 1]]\nspeed = 0.1".into(), "reference.points", "points 2 and 3 are the same"),
+        (
+            "kind = \"waypoints\"\npoints = [[0, 0], [1, 0], [1, 0], [2, 1]]\nspeed = 0.1".into(),
+            "reference.points",
+            "points 2 and 3 are the same",
+        ),
         ("kind = \"waypoints\"\npoints = [[0, 0], [1, 0]]\nspeed = 0".into(), "reference.speed", "> 0"),
         ("kind = \"waypoints\"\npoints = [[0, 0], [1, 0]]\nspeed = 0.1\naccel = -1".into(), "reference.accel", "> 0"),
         ("kind = \"waypoints\"\npoints = [[0, 0], [1, \"a\"]]\nspeed = 0.1".into(), "reference.points", "point 2"),

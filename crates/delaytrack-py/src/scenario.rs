@@ -90,7 +90,7 @@ impl PyScenario {
     /// follows it (waypoints timed with the robot's limits): a dict of
     /// arrays `x`, `y` (m), `theta` (rad, in (−π, π]), `v` (m/s), `omega`
     /// (rad/s).
-    fn reference_at<'py>(&self, py: Python<'py>, t: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+    fn reference_columns<'py>(&self, py: Python<'py>, t: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
         reference_points(py, &self.scenario().reference, t)
     }
 

@@ -51,7 +51,7 @@ impl Samples {
             if !(t[i].is_finite() && x[i].is_finite() && y[i].is_finite()) {
                 return Err(ConfigError::new(key, format!("sample {}: ({}, {}, {}) is not finite", i + 1, t[i], x[i], y[i])));
             }
-            if i > 0 && !(t[i] > t[i - 1]) {
+            if i > 0 && t[i] <= t[i - 1] {
                 return Err(ConfigError::new(key, format!("sample {}: t = {} s does not increase (after {} s)", i + 1, t[i], t[i - 1])));
             }
         }
@@ -88,10 +88,11 @@ impl Samples {
             }
             let mut v = [0.0; 3];
             for (c, name) in ["t", "x", "y"].iter().enumerate() {
-                v[c] = numbers[c].filter(|n| n.is_finite()).ok_or_else(|| bad(format!("{name} = {:?} is not a finite number", fields[c])))?;
+                v[c] =
+                    numbers[c].filter(|n| n.is_finite()).ok_or_else(|| bad(format!("{name} = {:?} is not a finite number", fields[c])))?;
             }
             if let (Some(&tp), Some(&xp), Some(&yp)) = (t.last(), x.last(), y.last()) {
-                if !(v[0] > tp) {
+                if v[0] <= tp {
                     return Err(bad(format!("t = {} s does not increase (after {tp} s)", v[0])));
                 }
                 let speed = (v[1] - xp).hypot(v[2] - yp) / (v[0] - tp);
@@ -105,7 +106,10 @@ impl Samples {
             rows.push(row);
         }
         if t.len() < MIN_FILE_ROWS {
-            return Err(ConfigError::new(key, format!("{} has {} rows of samples; a path takes at least {MIN_FILE_ROWS}", path.display(), t.len())));
+            return Err(ConfigError::new(
+                key,
+                format!("{} has {} rows of samples; a path takes at least {MIN_FILE_ROWS}", path.display(), t.len()),
+            ));
         }
         Self::new(key, &t, &x, &y)
     }

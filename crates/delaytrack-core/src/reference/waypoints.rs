@@ -92,7 +92,10 @@ impl Waypoints {
         for i in 0..pairs {
             let (a, b) = (points[i], points[(i + 1) % n]);
             if a == b {
-                return Err(ConfigError::new(key, format!("points {} and {} are the same point ({}, {})", i + 1, (i + 1) % n + 1, a[0], a[1])));
+                return Err(ConfigError::new(
+                    key,
+                    format!("points {} and {} are the same point ({}, {})", i + 1, (i + 1) % n + 1, a[0], a[1]),
+                ));
             }
         }
         let fit = |u: &[f64], total: f64| -> Result<PlanarSpline, ConfigError> {
@@ -123,7 +126,7 @@ impl Waypoints {
         }
         let length = if options.closed { total } else { u[n - 1] };
         let bounds = Bounds::of(&curve);
-        if !(bounds.min_speed > 1e-6 * bounds.m1) {
+        if bounds.min_speed.is_nan() || bounds.min_speed <= 1e-6 * bounds.m1 {
             return Err(ConfigError::new(key, "make a curve with a cusp (it stops and turns back); spread the points more evenly"));
         }
         let linear = options.speed.min(options.max_linear_speed);
@@ -168,7 +171,7 @@ impl Waypoints {
 
     /// When an open path comes to rest on its last point, s.
     pub fn end(&self) -> Option<f64> {
-        (!self.closed).then(|| self.start + 2.0 * self.ramp + self.cruise)
+        (!self.closed).then_some(self.start + 2.0 * self.ramp + self.cruise)
     }
 
     /// The arc length travelled by `t` and its first two derivatives:
@@ -318,4 +321,3 @@ impl Bounds {
         Self { m1: m1 * BOUND_MARGIN, m2: m2 * BOUND_MARGIN, w: w * BOUND_MARGIN, min_speed }
     }
 }
-

@@ -148,7 +148,7 @@ impl Scenario {
 /// timed with `robot.max_linear_speed` and `robot.max_angular_speed`).
 fn reference_of(doc: &Document) -> Result<ReferenceSpec, ConfigError> {
     let number = |key: &str| doc.number(key).ok_or_else(|| ConfigError::new(key, "is missing"));
-Ok(match doc.text("reference.kind") {
+    Ok(match doc.text("reference.kind") {
         Some("lemniscate") => {
             ReferenceSpec::Lemniscate(Lemniscate { a: number("reference.A")?, b: number("reference.B")?, p: number("reference.p")? })
         }
@@ -200,9 +200,7 @@ fn remakes_reference(key: &str) -> bool {
 
 /// Keys whose change checks the reference against the limits again.
 fn rechecks_feasibility(key: &str) -> bool {
-    remakes_reference(key)
-        || key.starts_with("plant")
-        || matches!(key, "simulation.duration" | "delay.input")
+    remakes_reference(key) || key.starts_with("plant") || matches!(key, "simulation.duration" | "delay.input")
 }
 
 /// A scenario validated once, with what validation found and built: the
