@@ -167,3 +167,13 @@ def test_reference_keys_are_swept_run_by_run():
     w = dt.load_scenario(ROOT / "scenarios" / "waypoints.toml").with_(duration=20.0)
     fast = _core.run_batch(w, {"reference.speed": np.array([0.05, 0.15])})
     assert fast["peak_linear_speed"][0] < fast["peak_linear_speed"][1]
+
+
+def test_the_node_refuses_a_reference_it_cannot_drive(tmp_path):
+    # Before any DDS participant exists: the circle's vd = 0.6 · 0.5 = 0.3 m/s
+    # over the Waffle Pi's 0.26 m/s (the node's limit without robot limits).
+    path = write_scenario(tmp_path, 'kind = "circle"\ncenter = [0, 0]\nradius = 0.6\nrate = 0.5')
+    p = run("node", "--scenario", str(path), "--duration", "1")
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "reference: its peak vd = 0.3000 m/s" in lines[0] and "limit of 0.26 m/s" in lines[0], p.stderr

@@ -39,7 +39,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
-from delaytrack.scenario import ScenarioError
+from delaytrack.scenario import ScenarioError, scenario_error
 
 if TYPE_CHECKING:
     from delaytrack.scenario import Scenario
@@ -269,7 +269,26 @@ def _node(args: argparse.Namespace) -> int:
         )
     except ValueError as e:
         raise UsageError(str(e)) from None
+    _check_reference_limits(scenario, config.max_linear_speed, config.max_angular_speed)
     return node_main(config)
+
+
+def _check_reference_limits(scenario: Scenario, max_linear: float, max_angular: float) -> None:
+    """Refuses a reference whose peak ``vd`` or ``|ωd|`` over the run exceeds
+    the node's limits (a robot cannot follow it); warns, one line each, above
+    80 % of one (the law needs room to correct)."""
+    from delaytrack.design import reference_peaks
+
+    peaks = reference_peaks(scenario, scenario.duration + scenario.delay)
+    for what, peak, at, limit, unit in (
+        ("vd", peaks["peak_v"], peaks["peak_v_at"], max_linear, "m/s"),
+        ("|ωd|", peaks["peak_omega"], peaks["peak_omega_at"], max_angular, "rad/s"),
+    ):
+        where = f"its peak {what} = {peak:.4f} {unit} at t = {at:.3f} s"
+        if peak > limit:
+            raise scenario_error("reference", f"{where} exceeds the node's limit of {limit:g} {unit}; slow the path down")
+        if peak > 0.8 * limit:
+            print(f"delaytrack: warning: reference: {where} is {100 * peak / limit:.0f} % of the node's limit of {limit:g} {unit}", file=sys.stderr)
 
 
 def _sim_robot(args: argparse.Namespace) -> int:
