@@ -71,6 +71,35 @@ def xy_paths(result: SimulationResult) -> Figure:
     return path_figure(result.reference, {"robot (simulated)": result.pose}, describe(result), start=result.pose[0])
 
 
+#: The example scenarios of other paths (scenarios/), as the README shows them.
+REFERENCE_EXAMPLES = ("circle", "waypoints", "from_file")
+
+
+def references_figure(scenarios: Sequence[str | Path] | None = None) -> Figure:
+    """Each scenario's reference and the simulated robot's path side by side
+    in the X–Y plane (m); default: :data:`REFERENCE_EXAMPLES` in
+    ``scenarios/`` (a circle, a waypoints course, a path from a CSV file,
+    all at h = 0.12 s)."""
+    from delaytrack.simulate import simulate
+
+    root = Path(__file__).resolve().parents[2] / "scenarios"
+    paths = [root / f"{name}.toml" for name in REFERENCE_EXAMPLES] if scenarios is None else [Path(p) for p in scenarios]
+    fig, axes = plt.subplots(1, len(paths), figsize=(4.2 * len(paths), 4.2), squeeze=False)
+    for ax, path in zip(axes[0], paths, strict=True):
+        r = simulate(path)
+        ax.plot(r.reference[:, 0], r.reference[:, 1], "r-", lw=1.6, label="desired")
+        ax.plot(r.pose[:, 0], r.pose[:, 1], "b--", lw=1.2, label="robot (simulated)")
+        ax.plot(r.pose[0, 0], r.pose[0, 1], "ko", ms=4, label="start")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(f"{r.scenario.reference.kind} ({path.name}), h = {r.scenario.delay:g} s", fontsize=9)
+        ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def save(fig: Figure, path: str | Path) -> Path:
     """Saves a figure as PNG at 150 dpi and closes it."""
     path = Path(path)
