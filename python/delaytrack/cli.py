@@ -288,7 +288,8 @@ def _check_reference_limits(scenario: Scenario, max_linear: float, max_angular: 
         if peak > limit:
             raise scenario_error("reference", f"{where} exceeds the node's limit of {limit:g} {unit}; slow the path down")
         if peak > 0.8 * limit:
-            print(f"delaytrack: warning: reference: {where} is {100 * peak / limit:.0f} % of the node's limit of {limit:g} {unit}", file=sys.stderr)
+            share = f"{100 * peak / limit:.0f} % of the node's limit of {limit:g} {unit}"
+            print(f"delaytrack: warning: reference: {where} is {share}", file=sys.stderr)
 
 
 def _sim_robot(args: argparse.Namespace) -> int:
