@@ -75,6 +75,7 @@ bench: install bench-deps
 	$(PY) bench/stability_map.py
 	$(PY) bench/compare_solvers.py
 	$(PY) bench/batch_throughput.py
+	$(PY) bench/references.py
 	$(PY) bench/node_latency.py
 
 # The documentation site (mkdocs.yml) into site/; warnings are errors.
