@@ -109,6 +109,56 @@ pub(crate) fn heading(dy: f64, dx: f64) -> f64 {
     }
 }
 
+/// Fills `out` with the points `point(k)` gives, each with its heading
+/// left as NaN (or, for a point the recurrence must not cross, such as a
+/// rest, set): the heading follows from the previous one by the angle
+/// between successive unit tangents, `asin(cross)`, a small angle whose
+/// series is short, instead of an `atan2` per point; where the turn is not
+/// small it is computed afresh. A block sampler's shared half (the
+/// lemniscate's own does the same, fused with its phases).
+#[inline]
+pub(crate) fn fill_headings(out: &mut [RefPoint], mut point: impl FnMut(usize) -> RefPoint) {
+    use crate::fastmath::{asin_small, ASIN_SMALL_MAX};
+    use std::f64::consts::{PI, TAU};
+    // The heading, cosine and sine of the point before (none at first).
+    let mut prev: Option<(f64, f64, f64)> = None;
+    for (k, o) in out.iter_mut().enumerate() {
+        let mut p = point(k);
+        if p.theta.is_nan() {
+            p.theta = match prev {
+                Some((th, c, s)) => {
+                    let cross = c * p.sin_theta - s * p.cos_theta;
+                    if c * p.cos_theta + s * p.sin_theta > 0.0 && cross.abs() <= ASIN_SMALL_MAX {
+                        let t = th + asin_small(cross);
+                        if t > PI {
+                            t - TAU
+                        } else if t <= -PI {
+                            t + TAU
+                        } else {
+                            t
+                        }
+                    } else {
+                        heading(p.sin_theta, p.cos_theta)
+                    }
+                }
+                None => heading(p.sin_theta, p.cos_theta),
+            };
+        }
+        prev = Some((p.theta, p.cos_theta, p.sin_theta));
+        *o = p;
+    }
+}
+
+/// An angle already in `[−π, π]` as a heading in `(−π, π]`.
+#[inline]
+fn heading_of_angle(a: f64) -> f64 {
+    if a <= -std::f64::consts::PI {
+        std::f64::consts::PI
+    } else {
+        a
+    }
+}
+
 /// A desired trajectory, a function of time only.
 pub trait Reference {
     /// The virtual robot at time `t` (s).
@@ -345,6 +395,22 @@ impl Reference for Circle {
         RefPoint::from_path(self.center[0] + r * c, self.center[1] + r * s, -r * w * s, r * w * c, -r * w * w * c, -r * w * w * s)
     }
 
+    /// The points of [`Circle::at`] without an `atan2` per point: the
+    /// heading is the phase plus a quarter turn (forward along the circle),
+    /// and its cosine and sine are the phase's.
+    fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        use std::f64::consts::FRAC_PI_2;
+        let (r, w) = (self.radius, self.rate);
+        let turn = if w > 0.0 { FRAC_PI_2 } else { -FRAC_PI_2 };
+        let (sign, v) = (w.signum(), r * w.abs());
+        for (k, o) in out.iter_mut().enumerate() {
+            let phase = w * (t0 + k as f64 * dt) + self.phase;
+            let (s, c) = crate::fastmath::sin_cos(phase);
+            let theta = heading_of_angle(crate::model::wrap_angle(phase + turn));
+            *o = RefPoint::with_heading(self.center[0] + r * c, self.center[1] + r * s, theta, -sign * s, sign * c, v, w);
+        }
+    }
+
     fn jet(&self, t: f64) -> [[f64; 2]; 3] {
         let (s, c) = crate::fastmath::sin_cos(self.rate * t + self.phase);
         let (r, w) = (self.radius, self.rate);
@@ -466,6 +532,48 @@ impl Reference for ReferenceSpec {
 #[cfg(test)]
 mod circle_tests {
     use super::*;
+
+    #[test]
+    fn blocks_of_every_kind_match_pointwise() {
+        // The block samplers (headings by recurrence, the circle's phase)
+        // against one `at` per point, over stops and laps.
+        let points = [[0.0, 0.0], [1.0, 0.0], [1.5, 0.8], [0.5, 1.2], [-0.3, 0.6]];
+        let limits =
+            |closed| WaypointOptions { speed: 0.3, accel: 0.5, closed, start: 0.5, max_linear_speed: 0.26, max_angular_speed: 1.82 };
+        let t: Vec<f64> = (0..3000).map(|k| k as f64 * 0.02).collect();
+        let (x, y): (Vec<f64>, Vec<f64>) = t.iter().map(|&t| ((0.1 * t).sin() * 2.0, (0.05 * t).cos() * t * 0.1)).unzip();
+        let kinds = [
+            ReferenceSpec::Circle(Circle { center: [1.0, -2.0], radius: 0.7, rate: -0.4, phase: 3.0 }),
+            ReferenceSpec::Circle(Circle { center: [0.0, 0.0], radius: 0.5, rate: 2.0, phase: 0.0 }),
+            ReferenceSpec::Waypoints(Arc::new(Waypoints::new(&points, limits(false)).unwrap())),
+            ReferenceSpec::Waypoints(Arc::new(Waypoints::new(&points, limits(true)).unwrap())),
+            ReferenceSpec::Samples(Arc::new(Samples::new("t", &t, &x, &y).unwrap())),
+        ];
+        for (i, r) in kinds.iter().enumerate() {
+            for &(t0, dt, len) in &[(0.0, 5e-4, 129), (0.3, 5e-4, 20_001), (3.0, 0.2, 400), (50.0, 1e-3, 129)] {
+                let mut block = vec![RefPoint::default(); len];
+                r.sample(t0, dt, &mut block);
+                for (k, b) in block.iter().enumerate() {
+                    let e = r.at(t0 + k as f64 * dt);
+                    let th = crate::model::wrap_angle(b.theta - e.theta);
+                    let worst = [
+                        b.x - e.x,
+                        b.y - e.y,
+                        th,
+                        b.cos_theta - e.cos_theta,
+                        b.sin_theta - e.sin_theta,
+                        b.body_x - e.body_x,
+                        b.v - e.v,
+                        b.omega - e.omega,
+                    ]
+                    .iter()
+                    .fold(0.0f64, |m, d| m.max(d.abs()));
+                    assert!(worst < 1e-12, "kind {i}, t0 = {t0}, k = {k}: off by {worst}");
+                    assert!(b.theta > -std::f64::consts::PI && b.theta <= std::f64::consts::PI);
+                }
+            }
+        }
+    }
 
     #[test]
     fn a_circle_is_driven_forward_at_its_rate() {

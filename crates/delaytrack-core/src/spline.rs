@@ -261,19 +261,7 @@ impl PlanarSpline {
     /// at nearby `u` find their piece in a step or two.
     #[inline]
     pub fn jet(&self, u: f64, hint: &mut usize) -> Jet {
-        let u = match self.period {
-            Some(p) => {
-                let u0 = self.breaks[0];
-                let w = u0 + (u - u0).rem_euclid(p);
-                // rem_euclid may round up to the period itself.
-                if w >= u0 + p {
-                    u0
-                } else {
-                    w
-                }
-            }
-            None => u,
-        };
+        let u = self.wrapped(u);
         let i = self.piece(u, hint);
         let d = u - self.breaks[i];
         let mut out = [[0.0; 2]; 4];
@@ -289,6 +277,44 @@ impl PlanarSpline {
             out[3][axis] = p3;
         }
         out
+    }
+
+    /// The curve and its first two derivatives at `u`: [`PlanarSpline::jet`]
+    /// without the third (what the flatness map needs).
+    #[inline]
+    pub fn jet2(&self, u: f64, hint: &mut usize) -> [[f64; 2]; 3] {
+        let u = self.wrapped(u);
+        let i = self.piece(u, hint);
+        let d = u - self.breaks[i];
+        let mut out = [[0.0; 2]; 3];
+        for (axis, c) in self.coef[i].iter().enumerate() {
+            out[0][axis] = ((((c[5] * d + c[4]) * d + c[3]) * d + c[2]) * d + c[1]) * d + c[0];
+            out[1][axis] = (((5.0 * c[5] * d + 4.0 * c[4]) * d + 3.0 * c[3]) * d + 2.0 * c[2]) * d + c[1];
+            out[2][axis] = ((20.0 * c[5] * d + 12.0 * c[4]) * d + 6.0 * c[3]) * d + 2.0 * c[2];
+        }
+        out
+    }
+
+    /// `u` brought into one period of a closed curve.
+    #[inline]
+    fn wrapped(&self, u: f64) -> f64 {
+        match self.period {
+            Some(p) => {
+                let u0 = self.breaks[0];
+                if u >= u0 && u < u0 + p {
+                    return u;
+                }
+                // A floor, not `rem_euclid` (a call to fmod), in the loop.
+                let w = u - p * ((u - u0) / p).floor();
+                // Rounding may land on either end of the period.
+                if w >= u0 + p || w < u0 {
+                    u0
+                } else {
+                    w
+                }
+            }
+            None => u,
+        }
     }
 
     /// The piece holding `u` (the first or last piece outside the domain).

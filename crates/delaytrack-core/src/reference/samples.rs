@@ -119,9 +119,21 @@ impl Samples {
         (self.first, self.last)
     }
 
-    #[inline]
-    fn point(&self, t: f64, hint: &mut usize) -> RefPoint {
+    /// The point at `t`; moving, its heading is NaN when `with_heading` is
+    /// false (for [`super::fill_headings`]).
+    #[inline(always)]
+    fn point(&self, t: f64, hint: &mut usize, with_heading: bool) -> RefPoint {
         let inside = t.clamp(self.first, self.last);
+        if inside == t && !with_heading {
+            let [p, d1, d2] = self.curve.jet2(t, hint);
+            let speed_sq = d1[0] * d1[0] + d1[1] * d1[1];
+            // Well clear of rest (1 mm/s): the flatness map without atan2.
+            if speed_sq > REST_SPEED * REST_SPEED {
+                let inv = 1.0 / speed_sq.sqrt();
+                let omega = (d1[0] * d2[1] - d1[1] * d2[0]) * (inv * inv);
+                return RefPoint::with_heading(p[0], p[1], f64::NAN, d1[0] * inv, d1[1] * inv, speed_sq * inv, omega);
+            }
+        }
         let j = self.curve.jet(inside, hint);
         if inside != t {
             // At rest on an end point, heading as the path there.
@@ -138,14 +150,14 @@ impl Samples {
 
 impl Reference for Samples {
     fn at(&self, t: f64) -> RefPoint {
-        self.point(t, &mut 0)
+        self.point(t, &mut 0, true)
     }
 
+    /// The points of [`Samples::at`], headings by recurrence where the path
+    /// moves.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         let mut hint = 0;
-        for (k, o) in out.iter_mut().enumerate() {
-            *o = self.point(t0 + k as f64 * dt, &mut hint);
-        }
+        super::fill_headings(out, |k| self.point(t0 + k as f64 * dt, &mut hint, false));
     }
 
     fn jet(&self, t: f64) -> [[f64; 2]; 3] {

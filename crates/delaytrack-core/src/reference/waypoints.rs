@@ -199,29 +199,30 @@ impl Waypoints {
         (self.length - c * tr * step_integral(u), c * step(u), -c / tr * step_slope(u))
     }
 
-    #[inline]
-    fn point(&self, t: f64, hint: &mut usize) -> RefPoint {
+    /// The point at `t`, its heading NaN (for [`super::fill_headings`])
+    /// or computed.
+    #[inline(always)]
+    fn point(&self, t: f64, hint: &mut usize, with_heading: bool) -> RefPoint {
         let (s, ds, _) = self.timing(t);
-        let j = self.curve.jet(s, hint);
-        let (d1, d2) = (j[1], j[2]);
+        let [p, d1, d2] = self.curve.jet2(s, hint);
         let norm_sq = d1[0] * d1[0] + d1[1] * d1[1];
-        let norm = norm_sq.sqrt();
-        let (c, si) = (d1[0] / norm, d1[1] / norm);
-        let omega = (d1[0] * d2[1] - d1[1] * d2[0]) / norm_sq * ds;
-        RefPoint::with_heading(j[0][0], j[0][1], heading(d1[1], d1[0]), c, si, norm * ds, omega)
+        let inv = 1.0 / norm_sq.sqrt();
+        let (c, si) = (d1[0] * inv, d1[1] * inv);
+        let omega = (d1[0] * d2[1] - d1[1] * d2[0]) * (inv * inv) * ds;
+        let theta = if with_heading { heading(d1[1], d1[0]) } else { f64::NAN };
+        RefPoint::with_heading(p[0], p[1], theta, c, si, ds / inv, omega)
     }
 }
 
 impl Reference for Waypoints {
     fn at(&self, t: f64) -> RefPoint {
-        self.point(t, &mut 0)
+        self.point(t, &mut 0, true)
     }
 
+    /// The points of [`Waypoints::at`], headings by recurrence.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         let mut hint = 0;
-        for (k, o) in out.iter_mut().enumerate() {
-            *o = self.point(t0 + k as f64 * dt, &mut hint);
-        }
+        super::fill_headings(out, |k| self.point(t0 + k as f64 * dt, &mut hint, false));
     }
 
     fn jet(&self, t: f64) -> [[f64; 2]; 3] {
