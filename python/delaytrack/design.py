@@ -215,8 +215,6 @@ class DesignReport:
             f"  With ω frozen at max|ωd| = {self.omega_max:.3g} rad/s, π/(2(λj+|ω|)): "
             f"{self.hbar_max_frozen_omega:.4f} s  -> n >= {self.n_min_frozen_omega}",
         ]
-        if self.reference is not None:
-            lines.append(_describe_reference(self.reference, self.horizon))
         if self.simulation is not None:
             sim = self.simulation
             if self.hbar_max_empirical is None:
@@ -231,6 +229,8 @@ class DesignReport:
                 )
             verdict = "converged" if sim["converged_at_n_min"] else "did NOT converge"
             lines.append(f"  The full chain with n = {self.n_min} stages at h = {self.delay:g} s {verdict} in simulation.")
+        if self.reference is not None:
+            lines.append(_describe_reference(self.reference, self.horizon))
         lines.append(
             f"Theorem 1 reaches Corollary 1 ({self.hbar_max_theorem1 / self.hbar_max_corollary1:.4f} of it); both are "
             f"sufficient conditions, {self.hbar_max_scalar / self.hbar_max_corollary1:.2f} times below the exact scalar margin."
