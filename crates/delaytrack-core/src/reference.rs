@@ -109,27 +109,73 @@ pub(crate) fn heading(dy: f64, dx: f64) -> f64 {
     }
 }
 
-/// Fills `out` with the points `point(k)` gives, each with its heading
-/// left as NaN (or, for a point the recurrence must not cross, such as a
-/// rest, set): the heading follows from the previous one by the angle
-/// between successive unit tangents, `asin(cross)`, a small angle whose
-/// series is short, instead of an `atan2` per point; where the turn is not
-/// small it is computed afresh. A block sampler's shared half (the
-/// lemniscate's own does the same, fused with its phases).
-#[inline]
-pub(crate) fn fill_headings(out: &mut [RefPoint], mut point: impl FnMut(usize) -> RefPoint) {
+/// What a block sampler is told of one point of a path: its position
+/// `p`, a tangent `d1` and the next derivative `d2` of a parameter `u` of
+/// the path, and the rate `u̇ ≥ 0` (1 for a path in t): the velocity is
+/// `d1·u̇`, so the flatness map (35) gives `θd = atan2(d1)`,
+/// `vd = |d1| u̇` and `ωd = (d1 × d2)/|d1|² · u̇`.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct FlatPoint {
+    pub p: [f64; 2],
+    pub d1: [f64; 2],
+    pub d2: [f64; 2],
+    pub rate: f64,
+}
+
+/// Points per chunk of [`sample_flat`].
+const FLAT_CHUNK: usize = 32;
+
+/// Fills `out` with the virtual robot of the path points `flat(k)` gives,
+/// or `special(k)`'s own point where `flat` returns `None` (a rest, say):
+/// a block sampler's shared half, in chunks of passes as in
+/// [`Lemniscate::sample`]: the points, one after another (`flat` may keep a
+/// search hint); then, each pass independent from point to point (so the
+/// compiler evaluates several per instruction), the unit tangents, speeds,
+/// turn rates and body-frame positions, and the turn from the point before,
+/// `asin(cross)`; then the headings, a running sum of the turns, or
+/// computed afresh where a turn is not small.
+#[inline(always)]
+pub(crate) fn sample_flat(out: &mut [RefPoint], mut flat: impl FnMut(usize) -> Option<FlatPoint>, special: impl Fn(usize) -> RefPoint) {
     use crate::fastmath::{asin_small, ASIN_SMALL_MAX};
     use std::f64::consts::{PI, TAU};
-    // The heading, cosine and sine of the point before (none at first).
+    let mut pts = [FlatPoint::default(); FLAT_CHUNK];
+    let mut plain = [true; FLAT_CHUNK];
+    let [mut c, mut s, mut v, mut omega, mut bx, mut by, mut turn] = [[0.0f64; FLAT_CHUNK]; 7];
+    let mut small = [false; FLAT_CHUNK];
+    // The point before the chunk's first: heading, cosine, sine (none at first).
     let mut prev: Option<(f64, f64, f64)> = None;
-    for (k, o) in out.iter_mut().enumerate() {
-        let mut p = point(k);
-        if p.theta.is_nan() {
-            p.theta = match prev {
-                Some((th, c, s)) => {
-                    let cross = c * p.sin_theta - s * p.cos_theta;
-                    if c * p.cos_theta + s * p.sin_theta > 0.0 && cross.abs() <= ASIN_SMALL_MAX {
-                        let t = th + asin_small(cross);
+    for (ci, chunk) in out.chunks_mut(FLAT_CHUNK).enumerate() {
+        let len = chunk.len();
+        let base = ci * FLAT_CHUNK;
+        for k in 0..len {
+            match flat(base + k) {
+                Some(f) => (pts[k], plain[k]) = (f, true),
+                None => plain[k] = false,
+            }
+        }
+        for k in 0..len {
+            let f = &pts[k];
+            let q = f.d1[0] * f.d1[0] + f.d1[1] * f.d1[1];
+            let inv = 1.0 / q.sqrt();
+            let (ck, sk) = (f.d1[0] * inv, f.d1[1] * inv);
+            (c[k], s[k], v[k]) = (ck, sk, q * inv * f.rate);
+            omega[k] = (f.d1[0] * f.d2[1] - f.d1[1] * f.d2[0]) * (inv * inv) * f.rate;
+            (bx[k], by[k]) = (ck * f.p[0] + sk * f.p[1], -sk * f.p[0] + ck * f.p[1]);
+        }
+        let (c0, s0) = prev.map_or((1.0, 0.0), |(_, c, s)| (c, s));
+        for k in 0..len {
+            let (pc, ps) = if k == 0 { (c0, s0) } else { (c[k - 1], s[k - 1]) };
+            let cross = pc * s[k] - ps * c[k];
+            small[k] = (pc * c[k] + ps * s[k] > 0.0) & (cross.abs() <= ASIN_SMALL_MAX);
+            turn[k] = asin_small(cross);
+        }
+        for (k, o) in chunk.iter_mut().enumerate() {
+            if !plain[k] {
+                *o = special(base + k);
+            } else {
+                let theta = match prev {
+                    Some((th, _, _)) if small[k] => {
+                        let t = th + turn[k];
                         if t > PI {
                             t - TAU
                         } else if t <= -PI {
@@ -137,15 +183,29 @@ pub(crate) fn fill_headings(out: &mut [RefPoint], mut point: impl FnMut(usize) -
                         } else {
                             t
                         }
-                    } else {
-                        heading(p.sin_theta, p.cos_theta)
                     }
-                }
-                None => heading(p.sin_theta, p.cos_theta),
-            };
+                    _ => heading(s[k], c[k]),
+                };
+                let p = pts[k].p;
+                *o = RefPoint {
+                    x: p[0],
+                    y: p[1],
+                    theta,
+                    cos_theta: c[k],
+                    sin_theta: s[k],
+                    body_x: bx[k],
+                    body_y: by[k],
+                    v: v[k],
+                    omega: omega[k],
+                };
+            }
+            prev = Some((o.theta, o.cos_theta, o.sin_theta));
+            // A special point's tangent may not be the next one's predecessor
+            // in the chunk's pass: take its heading afresh after it.
+            if !plain[k] && k + 1 < len {
+                small[k + 1] = false;
+            }
         }
-        prev = Some((p.theta, p.cos_theta, p.sin_theta));
-        *o = p;
     }
 }
 
@@ -395,19 +455,30 @@ impl Reference for Circle {
         RefPoint::from_path(self.center[0] + r * c, self.center[1] + r * s, -r * w * s, r * w * c, -r * w * w * c, -r * w * w * s)
     }
 
-    /// The points of [`Circle::at`] without an `atan2` per point: the
-    /// heading is the phase plus a quarter turn (forward along the circle),
-    /// and its cosine and sine are the phase's.
+    /// The points of [`Circle::at`] without a sine or an `atan2` per point:
+    /// the phase's `(sin, cos)` advances by a rotation ([`PHASE_CHAINS`]
+    /// interleaved ones, each started exactly at the block's start, as the
+    /// lemniscate's), the heading is the phase plus a quarter turn (forward
+    /// along the circle), and its cosine and sine are the phase's.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        use crate::fastmath::sin_cos;
         use std::f64::consts::FRAC_PI_2;
         let (r, w) = (self.radius, self.rate);
         let turn = if w > 0.0 { FRAC_PI_2 } else { -FRAC_PI_2 };
         let (sign, v) = (w.signum(), r * w.abs());
-        for (k, o) in out.iter_mut().enumerate() {
-            let phase = w * (t0 + k as f64 * dt) + self.phase;
-            let (s, c) = crate::fastmath::sin_cos(phase);
-            let theta = heading_of_angle(crate::model::wrap_angle(phase + turn));
-            *o = RefPoint::with_heading(self.center[0] + r * c, self.center[1] + r * s, theta, -sign * s, sign * c, v, w);
+        let (sd, cd) = sin_cos(PHASE_CHAINS as f64 * w * dt);
+        let (mut ps, mut pc) = ([0.0f64; PHASE_CHAINS], [0.0f64; PHASE_CHAINS]);
+        for l in 0..PHASE_CHAINS {
+            (ps[l], pc[l]) = sin_cos(w * (t0 + l as f64 * dt) + self.phase);
+        }
+        for (g, group) in out.chunks_mut(PHASE_CHAINS).enumerate() {
+            for (l, o) in group.iter_mut().enumerate() {
+                let (s, c) = (ps[l], pc[l]);
+                let phase = w * (t0 + (PHASE_CHAINS * g + l) as f64 * dt) + self.phase;
+                let theta = heading_of_angle(crate::model::wrap_angle(phase + turn));
+                *o = RefPoint::with_heading(self.center[0] + r * c, self.center[1] + r * s, theta, -sign * s, sign * c, v, w);
+                (ps[l], pc[l]) = (s * cd + c * sd, c * cd - s * sd);
+            }
         }
     }
 

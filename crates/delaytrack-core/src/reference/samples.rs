@@ -119,21 +119,10 @@ impl Samples {
         (self.first, self.last)
     }
 
-    /// The point at `t`; moving, its heading is NaN when `with_heading` is
-    /// false (for [`super::fill_headings`]).
-    #[inline(always)]
-    fn point(&self, t: f64, hint: &mut usize, with_heading: bool) -> RefPoint {
+    /// The point at `t`.
+    #[inline]
+    fn point(&self, t: f64, hint: &mut usize) -> RefPoint {
         let inside = t.clamp(self.first, self.last);
-        if inside == t && !with_heading {
-            let [p, d1, d2] = self.curve.jet2(t, hint);
-            let speed_sq = d1[0] * d1[0] + d1[1] * d1[1];
-            // Well clear of rest (1 mm/s): the flatness map without atan2.
-            if speed_sq > REST_SPEED * REST_SPEED {
-                let inv = 1.0 / speed_sq.sqrt();
-                let omega = (d1[0] * d2[1] - d1[1] * d2[0]) * (inv * inv);
-                return RefPoint::with_heading(p[0], p[1], f64::NAN, d1[0] * inv, d1[1] * inv, speed_sq * inv, omega);
-            }
-        }
         let j = self.curve.jet(inside, hint);
         if inside != t {
             // At rest on an end point, heading as the path there.
@@ -148,16 +137,49 @@ impl Samples {
     }
 }
 
-impl Reference for Samples {
-    fn at(&self, t: f64) -> RefPoint {
-        self.point(t, &mut 0, true)
+impl Samples {
+    /// [`Reference::sample`]'s points: the spline in t where it moves well
+    /// clear of rest, [`Samples::at`] elsewhere.
+    #[inline(always)]
+    fn sample_points(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        let mut hint = 0;
+        let flat = |k: usize| {
+            let t = t0 + k as f64 * dt;
+            if t < self.first || t > self.last {
+                return None;
+            }
+            let [p, d1, d2] = self.curve.jet2(t, &mut hint);
+            (d1[0] * d1[0] + d1[1] * d1[1] > REST_SPEED * REST_SPEED).then_some(super::FlatPoint { p, d1, d2, rate: 1.0 })
+        };
+        super::sample_flat(out, flat, |k| self.at(t0 + k as f64 * dt));
     }
 
-    /// The points of [`Samples::at`], headings by recurrence where the path
-    /// moves.
+    /// [`Samples::sample_points`] compiled for AVX2 and FMA.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn sample_avx2(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        self.sample_points(t0, dt, out)
+    }
+}
+
+impl Reference for Samples {
+    fn at(&self, t: f64) -> RefPoint {
+        self.point(t, &mut 0)
+    }
+
+    /// The points of [`Samples::at`] without an `atan2` per point where the
+    /// path moves (see [`super::sample_flat`]), compiled for AVX2 and FMA
+    /// where the CPU has them.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        let mut hint = 0;
-        super::fill_headings(out, |k| self.point(t0 + k as f64 * dt, &mut hint, false));
+        #[cfg(target_arch = "x86_64")]
+        if crate::cpu::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (just checked).
+            return unsafe { self.sample_avx2(t0, dt, out) };
+        }
+        self.sample_points(t0, dt, out)
     }
 
     fn jet(&self, t: f64) -> [[f64; 2]; 3] {

@@ -199,30 +199,56 @@ impl Waypoints {
         (self.length - c * tr * step_integral(u), c * step(u), -c / tr * step_slope(u))
     }
 
-    /// The point at `t`, its heading NaN (for [`super::fill_headings`])
-    /// or computed.
-    #[inline(always)]
-    fn point(&self, t: f64, hint: &mut usize, with_heading: bool) -> RefPoint {
+    /// The point at `t` (one `atan2`).
+    #[inline]
+    fn point(&self, t: f64, hint: &mut usize) -> RefPoint {
         let (s, ds, _) = self.timing(t);
         let [p, d1, d2] = self.curve.jet2(s, hint);
         let norm_sq = d1[0] * d1[0] + d1[1] * d1[1];
         let inv = 1.0 / norm_sq.sqrt();
-        let (c, si) = (d1[0] * inv, d1[1] * inv);
         let omega = (d1[0] * d2[1] - d1[1] * d2[0]) * (inv * inv) * ds;
-        let theta = if with_heading { heading(d1[1], d1[0]) } else { f64::NAN };
-        RefPoint::with_heading(p[0], p[1], theta, c, si, ds / inv, omega)
+        RefPoint::with_heading(p[0], p[1], heading(d1[1], d1[0]), d1[0] * inv, d1[1] * inv, norm_sq * inv * ds, omega)
+    }
+
+    /// [`Reference::sample`]'s points ([`super::sample_flat`]: the curve's
+    /// tangent in s, at the rate ṡ).
+    #[inline(always)]
+    fn sample_points(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        let mut hint = 0;
+        let flat = |k: usize| {
+            let (s, ds, _) = self.timing(t0 + k as f64 * dt);
+            let [p, d1, d2] = self.curve.jet2(s, &mut hint);
+            Some(super::FlatPoint { p, d1, d2, rate: ds })
+        };
+        super::sample_flat(out, flat, |k| self.at(t0 + k as f64 * dt));
+    }
+
+    /// [`Waypoints::sample_points`] compiled for AVX2 and FMA.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn sample_avx2(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        self.sample_points(t0, dt, out)
     }
 }
 
 impl Reference for Waypoints {
     fn at(&self, t: f64) -> RefPoint {
-        self.point(t, &mut 0, true)
+        self.point(t, &mut 0)
     }
 
-    /// The points of [`Waypoints::at`], headings by recurrence.
+    /// The points of [`Waypoints::at`] without an `atan2` per point (see
+    /// [`super::sample_flat`]), compiled for AVX2 and FMA where the CPU has
+    /// them.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        let mut hint = 0;
-        super::fill_headings(out, |k| self.point(t0 + k as f64 * dt, &mut hint, false));
+        #[cfg(target_arch = "x86_64")]
+        if crate::cpu::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (just checked).
+            return unsafe { self.sample_avx2(t0, dt, out) };
+        }
+        self.sample_points(t0, dt, out)
     }
 
     fn jet(&self, t: f64) -> [[f64; 2]; 3] {
