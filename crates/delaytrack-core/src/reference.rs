@@ -109,58 +109,62 @@ pub(crate) fn heading(dy: f64, dx: f64) -> f64 {
     }
 }
 
-/// What a block sampler is told of one point of a path: its position
-/// `p`, a tangent `d1` and the next derivative `d2` of a parameter `u` of
-/// the path, and the rate `u̇ ≥ 0` (1 for a path in t): the velocity is
-/// `d1·u̇`, so the flatness map (35) gives `θd = atan2(d1)`,
-/// `vd = |d1| u̇` and `ωd = (d1 × d2)/|d1|² · u̇`.
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct FlatPoint {
-    pub p: [f64; 2],
-    pub d1: [f64; 2],
-    pub d2: [f64; 2],
-    pub rate: f64,
-}
-
-/// Points per chunk of [`sample_flat`].
+/// Points per chunk of [`sample_spline`] (at most [`crate::spline::BULK`]).
 const FLAT_CHUNK: usize = 32;
 
-/// Fills `out` with the virtual robot of the path points `flat(k)` gives,
-/// or `special(k)`'s own point where `flat` returns `None` (a rest, say):
-/// a block sampler's shared half, in chunks of passes as in
-/// [`Lemniscate::sample`]: the points, one after another (`flat` may keep a
-/// search hint); then, each pass independent from point to point (so the
-/// compiler evaluates several per instruction), the unit tangents, speeds,
-/// turn rates and body-frame positions, and the turn from the point before,
-/// `asin(cross)`; then the headings, a running sum of the turns, or
-/// computed afresh where a turn is not small.
+/// Fills `out` with the virtual robot on `curve` at the parameters and
+/// rates `param(k)` gives (`(u, u̇)`, `u̇ ≥ 0`: the velocity is `d1·u̇` with
+/// `d1` the curve's tangent in `u`), or `special(k)`'s own point where
+/// `param` returns `None` or the speed is at most `min_speed` (m/s; a
+/// rest, say; negative: never). The flatness map (35):
+/// `θd = atan2(d1)`, `vd = |d1| u̇`, `ωd = (d1 × d2)/|d1|² · u̇`. In chunks of
+/// passes, as in [`Lemniscate::sample`]: the parameters, one after
+/// another; the curve's points, a piece's run of them at once
+/// ([`crate::spline::PlanarSpline::jets2`]); then, each pass independent
+/// from point to point (so the compiler evaluates several per instruction),
+/// the unit tangents, speeds, turn rates and body-frame positions, and the
+/// turn from the point before, `asin(cross)`; then the headings, a running
+/// sum of the turns, or computed afresh where a turn is not small.
 #[inline(always)]
-pub(crate) fn sample_flat(out: &mut [RefPoint], mut flat: impl FnMut(usize) -> Option<FlatPoint>, special: impl Fn(usize) -> RefPoint) {
+pub(crate) fn sample_spline(
+    out: &mut [RefPoint],
+    curve: &crate::spline::PlanarSpline,
+    mut param: impl FnMut(usize) -> Option<(f64, f64)>,
+    min_speed: f64,
+    special: impl Fn(usize) -> RefPoint,
+) {
     use crate::fastmath::{asin_small, ASIN_SMALL_MAX};
+    use crate::spline::BULK;
     use std::f64::consts::{PI, TAU};
-    let mut pts = [FlatPoint::default(); FLAT_CHUNK];
+    let mut jets = [[0.0f64; BULK]; 6];
+    let (mut u, mut rate) = ([0.0f64; FLAT_CHUNK], [0.0f64; FLAT_CHUNK]);
     let mut plain = [true; FLAT_CHUNK];
     let [mut c, mut s, mut v, mut omega, mut bx, mut by, mut turn] = [[0.0f64; FLAT_CHUNK]; 7];
     let mut small = [false; FLAT_CHUNK];
+    let mut hint = 0;
     // The point before the chunk's first: heading, cosine, sine (none at first).
     let mut prev: Option<(f64, f64, f64)> = None;
     for (ci, chunk) in out.chunks_mut(FLAT_CHUNK).enumerate() {
         let len = chunk.len();
         let base = ci * FLAT_CHUNK;
         for k in 0..len {
-            match flat(base + k) {
-                Some(f) => (pts[k], plain[k]) = (f, true),
-                None => plain[k] = false,
+            match param(base + k) {
+                Some((uk, rk)) => (u[k], rate[k], plain[k]) = (uk, rk, true),
+                // Any value will do (the point is not used); the one before
+                // keeps a piece's run together.
+                None => (u[k], rate[k], plain[k]) = (if k > 0 { u[k - 1] } else { curve.domain().0 }, 0.0, false),
             }
         }
+        curve.jets2(&u[..len], &mut hint, &mut jets);
+        let [px, py, d1x, d1y, d2x, d2y] = &jets;
         for k in 0..len {
-            let f = &pts[k];
-            let q = f.d1[0] * f.d1[0] + f.d1[1] * f.d1[1];
+            let q = d1x[k] * d1x[k] + d1y[k] * d1y[k];
             let inv = 1.0 / q.sqrt();
-            let (ck, sk) = (f.d1[0] * inv, f.d1[1] * inv);
-            (c[k], s[k], v[k]) = (ck, sk, q * inv * f.rate);
-            omega[k] = (f.d1[0] * f.d2[1] - f.d1[1] * f.d2[0]) * (inv * inv) * f.rate;
-            (bx[k], by[k]) = (ck * f.p[0] + sk * f.p[1], -sk * f.p[0] + ck * f.p[1]);
+            let (ck, sk) = (d1x[k] * inv, d1y[k] * inv);
+            (c[k], s[k], v[k]) = (ck, sk, q * inv * rate[k]);
+            omega[k] = (d1x[k] * d2y[k] - d1y[k] * d2x[k]) * (inv * inv) * rate[k];
+            (bx[k], by[k]) = (ck * px[k] + sk * py[k], -sk * px[k] + ck * py[k]);
+            plain[k] &= v[k] > min_speed;
         }
         let (c0, s0) = prev.map_or((1.0, 0.0), |(_, c, s)| (c, s));
         for k in 0..len {
@@ -172,6 +176,11 @@ pub(crate) fn sample_flat(out: &mut [RefPoint], mut flat: impl FnMut(usize) -> O
         for (k, o) in chunk.iter_mut().enumerate() {
             if !plain[k] {
                 *o = special(base + k);
+                // Its tangent is not the one the pass above took: the next
+                // heading is computed afresh.
+                if k + 1 < len {
+                    small[k + 1] = false;
+                }
             } else {
                 let theta = match prev {
                     Some((th, _, _)) if small[k] => {
@@ -186,10 +195,9 @@ pub(crate) fn sample_flat(out: &mut [RefPoint], mut flat: impl FnMut(usize) -> O
                     }
                     _ => heading(s[k], c[k]),
                 };
-                let p = pts[k].p;
                 *o = RefPoint {
-                    x: p[0],
-                    y: p[1],
+                    x: px[k],
+                    y: py[k],
                     theta,
                     cos_theta: c[k],
                     sin_theta: s[k],
@@ -200,11 +208,6 @@ pub(crate) fn sample_flat(out: &mut [RefPoint], mut flat: impl FnMut(usize) -> O
                 };
             }
             prev = Some((o.theta, o.cos_theta, o.sin_theta));
-            // A special point's tangent may not be the next one's predecessor
-            // in the chunk's pass: take its heading afresh after it.
-            if !plain[k] && k + 1 < len {
-                small[k + 1] = false;
-            }
         }
     }
 }
@@ -613,7 +616,16 @@ mod circle_tests {
             |closed| WaypointOptions { speed: 0.3, accel: 0.5, closed, start: 0.5, max_linear_speed: 0.26, max_angular_speed: 1.82 };
         let t: Vec<f64> = (0..3000).map(|k| k as f64 * 0.02).collect();
         let (x, y): (Vec<f64>, Vec<f64>) = t.iter().map(|&t| ((0.1 * t).sin() * 2.0, (0.05 * t).cos() * t * 0.1)).unzip();
+        // A sampled path that comes to rest (a smooth step over 75 s) and
+        // ends at 80 s: blocks across its stop and past its end.
+        let ts: Vec<f64> = (0..=1600).map(|k| k as f64 * 0.05).collect();
+        let step = |t: f64| {
+            let u = (t / 75.0).min(1.0);
+            u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
+        };
+        let (sx, sy): (Vec<f64>, Vec<f64>) = ts.iter().map(|&t| (3.0 * step(t), 0.6 * (std::f64::consts::TAU * step(t)).sin())).unzip();
         let kinds = [
+            ReferenceSpec::Samples(Arc::new(Samples::new("t", &ts, &sx, &sy).unwrap())),
             ReferenceSpec::Circle(Circle { center: [1.0, -2.0], radius: 0.7, rate: -0.4, phase: 3.0 }),
             ReferenceSpec::Circle(Circle { center: [0.0, 0.0], radius: 0.5, rate: 2.0, phase: 0.0 }),
             ReferenceSpec::Waypoints(Arc::new(Waypoints::new(&points, limits(false)).unwrap())),
@@ -621,7 +633,7 @@ mod circle_tests {
             ReferenceSpec::Samples(Arc::new(Samples::new("t", &t, &x, &y).unwrap())),
         ];
         for (i, r) in kinds.iter().enumerate() {
-            for &(t0, dt, len) in &[(0.0, 5e-4, 129), (0.3, 5e-4, 20_001), (3.0, 0.2, 400), (50.0, 1e-3, 129)] {
+            for &(t0, dt, len) in &[(0.0, 5e-4, 129), (0.3, 5e-4, 20_001), (3.0, 0.2, 400), (50.0, 1e-3, 129), (74.9, 1e-3, 5_300)] {
                 let mut block = vec![RefPoint::default(); len];
                 r.sample(t0, dt, &mut block);
                 for (k, b) in block.iter().enumerate() {

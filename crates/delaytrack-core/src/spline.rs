@@ -20,6 +20,9 @@
 /// Degree of the splines (quintic).
 const DEGREE: usize = 5;
 
+/// The most values [`PlanarSpline::jets2`] takes at once.
+pub const BULK: usize = 64;
+
 /// The most points of a periodic spline: its collocation system is solved
 /// densely (`N³/3` operations).
 pub const MAX_PERIODIC_POINTS: usize = 1000;
@@ -293,6 +296,43 @@ impl PlanarSpline {
             out[2][axis] = ((20.0 * c[5] * d + 12.0 * c[4]) * d + 6.0 * c[3]) * d + 2.0 * c[2];
         }
         out
+    }
+
+    /// [`PlanarSpline::jet2`] at each of `u` (at most [`BULK`] values),
+    /// into `out` (`[x, y, x′, y′, x″, y″]`, one array each): the values
+    /// that fall in one piece after one another are evaluated together, its
+    /// coefficients loaded once and several points per instruction (a block
+    /// sampler asks for points a fraction of a piece apart).
+    #[inline(always)]
+    pub fn jets2(&self, u: &[f64], hint: &mut usize, out: &mut [[f64; BULK]; 6]) {
+        let n = u.len();
+        assert!(n <= BULK, "at most BULK values at once");
+        let mut w = [0.0f64; BULK];
+        for (wk, &uk) in w.iter_mut().zip(u) {
+            *wk = self.wrapped(uk);
+        }
+        let last = self.coef.len() - 1;
+        let mut k = 0;
+        while k < n {
+            let i = self.piece(w[k], hint);
+            let a = self.breaks[i];
+            let (lo, hi) = (if i == 0 { f64::NEG_INFINITY } else { a }, if i == last { f64::INFINITY } else { self.breaks[i + 1] });
+            let mut e = k + 1;
+            while e < n && w[e] >= lo && w[e] < hi {
+                e += 1;
+            }
+            let [cx, cy] = &self.coef[i];
+            for (axis, c) in [cx, cy].into_iter().enumerate() {
+                let (d1, d2) = ([c[1], 2.0 * c[2], 3.0 * c[3], 4.0 * c[4], 5.0 * c[5]], [2.0 * c[2], 6.0 * c[3], 12.0 * c[4], 20.0 * c[5]]);
+                for j in k..e {
+                    let d = w[j] - a;
+                    out[axis][j] = ((((c[5] * d + c[4]) * d + c[3]) * d + c[2]) * d + c[1]) * d + c[0];
+                    out[2 + axis][j] = (((d1[4] * d + d1[3]) * d + d1[2]) * d + d1[1]) * d + d1[0];
+                    out[4 + axis][j] = ((d2[3] * d + d2[2]) * d + d2[1]) * d + d2[0];
+                }
+            }
+            k = e;
+        }
     }
 
     /// `u` brought into one period of a closed curve.

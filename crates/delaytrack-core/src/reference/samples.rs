@@ -142,16 +142,12 @@ impl Samples {
     /// clear of rest, [`Samples::at`] elsewhere.
     #[inline(always)]
     fn sample_points(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        let mut hint = 0;
-        let flat = |k: usize| {
+        let param = |k: usize| {
             let t = t0 + k as f64 * dt;
-            if t < self.first || t > self.last {
-                return None;
-            }
-            let [p, d1, d2] = self.curve.jet2(t, &mut hint);
-            (d1[0] * d1[0] + d1[1] * d1[1] > REST_SPEED * REST_SPEED).then_some(super::FlatPoint { p, d1, d2, rate: 1.0 })
+            (t >= self.first && t <= self.last).then_some((t, 1.0))
         };
-        super::sample_flat(out, flat, |k| self.at(t0 + k as f64 * dt));
+        // Below 1 mm/s, where `at` damps the turn rate, `at` itself.
+        super::sample_spline(out, &self.curve, param, REST_SPEED, |k| self.at(t0 + k as f64 * dt));
     }
 
     /// [`Samples::sample_points`] compiled for AVX2 and FMA.
@@ -171,7 +167,7 @@ impl Reference for Samples {
     }
 
     /// The points of [`Samples::at`] without an `atan2` per point where the
-    /// path moves (see [`super::sample_flat`]), compiled for AVX2 and FMA
+    /// path moves (see [`super::sample_spline`]), compiled for AVX2 and FMA
     /// where the CPU has them.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         #[cfg(target_arch = "x86_64")]

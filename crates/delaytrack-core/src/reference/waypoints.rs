@@ -210,17 +210,15 @@ impl Waypoints {
         RefPoint::with_heading(p[0], p[1], heading(d1[1], d1[0]), d1[0] * inv, d1[1] * inv, norm_sq * inv * ds, omega)
     }
 
-    /// [`Reference::sample`]'s points ([`super::sample_flat`]: the curve's
-    /// tangent in s, at the rate ṡ).
+    /// [`Reference::sample`]'s points ([`super::sample_spline`]: the
+    /// curve's tangent in s, at the rate ṡ).
     #[inline(always)]
     fn sample_points(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        let mut hint = 0;
-        let flat = |k: usize| {
+        let param = |k: usize| {
             let (s, ds, _) = self.timing(t0 + k as f64 * dt);
-            let [p, d1, d2] = self.curve.jet2(s, &mut hint);
-            Some(super::FlatPoint { p, d1, d2, rate: ds })
+            Some((s, ds))
         };
-        super::sample_flat(out, flat, |k| self.at(t0 + k as f64 * dt));
+        super::sample_spline(out, &self.curve, param, -1.0, |k| self.at(t0 + k as f64 * dt));
     }
 
     /// [`Waypoints::sample_points`] compiled for AVX2 and FMA.
@@ -240,7 +238,7 @@ impl Reference for Waypoints {
     }
 
     /// The points of [`Waypoints::at`] without an `atan2` per point (see
-    /// [`super::sample_flat`]), compiled for AVX2 and FMA where the CPU has
+    /// [`super::sample_spline`]), compiled for AVX2 and FMA where the CPU has
     /// them.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         #[cfg(target_arch = "x86_64")]
