@@ -459,7 +459,7 @@ impl Reference for Circle {
     }
 
     /// The points of [`Circle::at`] without a sine or an `atan2` per point:
-    /// the phase's `(sin, cos)` advances by a rotation ([`PHASE_CHAINS`]
+    /// the phase's `(sin, cos)` advances by a rotation (`PHASE_CHAINS`
     /// interleaved ones, each started exactly at the block's start, as the
     /// lemniscate's), the heading is the phase plus a quarter turn (forward
     /// along the circle), and its cosine and sine are the phase's.

@@ -167,7 +167,7 @@ impl Reference for Samples {
     }
 
     /// The points of [`Samples::at`] without an `atan2` per point where the
-    /// path moves (see [`super::sample_spline`]), compiled for AVX2 and FMA
+    /// path moves (the shared spline sampler), compiled for AVX2 and FMA
     /// where the CPU has them.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         #[cfg(target_arch = "x86_64")]

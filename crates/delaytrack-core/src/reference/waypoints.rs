@@ -238,7 +238,7 @@ impl Reference for Waypoints {
     }
 
     /// The points of [`Waypoints::at`] without an `atan2` per point (see
-    /// [`super::sample_spline`]), compiled for AVX2 and FMA where the CPU has
+    /// the shared spline sampler), compiled for AVX2 and FMA where the CPU has
     /// them.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         #[cfg(target_arch = "x86_64")]
