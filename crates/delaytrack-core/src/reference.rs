@@ -125,8 +125,43 @@ const FLAT_CHUNK: usize = 32;
 /// the unit tangents, speeds, turn rates and body-frame positions, and the
 /// turn from the point before, `asin(cross)`; then the headings, a running
 /// sum of the turns, or computed afresh where a turn is not small.
-#[inline(always)]
+///
+/// On x86-64 CPUs with AVX2 and FMA the same code is compiled for them.
+#[inline]
 pub(crate) fn sample_spline(
+    out: &mut [RefPoint],
+    curve: &crate::spline::PlanarSpline,
+    param: impl FnMut(usize) -> Option<(f64, f64)>,
+    min_speed: f64,
+    special: impl Fn(usize) -> RefPoint,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::has_avx2_fma() {
+        // SAFETY: the CPU has AVX2 and FMA (just checked).
+        return unsafe { sample_spline_avx2(out, curve, param, min_speed, special) };
+    }
+    sample_spline_points(out, curve, param, min_speed, special)
+}
+
+/// [`sample_spline`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sample_spline_avx2(
+    out: &mut [RefPoint],
+    curve: &crate::spline::PlanarSpline,
+    param: impl FnMut(usize) -> Option<(f64, f64)>,
+    min_speed: f64,
+    special: impl Fn(usize) -> RefPoint,
+) {
+    sample_spline_points(out, curve, param, min_speed, special)
+}
+
+/// [`sample_spline`]'s passes.
+#[inline(always)]
+fn sample_spline_points(
     out: &mut [RefPoint],
     curve: &crate::spline::PlanarSpline,
     mut param: impl FnMut(usize) -> Option<(f64, f64)>,

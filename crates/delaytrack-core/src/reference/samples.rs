@@ -140,7 +140,7 @@ impl Samples {
 impl Samples {
     /// [`Reference::sample`]'s points: the spline in t where it moves well
     /// clear of rest, [`Samples::at`] elsewhere.
-    #[inline(always)]
+    #[inline]
     fn sample_points(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         let param = |k: usize| {
             let t = t0 + k as f64 * dt;
@@ -148,16 +148,6 @@ impl Samples {
         };
         // Below 1 mm/s, where `at` damps the turn rate, `at` itself.
         super::sample_spline(out, &self.curve, param, REST_SPEED, |k| self.at(t0 + k as f64 * dt));
-    }
-
-    /// [`Samples::sample_points`] compiled for AVX2 and FMA.
-    ///
-    /// # Safety
-    /// The CPU must have AVX2 and FMA.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn sample_avx2(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        self.sample_points(t0, dt, out)
     }
 }
 
@@ -170,11 +160,6 @@ impl Reference for Samples {
     /// path moves (the shared spline sampler), compiled for AVX2 and FMA
     /// where the CPU has them.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        #[cfg(target_arch = "x86_64")]
-        if crate::cpu::has_avx2_fma() {
-            // SAFETY: the CPU has AVX2 and FMA (just checked).
-            return unsafe { self.sample_avx2(t0, dt, out) };
-        }
         self.sample_points(t0, dt, out)
     }
 

@@ -212,23 +212,13 @@ impl Waypoints {
 
     /// [`Reference::sample`]'s points ([`super::sample_spline`]: the
     /// curve's tangent in s, at the rate ṡ).
-    #[inline(always)]
+    #[inline]
     fn sample_points(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         let param = |k: usize| {
             let (s, ds, _) = self.timing(t0 + k as f64 * dt);
             Some((s, ds))
         };
         super::sample_spline(out, &self.curve, param, -1.0, |k| self.at(t0 + k as f64 * dt));
-    }
-
-    /// [`Waypoints::sample_points`] compiled for AVX2 and FMA.
-    ///
-    /// # Safety
-    /// The CPU must have AVX2 and FMA.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn sample_avx2(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        self.sample_points(t0, dt, out)
     }
 }
 
@@ -241,11 +231,6 @@ impl Reference for Waypoints {
     /// the shared spline sampler), compiled for AVX2 and FMA where the CPU has
     /// them.
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
-        #[cfg(target_arch = "x86_64")]
-        if crate::cpu::has_avx2_fma() {
-            // SAFETY: the CPU has AVX2 and FMA (just checked).
-            return unsafe { self.sample_avx2(t0, dt, out) };
-        }
         self.sample_points(t0, dt, out)
     }
 
