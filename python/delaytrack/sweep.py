@@ -56,11 +56,23 @@ Output: a Parquet file, one row per run, in the sweep's order: ``run``
 (m/s), ``peak_angular_speed`` (rad/s), ``final_prediction_error``,
 ``diverged_at`` (s; NaN when it did not) and ``end_time``.
 
-Resuming: while a sweep runs, each finished chunk is written atomically to
-``OUT.parts/part-NNNNNN.parquet`` (with the spec it came from); only at the
-end are the parts joined into OUT and removed. An interrupted sweep keeps its
-finished chunks, and the same command again runs only the missing ones (a
-different spec with the same OUT is refused).
+Resuming: while a sweep runs, each finished chunk is written to
+``OUT.parts/part-NNNNNN.parquet`` under a temporary name, fsync'ed, renamed
+into place and the directory fsync'ed; only at the end are the parts joined
+into OUT and removed. An interrupted sweep keeps its finished chunks, and the
+same command again runs only the missing ones (a different spec with the same
+OUT is refused). Each part's Parquet key-value metadata records the spec's
+digest (of the resolved runs, the base scenario's document, the summary
+options and the chunk size), the core's version, its chunk, its run ids and
+the SHA-256 of its rows' columns. On resuming, a part that cannot be read, is
+empty, comes from another spec or core, has other columns, fails its
+checksum, holds run ids out of range, already taken by another part, or not
+those of the chunk its name claims, or parameter values other than the
+spec's, is renamed to ``*.rejected`` (never deleted), named on one line of
+stderr with the reason, and its runs are computed again: OUT holds run ids
+0 … N − 1 once each, in order. (The checksum finds damage and hand edits; it
+is not a signature: whoever can write the directory can write a consistent
+part, though not one with other parameter values.)
 
 Errors: a bad spec raises :class:`ScenarioError` naming the key (e.g.
 ``parameters.predictor.stages: ...``); the command prints it on one line and
@@ -74,9 +86,10 @@ import itertools
 import json
 import math
 import os
-import shutil
+import re
+import sys
 import tomllib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -312,62 +325,299 @@ def run_chunk(config: Scenario, runs: list[dict[str, Any]], summary: dict[str, f
     return {m: np.asarray(res[m]) for m in METRICS}
 
 
-def _table(spec: SweepSpec, start: int, runs: list[dict[str, Any]], res: dict[str, np.ndarray]) -> Any:
-    """A pyarrow Table of one chunk's rows."""
+def _schema(spec: SweepSpec) -> Any:
+    """The pyarrow schema of the sweep's rows: ``run``, the parameter columns, the metrics."""
     import pyarrow as pa
 
+    types = {"int": pa.int64(), "float": pa.float64(), "str": pa.string(), "bool": pa.bool_()}
+    fields = [pa.field("run", pa.int64())]
+    for key in spec.keys:
+        kind = _kind(key)
+        if kind == "triple":
+            fields += [pa.field(f"{key}_{c}", pa.float64()) for c in (1, 2, 3)]
+        else:
+            fields.append(pa.field(key, types[kind]))
+    fields += [pa.field(m, pa.bool_() if m == "converged" else pa.float64()) for m in METRICS]
+    return pa.schema(fields)
+
+
+def _inputs(spec: SweepSpec, start: int, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ``run`` and parameter columns of the runs ``start``, ``start + 1``, ..."""
     data: dict[str, Any] = {"run": np.arange(start, start + len(runs), dtype=np.int64)}
     for key in spec.keys:
         vals = [r[key] for r in runs]
-        if isinstance(vals[0], tuple):
-            a = np.asarray(vals, dtype=float)
+        if _kind(key) == "triple":
+            a = np.asarray(vals, dtype=float).reshape(len(runs), 3)
             for c in range(3):
                 data[f"{key}_{c + 1}"] = a[:, c]
         else:
             data[key] = vals
-    data.update(res)
-    return pa.table(data)
+    return data
+
+
+def _table(spec: SweepSpec, start: int, runs: list[dict[str, Any]], res: dict[str, np.ndarray]) -> Any:
+    """A pyarrow Table of one chunk's rows."""
+    import pyarrow as pa
+
+    return pa.table({**_inputs(spec, start, runs), **res}, schema=_schema(spec))
+
+
+def _checksum(table: Any) -> str:
+    """SHA-256 of a table's rows: each column's name, type and null count,
+    then its values (fixed-width types as little-endian bytes, others as
+    JSON), so equal rows give equal digests whatever the file's layout."""
+    import pyarrow as pa
+
+    h = hashlib.sha256(f"rows {table.num_rows}\n".encode())
+    for name, col in zip(table.column_names, table.columns, strict=True):
+        h.update(json.dumps([name, str(col.type), col.null_count]).encode() + b"\n")
+        if pa.types.is_integer(col.type) or pa.types.is_floating(col.type) or pa.types.is_boolean(col.type):
+            a = np.asarray(col.to_numpy())
+            h.update(np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<")).tobytes())
+        else:
+            h.update(json.dumps(col.to_pylist(), default=repr).encode())
+        h.update(b"\n")
+    return h.hexdigest()
+
+
+# Keys of the Parquet key-value metadata of a part (and of the joined file).
+_FORMAT = "delaytrack-sweep-part/1"
+_META = ("format", "spec_digest", "core", "chunk", "runs", "sha256")
+
+
+def _stamped(table: Any, spec: SweepSpec, chunk: int | None, start: int) -> Any:
+    """``table`` with the sweep's metadata: the spec's digest, the core's
+    version, the chunk, its run ids (``first:stop``) and its rows' checksum."""
+    meta = {
+        "format": _FORMAT,
+        "spec_digest": spec.digest,
+        "core": _core.__version__,
+        "chunk": "all" if chunk is None else str(chunk),
+        "runs": f"{start}:{start + table.num_rows}",
+        "sha256": _checksum(table),
+    }
+    return table.replace_schema_metadata({f"delaytrack.{k}".encode(): v.encode() for k, v in meta.items()})
+
+
+def _metadata(table: Any) -> dict[str, str]:
+    """The sweep's metadata of a table read back (keys without the prefix)."""
+    raw = table.schema.metadata or {}
+    out = {}
+    for k in _META:
+        v = raw.get(f"delaytrack.{k}".encode())
+        if v is not None:
+            out[k] = v.decode("utf-8", "replace")
+    return out
+
+
+def _fsync_dir(path: Path) -> None:
+    """Makes a rename in the directory ``path`` durable (where the OS lets one open a directory)."""
+    if not hasattr(os, "O_DIRECTORY"):
+        return
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_durably(table: Any, path: Path) -> None:
+    """Writes a Parquet file to a temporary name, flushes and fsyncs it, renames
+    it over ``path`` and fsyncs the directory: after a crash ``path`` is either
+    absent, the old file or the whole new one."""
+    import pyarrow.parquet as pq
+
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        pq.write_table(table, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
 
 
 def _parts_dir(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
 
 
+_PART_NAME = re.compile(r"part-(\d{6})\.parquet")
+
+
 def _part(parts: Path, k: int) -> Path:
     return parts / f"part-{k:06d}.parquet"
 
 
-def _write_part(table: Any, path: Path) -> None:
-    import pyarrow.parquet as pq
-
-    tmp = path.with_suffix(".tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+Warn = Callable[[str], None]
 
 
-def _prepare(spec: SweepSpec, out: Path) -> tuple[Path, set[int]]:
-    """The parts directory, with the chunks already done there."""
-    parts = _parts_dir(out)
-    marker = parts / "spec.json"
-    if parts.exists():
-        if not marker.exists() or json.loads(marker.read_text()).get("digest") != spec.digest:
-            raise scenario_error(str(out), f"{parts} holds the parts of a different sweep; remove it or choose another --out")
-        done = {int(p.stem.split("-")[1]) for p in parts.glob("part-*.parquet")}
-        return parts, done
-    parts.mkdir(parents=True)
-    marker.write_text(json.dumps({"digest": spec.digest, "runs": len(spec.runs), "chunk": spec.chunk}) + "\n")
-    return parts, set()
+def _warn_stderr(message: str) -> None:
+    print(f"delaytrack: warning: {message}", file=sys.stderr)
 
 
-def _finish(parts: Path, count: int, out: Path) -> Path:
+def _ids(a: int, b: int) -> str:
+    """Run ids ``a`` … ``b - 1``, as a short text."""
+    return f"run {a}" if b == a + 1 else f"runs {a}-{b - 1}"
+
+
+def _read_part(path: Path) -> tuple[Any, str | None]:
+    """A part's table, or None and why it cannot be read."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.concat_tables([pq.read_table(_part(parts, k)) for k in range(count)])
-    tmp = out.with_name(out.name + ".tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, out)
-    shutil.rmtree(parts)
+    try:
+        if not path.is_file():
+            return None, "not a regular file"
+        if path.stat().st_size == 0:
+            return None, "empty file (0 bytes)"
+        return pq.read_table(path), None
+    except (pa.ArrowException, OSError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        return None, f"unreadable ({first[:200]})"
+
+
+def _part_problem(spec: SweepSpec, path: Path, table: Any, taken: dict[int, tuple[int, str]]) -> tuple[int, str | None]:
+    """Checks one part against the sweep: the chunk it holds, or why it is refused.
+
+    ``taken`` maps each chunk already accepted to its run count and file name;
+    a part must be named for its chunk, carry this spec's digest and this
+    core's version, have the sweep's schema, match its checksum and hold
+    exactly its chunk's run ids and parameter values."""
+    import pyarrow as pa
+
+    m = _metadata(table)
+    if m.get("format") != _FORMAT or "spec_digest" not in m:
+        return -1, "foreign: no sweep metadata (not a part written by delaytrack sweep)"
+    if m["spec_digest"] != spec.digest:
+        return -1, f"foreign: from the sweep with spec digest {m['spec_digest'][:16]!r}, not this one's {spec.digest!r}"
+    if m.get("core") != _core.__version__:
+        return -1, f"written by delaytrack core {m.get('core')!r}, not this one's {_core.__version__!r}"
+    want = _schema(spec)
+    if not table.schema.remove_metadata().equals(want):
+        got = [f"{f.name}: {f.type}" for f in table.schema]
+        exp = [f"{f.name}: {f.type}" for f in want]
+        diff = next((f"{g} where {e} is expected" for g, e in zip(got, exp, strict=False) if g != e), None)
+        return -1, f"other schema ({diff or f'{len(got)} columns, not {len(exp)}'})"
+    if m.get("sha256") != _checksum(table):
+        return -1, "bad checksum (its rows are not the ones written)"
+    runs = np.asarray(table.column("run").to_numpy())
+    try:
+        a, b = (int(x) for x in m.get("runs", "").split(":"))
+        j = int(m.get("chunk", ""))
+    except ValueError:
+        return -1, f"bad run ids in its metadata ({m.get('runs')!r}, chunk {m.get('chunk')!r})"
+    if b - a != len(runs) or not np.array_equal(runs, np.arange(a, b)):
+        return -1, f"its run column is not the {_ids(a, b)} its metadata records"
+    n = len(spec.runs)
+    if not 0 <= a < b <= n:
+        return -1, f"{_ids(a, b)} out of range (this sweep has runs 0-{n - 1})"
+    for c, (count, name) in taken.items():
+        lo = c * spec.chunk
+        if a < lo + count and lo < b:
+            return -1, f"duplicates {_ids(max(a, lo), min(b, lo + count))}, already taken from {name}"
+    match = _PART_NAME.fullmatch(path.name)
+    if not match:
+        return -1, f"holds chunk {j} ({_ids(a, b)}) but is not named part-NNNNNN.parquet"
+    k = int(match.group(1))
+    lo, hi = k * spec.chunk, min((k + 1) * spec.chunk, n)
+    if j != k or (a, b) != (lo, hi):
+        claimed = f"chunk {k} ({_ids(lo, hi)})" if 0 <= lo < hi else f"chunk {k}, which this sweep does not have"
+        return -1, f"holds chunk {j} ({_ids(a, b)}) but its name claims {claimed}"
+    inputs = pa.table(_inputs(spec, a, spec.runs[a:b]), schema=pa.schema([f for f in want if f.name not in METRICS]))
+    if not table.select(inputs.column_names).equals(inputs):
+        return -1, f"its parameter values are not the spec's for {_ids(a, b)}"
+    return k, None
+
+
+def _set_aside(path: Path, reason: str, warn: Warn) -> None:
+    """Renames a refused part to ``*.rejected`` (never over another file) and says why, in one line."""
+    target = path.with_name(path.name + ".rejected")
+    i = 1
+    while target.exists() or target.is_symlink():
+        target = path.with_name(f"{path.name}.rejected.{i}")
+        i += 1
+    os.rename(path, target)
+    _fsync_dir(path.parent)
+    warn(f"{path}: set aside as {target.name}: {_printable(reason)}; its runs are computed again")
+
+
+def _printable(text: str) -> str:
+    """``text`` on one line: control and other unprintable characters escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def _write_marker(spec: SweepSpec, parts: Path) -> None:
+    marker = parts / "spec.json"
+    tmp = marker.with_name(marker.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(json.dumps({"digest": spec.digest, "runs": len(spec.runs), "chunk": spec.chunk}) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, marker)
+    _fsync_dir(parts)
+
+
+def _prepare(spec: SweepSpec, out: Path, warn: Warn) -> tuple[Path, dict[int, Any]]:
+    """The parts directory, with the chunks already done there that pass every
+    check (see ``_part_problem``); the others are set aside."""
+    parts = _parts_dir(out)
+    if not parts.exists():
+        parts.mkdir(parents=True)
+        _fsync_dir(parts.parent)
+        _write_marker(spec, parts)
+        return parts, {}
+    if not parts.is_dir():
+        raise scenario_error(str(parts), "is not a directory; remove it or choose another --out")
+    marker = parts / "spec.json"
+    try:
+        doc = json.loads(marker.read_text(encoding="utf-8"))
+        digest = doc.get("digest") if isinstance(doc, dict) else None
+    except FileNotFoundError:
+        digest = None
+        warn(f"{marker}: missing; each part is checked against this sweep's spec digest {spec.digest!r}")
+    except (OSError, ValueError) as e:
+        digest = None
+        _set_aside(marker, f"unreadable ({_printable(str(e))[:200]})", lambda _: None)
+        warn(f"{marker}: unreadable, set aside; each part is checked against this sweep's spec digest {spec.digest!r}")
+    if digest is not None and digest != spec.digest:
+        raise scenario_error(str(out), f"{parts} holds the parts of a different sweep; remove it or choose another --out")
+    if digest is None:
+        _write_marker(spec, parts)
+    done: dict[int, Any] = {}
+    taken: dict[int, tuple[int, str]] = {}
+    for path in sorted(parts.glob("part-*.parquet")):
+        table, reason = _read_part(path)
+        if reason is None:
+            k, reason = _part_problem(spec, path, table, taken)
+        if reason is not None:
+            _set_aside(path, reason, warn)
+            continue
+        done[k] = table
+        taken[k] = (table.num_rows, path.name)
+    return parts, done
+
+
+def _finish(spec: SweepSpec, parts: Path, tables: list[Any], out: Path, warn: Warn) -> Path:
+    """Joins the chunks' tables into ``out`` (checking that it holds run ids
+    0 … N − 1 once each, in order), then removes the parts directory's own
+    files; it stays if anything set aside is left in it."""
+    import pyarrow as pa
+
+    table = pa.concat_tables(tables)
+    runs = np.asarray(table.column("run").to_numpy())
+    if not np.array_equal(runs, np.arange(len(spec.runs))):  # unreachable: each chunk was checked
+        raise RuntimeError(f"sweep rows out of order: {runs[:10]} ...")
+    _write_durably(_stamped(table, spec, None, 0), out)
+    for k in range(len(tables)):
+        _part(parts, k).unlink(missing_ok=True)
+    for p in [parts / "spec.json", *parts.glob("part-*.tmp"), *parts.glob("*.parquet.tmp"), parts / "spec.json.tmp"]:
+        p.unlink(missing_ok=True)
+    left = sorted(p.name for p in parts.iterdir())
+    if left:
+        shown = ", ".join(left[:3]) + (f" and {len(left) - 3} more" if len(left) > 3 else "")
+        warn(f"{parts} kept: it holds files this sweep set aside or did not write ({shown})")
+    else:
+        parts.rmdir()
+        _fsync_dir(parts.parent)
     return out
 
 
@@ -401,6 +651,7 @@ def run_sweep(
     *,
     scheduler: Any = None,
     progress: Progress | None = None,
+    warn: Warn | None = None,
 ) -> Path:
     """Runs a sweep and writes its rows to the Parquet file ``out``.
 
@@ -416,6 +667,9 @@ def run_sweep(
         is one task. None: run locally on the core's thread pool.
     progress : callable(done, total), optional
         Called after each chunk with the number of runs done.
+    warn : callable(str), optional
+        Told, in one line each, of every part set aside on resuming (default:
+        ``delaytrack: warning: ...`` on stderr).
 
     Returns
     -------
@@ -429,9 +683,10 @@ def run_sweep(
     """
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
+    warn = warn or _warn_stderr
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    parts, done = _prepare(spec, out)
+    parts, done = _prepare(spec, out, warn)
     chunks = spec.chunks()
     config = spec.base
     todo = [k for k in range(len(chunks)) if k not in done]
@@ -442,23 +697,38 @@ def run_sweep(
         progress(count, total)
     source = _local(spec, config, todo, chunks) if scheduler is None else _dask(spec, config, todo, chunks, scheduler)
     for k, res in source:
-        _write_part(_table(spec, starts[k], chunks[k], res), _part(parts, k))
+        table = _stamped(_table(spec, starts[k], chunks[k], res), spec, k, starts[k])
+        _write_durably(table, _part(parts, k))
+        done[k] = table
         count += len(chunks[k])
         if progress:
             progress(count, total)
-    return _finish(parts, len(chunks), out)
+    return _finish(spec, parts, [done[k] for k in range(len(chunks))], out, warn)
 
 
-def read_runs(out: str | Path) -> Any:
+def read_runs(out: str | Path, *, warn: Warn | None = None) -> Any:
     """The rows of a sweep as a pyarrow Table: the finished file, or the
-    parts kept by an interrupted one (in run order)."""
+    parts kept by an interrupted one (in run order; a part that cannot be
+    read or fails its checksum is left out, with a warning)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    warn = warn or _warn_stderr
     out = Path(out)
     if out.exists():
         return pq.read_table(out)
-    parts = sorted(_parts_dir(out).glob("part-*.parquet"))
-    if not parts:
+    tables = []
+    for path in sorted(_parts_dir(out).glob("part-*.parquet")):
+        if not _PART_NAME.fullmatch(path.name):
+            continue
+        table, reason = _read_part(path)
+        if reason is None and _metadata(table).get("sha256") != _checksum(table):
+            reason = "no sweep metadata or a bad checksum"
+        if reason is not None:
+            warn(f"{path}: left out: {reason}")
+            continue
+        tables.append(table)
+    if not tables:
         raise FileNotFoundError(out)
-    return pa.concat_tables([pq.read_table(p) for p in parts])
+    tables.sort(key=lambda t: int(t.column("run")[0].as_py()) if t.num_rows else -1)
+    return pa.concat_tables(tables)
