@@ -113,6 +113,10 @@ _Metric = Literal[
 ]
 METRICS: tuple[_Metric, ...] = get_args(_Metric)
 SUMMARY_KEYS = {"tolerance", "settle_radius", "final_window", "blow_up", "tail"}
+# The most runs one spec may ask for, checked before any run is drawn or
+# combined (each run is held as a dict and checked by the core: some 50 µs
+# and a few hundred bytes apiece); split a larger sweep into several specs.
+MAX_RUNS = 1_000_000
 TOP_KEYS = {"scenario", "mode", "samples", "seed", "chunk", "summary", "parameters"}
 
 
@@ -157,24 +161,34 @@ def _kind(key: str) -> str:
     return str(KEYS[key]["kind"])
 
 
+def _brief(v: Any) -> str:
+    """``repr(v)``, cut to 80 characters (an error names the value, not all of it)."""
+    text = repr(v)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 def _value(name: str, kind: str, v: Any) -> Any:
     """One parameter value, checked for its kind."""
     if kind == "triple":
         if not (isinstance(v, list) and len(v) == 3):
-            raise scenario_error(name, f"each value must be three numbers, not {v!r}")
+            raise scenario_error(name, f"each value must be three numbers, not {_brief(v)}")
         return tuple(_value(name, "float", x) for x in v)
     if kind == "int":
         if isinstance(v, bool) or not isinstance(v, int):
-            raise scenario_error(name, f"each value must be an integer, not {v!r}")
+            raise scenario_error(name, f"each value must be an integer, not {_brief(v)}")
+        if not -(2**63) <= v < 2**63:
+            raise scenario_error(name, f"{_brief(v)} does not fit a 64-bit integer")
         return int(v)
     if kind == "float":
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise scenario_error(name, f"each value must be a finite number, not {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (isinstance(v, int) and abs(v) > 2**1023):
+            raise scenario_error(name, f"each value must be a finite number, not {_brief(v)}")
+        if not math.isfinite(v):
+            raise scenario_error(name, f"each value must be a finite number, not {_brief(v)}")
         return float(v)
     if kind == "str" and not isinstance(v, str):
-        raise scenario_error(name, f"each value must be a string, not {v!r}")
+        raise scenario_error(name, f"each value must be a string, not {_brief(v)}")
     if kind == "bool" and not isinstance(v, bool):
-        raise scenario_error(name, f"each value must be true or false, not {v!r}")
+        raise scenario_error(name, f"each value must be true or false, not {_brief(v)}")
     return v
 
 
@@ -202,7 +216,10 @@ def _draw(name: str, kind: str, rule: Any, count: int, rng: np.random.Generator)
         raise scenario_error(name, "low/high need a numeric key; give choices instead")
     lo, hi = _value(f"{name}.low", kind, rule["low"]), _value(f"{name}.high", kind, rule["high"])
     if np.any(np.asarray(hi) < np.asarray(lo)):
-        raise scenario_error(f"{name}.high", f"{rule['high']!r} is below low {rule['low']!r}")
+        raise scenario_error(f"{name}.high", f"{_brief(rule['high'])} is below low {_brief(rule['low'])}")
+    with np.errstate(over="ignore"):
+        if kind != "int" and not np.all(np.isfinite(np.asarray(hi) - np.asarray(lo))):
+            raise scenario_error(f"{name}.high", "high - low must be a finite number (the box is too wide to draw from)")
     if kind == "int":
         return [int(x) for x in rng.integers(lo, hi + 1, size=count)]
     if kind == "triple":
@@ -216,18 +233,43 @@ def _int_option(doc: dict[str, Any], key: str, default: int | None, minimum: int
     if v is None:
         raise scenario_error(key, "is missing")
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
-        raise scenario_error(key, f"must be an integer >= {minimum}, not {v!r}")
+        raise scenario_error(key, f"must be an integer >= {minimum}, not {_brief(v)}")
     return v
 
 
 def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
-    """Validates a parsed sweep spec; relative paths are taken from ``root``."""
+    """Validates a parsed sweep spec; relative paths are taken from ``root``.
+
+    Raises
+    ------
+    ScenarioError
+        For any document that is not a valid spec, naming the key, on one
+        line (unprintable characters of the document's keys and values are
+        escaped); a spec of more than :data:`MAX_RUNS` runs is refused before
+        any run is drawn.
+    """
+    try:
+        return _parse_spec(doc, root)
+    except ScenarioError as e:
+        key, problem = str(getattr(e, "key", "")), str(getattr(e, "problem", e))
+        if (key + problem).isprintable() and len(key) <= 200 and len(problem) <= 1000:
+            raise
+        raise scenario_error(_cut(_printable(key), 200), _cut(_printable(problem), 1000)) from None
+
+
+def _cut(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _parse_spec(doc: dict[str, Any], root: Path) -> SweepSpec:
+    if not isinstance(doc, dict):
+        raise scenario_error("spec", f"must be a table of keys, not {type(doc).__name__}")
     for k in doc:
         if k not in TOP_KEYS:
             raise scenario_error(k, f"unknown key (expected one of: {', '.join(sorted(TOP_KEYS))})")
     src = doc.get("scenario", "paper")
-    if not isinstance(src, str):
-        raise scenario_error("scenario", 'must be a path (string) or "paper"')
+    if not isinstance(src, str) or not src or "\x00" in src:
+        raise scenario_error("scenario", f'must be a path (string) or "paper", not {_brief(src)}')
     if src == "paper":
         base = paper_scenario()
     else:
@@ -235,9 +277,11 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             base = load_scenario(root / src)
         except ScenarioError as e:
             raise scenario_error("scenario", str(e)) from None
+        except (OSError, ValueError) as e:  # a name the OS refuses (too long, ...)
+            raise scenario_error("scenario", f"cannot read {_brief(src)}: {e}") from None
     mode = doc.get("mode", "grid")
-    if mode not in ("grid", "random"):
-        raise scenario_error("mode", f'must be "grid" or "random", not {mode!r}')
+    if not isinstance(mode, str) or mode not in ("grid", "random"):
+        raise scenario_error("mode", f'must be "grid" or "random", not {_brief(mode)}')
     chunk = _int_option(doc, "chunk", 64, 1)
     summary_doc = doc.get("summary", {})
     if not isinstance(summary_doc, dict):
@@ -248,14 +292,14 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             raise scenario_error(f"summary.{k}", f"unknown key (expected one of: {', '.join(sorted(SUMMARY_KEYS))})")
         v = _value(f"summary.{k}", "float", v)
         if v <= 0:
-            raise scenario_error(f"summary.{k}", f"must be > 0, not {v!r}")
+            raise scenario_error(f"summary.{k}", f"must be > 0, not {_brief(v)}")
         summary[k] = v
     params = doc.get("parameters")
     if not isinstance(params, dict) or not params:
         raise scenario_error("parameters", "must be a non-empty table ([parameters]) of scenario keys")
     keys = tuple(params)
     for key in keys:
-        if key not in KEYS or not KEYS[key]["sweep"]:
+        if not isinstance(key, str) or key not in KEYS or not KEYS[key]["sweep"]:
             raise scenario_error(f"parameters.{key}", "is not a scenario key that can be swept")
     if mode == "grid":
         for k in ("samples", "seed"):
@@ -266,10 +310,16 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
             vals = params[key]
             if not isinstance(vals, list) or not vals:
                 raise scenario_error(f"parameters.{key}", "must be a non-empty list of values in grid mode")
-            axes.append([_value(f"parameters.{key}", _kind(key), v) for v in vals])
+        size = math.prod(len(params[key]) for key in keys)
+        if size > MAX_RUNS:
+            raise scenario_error("parameters", f"the grid has {size} runs; a spec may have at most {MAX_RUNS} (split it)")
+        for key in keys:
+            axes.append([_value(f"parameters.{key}", _kind(key), v) for v in params[key]])
         runs = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes)]
     else:
         samples = _int_option(doc, "samples", None, 1)
+        if samples > MAX_RUNS:
+            raise scenario_error("samples", f"{samples} runs; a spec may have at most {MAX_RUNS} (split it)")
         seed = _int_option(doc, "seed", 0, 0)
         rng = np.random.default_rng(seed)
         columns = [_draw(f"parameters.{k}", _kind(k), params[k], samples, rng) for k in keys]
