@@ -474,11 +474,17 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    import importlib.util
+
     from delaytrack.progress import bar
     from delaytrack.sweep import load_spec, read_runs, run_sweep
 
     spec = load_spec(args.spec)
+    if importlib.util.find_spec("pyarrow") is None:
+        raise UsageError('sweep writes Parquet files and needs pyarrow: pip install "delaytrack[sweep]"')
     try:
+        # A part found damaged or foreign on resuming is set aside with one
+        # line on stderr and run again (delaytrack.sweep); the exit stays 0.
         out = run_sweep(spec, args.out, scheduler=args.scheduler, progress=None if args.quiet else bar("sweep"))
     except KeyboardInterrupt:
         print(f"delaytrack: interrupted; finished chunks kept in {args.out}.parts (run again to resume)", file=sys.stderr)
