@@ -312,8 +312,14 @@ def _sim_robot(args: argparse.Namespace) -> int:
 
 
 def _plot_log(args: argparse.Namespace) -> int:
+    """Draws a flight log's figures. A log cut short at its end (the node
+    was killed) is drawn up to its last flush, with one note on stderr, exit
+    0. A corrupt log is drawn up to the corrupt record, with one line on
+    stderr naming its byte offset and the messages read, exit 2. A message
+    without a field, or a file that is not a flight log: one line, exit 2,
+    no figures."""
     try:
-        from delaytrack.ros.log import LogError
+        from delaytrack.ros.log import LogCut, LogError, read_log
         from delaytrack.ros.logplot import plot_log
     except ImportError as e:
         raise UsageError(f"plot needs the extra delaytrack[ros] (mcap): {e}") from None
@@ -326,15 +332,25 @@ def _plot_log(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
+    cut: LogCut | None = None
     try:
-        written = plot_log(args.log, args.out)
+        log = read_log(args.log)
+    except LogCut as e:
+        cut, log = e, e.log
     except LogError as e:
         raise UsageError(str(e)) from None
+    try:
+        written = plot_log(log, args.out, cut_at=cut.offset if cut else None)
     except OSError as e:
         print(f"delaytrack: {e}", file=sys.stderr)
         return 1
     for path in written:
         print(f"wrote {path}")
+    if cut is not None:
+        print(f"delaytrack: error: {cut} (the figures show those)", file=sys.stderr)
+        return 2
+    if log.cut is not None:
+        print(f"delaytrack: note: {log.cut}", file=sys.stderr)
     return 0
 
 

@@ -4,6 +4,11 @@ node's flight log (:mod:`delaytrack.ros.log`).
 Writes ``xy.png`` (desired against travelled path, cf. Fig. 12),
 ``tracking_errors.png`` (cf. Fig. 6) and ``commands.png`` (the commands
 published, cf. Fig. 8).
+
+A log cut short at its end (the node was killed) is drawn up to its last
+whole chunk. A corrupt log is drawn up to the record where reading stopped
+(:class:`delaytrack.ros.log.LogCut` carries what was read before it), and
+the figures' titles say where it was cut.
 """
 
 from __future__ import annotations
@@ -14,25 +19,34 @@ from typing import Any
 import numpy as np
 
 from delaytrack.plots import path_figure, plt, save
-from delaytrack.ros.log import read_log
+from delaytrack.ros.log import FlightLogData, read_log
 
 
 def _column(rows: list[dict[str, Any]], key: str) -> np.ndarray:
     return np.array([r[key] for r in rows], dtype=float)
 
 
-def plot_log(path: str | Path, out: str | Path) -> list[Path]:
-    """Draws the log's figures into ``out``; returns their paths.
+def plot_log(log: str | Path | FlightLogData, out: str | Path, cut_at: int | None = None) -> list[Path]:
+    """Draws the figures of ``log`` (a file, or what
+    :func:`delaytrack.ros.log.read_log` read from one) into ``out``; returns
+    their paths. ``cut_at``: the byte offset where a corrupt log stopped
+    reading, for the titles.
 
     Raises :class:`delaytrack.ros.log.LogError` (before writing anything)
-    when ``path`` is not an MCAP file."""
-    path, out = Path(path), Path(out)
-    log = read_log(path)
+    when ``log`` is a file that cannot be read whole (a corrupt record, a
+    message without a field, not MCAP at all)."""
+    if not isinstance(log, FlightLogData):
+        log = read_log(log)
+    path, out = log.path, Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     poses = [p for p in log["/pose"] if p["valid"]]
     errors, commands = log["/tracking_error"], log["/cmd_vel"]
     title = f"{path.name}: {len(poses)} poses, {len(commands)} commands"
+    if cut_at is not None:
+        title += f" (corrupt: read up to byte {cut_at})"
+    elif log.cut is not None:
+        title += " (cut short: the writer did not close it)"
 
     ref = np.column_stack([_column(errors, "x_ref"), _column(errors, "y_ref")]) if errors else np.zeros((0, 2))
     measured = np.column_stack([_column(poses, "x"), _column(poses, "y")]) if poses else np.zeros((0, 2))
