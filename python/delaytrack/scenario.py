@@ -44,7 +44,6 @@ import dataclasses
 import functools
 import math
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +52,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 
 from delaytrack import _core
+from delaytrack.textfile import read_toml
 
 ScenarioError = _core.ScenarioError
 scenario_error = _core.scenario_error
@@ -427,20 +427,15 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     Raises
     ------
     ScenarioError
-        The file is missing or unreadable, is not TOML, or a value is refused;
-        the message names the key (or the file).
+        A value is refused; the message names the key.
+    InputFileError
+        (a ScenarioError) The file is missing, unreadable, larger than 1 MB,
+        not UTF-8 (a byte-order mark is allowed), nested more than 16 levels
+        deep or not TOML (:mod:`delaytrack.textfile`); the message names the
+        file.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise scenario_error(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise scenario_error(str(path), f"cannot read: {e}") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise scenario_error(str(path), f"not valid TOML: {e}") from None
+    doc = read_toml(path, "scenario file")
     return parse_scenario(resolve_paths(doc, path.parent), name=path.stem, source=path)
 
 

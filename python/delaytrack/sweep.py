@@ -88,7 +88,6 @@ import math
 import os
 import re
 import sys
-import tomllib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,6 +98,7 @@ import numpy as np
 from delaytrack import _core
 from delaytrack.progress import Progress
 from delaytrack.scenario import KEYS, Scenario, ScenarioError, load_scenario, paper_scenario, scenario_error
+from delaytrack.textfile import read_toml
 
 # The run summaries a sweep keeps, in the order of its table's columns.
 _Metric = Literal[
@@ -347,14 +347,7 @@ def _parse_spec(doc: dict[str, Any], root: Path) -> SweepSpec:
 def load_spec(path: str | Path) -> SweepSpec:
     """Reads and validates a sweep spec file (see the module docstring)."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise scenario_error(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise scenario_error(str(path), f"cannot read: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise scenario_error(str(path), f"not valid TOML: {e}") from None
+    doc = read_toml(path, "sweep spec")  # size, nesting and encoding checked before parsing
     return parse_spec(doc, root=path.parent)
 
 

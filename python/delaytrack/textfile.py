@@ -1,7 +1,7 @@
 """The one reader of the text files delaytrack takes: scenario files, sweep
 specs, the node's reference files (TOML or CSV).
 
-A file is checked before it is parsed: at most :data:`MAX_BYTES` bytes
+A file is checked before it is parsed: at most :data:`MAX_BYTES` bytes (:data:`MAX_CSV_BYTES` for a CSV)
 (larger is refused unread), UTF-8 (a leading byte-order mark is accepted
 and dropped), and for TOML at most :data:`MAX_DEPTH` levels of nesting,
 counted on the text (table headers, dotted keys, arrays and inline tables
@@ -27,9 +27,9 @@ from delaytrack._core import ScenarioError
 MAX_BYTES = 1_000_000
 """The largest TOML file read, bytes (1 MB; the paper's scenario is 0.5 kB)."""
 
-MAX_CSV_BYTES = 64_000_000
-"""The largest CSV reference file read, bytes (64 MB: about two million rows
-of ``t, x, y``, an hour of samples at 500 Hz)."""
+MAX_CSV_BYTES = 16_000_000
+"""The largest CSV reference file read, bytes (16 MB: some 500,000 rows of
+``t, x, y``, over an hour of samples at 100 Hz)."""
 
 MAX_DEPTH = 16
 """The deepest nesting a TOML file may have: a value inside ``[a.b]`` under
@@ -77,17 +77,17 @@ def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_BYTE
         with p.open("rb") as f:
             data = f.read(max_bytes + 1)
     except FileNotFoundError:
-        raise InputFileError(p, f"no such {what}") from None
+        raise InputFileError(p, "no such file") from None
     except IsADirectoryError:
         raise InputFileError(p, f"is a directory, not a {what}") from None
     except OSError as e:
-        raise InputFileError(p, f"cannot read the {what}: {e.strerror or e}") from None
+        raise InputFileError(p, f"cannot read: {e.strerror or e}") from None
     if len(data) > max_bytes:
-        raise InputFileError(p, f"the {what} is larger than {_size(max_bytes)}; refused unread")
+        raise InputFileError(p, f"larger than {_size(max_bytes)}, the limit for a {what}; refused unread")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        raise InputFileError(p, f"the {what} is not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})") from None
+        raise InputFileError(p, f"not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}); a {what} is UTF-8") from None
 
 
 def read_toml(path: str | os.PathLike[str], what: str) -> dict[str, Any]:
@@ -116,11 +116,11 @@ def parse_toml(text: str, name: str | os.PathLike[str], what: str) -> dict[str, 
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise InputFileError(name, f"the {what} is not valid TOML: {e}") from None
+        raise InputFileError(name, f"not valid TOML: {e}") from None
     except RecursionError:  # the depth check should have stopped it first
-        raise InputFileError(name, f"the {what} is nested too deep to parse") from None
+        raise InputFileError(name, f"nested too deep to parse; a {what} nests at most {MAX_DEPTH} levels") from None
     except ValueError as e:  # an integer of more than 4300 digits
-        raise InputFileError(name, f"the {what} is not valid TOML: {str(e).split(';')[0]}") from None
+        raise InputFileError(name, f"not valid TOML: {str(e).split(';')[0]}") from None
 
 
 # TOML's tokens as far as nesting goes: string openers (strings' brackets and
@@ -182,7 +182,7 @@ def check_depth(text: str, name: str | os.PathLike[str], what: str, limit: int =
     pos, n = 0, len(text)
 
     def refuse() -> None:
-        raise InputFileError(name, f"the {what} is nested more than {limit} levels deep (line {line}); refused before parsing")
+        raise InputFileError(name, f"nested more than {limit} levels deep at line {line}, the limit for a {what}; refused before parsing")
 
     while pos < n:
         if not key_mode and not header:

@@ -51,7 +51,6 @@ import signal
 import sys
 import threading
 import time
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,6 +70,7 @@ from delaytrack.ros.topics import (
     domain_id,
 )
 from delaytrack.scenario import WAFFLE_PI, Scenario, ScenarioError, scenario_error
+from delaytrack.textfile import MAX_CSV_BYTES, InputFileError, read_text, read_toml
 
 if TYPE_CHECKING:
     from delaytrack._core import Tracker
@@ -148,18 +148,14 @@ def load_reference(path: Path) -> dict[str, Any]:
         message begins with the file's name.
     """
     name = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise scenario_error(name, "no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise scenario_error(name, f"cannot read: {e}") from None
     if path.suffix.lower() == ".csv":
-        return _csv_reference(name, text)
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise scenario_error(name, f"not valid TOML ({e}); a CSV of t,x,y must end in .csv") from None
+        return _csv_reference(name, read_text(path, "reference file", MAX_CSV_BYTES))
+    try:  # size, nesting and encoding checked before parsing
+        doc = read_toml(path, "reference file")
+    except InputFileError as e:
+        if "not valid TOML" not in e.problem:
+            raise
+        raise InputFileError(path, f"{e.problem}; a CSV of t,x,y must end in .csv") from None
     table = doc.get("reference", doc if "kind" in doc else None)
     if not isinstance(table, dict):
         raise scenario_error(name, "no [reference] table")
@@ -200,8 +196,8 @@ def _reference_end(table: Mapping[str, Any]) -> float | None:
     if table.get("kind") == "file" and isinstance(table.get("path"), str):
         try:
             path = Path(table["path"])
-            return float(_csv_reference(str(path), path.read_text(encoding="utf-8"))["t"][-1])
-        except (OSError, UnicodeDecodeError, ScenarioError):
+            return float(_csv_reference(str(path), read_text(path, "reference file", MAX_CSV_BYTES))["t"][-1])
+        except ScenarioError:
             return None  # the core reads the file and says what is wrong
     return None
 
