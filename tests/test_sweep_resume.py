@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -60,8 +62,12 @@ def resume(out: Path) -> tuple[object, list[str], list[int]]:
 
 
 def assert_clean(table, clean) -> None:
+    assert_clean_rows(table, clean, 4)
+
+
+def assert_clean_rows(table, clean, n: int) -> None:
     """The output holds run ids 0..N-1 once each, in order, with a clean run's rows exactly."""
-    assert table.column("run").to_pylist() == [0, 1, 2, 3]
+    assert table.column("run").to_pylist() == list(range(n))
     assert table.schema.remove_metadata().equals(clean.schema.remove_metadata())
     for name in clean.column_names:
         np.testing.assert_array_equal(table.column(name).to_numpy(), clean.column(name).to_numpy(), err_msg=name)
@@ -320,3 +326,37 @@ def test_the_command_warns_on_one_line_and_exits_0(tmp_path, clean):
     assert lines[1].startswith(f"delaytrack: warning: {parts} kept")
     assert "4 runs" in p.stdout
     assert_clean(pq.read_table(out), clean)
+
+
+def test_kill_9_mid_sweep_keeps_every_finished_part_and_resumes_to_a_clean_runs_rows(tmp_path):
+    # Twenty-four one-run chunks of 240 s at 10 ms: the command is killed once two parts are in.
+    n = 24
+    params = {"noise.seed": list(range(n)), "noise.position": [1e-3], "simulation.step": [0.01], "simulation.duration": [240.0]}
+    doc = {**DOC, "parameters": params}
+    spec = tmp_path / "spec.toml"
+    spec.write_text('scenario = "paper"\nchunk = 1\n[parameters]\n' + "".join(f'"{k}" = {v}\n' for k, v in params.items()))
+    out = tmp_path / "runs.parquet"
+    parts = out.with_name(out.name + ".parts")
+    exe = [sys.executable, "-m", "delaytrack.cli", "sweep", str(spec), "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(exe, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(parts.glob("part-*.parquet"))) < 2 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert proc.poll() is None, "the sweep ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL and not out.exists()
+    kept = sorted(p.name for p in parts.glob("part-*.parquet"))
+    assert 2 <= len(kept) < n, kept
+    # Every part that made it is whole and passes its checks on resuming.
+    warnings: list[str] = []
+    seen: list[int] = []
+    run_sweep(parse_spec(doc), out, progress=lambda d, t: seen.append(d), warn=warnings.append)
+    assert warnings == [] and seen[0] == len(kept)
+    clean = read_runs(run_sweep(parse_spec(doc), tmp_path / "clean.parquet"))
+    assert_clean_rows(pq.read_table(out), clean, n)
+    assert not parts.exists()

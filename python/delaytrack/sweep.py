@@ -114,8 +114,8 @@ _Metric = Literal[
 METRICS: tuple[_Metric, ...] = get_args(_Metric)
 SUMMARY_KEYS = {"tolerance", "settle_radius", "final_window", "blow_up", "tail"}
 # The most runs one spec may ask for, checked before any run is drawn or
-# combined (each run is held as a dict and checked by the core: some 50 µs
-# and a few hundred bytes apiece); split a larger sweep into several specs.
+# combined (each run is held as a dict and checked by the core, so the work
+# of reading a spec grows with it); split a larger sweep into several specs.
 MAX_RUNS = 1_000_000
 TOP_KEYS = {"scenario", "mode", "samples", "seed", "chunk", "summary", "parameters"}
 
