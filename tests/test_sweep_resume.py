@@ -296,13 +296,14 @@ def test_parts_are_fsynced_before_the_rename_and_the_directory_after(tmp_path, m
     parts = interrupted(out)
     for k in range(4):
         part = parts / f"part-{k:06d}.parquet"
-        tmp = f"{part}.tmp"
+        tmp = f"{part}.{os.getpid()}.tmp"
         i = events.index(("fsync", tmp))
         assert events[i + 1] == ("replace", f"{tmp} -> {part}")
         assert events[i + 2] == ("fsync", str(parts))
     run_sweep(parse_spec(DOC), out, warn=lambda line: pytest.fail(line))
-    i = events.index(("fsync", f"{out}.tmp"))
-    assert events[i + 1 : i + 3] == [("replace", f"{out}.tmp -> {out}"), ("fsync", str(tmp_path))]
+    tmp = f"{out}.{os.getpid()}.tmp"
+    i = events.index(("fsync", tmp))
+    assert events[i + 1 : i + 3] == [("replace", f"{tmp} -> {out}"), ("fsync", str(tmp_path))]
 
 
 def test_the_command_warns_on_one_line_and_exits_0(tmp_path, clean):
@@ -360,3 +361,22 @@ def test_kill_9_mid_sweep_keeps_every_finished_part_and_resumes_to_a_clean_runs_
     clean = read_runs(run_sweep(parse_spec(doc), tmp_path / "clean.parquet"))
     assert_clean_rows(pq.read_table(out), clean, n)
     assert not parts.exists()
+
+
+def test_leftovers_of_a_killed_write_are_not_taken(tmp_path, clean):
+    # A temporary file the rename never reached (a part cut mid-write) is ignored, then removed.
+    out = tmp_path / "runs.parquet"
+    parts = interrupted(out)
+    data = (parts / "part-000003.parquet").read_bytes()
+    (parts / "part-000003.parquet").rename(parts / "part-000003.parquet.4242.tmp")
+    (parts / "part-000003.parquet.4242.tmp").write_bytes(data[:100])
+    table, warnings, seen = resume(out)
+    assert warnings == [] and seen == [3, 4]
+    assert_clean(table, clean)
+    assert not parts.exists()
+
+
+def test_an_output_that_is_a_directory_is_refused_before_any_run(tmp_path):
+    (tmp_path / "runs.parquet").mkdir()
+    with pytest.raises(ScenarioError, match="is a directory"):
+        run_sweep(parse_spec(DOC), tmp_path / "runs.parquet", progress=lambda d, t: pytest.fail("ran"))

@@ -470,7 +470,7 @@ def _write_durably(table: Any, path: Path) -> None:
     absent, the old file or the whole new one."""
     import pyarrow.parquet as pq
 
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # one writer's own name
     with open(tmp, "wb") as f:
         pq.write_table(table, f)
         f.flush()
@@ -590,7 +590,7 @@ def _printable(text: str) -> str:
 
 def _write_marker(spec: SweepSpec, parts: Path) -> None:
     marker = parts / "spec.json"
-    tmp = marker.with_name(marker.name + ".tmp")
+    tmp = marker.with_name(f"{marker.name}.{os.getpid()}.tmp")
     with open(tmp, "w", encoding="utf-8") as f:
         f.write(json.dumps({"digest": spec.digest, "runs": len(spec.runs), "chunk": spec.chunk}) + "\n")
         f.flush()
@@ -652,8 +652,8 @@ def _finish(spec: SweepSpec, parts: Path, tables: list[Any], out: Path, warn: Wa
     _write_durably(_stamped(table, spec, None, 0), out)
     for k in range(len(tables)):
         _part(parts, k).unlink(missing_ok=True)
-    for p in [parts / "spec.json", *parts.glob("part-*.tmp"), *parts.glob("*.parquet.tmp"), parts / "spec.json.tmp"]:
-        p.unlink(missing_ok=True)
+    for p in [parts / "spec.json", *parts.glob("part-*.tmp"), *parts.glob("spec.json*.tmp")]:
+        p.unlink(missing_ok=True)  # a temporary file is never a finished part
     left = sorted(p.name for p in parts.iterdir())
     if left:
         shown = ", ".join(left[:3]) + (f" and {len(left) - 3} more" if len(left) > 3 else "")
@@ -728,6 +728,8 @@ def run_sweep(
         spec = load_spec(spec)
     warn = warn or _warn_stderr
     out = Path(out)
+    if out.is_dir():
+        raise scenario_error(str(out), "is a directory; --out names the Parquet file to write")
     out.parent.mkdir(parents=True, exist_ok=True)
     parts, done = _prepare(spec, out, warn)
     chunks = spec.chunks()
