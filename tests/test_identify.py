@@ -1,0 +1,95 @@
+"""Delay identification (delaytrack.identify) on simulated runs whose delay is known.
+
+The runs are the sampled Turtlebot3 scenario (control period 0.02 s) with
+the plant's delay ``delay.actual`` set apart from the design h = 0.12 s, so
+the truth is the number the simulator applied.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import delaytrack
+from delaytrack.identify import IdentificationError, identify_delay
+
+PERIOD = 0.02
+
+
+def _run(actual: float, lag: float | None = None, duration: float = 40.0) -> delaytrack.SimulationResult:
+    base = delaytrack.load_scenario("scenarios/turtlebot3.toml")
+    plant = dataclasses.replace(base.plant, lag=lag)
+    scenario = base.with_(mode="sampled", control_period=PERIOD, actual_delay=actual, duration=duration, plant=plant)
+    return delaytrack.simulate(scenario)
+
+
+def _arrays(result: delaytrack.SimulationResult, noise: tuple[float, float] = (0.0, 0.0), seed: int = 0) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    n = len(result.t)
+    pose = result.pose + rng.standard_normal((n, 3)) * np.array([noise[0], noise[0], noise[1]])
+    return result.t, result.command[:, 0], result.command[:, 1], result.t, pose[:, 0], pose[:, 1], pose[:, 2]
+
+
+@pytest.fixture(scope="module")
+def run_022() -> delaytrack.SimulationResult:
+    return _run(0.22)
+
+
+def test_noiseless_delay_is_found_to_a_microsecond(run_022: delaytrack.SimulationResult) -> None:
+    estimate = identify_delay(*_arrays(run_022))
+    assert abs(estimate.delay - 0.22) < 1e-6
+    assert estimate.residual < 1e-5  # m: the model is the simulator's
+
+
+def test_mocap_noise_leaves_the_estimate_within_5_ms_and_its_stderr_honest(run_022: delaytrack.SimulationResult) -> None:
+    errors = []
+    for seed in range(3):
+        estimate = identify_delay(*_arrays(run_022, noise=(1e-3, 5e-3), seed=seed))
+        errors.append(estimate.delay - 0.22)
+        assert abs(estimate.delay - 0.22) < 5e-3
+        assert 1e-5 < estimate.delay_stderr < 5e-3
+        assert abs(estimate.residual - 1e-3) < 2e-4  # the position noise, m
+    # The error is within a few standard errors, not far outside them.
+    assert max(abs(e) for e in errors) < 4 * estimate.delay_stderr + 1e-4
+
+
+def test_a_lag_is_told_apart_from_a_delay() -> None:
+    result = _run(0.16, lag=0.05)
+    plain = identify_delay(*_arrays(result))
+    assert abs(plain.delay - 0.21) < 2e-3  # without a lag term, d absorbs τ
+    with_lag = identify_delay(*_arrays(result), lag=True)
+    assert with_lag.lag is not None
+    assert abs(with_lag.delay - 0.16) < 1e-3
+    assert abs(with_lag.lag - 0.05) < 1e-3
+    assert with_lag.residual < 0.1 * plain.residual
+
+
+def test_a_robot_that_never_moves_or_never_turns_is_refused(run_022: delaytrack.SimulationResult) -> None:
+    t, v, w, pt, x, y, th = _arrays(run_022)
+    with pytest.raises(IdentificationError, match="barely moves"):
+        identify_delay(t, v * 0, w * 0, pt, x * 0, y * 0, th * 0)
+    with pytest.raises(IdentificationError, match="never turns"):
+        identify_delay(t, v, w * 0, pt, 0.1 * pt, y * 0, th * 0)
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "message"),
+    [
+        (lambda a: a[4].__setitem__(7, np.nan), r"x\[7\] is not finite"),
+        (lambda a: a[3].__setitem__(5, a[3][3]), "pose times must increase: sample 5"),
+        (lambda a: a[0].__setitem__(2, 99.0), "command times must increase: sample 3"),
+    ],
+)
+def test_bad_arrays_are_named(run_022: delaytrack.SimulationResult, corrupt, message: str) -> None:  # type: ignore[no-untyped-def]
+    arrays = [a.copy() for a in _arrays(run_022)]
+    corrupt(arrays)
+    with pytest.raises(IdentificationError, match=message):
+        identify_delay(*arrays)
+
+
+def test_too_few_samples_are_refused() -> None:
+    t = np.arange(5) * PERIOD
+    with pytest.raises(IdentificationError, match="too few samples"):
+        identify_delay(t, t, t, t, t, t, t)
