@@ -257,15 +257,16 @@ class _Tail(Exception):
 
 
 class _Body:
-    """A cursor over one record's body; every read is bounds-checked and
-    must end exactly at the body's end (:meth:`done`)."""
+    """A cursor over the body of the record at file offset ``offset``;
+    every read is bounds-checked and must end exactly at the body's end
+    (:meth:`done`). Errors name the record's offset."""
 
-    def __init__(self, buf: bytes | memoryview, start: int, end: int, name: str):
-        self.buf, self.pos, self.end, self.name = buf, start, end, name
+    def __init__(self, buf: bytes | memoryview, start: int, end: int, name: str, offset: int):
+        self.buf, self.pos, self.end, self.name, self.offset = buf, start, end, name, offset
 
     def _take(self, n: int) -> int:
         if n < 0 or self.pos + n > self.end:
-            raise _Corrupt(self.pos, f"{self.name} record shorter than its fields")
+            raise _Corrupt(self.offset, f"{self.name} record shorter than its fields")
         at = self.pos
         self.pos += n
         return at
@@ -285,15 +286,14 @@ class _Body:
 
     def string(self) -> str:
         n = self.u32()
-        at = self.pos
         try:
             return self.raw(n).decode("utf-8")
         except UnicodeDecodeError:
-            raise _Corrupt(at, f"{self.name} record holds a string that is not UTF-8") from None
+            raise _Corrupt(self.offset, f"{self.name} record holds a string that is not UTF-8") from None
 
     def done(self) -> None:
         if self.pos != self.end:
-            raise _Corrupt(self.pos, f"{self.name} record is {self.end - self.pos} bytes longer than its fields")
+            raise _Corrupt(self.offset, f"{self.name} record is {self.end - self.pos} bytes longer than its fields")
 
 
 def _records(buf: bytes | memoryview, start: int, end: int, base: int) -> Iterator[tuple[int, int, _Body]]:
@@ -311,7 +311,7 @@ def _records(buf: bytes | memoryview, start: int, end: int, base: int) -> Iterat
         (length,) = struct.unpack_from("<Q", buf, pos + 1)
         if length > end - pos - 9:
             raise _Tail(base + pos, f"an incomplete {_NAMES[op]} record")
-        yield base + pos, op, _Body(buf, pos + 9, pos + 9 + length, _NAMES[op])
+        yield base + pos, op, _Body(buf, pos + 9, pos + 9 + length, _NAMES[op], base + pos)
         pos += 9 + length
 
 
@@ -548,7 +548,7 @@ class _Reader:
         if length > len(data) - pos - 9:
             raise LogError(f"{path}: not an MCAP file (no header record: the file ends inside it)")
         try:
-            h = _Body(data, pos + 9, pos + 9 + length, "Header")
+            h = _Body(data, pos + 9, pos + 9 + length, "Header", pos)
             h.string()
             self.ours = h.string() == LIBRARY
             h.done()
