@@ -18,8 +18,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from hypothesis.control import currently_in_test_context
 
 from delaytrack import ScenarioError, cli
 from delaytrack.scenario import KEYS
@@ -86,11 +87,51 @@ def documents(draw: st.DrawFn) -> dict[str, Any]:
     doc = {k: draw(s) for k, s in top.items() if draw(st.booleans())}
     if draw(st.booleans()) and isinstance(doc.get("parameters"), dict):
         doc["parameters"] = {**FAST, **doc["parameters"]}  # mostly valid runs, then what the draw changed
-    if draw(st.integers(0, 9)) == 0:
+    if draw(st.integers(0, 9)) == 9:
         doc[draw(st.text(max_size=8))] = draw(plain)
     if doc.get("mode") == "random" and draw(st.booleans()):
         doc["samples"] = draw(st.integers(1, 40))  # keep a valid random sample's work small
     return doc
+
+
+# Values a valid run may take, by kind (the paper scenario's step is 1 ms; FAST sets 10 ms).
+GOOD = {
+    "int": st.integers(1, 3),
+    "float": st.sampled_from([0.06, 0.12, 0.24]),
+    "triple": st.lists(st.floats(0.5, 8.0), min_size=3, max_size=3),
+    "str": st.sampled_from(["paper", "robot-frame"]),
+}
+GOOD_KEYS = ["predictor.stages", "delay.input", "controller.gains", "predictor.gains", "noise.seed", "controller.error"]
+
+
+@st.composite
+def near_valid(draw: st.DrawFn) -> dict[str, Any]:
+    """A valid spec of short runs (grid or random), then now and then one entry replaced by any value."""
+    keys = draw(st.lists(st.sampled_from(GOOD_KEYS), min_size=1, max_size=3, unique=True))
+    mode = draw(st.sampled_from(["grid", "random"]))
+    params: dict[str, Any] = {}
+    for key in keys:
+        good = GOOD[str(KEYS[key]["kind"])]
+        if mode == "grid" or draw(st.booleans()):
+            params[key] = draw(st.lists(good, min_size=1, max_size=3))
+        elif KEYS[key]["kind"] in ("int", "float") and draw(st.booleans()):
+            params[key] = {"choices": draw(st.lists(good, min_size=1, max_size=3))}
+        else:
+            lo, hi = sorted(draw(st.lists(good, min_size=2, max_size=2)))
+            params[key] = {"low": lo, "high": hi}
+    doc: dict[str, Any] = {"scenario": "paper", "mode": mode, "chunk": draw(st.integers(1, 8)), "parameters": {**params, **FAST}}
+    if mode == "random":
+        doc.update(samples=draw(st.integers(1, 20)), seed=draw(st.integers(0, 2**64 - 1)))
+    if draw(st.booleans()):
+        where = doc["parameters"] if draw(st.booleans()) else doc
+        where[draw(st.sampled_from(sorted(where)))] = draw(value)
+    return doc
+
+
+def tally(what: str) -> None:
+    """Counts an outcome in a hypothesis test (pytest --hypothesis-show-statistics shows the shares)."""
+    if currently_in_test_context():
+        event(what)
 
 
 def check(doc: Any, root: Path) -> SweepSpec | ScenarioError:
@@ -103,8 +144,10 @@ def check(doc: Any, root: Path) -> SweepSpec | ScenarioError:
         text = str(e)
         assert text.isprintable() and text == f"{e.key}: {e.problem}", text
         assert len(text) < 2000, text
+        tally(f"refused at {e.key.split('.')[0][:12]!r}")
     else:
         answer = spec
+        tally("a valid spec")
         assert 1 <= len(spec.runs) <= MAX_RUNS
         assert sum(len(c) for c in spec.chunks()) == len(spec.runs)
         assert all(set(r) == set(spec.keys) for r in spec.runs)
@@ -119,7 +162,7 @@ def root(tmp_path_factory) -> Path:
 
 
 @settings(max_examples=examples(300), **FUZZ)
-@given(doc=documents())
+@given(doc=documents() | near_valid())
 def test_any_spec_document_gives_a_spec_or_one_typed_error(root: Path, doc: dict[str, Any]) -> None:
     answer = check(doc, root)
     if isinstance(answer, SweepSpec):
@@ -187,7 +230,7 @@ def mutated(draw: st.DrawFn) -> bytes:
     return bytes(data)
 
 
-texts = st.builds(lambda d: toml_text(d).encode(), documents()) | mutated() | st.text(max_size=200).map(str.encode)
+texts = st.builds(lambda d: toml_text(d).encode(), documents() | near_valid()) | mutated() | st.text(max_size=200).map(str.encode)
 
 
 def check_file(data: bytes, root: Path) -> None:

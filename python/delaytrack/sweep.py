@@ -266,7 +266,7 @@ def _parse_spec(doc: dict[str, Any], root: Path) -> SweepSpec:
         raise scenario_error("spec", f"must be a table of keys, not {type(doc).__name__}")
     for k in doc:
         if k not in TOP_KEYS:
-            raise scenario_error(k, f"unknown key (expected one of: {', '.join(sorted(TOP_KEYS))})")
+            raise scenario_error(str(k) or '""', f"unknown key (expected one of: {', '.join(sorted(TOP_KEYS))})")
     src = doc.get("scenario", "paper")
     if not isinstance(src, str) or not src or "\x00" in src:
         raise scenario_error("scenario", f'must be a path (string) or "paper", not {_brief(src)}')
@@ -533,7 +533,7 @@ def _part_problem(spec: SweepSpec, path: Path, table: Any, taken: dict[int, tupl
     if m["spec_digest"] != spec.digest:
         return -1, f"foreign: from the sweep with spec digest {m['spec_digest'][:16]!r}, not this one's {spec.digest!r}"
     if m.get("core") != _core.__version__:
-        return -1, f"written by delaytrack core {m.get('core')!r}, not this one's {_core.__version__!r}"
+        return -1, f"written by delaytrack core {_brief(m.get('core'))}, not this one's {_core.__version__!r}"
     want = _schema(spec)
     if not table.schema.remove_metadata().equals(want):
         got = [f"{f.name}: {f.type}" for f in table.schema]
@@ -547,12 +547,12 @@ def _part_problem(spec: SweepSpec, path: Path, table: Any, taken: dict[int, tupl
         a, b = (int(x) for x in m.get("runs", "").split(":"))
         j = int(m.get("chunk", ""))
     except ValueError:
-        return -1, f"bad run ids in its metadata ({m.get('runs')!r}, chunk {m.get('chunk')!r})"
-    if b - a != len(runs) or not np.array_equal(runs, np.arange(a, b)):
-        return -1, f"its run column is not the {_ids(a, b)} its metadata records"
+        return -1, f"bad run ids in its metadata ({_brief(m.get('runs'))}, chunk {_brief(m.get('chunk'))})"
     n = len(spec.runs)
     if not 0 <= a < b <= n:
         return -1, f"{_ids(a, b)} out of range (this sweep has runs 0-{n - 1})"
+    if b - a != len(runs) or not np.array_equal(runs, np.arange(a, b)):
+        return -1, f"its run column is not the {_ids(a, b)} its metadata records"
     for c, (count, name) in taken.items():
         lo = c * spec.chunk
         if a < lo + count and lo < b:
