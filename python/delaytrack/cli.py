@@ -171,7 +171,7 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
     node.add_argument("--cmd-topic", default="/cmd_vel", help="command output topic")
     node.add_argument("--stamped", action="store_true", help="publish TwistStamped instead of Twist")
-    node.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="control rate (default 50)")
+    node.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="control rate (default 50, at most 1000)")
     node.add_argument(
         "--inject-delay",
         type=_nonnegative,
@@ -197,6 +197,18 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
         metavar="M/S",
         help="cruise speed of a live path with zero stamps, unless the reference is waypoints (default 0.15)",
     )
+    node.add_argument(
+        "--max-clock-skew", type=_positive, default=0.5, metavar="S", help="refuse poses stamped further ahead of this clock (default 0.5)"
+    )
+    node.add_argument("--workspace", type=_positive, default=100.0, metavar="M", help="refuse poses further from the origin (default 100)")
+    node.add_argument(
+        "--max-pose-speed",
+        type=_positive,
+        default=5.0,
+        metavar="M/S",
+        help="refuse poses implying a faster move from the last accepted one (default 5)",
+    )
+    node.add_argument("--any-pose-source", action="store_true", help="accept poses from every writer, not only the one the node locks onto")
     robot = sub.add_parser("sim-robot", help="a simulated Turtlebot3 Waffle Pi on the same topics")
     robot.add_argument(
         "--initial-pose", type=_pose, default=None, metavar="X,Y,THETA", help="start pose (default: the paper's 0.7,-0.5,pi/2)"
@@ -264,6 +276,10 @@ def _node(args: argparse.Namespace) -> int:
             duration=args.duration,
             pose_timeout=args.pose_timeout,
             path_speed=args.path_speed,
+            max_clock_skew=args.max_clock_skew,
+            workspace=args.workspace,
+            max_pose_speed=args.max_pose_speed,
+            any_pose_source=args.any_pose_source,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
         )

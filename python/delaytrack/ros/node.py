@@ -7,22 +7,42 @@ the newest pose, feeds it to the discrete :class:`delaytrack.Tracker`
 limits and, after the injected delay (``--inject-delay``, a FIFO of
 commands), publishes it.
 
-Safety. The node publishes zero velocity, logs why and drops the queued
-commands when
+Safety. Every pose sample is screened first (:class:`PoseGate`): one pose
+source (the first writer; ``--any-pose-source`` turns this off), finite
+values, a unit quaternion, inside ``--workspace``, a stamp at most
+``--max-clock-skew`` ahead of the node's clock and not before the last
+accepted one (a source whose clock steps back is followed again after
+:data:`RESYNC_SAMPLES` consistent samples), a speed below
+``--max-pose-speed`` from the last accepted pose. A sample that fails to
+decode is counted and dropped. The node publishes zero velocity, logs why
+and drops the queued commands when
 
+- the newest pose sample of a tick is refused;
 - no valid pose has arrived for ``pose_timeout`` (default 0.2 s);
-- a pose is not finite;
-- a pose is stamped earlier than the one before it.
+- the tracker returns its own zero (it accepted no pose for
+  ``pose_timeout``, or refused the pose it was given);
+- the tracker's state is not finite (it is reset and restarts from the
+  next valid pose);
+- a tick raises (counted; when every tick has failed for
+  :data:`FAILING_FOR` s, the node exits with status 1).
 
 It resumes when valid poses return, re-initialising the tracker from the
 measured pose (its command history no longer matches what the wheels got).
-SIGINT or SIGTERM: zero velocity, log closed, exit 0.
+A second publisher on the command topic is named on stderr and in the log
+as soon as it is matched. Statistics live in rings of :data:`RING_SIZE`;
+ticks missed (the loop a whole period late) and overruns are counted and
+reported at exit and in the log. SIGINT or SIGTERM: zero velocity, log
+closed, exit 0.
 
 Clock. The reference starts (t = 0) at the first valid pose; t is the node's
 monotonic clock since then (the reference clock: ``--reference`` files and
-the tracker are timed on it). Pose stamps are only compared with each other;
-a path's stamps (ROS time) are mapped onto the reference clock through the
-wall clock, ``t = stamp − now_wall + now_ref``.
+the tracker are timed on it). A pose reaches ``Tracker.update`` with its
+capture time on that clock, its receipt less its age (the wall clock at
+receipt less its stamp, 0 for a stamp ahead within the skew allowed), so
+the tracker's rules for repeated, stale and future samples and its timeout
+(``pose_timeout``) apply, counted in its ``stats``. A path's stamps (ROS
+time) are mapped onto the reference clock through the wall clock,
+``t = stamp − now_wall + now_ref``.
 
 Reference. The scenario's ``[reference]``, or the one ``--reference`` gives
 (:func:`load_reference`), until a path arrives on ``/delaytrack/reference``
@@ -51,6 +71,7 @@ import signal
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,12 +80,14 @@ from typing import TYPE_CHECKING, Any, cast
 from delaytrack.ros import msgs
 from delaytrack.ros.topics import (
     COMMAND_QOS,
+    MONITOR_QOS,
     PATH_QOS,
     PATH_TOPIC,
     PATH_VOLATILE_QOS,
+    POSE_BATCH,
+    POSE_READER_QOS,
     PREDICTED_POSE_TOPIC,
     REFERENCE_PATH_TOPIC,
-    SENSOR_QOS,
     STATE_QOS,
     dds_topic_name,
     domain_id,
@@ -76,6 +99,8 @@ if TYPE_CHECKING:
     from delaytrack._core import Tracker
 
 
+#: Highest control rate, Hz, and longest injected delay, s.
+MAX_RATE, MAX_INJECT_DELAY = 1000.0, 10.0
 #: Time over which the tracker's reference moves into a new path, s.
 PATH_BLEND = 1.0
 #: Length, spacing and period of the reference published for viewers, s.
@@ -108,25 +133,39 @@ class NodeConfig:
     path_speed: float = 0.15
     max_linear_speed: float = _firmware_limit(WAFFLE_PI.max_linear_speed)
     max_angular_speed: float = _firmware_limit(WAFFLE_PI.max_angular_speed)
+    #: A pose stamped further ahead of the node's wall clock is refused, s.
+    max_clock_skew: float = 0.5
+    #: Poses further from the origin are refused, m.
+    workspace: float = 100.0
+    #: Poses implying a faster move from the last accepted one are refused, m/s.
+    max_pose_speed: float = 5.0
+    #: Accept poses from every writer, not only the first.
+    any_pose_source: bool = False
 
     def __post_init__(self) -> None:
         if self.pose_type not in ("pose", "odom"):
             raise ValueError(f"--pose-type must be pose or odom, not {self.pose_type!r}")
-        for name in ("rate", "pose_timeout", "path_speed", "max_linear_speed", "max_angular_speed"):
+        positive = ("rate", "pose_timeout", "path_speed", "max_linear_speed", "max_angular_speed", "max_clock_skew", "workspace")
+        for name in (*positive, "max_pose_speed"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name.replace('_', '-')} must be a finite number > 0, not {value!r}")
-        if not (math.isfinite(self.inject_delay) and self.inject_delay >= 0):
-            raise ValueError(f"--inject-delay must be a finite number >= 0, not {self.inject_delay!r}")
+        # The tracker's histories and the delay FIFO grow with the rate and
+        # the injected delay: both are bounded.
+        if self.rate > MAX_RATE:
+            raise ValueError(f"--rate must be at most {MAX_RATE:g} Hz, not {self.rate!r}")
+        if not (math.isfinite(self.inject_delay) and 0 <= self.inject_delay <= MAX_INJECT_DELAY):
+            raise ValueError(f"--inject-delay must be a number in [0, {MAX_INJECT_DELAY:g}] s, not {self.inject_delay!r}")
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"--duration must be a finite number > 0, not {self.duration!r}")
 
 
-def make_tracker(scenario: Scenario, period: float) -> Tracker:
-    """The discrete tracker for ``scenario`` at control period ``period`` (s)."""
+def make_tracker(scenario: Scenario, period: float, timeout: float = 0.5) -> Tracker:
+    """The discrete tracker for ``scenario`` at control period ``period`` (s),
+    stopping after ``timeout`` s without an accepted pose."""
     from delaytrack import Tracker
 
-    return Tracker(scenario, period)
+    return Tracker(scenario, period, timeout=timeout)
 
 
 def load_reference(path: Path) -> dict[str, Any]:
@@ -285,20 +324,304 @@ def reference_from_path(
     return {"kind": "samples", "t": t, "x": [p[0] for p in points], "y": [p[1] for p in points]}, start
 
 
+#: Consecutive consistent samples after which a pose source whose clock
+#: stepped back is followed again.
+RESYNC_SAMPLES = 10
+#: How far (s) the source's clock may drift against the node's within those
+#: samples for them to count as consistent (latency jitter, not a new step).
+RESYNC_TOLERANCE = 0.1
+#: A quaternion whose norm is off 1 by more than this is refused.
+QUATERNION_TOLERANCE = 0.01
+#: The gate locks onto a writer once it has been the only one sending
+#: poses for this long, s.
+LOCK_WINDOW = 0.5
+#: Foreign writers named one by one in the log; after that, only counted.
+FOREIGN_NAMED = 64
+#: Samples kept for the latency and tick-time statistics (the newest).
+RING_SIZE = 4096
+#: The node exits (status 1) when every tick has failed for this long, s.
+FAILING_FOR = 1.0
+
+
+@dataclass(frozen=True)
+class Screened:
+    """A pose the :class:`PoseGate` let through."""
+
+    #: The source's stamp, corrected for a step of its clock (s, wall clock).
+    stamp: float
+    x: float
+    y: float
+    theta: float
+    #: How long before its receipt the pose was taken, ≥ 0 (s): a stamp
+    #: ahead of the node's clock (within the skew allowed) counts as age 0.
+    age: float
+
+
+class PoseGate:
+    """Screens pose samples before they reach the tracker.
+
+    One pose source (``any_source`` off): the first writer that has been
+    the only one sending for :data:`LOCK_WINDOW` (two writers at the start,
+    and the gate trusts neither: it refuses both until one has been alone
+    that long; ``source`` names one to trust from the start); from then on
+    samples of every other writer are refused unread and each new one is
+    named once in :attr:`events`. Before the lock every sample is refused.
+    A sample of the source is refused
+
+    - if a value is not finite, the quaternion's norm is off 1 by more than
+      :data:`QUATERNION_TOLERANCE` (an all-zero quaternion has no yaw), or the
+      position is further than ``workspace`` (m) from the origin;
+    - if it is stamped more than ``max_clock_skew`` (s) ahead of the node's
+      wall clock: such a stamp never becomes the last one, so a forged or
+      far-future stamp cannot lock out the poses after it;
+    - if it is stamped before the last accepted one. When
+      :data:`RESYNC_SAMPLES` such samples come in a row, in order and each
+      as far behind the node's clock as the first (within
+      :data:`RESYNC_TOLERANCE`), the source's clock stepped back: the gate
+      corrects its stamps by the step from then on (an event says so) and
+      accepts the last of them;
+    - if it implies a speed above ``max_pose_speed`` (m/s) from the last
+      accepted pose (distance over the difference of their stamps).
+
+    A refused sample changes nothing but :attr:`refused` (counts by reason)
+    and :attr:`reason` (the last refusal's message). Times are seconds, the
+    wall clock (``time.time()``) as the stamps are.
+    """
+
+    NON_FINITE = "non-finite"
+    QUATERNION = "quaternion norm"
+    WORKSPACE = "outside the workspace"
+    AHEAD = "stamped ahead of the node's clock"
+    OLDER = "stamped before the last accepted pose"
+    SPEED = "implied speed"
+    FOREIGN = "foreign writer"
+    SEVERAL = "several writers"
+    CHOOSING = "choosing the source"
+
+    def __init__(
+        self,
+        max_clock_skew: float = 0.5,
+        workspace: float = 100.0,
+        max_pose_speed: float = 5.0,
+        any_source: bool = False,
+        source: int | None = None,
+    ):
+        self.max_clock_skew = max_clock_skew
+        self.workspace = workspace
+        self.max_pose_speed = max_pose_speed
+        self.any_source = any_source
+        self.refused: collections.Counter[str] = collections.Counter()
+        self.accepted = 0
+        self.resyncs = 0
+        #: Messages for the log and stderr (source locked, foreign writers, resyncs); the node drains it.
+        self.events: list[str] = []
+        #: The last refusal: its message and its kind (one of the class's names).
+        self.reason = ""
+        self.kind = ""
+        self.source = source
+        self._foreign: set[int] = set()
+        self._seen: dict[int, float] = {}  # writer → wall clock of its last sample, before the lock
+        self._alone_since: tuple[int, float] | None = None  # the writer alone since (wall clock)
+        self._several_named = False
+        self._correction = 0.0
+        self._last: tuple[float, float, float] | None = None  # corrected stamp, x, y
+        self._last_lag = 0.0  # its receipt less its stamp
+        self._behind: list[tuple[float, float]] = []  # (stamp, wall − stamp) of consecutive samples stamped before the last
+
+    def is_foreign(self, source: int | None) -> bool:
+        """Whether a sample of writer ``source`` is refused unread (counted)."""
+        if self.any_source or self.source is None or source is None or source == self.source:
+            return False
+        self.refused[self.FOREIGN] += 1
+        if source not in self._foreign and len(self._foreign) < FOREIGN_NAMED:
+            self._foreign.add(source)
+            self.events.append(f"pose refused: foreign writer {source:#018x} (the source is {self.source:#018x})")
+            if len(self._foreign) == FOREIGN_NAMED:
+                self.events.append(f"{FOREIGN_NAMED} foreign pose writers named; further ones are only counted")
+        self.reason = self.kind = self.FOREIGN
+        return True
+
+    @property
+    def foreign_writers(self) -> int:
+        return len(self._foreign)
+
+    def _refuse(self, kind: str, detail: str) -> None:
+        self.refused[kind] += 1
+        self.kind = kind
+        self.reason = f"pose refused: {kind} ({detail})"
+
+    def screen(
+        self, stamp: float, x: float, y: float, q: tuple[float, float, float, float], wall: float, source: int | None = None
+    ) -> Screened | None:
+        """The sample stamped ``stamp`` at position (``x``, ``y``) (m) with
+        orientation ``q`` (x, y, z, w), received at ``wall``, from writer
+        ``source``; None when refused (:attr:`reason` says why)."""
+        if self.is_foreign(source):
+            return None
+        if self.source is None and not self.any_source and source is not None and not self._lock(source, wall):
+            return None
+        if not all(math.isfinite(c) for c in (stamp, x, y, *q)):
+            self._refuse(self.NON_FINITE, f"stamp {stamp!r}, x {x!r}, y {y!r}, q {q!r}")
+            return None
+        norm = math.sqrt(sum(c * c for c in q))
+        if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+            self._refuse(self.QUATERNION, f"|q| = {norm:.6g}")
+            return None
+        if math.hypot(x, y) > self.workspace:
+            self._refuse(self.WORKSPACE, f"{math.hypot(x, y):.6g} m from the origin, radius {self.workspace:g} m")
+            return None
+        stamp += self._correction
+        if stamp - wall > self.max_clock_skew:
+            self._refuse(self.AHEAD, f"by {stamp - wall:.6g} s, skew allowed {self.max_clock_skew:g} s")
+            return None
+        theta = math.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
+        if self._last is not None and stamp < self._last[0]:
+            return self._behind_last(stamp, x, y, theta, wall)
+        self._behind.clear()
+        if self._last is not None:
+            dt, dist = stamp - self._last[0], math.hypot(x - self._last[1], y - self._last[2])
+            if dist > 0 and (dt <= 0 or dist / dt > self.max_pose_speed):
+                speed = dist / dt if dt > 0 else math.inf
+                self._refuse(self.SPEED, f"{speed:.6g} m/s from the last accepted pose, limit {self.max_pose_speed:g} m/s")
+                return None
+        return self._accept(stamp, x, y, theta, wall)
+
+    def _lock(self, source: int, wall: float) -> bool:
+        """Before the lock: whether writer ``source`` has been the only one
+        sending for :data:`LOCK_WINDOW` at ``wall`` (it becomes the source)."""
+        self._seen = {w: seen for w, seen in self._seen.items() if wall - seen <= LOCK_WINDOW}
+        if len(self._seen) < FOREIGN_NAMED or source in self._seen:
+            self._seen[source] = wall
+        if len(self._seen) > 1:
+            self._alone_since = None
+            self._refuse(self.SEVERAL, f"{len(self._seen)} writers within {LOCK_WINDOW:g} s; none is trusted, --any-pose-source takes all")
+            if not self._several_named:
+                self._several_named = True
+                self.events.append(f"{self.reason}: waiting until one writer is left")
+            return False
+        if self._alone_since is None or self._alone_since[0] != source:
+            self._alone_since = (source, wall)
+        if wall - self._alone_since[1] < LOCK_WINDOW:
+            self._refuse(self.CHOOSING, f"writer {source:#018x} alone for {wall - self._alone_since[1]:.3f} s of {LOCK_WINDOW:g} s")
+            return False
+        self.source = source
+        self.events.append(f"pose source: writer {source:#018x}, alone for {LOCK_WINDOW:g} s")
+        return True
+
+    def _accept(self, stamp: float, x: float, y: float, theta: float, wall: float) -> Screened:
+        self.accepted += 1
+        self._last = (stamp, x, y)
+        self._last_lag = wall - stamp
+        return Screened(stamp, x, y, theta, max(0.0, wall - stamp))
+
+    def _behind_last(self, stamp: float, x: float, y: float, theta: float, wall: float) -> Screened | None:
+        """A sample stamped before the last accepted one: refused, unless it
+        completes a run that shows the source's clock stepped back."""
+        assert self._last is not None
+        lag = wall - stamp
+        if self._behind and not (stamp > self._behind[-1][0] and abs(lag - self._behind[0][1]) <= RESYNC_TOLERANCE):
+            self._behind.clear()
+        self._behind.append((stamp, lag))
+        if len(self._behind) < RESYNC_SAMPLES:
+            self._refuse(self.OLDER, f"{self._last[0] - stamp:.6g} s before it")
+            return None
+        # From now on the source's stamps read as the node's clock, less the
+        # smallest lag of the run (the pose's transport delay).
+        delta = min(lag for _, lag in self._behind)
+        step = delta - self._last_lag
+        self._correction += delta
+        self._behind.clear()
+        self.resyncs += 1
+        self.events.append(
+            f"pose source clock stepped back {step:.6g} s: resynchronised after {RESYNC_SAMPLES} consistent samples, "
+            f"its stamps corrected by {self._correction:+.6g} s"
+        )
+        return self._accept(stamp + delta, x, y, theta, wall)
+
+
+class Ring:
+    """The newest ``size`` values of a statistic, in a list allocated once."""
+
+    def __init__(self, size: int = RING_SIZE):
+        self._values = [0.0] * size
+        #: Values appended in all (the ring holds the newest ``size``).
+        self.count = 0
+
+    def append(self, value: float) -> None:
+        self._values[self.count % len(self._values)] = value
+        self.count += 1
+
+    def __len__(self) -> int:
+        return min(self.count, len(self._values))
+
+    def __bool__(self) -> bool:
+        return self.count > 0
+
+    def sorted(self) -> list[float]:
+        return sorted(self._values[: len(self)])
+
+
+def quantile(values: list[float], q: float) -> float:
+    """The ``q`` quantile of sorted ``values`` (nearest rank)."""
+    return values[min(len(values) - 1, int(q * len(values)))]
+
+
 @dataclass
 class Stats:
     poses: int = 0
     invalid_poses: int = 0
+    #: Samples that failed to decode, dropped.
+    undecodable: int = 0
     commands: int = 0
     stops: int = 0
     paths_accepted: int = 0
     paths_refused: int = 0
     #: Paths equal to the one being followed, ignored.
     paths_repeated: int = 0
+    #: Control ticks run, ticks that raised, ticks skipped because the loop
+    #: fell a whole period behind, ticks that ended after the next one was due.
+    ticks: int = 0
+    tick_failures: int = 0
+    missed_ticks: int = 0
+    overruns: int = 0
+    #: Other publishers matched on the command topic.
+    cmd_publishers: int = 0
     #: Age of the pose a command was computed from when it was published, s.
-    latencies: list[float] = field(default_factory=list)
+    latencies: Ring = field(default_factory=Ring)
     #: Time from the tick's start (poses taken) to publication, s.
-    compute: list[float] = field(default_factory=list)
+    compute: Ring = field(default_factory=Ring)
+    #: Duration of each tick, s.
+    tick_time: Ring = field(default_factory=Ring)
+    #: The tracker's counts (its ``stats``), summed over its resets.
+    tracker: collections.Counter[str] = field(default_factory=collections.Counter)
+
+
+_HANDLE_MASK = (1 << 64) - 1
+
+
+def _handle(value: int) -> int:
+    """A DDS instance handle as an unsigned 64-bit number (cyclonedds gives
+    a writer's own handle signed and a sample's publication handle unsigned)."""
+    return value & _HANDLE_MASK
+
+
+def _take_raw(reader: Any, n: int) -> list[tuple[bytes, Any]]:
+    """Up to ``n`` samples of ``reader``, undecoded: (CDR bytes, sample info).
+
+    ``DataReader.take`` decodes a whole batch and loses it all when one
+    sample fails to decode; taken raw, each is decoded on its own and a
+    foreign writer's samples are dropped without decoding.
+    """
+    from cyclonedds._clayer import ddspy_take
+    from cyclonedds.core import DDSException, InstanceState, SampleState, ViewState
+
+    ret = ddspy_take(reader._ref, SampleState.Any | ViewState.Any | InstanceState.Any, n)
+    if isinstance(ret, int):
+        raise DDSException(ret, "while taking poses")
+    return [(data, info) for data, info in ret if info.valid_data]
+
+
+WAITING = "waiting for the first pose"
 
 
 class ControllerNode:
@@ -314,12 +637,20 @@ class ControllerNode:
 
         self.config = config
         self.period = 1.0 / config.rate
-        self.tracker = make_tracker(config.scenario, self.period)
+        self.tracker = make_tracker(config.scenario, self.period, config.pose_timeout)
+        self.gate = PoseGate(config.max_clock_skew, config.workspace, config.max_pose_speed, config.any_pose_source)
         self._dp = DomainParticipant(domain_id())
-        pose_type = msgs.PoseStamped if config.pose_type == "pose" else msgs.Odometry
-        self._pose_reader = DataReader(self._dp, Topic(self._dp, dds_topic_name(config.pose_topic), pose_type), qos=SENSOR_QOS)
+        self._pose_type: type[msgs.PoseStamped] | type[msgs.Odometry] = msgs.PoseStamped if config.pose_type == "pose" else msgs.Odometry
+        pose_topic = Topic(self._dp, dds_topic_name(config.pose_topic), self._pose_type)
+        self._pose_reader = DataReader(self._dp, pose_topic, qos=POSE_READER_QOS)
+        self._take_poses: Callable[[], list[tuple[bytes, Any]]] = lambda: _take_raw(self._pose_reader, POSE_BATCH)
         cmd_type = msgs.TwistStamped if config.stamped else msgs.Twist
-        self._cmd_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.cmd_topic), cmd_type), qos=COMMAND_QOS)
+        cmd_topic = Topic(self._dp, dds_topic_name(config.cmd_topic), cmd_type)
+        self._cmd_writer = DataWriter(self._dp, cmd_topic, qos=COMMAND_QOS)
+        # Only to see who else publishes commands (its samples are never taken).
+        self._cmd_monitor = DataReader(self._dp, cmd_topic, qos=MONITOR_QOS)
+        self._own_cmd_writer = _handle(self._cmd_writer.instance_handle)
+        self._cmd_publishers: set[int] = set()
         path_topic = Topic(self._dp, dds_topic_name(PATH_TOPIC), msgs.Path)
         self._path_readers = [DataReader(self._dp, path_topic, qos=qos) for qos in (PATH_QOS, PATH_VOLATILE_QOS)]
         self._seen_paths: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
@@ -332,12 +663,19 @@ class ControllerNode:
         self.log = FlightLog(config.log) if config.log else None
         self.stats = Stats()
         self.stop_event = threading.Event()
+        #: Why the node gave up (exit status 1), or None.
+        self.failure: str | None = None
         self._queue: collections.deque[tuple[float, float, float, float]] = collections.deque()
         self._t0: float | None = None
-        self._last_stamp = -math.inf
         self._last_valid_arrival = -math.inf
-        self._latest: tuple[float, tuple[float, float, float]] | None = None
-        self._stopped_for: str | None = "waiting for the first pose"
+        #: The newest accepted pose: its receipt (monotonic clock, s) and the gate's verdict.
+        self._latest: tuple[float, Screened] | None = None
+        self._stopped_for: str | None = WAITING
+        self._refusal_logged = ""  # the kind of refusal last written to /event
+        self._tracker_seen: dict[str, int] = {}
+        self._errors_named: set[str] = set()
+        self._missed_logged = -math.inf
+        self._tracker_summed = False
         self._frame = ""  # the received poses' frame
         self._next_preview = 0.0
 
@@ -359,6 +697,11 @@ class ControllerNode:
         if self.log:
             self.log.write("/event", t=self._now(), message=message)
 
+    def _warn(self, message: str) -> None:
+        """On stderr and in the log."""
+        print(f"delaytrack node: {message}", file=sys.stderr, flush=True)
+        self._event(message)
+
     def _publish(self, v: float, omega: float, reason: str) -> None:
         twist = msgs.twist(v, omega)
         if self.config.stamped:
@@ -379,39 +722,74 @@ class ControllerNode:
             self._event(f"stop: {reason}")
         self._stopped_for = reason
 
-    def _read_poses(self, arrival: float) -> str | None:
-        """Takes every pose that arrived; returns a stop reason or None."""
+    def _read_poses(self, arrival: float, wall: float) -> str | None:
+        """Takes every pose that arrived and screens it (:class:`PoseGate`);
+        returns a stop reason (the newest sample refused) or None."""
         problem = None
-        for sample in self._pose_reader.take(N=1000):
-            if isinstance(sample, msgs.Odometry):
-                header, pose = sample.header, sample.pose.pose
-            elif isinstance(sample, msgs.PoseStamped):
-                header, pose = sample.header, sample.pose
-            else:
+        gate = self.gate
+        for data, info in self._take_poses():
+            source = _handle(info.publication_handle)
+            if gate.is_foreign(source):
                 continue
-            stamp = header.stamp.to_seconds()
-            xyz = (pose.position.x, pose.position.y, msgs.yaw_from_quaternion(pose.orientation))
-            finite = all(math.isfinite(c) for c in xyz) and all(
-                math.isfinite(c) for c in (pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w)
-            )
-            valid = finite and stamp >= self._last_stamp
+            try:
+                sample = self._pose_type.deserialize(data)
+                header = sample.header
+                pose = sample.pose.pose if isinstance(sample, msgs.Odometry) else sample.pose
+                stamp = header.stamp.to_seconds()
+                p, o = pose.position, pose.orientation
+                x, y, q = float(p.x), float(p.y), (float(o.x), float(o.y), float(o.z), float(o.w))
+            except Exception as e:  # noqa: BLE001 - any decoder failure is a bad sample
+                self.stats.undecodable += 1
+                if self.stats.undecodable == 1:
+                    self._warn(f"pose sample dropped: it does not decode ({type(e).__name__}: {e})")
+                continue
+            screened = gate.screen(stamp, x, y, q, wall, source)
             self.stats.poses += 1
             if self.log:
-                self.log.write("/pose", t=self._now(), stamp=stamp, x=xyz[0], y=xyz[1], theta=xyz[2], valid=valid)
-            if not finite:
+                theta = screened.theta if screened else math.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2))
+                self.log.write("/pose", t=self._now(), stamp=stamp, x=x, y=y, theta=theta, valid=screened is not None)
+            if screened is None:
+                if gate.kind in (gate.CHOOSING, gate.SEVERAL):
+                    continue  # nothing accepted yet: the robot is still
                 self.stats.invalid_poses += 1
-                problem = "non-finite pose"
+                problem = gate.reason
+                if gate.kind != self._refusal_logged:
+                    self._event(gate.reason)
+                    self._refusal_logged = gate.kind
                 continue
-            if stamp < self._last_stamp:
-                self.stats.invalid_poses += 1
-                problem = "pose older than the last one"
-                continue
-            self._last_stamp = stamp
+            self._refusal_logged = ""
             self._last_valid_arrival = arrival
             self._frame = header.frame_id
-            self._latest = (stamp, xyz)
+            self._latest = (arrival, screened)
             problem = None
+        for message in gate.events:
+            self._warn(message)
+        gate.events.clear()
         return problem
+
+    def _watch_cmd_publishers(self) -> None:
+        """Names each other writer matched on the command topic, once."""
+        handles = {_handle(h) for h in self._cmd_monitor.get_matched_publications()} - {self._own_cmd_writer}
+        for h in sorted(handles - self._cmd_publishers):
+            self.stats.cmd_publishers += 1
+            try:
+                data = self._cmd_monitor.get_matched_publication_data(h)
+                who = f" of participant {data.participant_key}" if data is not None else ""
+            except Exception:  # noqa: BLE001 - only for the message
+                who = ""
+            self._warn(f"another publisher on {self.config.cmd_topic}: writer {h:#018x}{who}; the robot may obey it")
+        for h in sorted(self._cmd_publishers - handles):
+            self._event(f"the other publisher on {self.config.cmd_topic} is gone: writer {h:#018x}")
+        self._cmd_publishers = handles
+
+    def _tracker_counts(self) -> dict[str, int]:
+        return dict(cast(Mapping[str, int], self.tracker.stats))
+
+    def _reset_tracker(self) -> None:
+        """The tracker back to its start (its counts kept in ``stats.tracker``)."""
+        self.stats.tracker.update(self._tracker_counts())
+        self.tracker.reset()
+        self._tracker_seen = {}
 
     def _clock(self, stamp: float) -> float:
         """A ROS time (s) on the reference clock (s)."""
@@ -491,14 +869,29 @@ class ControllerNode:
             self._next_preview = max(self._next_preview + PREVIEW_PERIOD, t)
             self._publish_preview(t, wall)
 
+    def _tracker_zero(self) -> str | None:
+        """Why the tracker's last command was its own zero (it stopped, or
+        is waiting for a pose it accepts), or None."""
+        now = self._tracker_counts()
+        seen, self._tracker_seen = self._tracker_seen, dict(now)
+        if now["stopped_ticks"] > seen.get("stopped_ticks", 0):
+            return f"the tracker accepted no pose for {self.config.pose_timeout:g} s"
+        if now["waiting_ticks"] > seen.get("waiting_ticks", 0):
+            refused = [k for k in ("future", "too_old", "out_of_order", "nonfinite") if now[k] > seen.get(k, 0)]
+            return f"the tracker refused the pose ({', '.join(refused) or 'none usable'})"
+        return None
+
     def _control(self, arrival: float, wall: float) -> None:
-        problem = self._read_poses(arrival)
+        problem = self._read_poses(arrival, wall)
+        self._watch_cmd_publishers()
         if self._t0 is not None:
             self._read_paths(arrival - self._t0)
         if problem is not None:
             self._stop(problem)
             return
         if self._latest is None:
+            if self._stopped_for not in (None, WAITING):
+                self._stop(self._stopped_for)  # zero until a new valid pose
             return  # nothing seen yet: the robot is still
         if arrival - self._last_valid_arrival > self.config.pose_timeout:
             self._stop(f"no pose for {self.config.pose_timeout:g} s")
@@ -507,21 +900,30 @@ class ControllerNode:
             self._t0 = arrival
             self._event("start: first valid pose")
         if self._stopped_for is not None:
-            if self._stopped_for != "waiting for the first pose":
+            if self._stopped_for != WAITING:
                 self._event(f"resume after: {self._stopped_for}")
-            self.tracker.reset()
+            self._reset_tracker()
             self._stopped_for = None
-        stamp, pose = self._latest
+        received, screened = self._latest
+        pose = (screened.x, screened.y, screened.theta)
         t = arrival - self._t0
-        v, w = self.tracker.update(t, pose)
-        if not (math.isfinite(v) and math.isfinite(w)):
-            self._stop("non-finite command")
+        # The pose's capture time on the reference clock: its receipt less
+        # its age, the same on every tick it is held (the tracker counts a
+        # held pose once, and as repeated after).
+        v, w = self.tracker.update(t, pose, received - self._t0 - screened.age)
+        zero = self._tracker_zero()
+        if zero is not None:
+            self._stop(zero)
+            return
+        predicted = self._predicted_pose()
+        if not (math.isfinite(v) and math.isfinite(w) and all(math.isfinite(c) for c in (*predicted, *self.tracker.stage_states))):
+            self._latest = None  # restart from the next pose that arrives
+            self._stop("tracker state not finite: reset, restarting from the next valid pose")
             return
         v = max(-self.config.max_linear_speed, min(self.config.max_linear_speed, v))
         w = max(-self.config.max_angular_speed, min(self.config.max_angular_speed, w))
-        predicted = self._predicted_pose()
         self._log_state(t, pose, predicted)
-        self._queue.append((arrival + self.config.inject_delay, v, w, stamp))
+        self._queue.append((arrival + self.config.inject_delay, v, w, screened.stamp))
         now = time.monotonic()
         while self._queue and self._queue[0][0] <= now + 1e-6:
             _, qv, qw, qstamp = self._queue.popleft()
@@ -547,32 +949,103 @@ class ControllerNode:
 
     # -- running ------------------------------------------------------------
 
+    def _tick_failed(self, error: Exception) -> None:
+        """A tick raised: named once per kind of error, zero published if
+        the writer still works."""
+        self.stats.tick_failures += 1
+        name = f"{type(error).__name__}: {error}"
+        if name not in self._errors_named and len(self._errors_named) < 16:
+            self._errors_named.add(name)
+            self._warn(f"tick failed ({name}); zero velocity, carrying on")
+            traceback.print_exc(file=sys.stderr)
+        try:
+            self._stop(f"tick failed: {type(error).__name__}")
+        except Exception:  # noqa: BLE001 - the failure is already counted
+            pass
+
+    def _missed(self, count: int, late: float) -> None:
+        self.stats.missed_ticks += count
+        now = time.monotonic()
+        if now - self._missed_logged >= 1.0:  # at most one event a second
+            self._missed_logged = now
+            self._event(f"missed {count} tick(s): the loop was {late * 1e3:.1f} ms late ({self.stats.missed_ticks} missed in all)")
+
     def run(self) -> Stats:
         start = time.monotonic()
         next_tick = start
+        failing_since: float | None = None
         self._event("node up")
         try:
             while not self.stop_event.is_set():
-                if self.config.duration is not None and time.monotonic() - start >= self.config.duration:
+                begun = time.monotonic()
+                if self.config.duration is not None and begun - start >= self.config.duration:
                     break
-                self._tick()
+                late = begun - next_tick
+                if late >= self.period:
+                    skipped = int(late / self.period)
+                    self._missed(skipped, late)
+                    next_tick += skipped * self.period
+                try:
+                    self.stats.ticks += 1
+                    self._tick()
+                    failing_since = None
+                except Exception as e:  # noqa: BLE001 - one failing tick must not end the node
+                    self._tick_failed(e)
+                    failing_since = begun if failing_since is None else failing_since
+                    if begun - failing_since >= FAILING_FOR:
+                        self.failure = f"every tick failed for {FAILING_FOR:g} s (the last: {type(e).__name__}: {e})"
+                        break
+                done = time.monotonic()
+                self.stats.tick_time.append(done - begun)
                 next_tick += self.period
+                if done > next_tick:
+                    self.stats.overruns += 1
                 delay = next_tick - time.monotonic()
                 if delay > 0:
                     self.stop_event.wait(delay)
-                else:
-                    next_tick = time.monotonic()
         finally:
             self.shutdown()
         return self.stats
 
+    def summary(self) -> list[str]:
+        """What the node did, for stdout and the log's last events."""
+        s, g = self.stats, self.gate
+        refused = ", ".join(f"{n} {k}" for k, n in sorted(g.refused.items())) or "none"
+        lines = [
+            f"delaytrack node: {s.poses} poses ({s.invalid_poses} refused), {s.commands} commands, {s.stops} safety stops",
+            f"reference paths: {s.paths_accepted} accepted, {s.paths_refused} refused, {s.paths_repeated} repeats ignored",
+            f"pose samples refused: {refused}; {g.foreign_writers} foreign writers, {s.undecodable} undecodable, {g.resyncs} clock resyncs",
+            "tracker: " + ", ".join(f"{n} {k}" for k, n in s.tracker.items()),
+        ]
+        ticks = f"ticks: {s.ticks}, missed {s.missed_ticks}, overruns {s.overruns}, failed {s.tick_failures}"
+        if s.tick_time:
+            tt = s.tick_time.sorted()
+            median, p99 = quantile(tt, 0.5) * 1e3, quantile(tt, 0.99) * 1e3
+            ticks += f"; tick time median {median:.3f} ms, p99 {p99:.3f} ms, max {tt[-1] * 1e3:.3f} ms"
+        lines.append(ticks + f"; other command publishers {s.cmd_publishers}")
+        if s.latencies:
+            lat, comp = s.latencies.sorted(), s.compute.sorted()
+            lines.append(
+                f"latency pose stamp -> cmd_vel: median {quantile(lat, 0.5) * 1e3:.3f} ms, p99 {quantile(lat, 0.99) * 1e3:.3f} ms "
+                f"over {len(lat)} commands"
+            )
+            lines.append(
+                f"tick compute (poses taken -> cmd_vel): median {quantile(comp, 0.5) * 1e3:.3f} ms, p99 {quantile(comp, 0.99) * 1e3:.3f} ms"
+            )
+        return lines
+
     def shutdown(self) -> None:
         """Zero velocity and the log closed (idempotent)."""
         self._queue.clear()
+        if not self._tracker_summed:
+            self._tracker_summed = True
+            self.stats.tracker.update(self._tracker_counts())
         try:
             self._publish(0.0, 0.0, "shutdown")
         finally:
             if self.log:
+                for line in self.summary():
+                    self._event(line)
                 self._event("shutdown")
                 self.log.close()
                 self.log = None
@@ -586,14 +1059,10 @@ def main(config: NodeConfig) -> int:
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
-    stats = node.run()
-    print(f"delaytrack node: {stats.poses} poses ({stats.invalid_poses} refused), {stats.commands} commands, {stats.stops} safety stops")
-    print(f"reference paths: {stats.paths_accepted} accepted, {stats.paths_refused} refused, {stats.paths_repeated} repeats ignored")
-    if stats.latencies:
-        lat = sorted(stats.latencies)
-        median, p99 = lat[len(lat) // 2], lat[min(len(lat) - 1, int(0.99 * len(lat)))]
-        print(f"latency pose stamp -> cmd_vel: median {median * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms over {len(lat)} commands")
-        comp = sorted(stats.compute)
-        comp_p99 = comp[min(len(comp) - 1, int(0.99 * len(comp)))]
-        print(f"tick compute (poses taken -> cmd_vel): median {comp[len(comp) // 2] * 1e3:.3f} ms, p99 {comp_p99 * 1e3:.3f} ms")
+    node.run()
+    for line in node.summary():
+        print(line)
+    if node.failure is not None:
+        print(f"delaytrack node: {node.failure}; zero velocity published, exiting", file=sys.stderr)
+        return 1
     return 0

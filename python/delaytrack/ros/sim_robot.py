@@ -11,7 +11,11 @@ geometry_msgs/PoseStamped at 100 Hz (best effort, as vrpn_mocap does) and
 nav_msgs/Odometry at 20 Hz.
 
 A command older than ``cmd_timeout`` (default 0.5 s, like the robot's own
-watchdog) is replaced by zero.
+watchdog) is replaced by zero. Any finite command is clamped to the limits
+before the truncation (1e307 and subnormals included; :func:`command_for`);
+a command with a value that is not finite, or a sample that fails to
+decode, stops the robot (zero) and is counted; the counts are printed at
+exit.
 """
 
 from __future__ import annotations
@@ -33,6 +37,17 @@ def truncate_command(v: float, omega: float) -> tuple[float, float]:
     """The Waffle Pi's handling of a command: int32(x·100)/100 (truncation
     toward zero, as a C cast does), then its limits."""
     return WAFFLE_PI.received(v, omega)
+
+
+def command_for(v: float, omega: float) -> tuple[float, float] | None:
+    """What the robot does with ``cmd_vel`` (v, ω) (m/s, rad/s): clamped to
+    the Waffle Pi's limits first (so no value reaches the int32 conversion
+    out of its range), then :func:`truncate_command`; None when a value is
+    not finite (the robot stops)."""
+    if not (math.isfinite(v) and math.isfinite(omega)):
+        return None
+    lv, lw = WAFFLE_PI.max_linear_speed or 0.0, WAFFLE_PI.max_angular_speed or 0.0
+    return truncate_command(max(-lv, min(lv, v)), max(-lw, min(lw, omega)))
 
 
 @dataclass
@@ -68,6 +83,8 @@ class SimRobot:
         self._pending: collections.deque[tuple[float, float, float]] = collections.deque()
         self._command = (0.0, 0.0)
         self._command_time = -math.inf
+        #: Commands obeyed, commands not finite (zero instead), samples that did not decode.
+        self.commands = self.nonfinite_commands = self.undecodable = 0
         self._physics = None
         if config.plant == "mujoco":
             from delaytrack.mujoco_plant import MujocoRobot
@@ -80,14 +97,24 @@ class SimRobot:
         self.stop_event = threading.Event()
 
     def _poll_commands(self, now: float) -> None:
-        for sample in self._cmd_reader.take(N=100):
+        try:
+            samples = self._cmd_reader.take(N=100)
+        except Exception:  # noqa: BLE001 - a sample that does not decode is dropped (with its batch)
+            self.undecodable += 1
+            samples = []
+        for sample in samples:
             if isinstance(sample, msgs.Twist):
-                self._pending.append((now + self.config.network_delay, sample.linear.x, sample.angular.z))
+                self._pending.append((now + self.config.network_delay, float(sample.linear.x), float(sample.angular.z)))
         while self._pending and self._pending[0][0] <= now:
             _, v, w = self._pending.popleft()
-            if math.isfinite(v) and math.isfinite(w):
-                self._command = truncate_command(v, w)
-                self._command_time = now
+            command = command_for(v, w)
+            if command is None:
+                self.nonfinite_commands += 1
+                command = (0.0, 0.0)
+            else:
+                self.commands += 1
+            self._command = command
+            self._command_time = now
 
     def _publish(self, wall: float, pose: bool, odom: bool) -> None:
         x, y, th = self.pose
@@ -156,4 +183,5 @@ def main(config: RobotConfig) -> int:
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     robot.run()
+    print(f"delaytrack sim-robot: {robot.commands} commands, {robot.nonfinite_commands} not finite (zero), {robot.undecodable} undecodable")
     return 0

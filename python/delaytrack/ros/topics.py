@@ -59,3 +59,14 @@ PATH_VOLATILE_QOS = Qos(
 #: last 10, volatile; matches the reliable and the best-effort readers (RViz,
 #: Foxglove) alike.
 STATE_QOS = COMMAND_QOS
+#: Samples the node takes from its pose reader per tick, at most: the
+#: reader's history depth. A flood from another writer displaces the
+#: source's samples only above ``POSE_BATCH`` samples per control period
+#: (12.8 kHz at 50 Hz).
+POSE_BATCH = 256
+#: The node's pose reader: best effort, keep last :data:`POSE_BATCH`,
+#: volatile (it matches the writers :data:`SENSOR_QOS` describes).
+POSE_READER_QOS = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(POSE_BATCH), Policy.Durability.Volatile)
+#: The node's watch on its own command topic (who else publishes there):
+#: best effort, keep last 1, so its own writer never waits on it.
+MONITOR_QOS = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1), Policy.Durability.Volatile)
