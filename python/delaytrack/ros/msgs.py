@@ -2,11 +2,18 @@
 
 Field order and types follow the ROS 2 ``.msg`` definitions exactly (CDR is
 positional); every nested type carries its own DDS type name.
+
+Decoding bytes from outside (a DDS sample, a log's payload): :func:`decode`
+gives the message or raises :class:`DecodeError`; cyclonedds's own
+``Type.deserialize`` raises one of :data:`DECODE_ERRORS` on bytes that are
+not the type (``tests/test_cdr_fuzz.py`` checks both on random and mutated
+bytes for every type here).
 """
 
 import math
+import struct
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.types import array, float64, int32, sequence, uint32
@@ -130,3 +137,26 @@ def yaw_from_quaternion(q: Quaternion) -> float:
 def twist(v: float, omega: float) -> Twist:
     """A planar command: linear x = v (m/s), angular z = ω (rad/s)."""
     return Twist(linear=Vector3(x=v), angular=Vector3(z=omega))
+
+
+DECODE_ERRORS: tuple[type[Exception], ...] = (struct.error, ValueError, IndexError, OverflowError, MemoryError, RecursionError)
+"""What cyclonedds's ``Type.deserialize`` raises on bytes that are not the
+type: ``struct.error`` (too short for a field, or a length running past the
+end), ``UnicodeDecodeError`` (a ``ValueError``: a string that is not
+UTF-8); the rest for lengths and counts out of any range."""
+
+
+class DecodeError(ValueError):
+    """Bytes that are not a CDR encoding of the type asked for."""
+
+
+_M = TypeVar("_M", bound=IdlStruct)
+
+
+def decode(cls: type[_M], data: bytes | bytearray | memoryview) -> _M:
+    """``cls`` from its CDR bytes (encapsulation header first, as DDS and
+    rosbag2 carry them); raises :class:`DecodeError` naming the type."""
+    try:
+        return cls.deserialize(bytes(data))
+    except DECODE_ERRORS as e:
+        raise DecodeError(f"{cls.__name__}: {len(data)} bytes do not decode ({type(e).__name__}: {str(e)[:80]})") from None
