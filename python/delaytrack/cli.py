@@ -24,9 +24,11 @@ interrupted sweep resumes (see :mod:`delaytrack.sweep`).
 and ``results.md``/``results.csv``, the predictors compared (see
 :mod:`delaytrack.paper`).
 
-Exit status: 0 on success, 2 on a bad scenario or bad arguments (one line
-on stderr naming the problem), 1 when a well-formed run fails (the loop
-diverged) or the output cannot be written.
+Exit status: 0 on success, 2 on a bad scenario, spec or reference file or
+bad arguments (one line on stderr naming the problem), 1 when a well-formed
+run fails (the loop diverged), the output cannot be written, or on an
+internal error (one line too; ``DELAYTRACK_TRACEBACK=1`` shows the
+traceback instead).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -47,6 +50,11 @@ if TYPE_CHECKING:
 
 class UsageError(Exception):
     """Bad command-line arguments."""
+
+
+MAX_MAP_RUNS = 1_000_000
+"""The most runs a stability map may ask for (the default is 100 × 100),
+checked before any grid is made."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -426,6 +434,9 @@ def _stability_map(args: argparse.Namespace) -> int:
 
     base = _base_scenario(args.scenario)
     lo, hi, n = args.lambdas
+    columns, flag = (args.max_stages, "--max-stages") if args.delay is not None else ((args.hbar or (0, 0, 100))[2], "--hbar")
+    if n * columns > MAX_MAP_RUNS:
+        raise UsageError(f"--lambda and {flag}: {n:,} × {columns:,} runs, more than {MAX_MAP_RUNS:,}; make the grid coarser")
     lambdas = np.linspace(lo, hi, n)
     if args.delay is not None:
         if args.hbar is not None:
@@ -555,11 +566,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _plot_log(args)
         raise UsageError(f"unknown command {args.command!r}")
     except (UsageError, ScenarioError) as e:
-        print(f"delaytrack: error: {e}", file=sys.stderr)
+        print(f"delaytrack: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("delaytrack: interrupted", file=sys.stderr)
         return 130
+    except BaseException as e:
+        # Every bad input is refused above; what remains is a bug (a core
+        # panic is a BaseException): one line, unless the traceback is asked for.
+        if not (isinstance(e, Exception) or type(e).__name__ == "PanicException") or os.environ.get("DELAYTRACK_TRACEBACK"):
+            raise
+        print(f"delaytrack: internal error: {type(e).__name__}: {_one_line(e)} (DELAYTRACK_TRACEBACK=1 shows where)", file=sys.stderr)
+        return 1
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
 
 
 if __name__ == "__main__":

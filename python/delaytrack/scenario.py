@@ -44,6 +44,7 @@ import dataclasses
 import functools
 import math
 import os
+import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,7 +53,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 
 from delaytrack import _core
-from delaytrack.textfile import read_toml
+from delaytrack.textfile import MAX_CSV_BYTES, read_toml
 
 ScenarioError = _core.ScenarioError
 scenario_error = _core.scenario_error
@@ -331,8 +332,9 @@ class Scenario(_core.Scenario):
     _document: dict[str, Any]  # the core's document, read once: the attributes' source
 
     def __new__(cls, document: Mapping[str, Any] | None = None, *, source: Path | None = None, **fields: Any) -> Scenario:
-        doc = _plain_document(document)
-        self = cast(Scenario, super().__new__(cls, _apply(doc, fields)))
+        doc = _apply(_plain_document(document), fields)
+        _check_reference_file(doc)
+        self = cast(Scenario, super().__new__(cls, doc))
         object.__setattr__(self, "source", source)
         object.__setattr__(self, "_document", super(Scenario, self).document())
         return self
@@ -402,6 +404,27 @@ class Scenario(_core.Scenario):
 
 def _rebuild(document: dict[str, Any], source: Path | None) -> Scenario:
     return Scenario(document, source=source)
+
+
+def _check_reference_file(doc: Mapping[str, Any]) -> None:
+    """Refuses a ``file`` reference's CSV that is not a regular file or is
+    larger than :data:`delaytrack.textfile.MAX_CSV_BYTES`, before the core
+    reads it whole; the core says what else is wrong with it."""
+    reference = doc.get("reference")
+    if not isinstance(reference, Mapping) or reference.get("kind") != "file" or not isinstance(reference.get("path"), (str, os.PathLike)):
+        return
+    path = os.fspath(reference["path"])
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return  # missing, or a name the system refuses: the core's message
+    if stat.S_ISDIR(st.st_mode):
+        raise scenario_error("reference.path", f"{path} is a directory, not a CSV file")
+    if not stat.S_ISREG(st.st_mode):
+        raise scenario_error("reference.path", f"{path} is not a regular file")
+    if st.st_size > MAX_CSV_BYTES:
+        limit = f"{MAX_CSV_BYTES / 1e6:g} MB"
+        raise scenario_error("reference.path", f"{path} is larger than {limit}, the limit for a reference file; refused unread")
 
 
 def _plain_document(document: Mapping[str, Any] | None) -> dict[str, Any]:
