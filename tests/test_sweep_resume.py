@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from delaytrack import ScenarioError
 from delaytrack.sweep import _stamped, parse_spec, read_runs, run_sweep
@@ -380,3 +382,62 @@ def test_an_output_that_is_a_directory_is_refused_before_any_run(tmp_path):
     (tmp_path / "runs.parquet").mkdir()
     with pytest.raises(ScenarioError, match="is a directory"):
         run_sweep(parse_spec(DOC), tmp_path / "runs.parquet", progress=lambda d, t: pytest.fail("ran"))
+
+
+# --- random damage ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def finished_parts(tmp_path_factory) -> dict[str, bytes]:
+    """The bytes of an interrupted sweep's four parts and marker."""
+    parts = interrupted(tmp_path_factory.mktemp("damage") / "runs.parquet")
+    return {p.name: p.read_bytes() for p in parts.iterdir()}
+
+
+damage = st.lists(
+    st.tuples(
+        st.sampled_from(["flip", "truncate", "copy", "delete", "zero"]),
+        st.integers(0, 3),  # the part
+        st.integers(0, 3),  # the other part (copy)
+        st.floats(0, 1, exclude_max=True),  # where in the file
+        st.integers(1, 255),  # the xor of a flipped byte
+    ),
+    min_size=1,
+    max_size=5,
+)
+
+
+@settings(max_examples=int(os.environ.get("DELAYTRACK_FUZZ_EXAMPLES") or 25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(edits=damage)
+def test_any_damage_to_the_parts_resumes_to_a_clean_runs_rows(tmp_path_factory, finished_parts, clean, edits):
+    out = tmp_path_factory.mktemp("damaged") / "runs.parquet"
+    parts = out.with_name(out.name + ".parts")
+    parts.mkdir()
+    for name, data in finished_parts.items():
+        (parts / name).write_bytes(data)
+    deleted = set()
+    for op, k, other, where, xor in edits:
+        path = parts / f"part-{k:06d}.parquet"
+        if not path.exists():
+            continue
+        data = bytearray(path.read_bytes())
+        i = int(where * len(data)) if data else 0
+        if op == "flip" and data:
+            data[i] ^= xor
+        elif op == "truncate":
+            del data[i:]
+        elif op == "zero":
+            data[i : i + 64] = bytes(len(data[i : i + 64]))
+        elif op == "copy":
+            data = bytearray(finished_parts[f"part-{other:06d}.parquet"])
+        elif op == "delete":
+            path.unlink()
+            deleted.add(k)
+            continue
+        path.write_bytes(bytes(data))
+    table, warnings, seen = resume(out)
+    assert_clean(table, clean)  # whatever was done to the parts
+    set_aside = [w for w in warnings if ": set aside as " in w]
+    assert all("\n" not in w and w.isprintable() for w in warnings)
+    assert len(set_aside) == (len(list(parts.glob("*.rejected"))) if parts.exists() else 0)
+    assert seen[0] == 4 - len(set_aside) - len(deleted)  # every other part was taken as it was
