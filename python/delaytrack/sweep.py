@@ -76,7 +76,8 @@ part, though not one with other parameter values.)
 
 Errors: a bad spec raises :class:`ScenarioError` naming the key (e.g.
 ``parameters.predictor.stages: ...``); the command prints it on one line and
-exits with status 2.
+exits with status 2. A spec of more than :data:`MAX_RUNS` runs (a grid's
+product of list lengths, or ``samples``) is refused before any run is drawn.
 """
 
 from __future__ import annotations
