@@ -46,13 +46,15 @@ records itself (opcode u8, length u64 LE, body) and is strict:
   wrong type, raises :class:`LogFieldError` naming the channel, the
   message's index on it and the field.
 
-What is detected, measured by ``tests/test_log_integrity.py`` (every byte
-of a small log flipped in turn): in a closed log, every single-byte change
-anywhere in the file; in a log cut short by a kill, every change except
-inside the Header record's two strings (profile and library, which no
-CRC covers and no reading depends on). A length that runs past the end of
-a cut file is taken for the cut when it agrees with the record's inner
-lengths (a chunk's, a message index's), and is corruption otherwise.
+What is detected, measured by ``tests/test_log_integrity.py`` (each byte
+of a small log, 2 chunks of 6 messages, changed in its lowest bit in
+turn): in the closed log (5807 bytes) every one of the 5807 changes; in
+the same log cut short by a kill (3501 bytes) all but the 10 inside the
+Header record's library string, which no CRC covers and which leave the
+messages as they were. A length that runs past the end of a cut file is
+taken for the cut when it agrees with the record's inner lengths (a
+chunk's, a message index's) and is corruption otherwise; in a closed file
+(one that ends in a footer and the magic) it is always corruption.
 Logs written before chunking (unchunked messages, no CRC) are still read;
 for them a change inside a message body is detected only when it breaks
 the JSON or a field's type.
@@ -370,30 +372,39 @@ def _decompress(compression: str, data: bytes, size: int, offset: int) -> bytes:
     return bytes(out)
 
 
-_NUMBER = (int, float)
+_KINDS: dict[str, frozenset[type]] = {
+    "number": frozenset({int, float}),
+    "string": frozenset({str}),
+    "boolean": frozenset({bool}),
+    "array": frozenset({list}),
+}
+
+
+def _kind(topic: str, name: str) -> str:
+    return "array" if name in _ARRAYS.get(topic, ()) else _TYPES.get(name, "number")
+
+
+_FIELDS: dict[str, tuple[tuple[str, str, frozenset[type]], ...]] = {
+    topic: tuple((name, _kind(topic, name), _KINDS[_kind(topic, name)]) for name in fields) for topic, fields in CHANNELS.items()
+}
+"""Each channel's fields: name, JSON kind and the Python types that kind
+decodes to (``bool`` is not a number here)."""
+_NUMBERS = _KINDS["number"]
+_JSON = json.JSONDecoder()
 
 
 def _check_fields(path: Path, topic: str, index: int, msg: Any) -> None:
     """Raises :class:`LogFieldError` unless ``msg`` holds every field of
     ``topic``'s schema with its type."""
-    if not isinstance(msg, dict):
+    if type(msg) is not dict:
         raise LogFieldError(path, topic, index, "(message)", f"is a JSON {type(msg).__name__}, not an object")
-    arrays = _ARRAYS.get(topic, ())
-    for name in CHANNELS[topic]:
-        if name not in msg:
+    for name, kind, types in _FIELDS[topic]:
+        value = msg.get(name, _FIELDS)
+        if value is _FIELDS:
             raise LogFieldError(path, topic, index, name, "missing")
-        value = msg[name]
-        kind = "array" if name in arrays else _TYPES.get(name, "number")
-        if kind == "array":
-            ok = isinstance(value, list) and all(isinstance(v, _NUMBER) and not isinstance(v, bool) for v in value)
-        elif kind == "number":
-            ok = isinstance(value, _NUMBER) and not isinstance(value, bool)
-        elif kind == "string":
-            ok = isinstance(value, str)
-        else:
-            ok = isinstance(value, bool)
-        if not ok:
-            raise LogFieldError(path, topic, index, name, f"is {json.dumps(value)[:40]}, not a{'n' if kind == 'array' else ''} {kind}")
+        if type(value) not in types or (kind == "array" and not all(type(v) in _NUMBERS for v in value)):
+            what = "an array of numbers" if kind == "array" else f"a {kind}"
+            raise LogFieldError(path, topic, index, name, f"is {json.dumps(value)[:40]}, not {what}")
 
 
 class _Reader:
@@ -454,7 +465,7 @@ class _Reader:
             raise LogError(f"{self.path}: channel {topic} is {enc!r}, not a delaytrack flight log (json messages)")
         index = self.per_channel.get(cid, 0)
         try:
-            msg = json.loads(payload)
+            msg = _JSON.decode(payload.decode("utf-8"))
         except (ValueError, RecursionError):
             raise _Corrupt(offset, f"{topic} message {index} is not JSON") from None
         if topic in CHANNELS:
