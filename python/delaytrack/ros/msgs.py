@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
 
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float64, int32, sequence, uint32
+from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
 
 
 @dataclass
@@ -160,3 +160,34 @@ def decode(cls: type[_M], data: bytes | bytearray | memoryview) -> _M:
         return cls.deserialize(bytes(data))
     except DECODE_ERRORS as e:
         raise DecodeError(f"{cls.__name__}: {len(data)} bytes do not decode ({type(e).__name__}: {str(e)[:80]})") from None
+
+
+@dataclass
+class Vector3Stamped(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3Stamped_"):
+    """geometry_msgs/Vector3Stamped: a vector in ``header.frame_id`` at ``header.stamp``."""
+
+    header: Header = field(default_factory=Header)
+    vector: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+class Log(IdlStruct, typename="rcl_interfaces::msg::dds_::Log_"):
+    """rcl_interfaces/Log, the ``/rosout`` message: one line of a node's log.
+
+    ``level`` is one of the class constants ``DEBUG`` … ``FATAL``.
+    """
+
+    # Not annotated: constants of the .msg, not fields of the CDR struct.
+    DEBUG = 10
+    INFO = 20
+    WARN = 30
+    ERROR = 40
+    FATAL = 50
+
+    stamp: Time = field(default_factory=Time)
+    level: uint8 = 20
+    name: str = ""
+    msg: str = ""
+    file: str = ""
+    function: str = ""
+    line: uint32 = 0

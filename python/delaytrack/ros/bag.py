@@ -1,0 +1,1094 @@
+"""rosbag2 MCAP files: the one writer and the one reader of ROS 2 bags.
+
+A rosbag2 MCAP file (the ``mcap`` storage plugin of ``ros2 bag``, the default
+since ROS 2 Iron) is an MCAP file of profile ``ros2``: one schema per message
+type, named ``pkg/msg/Type``, of encoding ``ros2msg`` (the ``.msg`` text with
+its dependencies, :mod:`delaytrack.ros.msgdefs`); one channel per topic,
+under its ROS name, of message encoding ``cdr``, whose metadata holds
+``offered_qos_profiles`` (the publishers' QoS, YAML) and, from ROS 2 Jazzy
+on, ``topic_type_hash``; and messages whose data is the CDR of the message
+with its 4-byte encapsulation header (what the DDS wire carries and what
+``msg.serialize()`` of :mod:`delaytrack.ros.msgs` gives). Each message has a
+log time (when it was received or published, ns since the epoch) and a
+publish time.
+
+Writing (:class:`BagWriter`). Messages go into zstd-compressed chunks, each
+with the CRC-32 of its records; the chunk in progress is closed, written and
+the file flushed at least every ``flush_every`` seconds (1 s), so a process
+killed at any moment loses only the messages of its last second. Closing
+adds the data section's CRC-32 and the summary (statistics, chunk and
+metadata indexes) with its own CRC-32. The scenario and the command line
+go in as MCAP metadata records (:data:`SCENARIO`, :data:`COMMAND_LINE`) at
+the start of the file, so that even a cut file says what produced it.
+
+Reading (:func:`read_bag`) walks the records itself (opcode u8, length u64
+LE, body) and is strict; it reads any rosbag2 MCAP file, delaytrack's own
+and other programs':
+
+* a file cut short at its end (no footer: the writer was killed) is read up
+  to its last whole chunk; :attr:`BagData.cut` says where it ends and how
+  many messages were read. This is not an error;
+* a corrupt record (a chunk whose CRC or size does not match, a length that
+  runs past the end of a closed file or disagrees with the record's own
+  fields, an unknown opcode, a message index that does not describe its
+  chunk, a gap in a delaytrack bag's per-channel sequence, a data-section
+  or summary CRC that does not match, message counts that disagree with the
+  statistics, a CDR payload that does not decode) stops reading with
+  :class:`BagCorrupt`, which names the byte offset and the number of
+  messages read and carries them;
+* topics of a type delaytrack does not know (a camera, a laser scan), or
+  whose schema text disagrees with the ROS 2 definition, are listed in
+  :attr:`BagData.skipped` with a note, not decoded, and are not an error.
+"""
+
+from __future__ import annotations
+
+import json
+import mmap
+import struct
+import time
+import zlib
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, NamedTuple
+
+from mcap.writer import CompressionType, Writer
+
+from delaytrack.ros import msgdefs, msgs
+
+SCENARIO = "delaytrack.scenario"
+"""Name of the MCAP metadata record that holds the scenario (TOML text, key
+``text``)."""
+COMMAND_LINE = "delaytrack.command_line"
+"""Name of the MCAP metadata record that holds the command line that wrote
+the bag (key ``text``)."""
+
+PROFILE = "ros2"
+LIBRARY = "delaytrack"
+"""The Header record's library string; bags that carry it promise
+per-channel sequences counting from 0 and a CRC on every chunk."""
+
+ROS_TYPES: dict[str, type[Any]] = {
+    "builtin_interfaces/msg/Time": msgs.Time,
+    "std_msgs/msg/Header": msgs.Header,
+    "geometry_msgs/msg/Point": msgs.Point,
+    "geometry_msgs/msg/Quaternion": msgs.Quaternion,
+    "geometry_msgs/msg/Vector3": msgs.Vector3,
+    "geometry_msgs/msg/Pose": msgs.Pose,
+    "geometry_msgs/msg/PoseStamped": msgs.PoseStamped,
+    "geometry_msgs/msg/PoseWithCovariance": msgs.PoseWithCovariance,
+    "geometry_msgs/msg/Twist": msgs.Twist,
+    "geometry_msgs/msg/TwistStamped": msgs.TwistStamped,
+    "geometry_msgs/msg/TwistWithCovariance": msgs.TwistWithCovariance,
+    "geometry_msgs/msg/Vector3Stamped": msgs.Vector3Stamped,
+    "nav_msgs/msg/Odometry": msgs.Odometry,
+    "nav_msgs/msg/Path": msgs.Path,
+    "rcl_interfaces/msg/Log": msgs.Log,
+}
+"""The message class of each ROS 2 type delaytrack reads and writes."""
+
+_TYPE_NAMES: dict[type[Any], str] = {cls: name for name, cls in ROS_TYPES.items()}
+
+_MAGIC = b"\x89MCAP0\r\n"
+"""The eight bytes every MCAP file starts and ends with."""
+_CHUNK_BYTES = 1 << 22
+"""Largest chunk (uncompressed bytes) before the writer closes it on its own;
+larger than a second of messages, so chunks close on the flush timer."""
+_MAX_UNCOMPRESSED = 1 << 30
+"""Largest chunk a compressed chunk may claim to expand to (bytes)."""
+
+
+# --------------------------------------------------------------------------
+# QoS
+# --------------------------------------------------------------------------
+
+_INFINITE = (9223372036, 854775807)
+"""RMW_DURATION_INFINITE (s, ns), as rosbag2 writes an unset deadline."""
+
+
+@dataclass(frozen=True)
+class Qos:
+    """The QoS a topic was published with, as rosbag2 records it.
+
+    ``history`` is ``keep_last`` or ``keep_all``; ``reliability``
+    ``reliable`` or ``best_effort``; ``durability`` ``volatile`` or
+    ``transient_local``; ``lifespan`` in seconds (``None``: infinite).
+    """
+
+    history: str = "keep_last"
+    depth: int = 10
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    lifespan: float | None = None
+
+    def to_yaml(self) -> str:
+        """One entry of ``offered_qos_profiles`` in rosbag2's format of
+        bag version 9 (ROS 2 Jazzy): enum names, durations as sec/nsec."""
+        if self.lifespan is None:
+            life = _INFINITE
+        else:
+            ns = round(self.lifespan * 1e9)
+            life = (ns // 1_000_000_000, ns % 1_000_000_000)
+        return (
+            f"- history: {self.history}\n"
+            f"  depth: {self.depth}\n"
+            f"  reliability: {self.reliability}\n"
+            f"  durability: {self.durability}\n"
+            f"  deadline:\n    sec: {_INFINITE[0]}\n    nsec: {_INFINITE[1]}\n"
+            f"  lifespan:\n    sec: {life[0]}\n    nsec: {life[1]}\n"
+            "  liveliness: automatic\n"
+            f"  liveliness_lease_duration:\n    sec: {_INFINITE[0]}\n    nsec: {_INFINITE[1]}\n"
+            "  avoid_ros_namespace_conventions: false"
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """The same entry as a mapping (the form of rosbag2's metadata)."""
+        life = _INFINITE if self.lifespan is None else divmod(round(self.lifespan * 1e9), 1_000_000_000)
+        inf = {"sec": _INFINITE[0], "nsec": _INFINITE[1]}
+        return {
+            "history": self.history,
+            "depth": self.depth,
+            "reliability": self.reliability,
+            "durability": self.durability,
+            "deadline": dict(inf),
+            "lifespan": {"sec": life[0], "nsec": life[1]},
+            "liveliness": "automatic",
+            "liveliness_lease_duration": dict(inf),
+            "avoid_ros_namespace_conventions": False,
+        }
+
+
+QOS_DEFAULT = Qos()
+"""rclcpp's default publisher QoS: reliable, volatile, keep last 10."""
+QOS_SENSOR = Qos(depth=5, reliability="best_effort")
+"""rclcpp's SensorDataQoS: best effort, keep last 5."""
+QOS_ROSOUT = Qos(depth=1000, durability="transient_local", lifespan=10.0)
+"""rcl's ``/rosout`` QoS: reliable, transient local, keep last 1000, 10 s lifespan."""
+
+
+# --------------------------------------------------------------------------
+# Writing
+# --------------------------------------------------------------------------
+
+
+def type_name(msg_or_class: Any) -> str:
+    """``pkg/msg/Type`` of a message (or class) of :mod:`delaytrack.ros.msgs`."""
+    cls = msg_or_class if isinstance(msg_or_class, type) else type(msg_or_class)
+    try:
+        return _TYPE_NAMES[cls]
+    except KeyError:
+        raise TypeError(f"{cls.__name__} is not a ROS 2 message type delaytrack writes") from None
+
+
+class BagWriter:
+    """Writes a rosbag2 MCAP file (see the module's docstring).
+
+    Parameters
+    ----------
+    path
+        The ``.mcap`` file to create (replaced if it exists).
+    metadata
+        MCAP metadata records to write first, name → text (each a record of
+        that name with one key, ``text``); :data:`SCENARIO` and
+        :data:`COMMAND_LINE` by convention.
+    flush_every
+        Longest time (s) a written message waits in memory: :meth:`write`
+        closes the chunk in progress once the last flush is this old. A
+        caller whose messages may pause calls :meth:`flush` from a timer.
+    compression
+        ``"zstd"`` (default), ``"lz4"`` or ``""`` (none).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: Mapping[str, str] | None = None,
+        *,
+        flush_every: float = 1.0,
+        compression: str = "zstd",
+    ) -> None:
+        kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE}
+        if compression not in kinds:
+            raise ValueError(f"compression {compression!r}: one of 'zstd', 'lz4', ''")
+        self.path = Path(path)
+        self._file: IO[bytes] = self.path.open("wb")
+        self._writer = Writer(
+            self._file,
+            chunk_size=_CHUNK_BYTES,
+            compression=kinds[compression],
+            use_chunking=True,
+            enable_crcs=True,
+            enable_data_crcs=True,
+        )
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        for name, text in (metadata or {}).items():
+            self._writer.add_metadata(name, {"text": text})
+        # Magic, header and metadata on disk at once: a bag killed before
+        # its first message still reads as an (empty) bag that says what
+        # wrote it.
+        self._file.flush()
+        self._schemas: dict[str, int] = {}
+        self._topics: dict[str, tuple[int, str, Qos]] = {}
+        self.counts: dict[str, int] = {}
+        """Messages written, by topic."""
+        self._flush_every = flush_every
+        self._last_flush = time.monotonic()
+        self._start_ns: int | None = None
+        self._end_ns = 0
+        self._closed = False
+
+    def add_topic(self, topic: str, msgtype: str | type[Any], qos: Qos = QOS_DEFAULT) -> None:
+        """Declares ``topic`` (its ROS name) of ``msgtype`` (``pkg/msg/Type``
+        or a class of :mod:`delaytrack.ros.msgs`) with the QoS it is
+        published with. :meth:`write` declares an undeclared topic with
+        :data:`QOS_DEFAULT`."""
+        name = msgdefs.normalize(msgtype) if isinstance(msgtype, str) else type_name(msgtype)
+        if name not in ROS_TYPES:
+            raise TypeError(f"{name} is not a ROS 2 message type delaytrack writes")
+        if topic in self._topics:
+            if self._topics[topic][1] != name:
+                raise ValueError(f"{topic} is declared as {self._topics[topic][1]}, not {name}")
+            return
+        if name not in self._schemas:
+            self._schemas[name] = self._writer.register_schema(name=name, encoding="ros2msg", data=msgdefs.DEFINITIONS[name].encode())
+        cid = self._writer.register_channel(
+            topic=topic,
+            message_encoding="cdr",
+            schema_id=self._schemas[name],
+            metadata={"offered_qos_profiles": qos.to_yaml(), "topic_type_hash": msgdefs.TYPE_HASHES[name]},
+        )
+        self._topics[topic] = (cid, name, qos)
+        self.counts[topic] = 0
+
+    def write(self, topic: str, msg: Any, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """Writes ``msg`` on ``topic`` at ``log_time_ns`` (ns since the epoch:
+        when it was received or published; ``publish_time_ns`` defaults to
+        it). The message keeps its own header stamp."""
+        if self._closed:
+            return
+        name = type_name(msg)
+        if topic not in self._topics:
+            self.add_topic(topic, name)
+        cid, declared, _ = self._topics[topic]
+        if declared != name:
+            raise TypeError(f"{topic} carries {declared}, not {name}")
+        log_time_ns = int(log_time_ns)
+        publish = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        self._writer.add_message(cid, log_time=log_time_ns, data=msg.serialize(), publish_time=publish, sequence=self.counts[topic])
+        self.counts[topic] += 1
+        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
+        self._end_ns = max(self._end_ns, log_time_ns)
+        if time.monotonic() - self._last_flush >= self._flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        """Closes the chunk in progress, writes it and flushes the file."""
+        if self._closed:
+            return
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Writes the last chunk, rosbag2's own metadata record and the
+        summary, and closes the file (idempotent)."""
+        if self._closed:
+            return
+        self._writer.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
+        self._writer.finish()
+        self._file.close()
+        self._closed = True
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _rosbag2_metadata(self) -> str:
+        """The bag's ``rosbag2_bagfile_information`` (what ``metadata.yaml``
+        holds, bag version 9), which rosbag2 also stores in the file; as
+        JSON, which is YAML."""
+        start = self._start_ns or 0
+        duration = self._end_ns - start if self._start_ns is not None else 0
+        count = sum(self.counts.values())
+        topics = [
+            {
+                "topic_metadata": {
+                    "name": topic,
+                    "type": name,
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": [qos.as_dict()],
+                    "type_description_hash": msgdefs.TYPE_HASHES[name],
+                },
+                "message_count": self.counts[topic],
+            }
+            for topic, (_, name, qos) in self._topics.items()
+        ]
+        info = {
+            "version": 9,
+            "storage_identifier": "mcap",
+            "relative_file_paths": [self.path.name],
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": topics,
+            "compression_format": "",
+            "compression_mode": "",
+            "files": [
+                {
+                    "path": self.path.name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": duration},
+                    "message_count": count,
+                }
+            ],
+            "custom_data": {},
+            "ros_distro": "",
+        }
+        return json.dumps(info)
+
+
+# --------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------
+
+
+class BagError(ValueError):
+    """A file that is not a readable rosbag2 MCAP file (the message names
+    the file)."""
+
+
+class NotABag(BagError):
+    """An MCAP file whose profile is not ``ros2`` (:attr:`profile`,
+    :attr:`library` say what it is: delaytrack's older JSON flight logs have
+    profile ``""`` and library ``delaytrack``), or not an MCAP file at all
+    (both ``None``)."""
+
+    def __init__(self, message: str, profile: str | None = None, library: str | None = None):
+        super().__init__(message)
+        self.profile, self.library = profile, library
+
+
+class BagCorrupt(BagError):
+    """A corrupt record: reading stopped at byte :attr:`offset`.
+
+    :attr:`bag` holds the :attr:`messages` messages read before it (a
+    :class:`BagData`)."""
+
+    def __init__(self, path: Path, offset: int, reason: str, bag: BagData):
+        self.path, self.offset, self.reason, self.bag = path, offset, reason, bag
+        self.messages = len(bag.messages)
+        super().__init__(f"{path}: corrupt at byte {offset}: {reason}; {self.messages} messages read before it")
+
+
+class BagMessage(NamedTuple):
+    """One message: its topic, log time (ns since the epoch) and the
+    decoded message (a class of :mod:`delaytrack.ros.msgs`)."""
+
+    topic: str
+    log_time: int
+    msg: Any
+
+    @property
+    def t(self) -> float:
+        """The log time in seconds."""
+        return self.log_time * 1e-9
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """A topic of a bag: its ROS name, type (``pkg/msg/Type``), message
+    count, the channel's message encoding and ``offered_qos_profiles``
+    (YAML, ``""`` when the writer gave none), and whether delaytrack
+    decodes its type (:attr:`BagData.skipped` says why not)."""
+
+    name: str
+    type: str
+    count: int
+    message_encoding: str
+    qos: str
+    known: bool
+
+
+@dataclass
+class BagData:
+    """What :func:`read_bag` gives.
+
+    Attributes
+    ----------
+    messages
+        Every decoded message of the topics asked for, in log-time order
+        (messages of equal log time in the order of the file).
+    topics
+        Every topic of the bag, by name (decoded or not).
+    metadata
+        The MCAP metadata records, name → key → value.
+    skipped
+        Topics not decoded, name → one line saying why (type unknown to
+        delaytrack, a schema that disagrees with ROS 2's, not CDR).
+    cut
+        ``None`` for a closed bag whose summary and CRCs were checked; for
+        a bag cut short at its end (the writer was killed), one line saying
+        where it ends and how many messages were read.
+    cut_offset
+        The byte at which the cut file's unread tail begins (``None`` when
+        not cut).
+    profile, library
+        The Header record's strings.
+    chunks
+        Chunks read.
+    """
+
+    path: Path
+    messages: list[BagMessage] = field(default_factory=list)
+    topics: dict[str, TopicInfo] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    skipped: dict[str, str] = field(default_factory=dict)
+    cut: str | None = None
+    cut_offset: int | None = None
+    profile: str = ""
+    library: str = ""
+    chunks: int = 0
+
+    def on(self, topic: str) -> list[BagMessage]:
+        """The messages of ``topic``, in log-time order."""
+        return [m for m in self.messages if m.topic == topic]
+
+    def topics_of_type(self, *types: str) -> list[str]:
+        """The topics whose type is one of ``types`` (``pkg/msg/Type`` or
+        ``pkg/Type``), in name order."""
+        want = {msgdefs.normalize(t) for t in types}
+        return sorted(name for name, info in self.topics.items() if info.type in want)
+
+    @property
+    def scenario(self) -> str | None:
+        """The scenario text the writer stored (:data:`SCENARIO`), if any."""
+        return self.metadata.get(SCENARIO, {}).get("text")
+
+    @property
+    def command_line(self) -> str | None:
+        """The command line the writer stored (:data:`COMMAND_LINE`), if any."""
+        return self.metadata.get(COMMAND_LINE, {}).get("text")
+
+
+# MCAP opcodes (the MCAP specification's record table).
+_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
+_CHUNK_INDEX, _ATTACHMENT, _ATTACHMENT_INDEX, _STATISTICS, _METADATA = 0x08, 0x09, 0x0A, 0x0B, 0x0C
+_METADATA_INDEX, _SUMMARY_OFFSET, _DATA_END = 0x0D, 0x0E, 0x0F
+_NAMES = {
+    _HEADER: "Header",
+    _FOOTER: "Footer",
+    _SCHEMA: "Schema",
+    _CHANNEL: "Channel",
+    _MESSAGE: "Message",
+    _CHUNK: "Chunk",
+    _MESSAGE_INDEX: "MessageIndex",
+    _CHUNK_INDEX: "ChunkIndex",
+    _ATTACHMENT: "Attachment",
+    _ATTACHMENT_INDEX: "AttachmentIndex",
+    _STATISTICS: "Statistics",
+    _METADATA: "Metadata",
+    _METADATA_INDEX: "MetadataIndex",
+    _SUMMARY_OFFSET: "SummaryOffset",
+    _DATA_END: "DataEnd",
+}
+_SUMMARY_RECORDS = {_SCHEMA, _CHANNEL, _STATISTICS, _CHUNK_INDEX, _ATTACHMENT_INDEX, _METADATA_INDEX, _SUMMARY_OFFSET}
+_FIXED = {_DATA_END: 4, _FOOTER: 20, _SUMMARY_OFFSET: 17}
+"""Body lengths of the records whose length is fixed (bytes)."""
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+"""A Message record's channel id, sequence, log and publish times."""
+
+
+class _Corrupt(Exception):
+    def __init__(self, offset: int, reason: str):
+        super().__init__(reason)
+        self.offset, self.reason = offset, reason
+
+
+class _Tail(Exception):
+    """The file ends inside the record at ``offset``: a cut, not corruption."""
+
+    def __init__(self, offset: int, what: str):
+        super().__init__(what)
+        self.offset, self.what = offset, what
+
+
+class _Body:
+    """A cursor over one record's body; every read is bounds-checked and
+    must end exactly at the body's end (:meth:`done`)."""
+
+    def __init__(self, buf: bytes | memoryview | mmap.mmap, start: int, end: int, name: str, base: int = 0):
+        self.buf, self.pos, self.end, self.name, self.base = buf, start, end, name, base
+
+    def _take(self, n: int) -> int:
+        if n < 0 or self.pos + n > self.end:
+            raise _Corrupt(self.base + self.pos, f"{self.name} record shorter than its fields")
+        at = self.pos
+        self.pos += n
+        return at
+
+    def u16(self) -> int:
+        return int(struct.unpack_from("<H", self.buf, self._take(2))[0])
+
+    def u32(self) -> int:
+        return int(struct.unpack_from("<I", self.buf, self._take(4))[0])
+
+    def u64(self) -> int:
+        return int(struct.unpack_from("<Q", self.buf, self._take(8))[0])
+
+    def raw(self, n: int) -> bytes:
+        at = self._take(n)
+        return bytes(self.buf[at : at + n])
+
+    def string(self) -> str:
+        n = self.u32()
+        at = self.pos
+        try:
+            return self.raw(n).decode("utf-8")
+        except UnicodeDecodeError:
+            raise _Corrupt(self.base + at, f"{self.name} record holds a string that is not UTF-8") from None
+
+    def string_map(self) -> dict[str, str]:
+        n = self.u32()
+        end = self._take(n) + n
+        sub = _Body(self.buf, end - n, end, self.name, self.base)
+        out = {}
+        while sub.pos < sub.end:
+            key = sub.string()
+            out[key] = sub.string()
+        return out
+
+    def done(self) -> None:
+        if self.pos != self.end:
+            raise _Corrupt(self.base + self.pos, f"{self.name} record is {self.end - self.pos} bytes longer than its fields")
+
+
+def _records(buf: bytes | memoryview | mmap.mmap, start: int, end: int, base: int) -> Iterator[tuple[int, int, _Body]]:
+    """(file offset, opcode, body) of each record in ``buf[start:end]``;
+    ``base`` maps a position in ``buf`` to a file offset. A record running
+    past ``end`` raises :class:`_Tail` (the caller decides whether that is
+    a cut); an opcode the specification does not define, :class:`_Corrupt`
+    (opcodes from 0x80 on are private records, which readers skip)."""
+    pos = start
+    while pos < end:
+        op = buf[pos]
+        if op not in _NAMES and op < 0x80:
+            raise _Corrupt(base + pos, f"unknown record opcode 0x{op:02x}")
+        name = _NAMES.get(op, f"private (0x{op:02x})")
+        if end - pos < 9:
+            raise _Tail(base + pos, f"an incomplete {name} record")
+        (length,) = struct.unpack_from("<Q", buf, pos + 1)
+        if length > end - pos - 9:
+            raise _Tail(base + pos, f"an incomplete {name} record")
+        yield base + pos, op, _Body(buf, pos + 9, pos + 9 + length, name, base)
+        pos += 9 + length
+
+
+def _plausible_tail(data: bytes | mmap.mmap, pos: int) -> bool:
+    """Whether the record at ``pos``, which runs past the end of the file,
+    agrees with its own inner lengths as far as they were written (a real
+    cut), rather than carrying a corrupt length."""
+    if len(data) - pos < 9:
+        return True
+    op = data[pos]
+    length = int(struct.unpack_from("<Q", data, pos + 1)[0])
+    if op in _FIXED:
+        return length == _FIXED[op]
+    at = pos + 9
+    have = len(data) - at
+    if op == _CHUNK:
+        if have < 32:
+            return True
+        (clen,) = struct.unpack_from("<I", data, at + 28)
+        if clen > 16:
+            return False
+        if have < 32 + clen + 8:
+            return bool(32 + clen <= length)
+        (rlen,) = struct.unpack_from("<Q", data, at + 32 + clen)
+        return bool(length == 32 + clen + 8 + rlen)
+    if op == _MESSAGE_INDEX:
+        if have < 6:
+            return True
+        (rlen,) = struct.unpack_from("<I", data, at + 2)
+        return bool(length == 6 + rlen and rlen % 16 == 0)
+    return True
+
+
+def _decompress(compression: str, data: bytes, size: int, offset: int) -> bytes:
+    if compression == "":
+        return data
+    if size > _MAX_UNCOMPRESSED:
+        raise _Corrupt(offset, f"chunk claims {size} uncompressed bytes")
+    try:
+        if compression == "zstd":
+            import zstandard
+
+            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        elif compression == "lz4":
+            import lz4.frame  # type: ignore[import-not-found, import-untyped, unused-ignore]
+
+            out = lz4.frame.decompress(data)
+        else:
+            raise _Corrupt(offset, f"chunk compression {compression!r} unknown")
+    except ImportError:
+        raise _Corrupt(offset, f"chunk compression {compression!r} needs a module not installed") from None
+    except _Corrupt:
+        raise
+    except Exception as e:  # the decompressors raise their own types
+        raise _Corrupt(offset, f"chunk does not decompress ({type(e).__name__})") from None
+    return bytes(out)
+
+
+_PRIMITIVES = {
+    "bool",
+    "byte",
+    "char",
+    "float32",
+    "float64",
+    "int8",
+    "uint8",
+    "int16",
+    "uint16",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "string",
+    "wstring",
+}
+
+
+def _fields(text: str) -> dict[str, list[tuple[str, str]]]:
+    """The fields (type, name) of each type a ``ros2msg`` schema text
+    defines, by ``pkg/msg/Type``; the first section under the key ``""``.
+    Comments, constants and default values are left out; type names are
+    written in full (``pkg/Type``), as in :mod:`delaytrack.ros.msgdefs`."""
+    out: dict[str, list[tuple[str, str]]] = {}
+    current, package = "", ""
+    out[current] = []
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if not line or line == msgdefs.SEPARATOR:
+            continue
+        if line.startswith("MSG:"):
+            current = msgdefs.normalize(line[4:].strip())
+            package = current.split("/")[0]
+            out[current] = []
+            continue
+        if "=" in line:
+            continue  # a constant
+        parts = line.split()
+        if len(parts) < 2:
+            continue
+        ftype, name = parts[0], parts[1]
+        base, bracket, rest = ftype.partition("[")
+        base = base.split("<=")[0]
+        if "/" in base:
+            pkg, *_, short = base.split("/")
+            base = f"{pkg}/{short}"
+        elif base == "Header":
+            base = "std_msgs/Header"
+        elif base not in _PRIMITIVES:
+            base = f"{package}/{base}" if package else base
+        out[current].append((base + bracket + rest, name))
+    return out
+
+
+def _schema_problem(type_name: str, text: str) -> str | None:
+    """Why a bag's ``ros2msg`` text for ``type_name`` (one delaytrack
+    knows) does not describe the CDR its class decodes; ``None`` when it
+    does. Its dependencies are checked where the text includes them."""
+    theirs = _fields(text)
+    ours_text = _fields(msgdefs.DEFINITIONS[type_name])
+    top = theirs.pop("")
+    if top != ours_text.pop(""):
+        return f"its schema's fields {[n for _, n in top]} are not ROS 2's {type_name}"
+    for dep, fields in theirs.items():
+        if dep in ours_text and fields != ours_text[dep]:
+            return f"its schema's {dep} is not ROS 2's"
+    return None
+
+
+class _Schema(NamedTuple):
+    name: str
+    encoding: str
+    data: bytes
+
+
+class _Channel(NamedTuple):
+    schema_id: int
+    topic: str
+    encoding: str
+    metadata: dict[str, str]
+
+
+class _Reader:
+    """One pass over a whole file (mapped into memory)."""
+
+    def __init__(self, path: Path, data: bytes | mmap.mmap, topics: set[str] | None):
+        self.path, self.data, self.want = path, data, topics
+        self.bag = BagData(path)
+        self.schemas: dict[int, _Schema] = {}
+        self.channels: dict[int, _Channel] = {}
+        self.per_channel: dict[int, int] = {}
+        self.decoders: dict[int, type[Any] | None] = {}
+        self.ours = False
+        # A file that ends in a footer and the magic was closed: nothing in
+        # it may run past its end.
+        end = len(data) - len(_MAGIC) - 29
+        self.closed = (
+            len(data) >= 2 * len(_MAGIC) + 29
+            and data[len(data) - len(_MAGIC) :] == _MAGIC
+            and data[end] == _FOOTER
+            and data[end + 1 : end + 9] == (20).to_bytes(8, "little")
+        )
+        # The last chunk's messages by channel: (log_time, offset in the
+        # chunk's records) — what its message index records must say.
+        self.index_due: dict[int, list[tuple[int, int]]] = {}
+        self.index_seen: set[int] = set()
+        self.order = 0
+
+    # -- records -------------------------------------------------------
+    def schema(self, b: _Body, offset: int) -> None:
+        sid, name, enc = b.u16(), b.string(), b.string()
+        body = b.raw(b.u32())
+        b.done()
+        if sid == 0:
+            raise _Corrupt(offset, "Schema record with id 0")
+        if self.schemas.setdefault(sid, _Schema(name, enc, body)) != (name, enc, body):
+            raise _Corrupt(offset, f"schema {sid} redefined")
+
+    def channel(self, b: _Body, offset: int) -> None:
+        cid, sid, topic, enc = b.u16(), b.u16(), b.string(), b.string()
+        meta = b.string_map()
+        b.done()
+        if sid != 0 and sid not in self.schemas:
+            raise _Corrupt(offset, f"channel {cid} names schema {sid}, which no record defines")
+        if self.channels.setdefault(cid, _Channel(sid, topic, enc, meta)) != (sid, topic, enc, meta):
+            raise _Corrupt(offset, f"channel {cid} redefined")
+
+    def decoder(self, cid: int) -> type[Any] | None:
+        """The class that decodes channel ``cid``'s messages, or ``None``
+        (the topic is skipped, with its reason in ``bag.skipped``)."""
+        if cid in self.decoders:
+            return self.decoders[cid]
+        ch = self.channels[cid]
+        schema = self.schemas.get(ch.schema_id)
+        tname = msgdefs.normalize(schema.name) if schema else ""
+        cls = ROS_TYPES.get(tname)
+        why = None
+        if ch.encoding != "cdr":
+            why = f"message encoding {ch.encoding!r}, not cdr"
+        elif schema is None:
+            why = "no schema"
+        elif cls is None:
+            why = f"type {schema.name} is not one delaytrack decodes"
+        elif schema.encoding == "ros2msg":
+            try:
+                why = _schema_problem(tname, schema.data.decode("utf-8"))
+            except UnicodeDecodeError:
+                why = "its schema text is not UTF-8"
+        if why is not None:
+            self.bag.skipped[ch.topic] = f"{ch.topic}: {why}; not decoded"
+            cls = None
+        self.decoders[cid] = cls
+        return cls
+
+    def message(self, b: _Body, offset: int) -> tuple[int, int, int, int, bytes]:
+        if b.end - b.pos < _MESSAGE_HEAD.size:
+            raise _Corrupt(offset, "Message record shorter than its fields")
+        cid, seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(b.buf, b.pos)
+        payload = bytes(b.buf[b.pos + _MESSAGE_HEAD.size : b.end])
+        if cid not in self.channels:
+            raise _Corrupt(offset, f"message on channel {cid}, which no record defines")
+        expected = self.per_channel.get(cid, 0)
+        if self.ours and seq != expected:
+            topic = self.channels[cid].topic
+            raise _Corrupt(offset, f"{topic} message {expected} has sequence {seq}: messages are missing or corrupt")
+        self.per_channel[cid] = expected + 1
+        return cid, seq, log_time, publish_time, payload
+
+    def accept(self, cid: int, log_time: int, payload: bytes, offset: int) -> BagMessage | None:
+        """The decoded message, or ``None`` for a topic not asked for or
+        skipped."""
+        topic = self.channels[cid].topic
+        if self.want is not None and topic not in self.want:
+            return None
+        cls = self.decoder(cid)
+        if cls is None:
+            return None
+        try:
+            msg = msgs.decode(cls, payload)
+        except msgs.DecodeError as e:
+            index = self.per_channel[cid] - 1
+            raise _Corrupt(offset, f"{topic} message {index} does not decode as {_TYPE_NAMES[cls]} ({e})") from None
+        return BagMessage(topic, log_time, msg)
+
+    def chunk(self, b: _Body, offset: int) -> None:
+        start_time, end_time, usize, crc = b.u64(), b.u64(), b.u64(), b.u32()
+        compression = b.string()
+        n = b.u64()
+        at = b.pos
+        stored = b.raw(n)
+        b.done()
+        if compression == "" and usize != n:
+            raise _Corrupt(offset, f"chunk holds {n} bytes, its header says {usize}")
+        records = _decompress(compression, stored, usize, offset)
+        if len(records) != usize:
+            raise _Corrupt(offset, f"chunk expands to {len(records)} bytes, its header says {usize}")
+        if crc != 0 and zlib.crc32(records) != crc:
+            raise _Corrupt(offset, "chunk CRC does not match its records")
+        if crc == 0 and self.ours:
+            raise _Corrupt(offset, "chunk without a CRC")
+        # Decode the whole chunk before keeping any of it: a chunk is read
+        # whole or not at all. Inside an uncompressed chunk offsets are the
+        # file's; inside a compressed one, a problem is given the chunk's.
+        base = at if compression == "" else 0
+        pending: list[BagMessage] = []
+        due: dict[int, list[tuple[int, int]]] = {}
+        counts = dict(self.per_channel)
+        times: list[int] = []
+        saved = dict(self.schemas), dict(self.channels)
+        try:
+            for where, op, rb in _records(records, 0, len(records), base):
+                if op == _SCHEMA:
+                    self.schema(rb, where)
+                elif op == _CHANNEL:
+                    self.channel(rb, where)
+                elif op == _MESSAGE:
+                    cid, _, log_time, _, payload = self.message(rb, where)
+                    due.setdefault(cid, []).append((log_time, where - base))
+                    times.append(log_time)
+                    m = self.accept(cid, log_time, payload, where)
+                    if m is not None:
+                        pending.append(m)
+                elif op < 0x80:
+                    raise _Corrupt(where, f"a {_NAMES[op]} record inside a chunk")
+        except (_Tail, _Corrupt) as e:
+            self.schemas, self.channels, self.per_channel = saved[0], saved[1], counts
+            reason = f"{e.what} inside the chunk" if isinstance(e, _Tail) else e.reason
+            if compression:
+                raise _Corrupt(offset, f"{reason} (in the chunk's compressed records)") from None
+            raise _Corrupt(e.offset, reason) from None
+        if times and (min(times) != start_time or max(times) != end_time):
+            self.schemas, self.channels, self.per_channel = saved[0], saved[1], counts
+            raise _Corrupt(offset, "chunk's message times disagree with its header")
+        self.bag.messages.extend(pending)
+        self.bag.chunks += 1
+        self.index_due, self.index_seen = due, set()
+
+    def message_index(self, b: _Body, offset: int) -> None:
+        cid = b.u16()
+        n = b.u32()
+        if n % 16:
+            raise _Corrupt(offset, "MessageIndex entries are not 16 bytes each")
+        entries = [(b.u64(), b.u64()) for _ in range(n // 16)]
+        b.done()
+        if cid in self.index_seen or sorted(self.index_due.get(cid, [])) != sorted(entries):
+            raise _Corrupt(offset, f"MessageIndex for channel {cid} does not describe the chunk before it")
+        self.index_seen.add(cid)
+
+    def indexes_complete(self, offset: int) -> None:
+        """After a chunk's message indexes: all or none of its channels."""
+        if self.index_seen and self.index_seen != set(self.index_due):
+            raise _Corrupt(offset, "the chunk before has message indexes for some of its channels only")
+        self.index_due, self.index_seen = {}, set()
+
+    def metadata(self, b: _Body, offset: int) -> None:
+        name = b.string()
+        values = b.string_map()
+        b.done()
+        self.bag.metadata[name] = values
+
+    # -- the file --------------------------------------------------------
+    def read(self) -> BagData:
+        data, path = self.data, self.path
+        if data[: len(_MAGIC)] != _MAGIC:
+            what = "an empty file" if not len(data) else "no MCAP magic at its start"
+            raise NotABag(f"{path}: not an MCAP file ({what})")
+        pos = len(_MAGIC)
+        if len(data) > pos and data[pos] != _HEADER:
+            raise NotABag(f"{path}: not an MCAP file (no header record: the first record is opcode 0x{data[pos]:02x})")
+        if len(data) < pos + 9:
+            raise NotABag(f"{path}: not an MCAP file (no header record: the file ends after the magic)")
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if length > len(data) - pos - 9:
+            raise NotABag(f"{path}: not an MCAP file (no header record: the file ends inside it)")
+        try:
+            h = _Body(data, pos + 9, pos + 9 + length, "Header")
+            self.bag.profile, self.bag.library = h.string(), h.string()
+            h.done()
+        except _Corrupt as c:
+            raise NotABag(f"{path}: not an MCAP file (header record: {c.reason})") from None
+        if self.bag.profile != PROFILE:
+            lib = self.bag.library
+            what = "a delaytrack JSON flight log" if lib == LIBRARY and self.bag.profile == "" else f"library {lib!r}"
+            raise NotABag(
+                f"{path}: an MCAP file of profile {self.bag.profile!r} ({what}), not a rosbag2 bag (profile 'ros2')",
+                self.bag.profile,
+                lib,
+            )
+        self.ours = self.bag.library.split()[0] == LIBRARY if self.bag.library else False
+        pos += 9 + length
+        try:
+            self._data_section(pos)
+        except _Tail as t:
+            self.bag.cut_offset = t.offset
+            self.bag.cut = (
+                f"{path}: cut short at byte {t.offset} of {len(data)} ({t.what}, no footer: "
+                f"the writer did not close it); {len(self.bag.messages)} messages read"
+            )
+        except _Corrupt as c:
+            self._finish()
+            raise BagCorrupt(path, c.offset, c.reason, self.bag) from None
+        self._finish()
+        return self.bag
+
+    def _finish(self) -> None:
+        """Topics listed, messages in log-time order."""
+        for cid, ch in self.channels.items():
+            schema = self.schemas.get(ch.schema_id)
+            count = self.per_channel.get(cid, 0)
+            known = self.decoder(cid) is not None
+            prev = self.bag.topics.get(ch.topic)
+            if prev is not None:  # one topic on several channels
+                count += prev.count
+                known = known and prev.known
+            self.bag.topics[ch.topic] = TopicInfo(
+                name=ch.topic,
+                type=msgdefs.normalize(schema.name) if schema else "",
+                count=count,
+                message_encoding=ch.encoding,
+                qos=ch.metadata.get("offered_qos_profiles", ""),
+                known=known,
+            )
+        # Python's sort is stable: equal log times keep the file's order.
+        self.bag.messages.sort(key=lambda m: m.log_time)
+
+    def _data_section(self, pos: int) -> None:
+        data = self.data
+        summary = None
+        try:
+            for offset, op, b in _records(data, pos, len(data), 0):
+                if op != _MESSAGE_INDEX:
+                    self.indexes_complete(offset)
+                if op == _SCHEMA:
+                    self.schema(b, offset)
+                elif op == _CHANNEL:
+                    self.channel(b, offset)
+                elif op == _MESSAGE:
+                    cid, _, log_time, _, payload = self.message(b, offset)
+                    m = self.accept(cid, log_time, payload, offset)
+                    if m is not None:
+                        self.bag.messages.append(m)
+                elif op == _CHUNK:
+                    self.chunk(b, offset)
+                elif op == _MESSAGE_INDEX:
+                    self.message_index(b, offset)
+                elif op == _METADATA:
+                    self.metadata(b, offset)
+                elif op == _ATTACHMENT or op >= 0x80:
+                    pass  # not read; the framing was checked
+                elif op == _DATA_END:
+                    crc = b.u32()
+                    b.done()
+                    if crc != 0 and zlib.crc32(data[:offset]) != crc:
+                        raise _Corrupt(offset, "data section CRC does not match")
+                    summary = offset + 9 + 4
+                    break
+                else:
+                    raise _Corrupt(offset, f"a {_NAMES[op]} record in the data section")
+        except _Tail as t:
+            if self.closed or not _plausible_tail(data, t.offset):
+                raise _Corrupt(t.offset, f"{t.what.removeprefix('an incomplete ')} record's length runs past the end of the file") from None
+            raise
+        if summary is None:
+            if self.closed:
+                raise _Corrupt(len(data), "the data section has no DataEnd record")
+            raise _Tail(len(data), "the file ends after a whole record")
+        self._summary(summary)
+
+    def _summary(self, start: int) -> None:
+        data = self.data
+        stats: tuple[int, dict[int, int]] | None = None
+        try:
+            for offset, op, b in _records(data, start, len(data), 0):
+                if op == _FOOTER:
+                    summary_start, offsets_start, crc = b.u64(), b.u64(), b.u32()
+                    b.done()
+                    if summary_start not in (0, start) or (summary_start == 0 and offset != start):
+                        raise _Corrupt(offset, f"footer says the summary starts at byte {summary_start}, it starts at {start}")
+                    if not (offsets_start == 0 or start <= offsets_start <= offset):
+                        raise _Corrupt(offset, f"footer's summary offset {offsets_start} lies outside the summary")
+                    if crc != 0 and zlib.crc32(data[start : offset + 1 + 8 + 8 + 8]) != crc:
+                        raise _Corrupt(offset, "summary CRC does not match")
+                    end = offset + 9 + 20
+                    tail = data[end:]
+                    if tail != _MAGIC:
+                        if len(tail) < len(_MAGIC) and _MAGIC.startswith(tail):
+                            raise _Tail(end, "an incomplete closing magic")
+                        raise _Corrupt(end, "no MCAP magic after the footer")
+                    if stats is not None:
+                        self._check_statistics(offset, *stats)
+                    return
+                if op not in _SUMMARY_RECORDS and op < 0x80:
+                    raise _Corrupt(offset, f"a {_NAMES[op]} record in the summary")
+                if op == _SCHEMA:
+                    self.schema(b, offset)
+                elif op == _CHANNEL:
+                    self.channel(b, offset)
+                elif op == _STATISTICS:
+                    count = b.u64()
+                    b.u16(), b.u32(), b.u32(), b.u32(), b.u32(), b.u64(), b.u64()
+                    n = b.u32()
+                    if n % 10:
+                        raise _Corrupt(offset, "Statistics channel counts are not 10 bytes each")
+                    per = {}
+                    for _ in range(n // 10):
+                        cid = b.u16()
+                        per[cid] = b.u64()
+                    b.done()
+                    stats = (count, per)
+        except _Tail as t:
+            if self.closed or not _plausible_tail(data, t.offset):
+                raise _Corrupt(t.offset, f"{t.what.removeprefix('an incomplete ')} record's length runs past the end of the file") from None
+            raise _Tail(t.offset, f"{t.what} in the summary, after every message") from None
+        raise _Tail(len(data), "the file ends in the summary, after every message")
+
+    def _check_statistics(self, offset: int, count: int, per: dict[int, int]) -> None:
+        read = {cid: n for cid, n in self.per_channel.items() if n}
+        total = sum(read.values())
+        if count != total or {c: n for c, n in per.items() if n} != read:
+            raise _Corrupt(offset, f"the summary counts {count} messages, {total} were read")
+
+
+def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> BagData:
+    """Every message of a rosbag2 MCAP file, decoded, in log-time order (see
+    the module's docstring for what is checked). ``topics``: decode only
+    these (the others are still checked, counted and listed).
+
+    A bag cut short at its end is read up to its last whole chunk, and its
+    :attr:`BagData.cut` says so.
+
+    Raises
+    ------
+    BagCorrupt
+        A corrupt record or payload: names its byte offset and carries what
+        was read.
+    NotABag
+        Not an MCAP file, or one whose profile is not ``ros2`` (such as
+        delaytrack's older JSON flight logs).
+    BagError
+        The file cannot be read.
+    """
+    path = Path(path)
+    want = None if topics is None else set(topics)
+    try:
+        with path.open("rb") as f:
+            if path.stat().st_size == 0:
+                return _Reader(path, b"", want).read()
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+                return _Reader(path, data, want).read()
+    except OSError as e:
+        raise BagError(f"{path}: cannot read ({e.strerror})") from None
