@@ -659,13 +659,15 @@ _PRIMITIVES = {
 }
 
 
-def _fields(text: str) -> dict[str, list[tuple[str, str]]]:
-    """The fields (type, name) of each type a ``ros2msg`` schema text
-    defines, by ``pkg/msg/Type``; the first section under the key ``""``.
-    Comments, constants and default values are left out; type names are
-    written in full (``pkg/Type``), as in :mod:`delaytrack.ros.msgdefs`."""
+def _fields(text: str, type_name: str) -> dict[str, list[tuple[str, str]]]:
+    """The fields (type, name) of each type a ``ros2msg`` schema text of
+    ``type_name`` defines, by ``pkg/msg/Type``; the first section (the type
+    itself) under the key ``""``. Comments, constants and default values
+    are left out; type names are written in full (``pkg/Type``, a name
+    without a package being of the package of the type it is in), as in
+    :mod:`delaytrack.ros.msgdefs`."""
     out: dict[str, list[tuple[str, str]]] = {}
-    current, package = "", ""
+    current, package = "", type_name.split("/")[0]
     out[current] = []
     for raw in text.splitlines():
         line = raw.split("#", 1)[0].strip()
@@ -690,7 +692,7 @@ def _fields(text: str) -> dict[str, list[tuple[str, str]]]:
         elif base == "Header":
             base = "std_msgs/Header"
         elif base not in _PRIMITIVES:
-            base = f"{package}/{base}" if package else base
+            base = f"{package}/{base}"
         out[current].append((base + bracket + rest, name))
     return out
 
@@ -699,8 +701,8 @@ def _schema_problem(type_name: str, text: str) -> str | None:
     """Why a bag's ``ros2msg`` text for ``type_name`` (one delaytrack
     knows) does not describe the CDR its class decodes; ``None`` when it
     does. Its dependencies are checked where the text includes them."""
-    theirs = _fields(text)
-    ours_text = _fields(msgdefs.DEFINITIONS[type_name])
+    theirs = _fields(text, type_name)
+    ours_text = _fields(msgdefs.DEFINITIONS[type_name], type_name)
     top = theirs.pop("")
     if top != ours_text.pop(""):
         return f"its schema's fields {[n for _, n in top]} are not ROS 2's {type_name}"
