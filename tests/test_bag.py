@@ -324,6 +324,30 @@ def test_bag_written_by_rosbags_is_read(tmp_path: Path, compressed: bool) -> Non
     assert data.topics["/imu"].count == 8 and not data.topics["/imu"].known
     assert "sensor_msgs/msg/Imu" in data.skipped["/imu"] and "not decoded" in data.skipped["/imu"]
     assert data.topics_of_type("nav_msgs/Odometry") == ["/odom"]
+    # The bag directory (metadata.yaml beside the .mcap) reads the same.
+    whole = bag.read_bag(out)
+    assert whole.messages == data.messages and whole.topics == data.topics
+
+
+def test_split_bag_directory_is_merged_and_other_storages_refused(tmp_path: Path) -> None:
+    out = tmp_path / "split"
+    out.mkdir()
+    # Files named as rosbag2 splits them; number order, not text order.
+    for k, first in [(0, 0), (1, 10), (2, 20), (10, 30)]:
+        with bag.BagWriter(out / f"split_{k}.mcap") as w:
+            for i in range(first, first + 10):
+                w.write("/cmd_vel", _twist(i), T0 + i)
+    data = bag.read_bag(out)
+    assert [x.msg for x in data.messages] == [_twist(i) for i in range(40)]
+    assert data.topics["/cmd_vel"].count == 40 and data.chunks == 4 and data.cut is None
+    (out / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: sqlite3\n")
+    with pytest.raises(bag.BagError, match="storage 'sqlite3'"):
+        bag.read_bag(out)
+    (out / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  storage_identifier: mcap\n  compression_mode: FILE\n")
+    with pytest.raises(bag.BagError, match="compressed per file"):
+        bag.read_bag(out)
+    with pytest.raises(bag.BagError, match="without .mcap files"):
+        bag.read_bag(tmp_path)
 
 
 def test_foreign_bag_with_a_wrong_schema_for_a_known_name_is_skipped(tmp_path: Path) -> None:

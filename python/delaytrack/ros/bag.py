@@ -43,8 +43,10 @@ and other programs':
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import mmap
+import re
 import struct
 import time
 import zlib
@@ -1070,8 +1072,10 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> BagData:
     the module's docstring for what is checked). ``topics``: decode only
     these (the others are still checked, counted and listed).
 
-    A bag cut short at its end is read up to its last whole chunk, and its
-    :attr:`BagData.cut` says so.
+    ``path`` is an ``.mcap`` file or a bag directory as ``ros2 bag record``
+    writes it (``metadata.yaml`` and one or more ``.mcap`` files, read in
+    their split order and merged). A bag cut short at its end is read up to
+    its last whole chunk, and its :attr:`BagData.cut` says so.
 
     Raises
     ------
@@ -1082,10 +1086,17 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> BagData:
         Not an MCAP file, or one whose profile is not ``ros2`` (such as
         delaytrack's older JSON flight logs).
     BagError
-        The file cannot be read.
+        The file cannot be read; a bag directory of another storage
+        (sqlite3) or compressed per file or message.
     """
     path = Path(path)
     want = None if topics is None else set(topics)
+    if path.is_dir():
+        return _read_directory(path, want)
+    return _read_file(path, want)
+
+
+def _read_file(path: Path, want: set[str] | None) -> BagData:
     try:
         with path.open("rb") as f:
             if path.stat().st_size == 0:
@@ -1094,3 +1105,58 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> BagData:
                 return _Reader(path, data, want).read()
     except OSError as e:
         raise BagError(f"{path}: cannot read ({e.strerror})") from None
+
+
+def _split_index(p: Path) -> tuple[int, str]:
+    """Sort key of a split bag's files: ``name_0.mcap``, ``name_1.mcap``, …
+    ``name_10.mcap`` in number order."""
+    stem, _, n = p.stem.rpartition("_")
+    return (int(n), stem) if n.isdigit() else (-1, p.stem)
+
+
+def _read_directory(path: Path, want: set[str] | None) -> BagData:
+    meta = path / "metadata.yaml"
+    if meta.is_file():
+        try:
+            text = meta.read_text(encoding="utf-8", errors="replace")
+        except OSError as e:
+            raise BagError(f"{meta}: cannot read ({e.strerror})") from None
+        # Two keys of rosbag2's metadata, read without a YAML parser.
+        storage = re.search(r"^\s*storage_identifier:\s*['\"]?(\w*)", text, re.M)
+        if storage and storage.group(1) not in ("", "mcap"):
+            raise BagError(f"{path}: a rosbag2 bag of storage {storage.group(1)!r}; convert it to mcap (ros2 bag convert) to read it")
+        mode = re.search(r"^\s*compression_mode:\s*['\"]?(\w*)", text, re.M)
+        if mode and mode.group(1).lower() not in ("", "none"):
+            raise BagError(f"{path}: a rosbag2 bag compressed per {mode.group(1).lower()}; decompress it (ros2 bag convert) to read it")
+    files = sorted(path.glob("*.mcap"), key=_split_index)
+    if not files:
+        raise BagError(f"{path}: a directory without .mcap files, not a rosbag2 bag")
+    merged = BagData(path)
+    for f in files:
+        try:
+            part = _read_file(f, want)
+        except BagCorrupt as e:
+            _merge(merged, e.bag)
+            raise BagCorrupt(f, e.offset, e.reason, merged) from None
+        _merge(merged, part)
+    merged.messages.sort(key=lambda m: m.log_time)
+    return merged
+
+
+def _merge(into: BagData, part: BagData) -> None:
+    """Adds one file of a split bag to ``into`` (a file cut short says so,
+    even when later files were read whole)."""
+    if not into.profile:
+        into.profile, into.library = part.profile, part.library
+    into.messages.extend(part.messages)
+    for name, info in part.topics.items():
+        prev = into.topics.get(name)
+        if prev is None:
+            into.topics[name] = info
+        else:
+            into.topics[name] = dataclasses.replace(prev, count=prev.count + info.count, known=prev.known and info.known)
+    into.metadata.update(part.metadata)
+    into.skipped.update(part.skipped)
+    into.chunks += part.chunks
+    if part.cut is not None:
+        into.cut, into.cut_offset = part.cut, part.cut_offset
