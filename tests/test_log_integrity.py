@@ -154,6 +154,7 @@ def test_a_bad_record_length_mid_file_stops_reading_there(tmp_path, close, chang
     assert e.value.offset == second, str(e.value)
     assert e.value.messages == 2 * STEPS == e.value.log.messages
     assert f"log cut at byte {second}" in str(e.value) and f"{2 * STEPS} messages read" in str(e.value)
+    assert e.value.unread == len(data) - second and f"the last {len(data) - second} bytes not read" in str(e.value)
     assert e.value.log["/cmd_vel"] == read_bytes(data)["/cmd_vel"][:STEPS]
 
 

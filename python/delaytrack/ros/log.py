@@ -172,15 +172,18 @@ class LogError(ValueError):
 
 
 class LogCut(LogError):
-    """A corrupt record: reading stopped at byte :attr:`offset`.
+    """A corrupt record: reading stopped at byte :attr:`offset`, leaving
+    :attr:`unread` bytes of the file unread.
 
     :attr:`log` holds the :attr:`messages` messages read before it (a
     :class:`FlightLogData`)."""
 
-    def __init__(self, path: Path, offset: int, reason: str, log: FlightLogData):
+    def __init__(self, path: Path, offset: int, reason: str, log: FlightLogData, size: int):
         self.path, self.offset, self.reason, self.log = path, offset, reason, log
-        self.messages = log.messages
-        super().__init__(f"{path}: log cut at byte {offset}: {reason}; {self.messages} messages read before it")
+        self.messages, self.unread = log.messages, size - offset
+        super().__init__(
+            f"{path}: log cut at byte {offset}: {reason}; {self.messages} messages read before it, the last {self.unread} bytes not read"
+        )
 
 
 class LogFieldError(LogError):
@@ -574,7 +577,7 @@ class _Reader:
                 f"the writer did not close it); {self.log.messages} messages read"
             )
         except _Corrupt as c:
-            raise LogCut(path, c.offset, c.reason, self.log) from None
+            raise LogCut(path, c.offset, c.reason, self.log, len(data)) from None
         return self.log
 
     def _data_section(self, pos: int) -> None:
