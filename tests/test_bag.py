@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import random
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -250,6 +251,36 @@ def test_rosbag2_metadata_record_has_what_metadata_yaml_holds(tmp_path: Path) ->
     assert info["duration"]["nanoseconds"] == 3 * 50_000_000 + (len(samples(0)) - 1) * 1000
     counts = {x["topic_metadata"]["name"]: x["message_count"] for x in info["topics_with_message_count"]}
     assert counts == dict.fromkeys(samples(0), 4)
+
+
+@pytest.mark.parametrize("cls", sorted(bag._FAST, key=lambda c: c.__name__), ids=lambda c: c.__name__)
+def test_fast_decoders_give_what_cyclonedds_gives(cls: type) -> None:
+    """On every sample, and on bytes mutated from them (a byte changed, cut
+    short, bytes appended): where the struct decoder gives a message, it is
+    the one cyclonedds's deserialize gives."""
+    fast = bag._FAST[cls]
+    payloads = [msg.serialize() for i in range(8) for msg in samples(i).values() if type(msg) is cls]
+    assert len(payloads) >= 8
+    for raw in payloads:
+        assert fast(raw) == cls.deserialize(raw) == bag.decode(cls, raw)
+    rng = random.Random(5)
+    taken = 0
+    for _ in range(400):
+        raw = bytearray(rng.choice(payloads))
+        kind = rng.randrange(3)
+        if kind == 0:
+            raw[rng.randrange(4, len(raw))] = rng.randrange(256)
+        elif kind == 1:
+            del raw[rng.randrange(4, len(raw)) :]
+        else:
+            raw += bytes(rng.randrange(1, 12))
+        try:
+            got = fast(bytes(raw))
+        except (bag._NotFast, struct.error, UnicodeDecodeError):
+            continue
+        taken += 1
+        assert got == m.decode(cls, bytes(raw)), bytes(raw).hex()
+    assert taken > 100
 
 
 # ---------------------------------------------------------------------------

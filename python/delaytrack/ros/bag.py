@@ -714,6 +714,122 @@ def _schema_problem(type_name: str, text: str) -> str | None:
     return None
 
 
+# Decoders of the commonest types written with struct: 5 to 10 times
+# faster than cyclonedds's generic ``deserialize``, which stays the decoder
+# of every other type and of anything these do not take (another
+# encapsulation, a string without its NUL, bytes left over): what they
+# give is what it gives (``tests/test_bag.py`` compares the two).
+# Plain CDR (XCDR1, little endian): after the 4-byte encapsulation header,
+# each primitive is aligned to its size counted from the header's end.
+_CDR_LE = b"\x00\x01"
+_TIME_LEN = struct.Struct("<iII")
+_D3, _D6, _D7 = struct.Struct("<3d"), struct.Struct("<6d"), struct.Struct("<7d")
+_D36 = struct.Struct("<36d")
+
+
+class _NotFast(Exception):
+    """The bytes are not the plain layout: leave them to cyclonedds."""
+
+
+def _align8(pos: int) -> int:
+    return 4 + ((pos - 4 + 7) & ~7)
+
+
+def _string(b: bytes, pos: int) -> tuple[str, int]:
+    pos = 4 + ((pos - 4 + 3) & ~3)
+    (n,) = struct.unpack_from("<I", b, pos)
+    pos += 4
+    end = pos + n
+    if n == 0 or end > len(b) or b[end - 1] != 0:
+        raise _NotFast
+    return b[pos : end - 1].decode("utf-8"), end
+
+
+def _header(b: bytes) -> tuple[msgs.Header, int]:
+    sec, nanosec, _ = _TIME_LEN.unpack_from(b, 4)
+    frame, pos = _string(b, 12)
+    return msgs.Header(stamp=msgs.Time(sec=sec, nanosec=nanosec), frame_id=frame), pos
+
+
+def _pose(v: tuple[float, ...]) -> msgs.Pose:
+    return msgs.Pose(position=msgs.Point(x=v[0], y=v[1], z=v[2]), orientation=msgs.Quaternion(x=v[3], y=v[4], z=v[5], w=v[6]))
+
+
+def _twist(v: tuple[float, ...]) -> msgs.Twist:
+    return msgs.Twist(linear=msgs.Vector3(x=v[0], y=v[1], z=v[2]), angular=msgs.Vector3(x=v[3], y=v[4], z=v[5]))
+
+
+def _end(b: bytes, pos: int) -> None:
+    if not 0 <= len(b) - pos < 8:
+        raise _NotFast
+
+
+def _fast_twist(b: bytes) -> Any:
+    _end(b, 4 + 48)
+    return _twist(_D6.unpack_from(b, 4))
+
+
+def _fast_pose_stamped(b: bytes) -> Any:
+    header, pos = _header(b)
+    pos = _align8(pos)
+    _end(b, pos + 56)
+    return msgs.PoseStamped(header=header, pose=_pose(_D7.unpack_from(b, pos)))
+
+
+def _fast_twist_stamped(b: bytes) -> Any:
+    header, pos = _header(b)
+    pos = _align8(pos)
+    _end(b, pos + 48)
+    return msgs.TwistStamped(header=header, twist=_twist(_D6.unpack_from(b, pos)))
+
+
+def _fast_vector3_stamped(b: bytes) -> Any:
+    header, pos = _header(b)
+    pos = _align8(pos)
+    _end(b, pos + 24)
+    x, y, z = _D3.unpack_from(b, pos)
+    return msgs.Vector3Stamped(header=header, vector=msgs.Vector3(x=x, y=y, z=z))
+
+
+def _fast_odometry(b: bytes) -> Any:
+    header, pos = _header(b)
+    child, pos = _string(b, pos)
+    pos = _align8(pos)
+    _end(b, pos + 8 * (7 + 36 + 6 + 36))
+    pose = _pose(_D7.unpack_from(b, pos))
+    pose_cov = list(_D36.unpack_from(b, pos + 56))
+    twist = _twist(_D6.unpack_from(b, pos + 56 + 288))
+    twist_cov = list(_D36.unpack_from(b, pos + 56 + 288 + 48))
+    # cyclonedds's IDL array annotation (element type, length) is not a Python type.
+    return msgs.Odometry(
+        header=header,
+        child_frame_id=child,
+        pose=msgs.PoseWithCovariance(pose=pose, covariance=pose_cov),  # type: ignore[arg-type]
+        twist=msgs.TwistWithCovariance(twist=twist, covariance=twist_cov),  # type: ignore[arg-type]
+    )
+
+
+_FAST: dict[type[Any], Any] = {
+    msgs.Twist: _fast_twist,
+    msgs.PoseStamped: _fast_pose_stamped,
+    msgs.TwistStamped: _fast_twist_stamped,
+    msgs.Vector3Stamped: _fast_vector3_stamped,
+    msgs.Odometry: _fast_odometry,
+}
+
+
+def decode(cls: type[Any], payload: bytes) -> Any:
+    """``cls`` (a class of :data:`ROS_TYPES`) from a CDR payload; raises
+    :class:`delaytrack.ros.msgs.DecodeError` for bytes that are not one."""
+    fast = _FAST.get(cls)
+    if fast is not None and payload[:2] == _CDR_LE:
+        try:
+            return fast(payload)
+        except (_NotFast, struct.error, UnicodeDecodeError):
+            pass
+    return msgs.decode(cls, payload)
+
+
 class _Schema(NamedTuple):
     name: str
     encoding: str
@@ -823,7 +939,7 @@ class _Reader:
         if cls is None:
             return None
         try:
-            msg = msgs.decode(cls, payload)
+            msg = decode(cls, payload)
         except msgs.DecodeError as e:
             index = self.per_channel[cid] - 1
             raise _Corrupt(offset, f"{topic} message {index} does not decode as {_TYPE_NAMES[cls]} ({e})") from None
