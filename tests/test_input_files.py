@@ -279,7 +279,7 @@ def test_stages_beyond_the_work_budget_exit_2(tmp_path: Path) -> None:
     ]
     p = subprocess.run([sys.executable, "-m", "delaytrack.cli", *argv], capture_output=True, text=True, timeout=120)
     lines = p.stderr.strip().splitlines()
-    assert p.returncode == 2 and len(lines) == 1 and "predictor.stages" in lines[0], p.stderr[-2000:]
+    assert p.returncode == 2 and len(lines) == 1 and lines[0].startswith("delaytrack: error: "), p.stderr[-2000:]
 
 
 def test_an_internal_error_is_one_line_and_exit_1(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:

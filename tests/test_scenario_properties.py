@@ -6,11 +6,13 @@ counts on the text is the nesting the TOML parser finds."""
 
 from __future__ import annotations
 
+import atexit
 import copy
 import json
 import math
 import os
 import random
+import shutil
 import tempfile
 import time
 import tomllib
@@ -18,13 +20,22 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 import delaytrack
 from delaytrack import ScenarioError, _core
 from delaytrack.scenario import KEYS, SECTIONS
 from delaytrack.textfile import MAX_DEPTH, InputFileError, check_depth
+
+# `make fuzz` sets DELAYTRACK_FUZZ_EXAMPLES to run each property for minutes;
+# `make test` runs the bounded counts below.
+FUZZ = int(os.environ.get("DELAYTRACK_FUZZ_EXAMPLES", "0"))
+
+
+def examples(default: int) -> settings:
+    return settings(max_examples=FUZZ or default, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
 
 PAPER = _core.paper_document()
 SECTION_NAMES = {s["name"] for s in SECTIONS}
@@ -41,7 +52,7 @@ plain = st.recursive(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@examples(300)
 @given(key=st.sampled_from(sorted(KEYS)), value=plain)
 def test_any_value_under_any_key_is_taken_or_refused_by_name(key: str, value: Any) -> None:
     doc = copy.deepcopy(PAPER)
@@ -59,7 +70,7 @@ def test_any_value_under_any_key_is_taken_or_refused_by_name(key: str, value: An
         assert delaytrack.Scenario(s.document()) == s
 
 
-@settings(max_examples=150, deadline=None)
+@examples(150)
 @given(name=st.text(min_size=1, max_size=10), value=plain)
 def test_unknown_keys_and_sections_are_refused(name: str, value: Any) -> None:
     doc = copy.deepcopy(PAPER)
@@ -74,7 +85,7 @@ def test_unknown_keys_and_sections_are_refused(name: str, value: Any) -> None:
         raise AssertionError(f"{name!r} was accepted")
 
 
-@settings(max_examples=100, deadline=None)
+@examples(100)
 @given(delay=st.floats(min_value=0.01, max_value=2.0), stages=st.integers(min_value=1, max_value=8))
 def test_the_stage_delay_is_whole_steps_or_refused_by_step(delay: float, stages: int) -> None:
     # The cross-key rule, by hand: h/n must be a whole number of steps.
@@ -91,17 +102,9 @@ def test_the_stage_delay_is_whole_steps_or_refused_by_step(delay: float, stages:
 
 # --- whole documents and TOML text: a Scenario or a ScenarioError, within 1 s ---------------
 
-# `make fuzz` sets DELAYTRACK_FUZZ_EXAMPLES to run each property for minutes;
-# `make test` runs the bounded counts below.
-FUZZ = int(os.environ.get("DELAYTRACK_FUZZ_EXAMPLES", "0"))
-
-
-def examples(default: int) -> settings:
-    return settings(max_examples=FUZZ or default, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-
 PAPER_TEXT = (Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml").read_text()
-SCRATCH = tempfile.TemporaryDirectory(prefix="delaytrack-fuzz-")
+SCRATCH = Path(tempfile.mkdtemp(prefix="delaytrack-fuzz-"))  # one file, rewritten by each example
+atexit.register(shutil.rmtree, SCRATCH, True)
 
 awkward_floats = st.sampled_from([0.0, -0.0, 1e-300, 5e-324, 1e-9, 1e-7, 0.001, 0.12, 1.0, 60.0, 1e6, 1e12, 1e308, -1e308, -1.0])
 numbers = (
@@ -184,6 +187,7 @@ def test_any_document_is_a_scenario_or_a_scenario_error(doc: dict[str, Any]) -> 
     event("a Scenario" if isinstance(out, delaytrack.Scenario) else "a ScenarioError")
 
 
+@example(stages=1_000_000, step=1e-7, duration=1.0, delay=0.1)  # once valid: 10^13 stage-steps
 @examples(200)
 @given(
     stages=st.integers(min_value=1, max_value=10**9),
@@ -199,7 +203,10 @@ def test_big_work_is_refused_not_started(stages: int, step: float, duration: flo
     doc["predictor"]["gains"] = [4.0, 4.0, 4.0]
     doc["simulation"].update(step=step, duration=duration)
     doc["delay"]["input"] = delay
-    answers(lambda: delaytrack.Scenario(doc))
+    out = answers(lambda: delaytrack.Scenario(doc))
+    if isinstance(out, delaytrack.Scenario):
+        # The core's work budget (MAX_STAGE_STEPS in crates/delaytrack-core/src/scenario.rs).
+        assert stages * duration / step <= getattr(_core, "MAX_STAGE_STEPS", 1e9) * (1 + 1e-9)
 
 
 # TOML text: the paper's file cut, spliced and sprinkled with what matters to a parser.
@@ -229,7 +236,7 @@ def mutated_text(draw: st.DrawFn) -> str:
 
 
 def load_text(data: bytes) -> Any:
-    path = Path(SCRATCH.name) / "fuzz.toml"
+    path = SCRATCH / "fuzz.toml"
     path.write_bytes(data)
     out = answers(lambda: delaytrack.load_scenario(path))
     by = "the reader" if isinstance(out, InputFileError) else "the core"
