@@ -8,7 +8,6 @@ process.
 from __future__ import annotations
 
 import dataclasses
-import json
 import random
 import struct
 from pathlib import Path
@@ -238,12 +237,14 @@ def test_rosbag2_metadata_record_has_what_metadata_yaml_holds(tmp_path: Path) ->
     metadata.yaml (bag version 9), with our counts."""
     path = tmp_path / "run.mcap"
     write_sample_bag(path, n=4)
-    info = json.loads(bag.read_bag(path).metadata["rosbag2"]["serialized_metadata"])
+    from ruamel.yaml import YAML
+
+    text = bag.read_bag(path).metadata["rosbag2"]["serialized_metadata"]
+    assert text.startswith('version: 9\nstorage_identifier: "mcap"\n')
+    info = YAML(typ="safe").load(text)
     ref_dir = tmp_path / "ref"
     with Writer(ref_dir, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         w.add_connection("/cmd_vel", "geometry_msgs/msg/Twist", typestore=JAZZY)
-    from ruamel.yaml import YAML
-
     ref = YAML(typ="safe").load((ref_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert set(info) == set(ref)
     assert set(info["topics_with_message_count"][0]["topic_metadata"]) == set(ref["topics_with_message_count"][0]["topic_metadata"])
@@ -251,6 +252,11 @@ def test_rosbag2_metadata_record_has_what_metadata_yaml_holds(tmp_path: Path) ->
     assert info["duration"]["nanoseconds"] == 3 * 50_000_000 + (len(samples(0)) - 1) * 1000
     counts = {x["topic_metadata"]["name"]: x["message_count"] for x in info["topics_with_message_count"]}
     assert counts == dict.fromkeys(samples(0), 4)
+    (qos,) = info["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"]
+    assert qos == bag.QOS_ROSOUT.as_dict() and qos["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+    # Names that look like YAML syntax stay strings.
+    odd = {"a": "x: [1]", "b": [{"c": "- d", "e": {}}], "f": True, "g": "ü #"}
+    assert YAML(typ="safe").load("\n".join(bag._yaml(odd))) == odd
 
 
 @pytest.mark.parametrize("cls", sorted(bag._FAST, key=lambda c: c.__name__), ids=lambda c: c.__name__)
@@ -544,9 +550,9 @@ def test_flip_anywhere_in_a_closed_bag_is_detected(tmp_path: Path) -> None:
     header_end = 8 + 9 + int.from_bytes(full[9:17], "little")
     # Inside the text of rosbag2's metadata record (a third of the file),
     # every 16th byte is enough.
-    json_start = full.index(b'{"version"')
-    json_end = full.index(b"}", full.index(b'"ros_distro"', json_start))
-    positions = [p for p in range(header_end, len(full)) if not json_start < p < json_end or p % 16 == 0]
+    yaml_start = full.index(b"version: 9\n")
+    yaml_end = full.index(b'ros_distro: ""', yaml_start)
+    positions = [p for p in range(header_end, len(full)) if not yaml_start < p < yaml_end or p % 16 == 0]
     bad = tmp_path / "bad.mcap"
     missed = []
     for p in positions:

@@ -309,8 +309,8 @@ class BagWriter:
 
     def _rosbag2_metadata(self) -> str:
         """The bag's ``rosbag2_bagfile_information`` (what ``metadata.yaml``
-        holds, bag version 9), which rosbag2 also stores in the file; as
-        JSON, which is YAML."""
+        holds, bag version 9), which rosbag2 also stores in the file, as
+        block YAML."""
         start = self._start_ns or 0
         duration = self._end_ns - start if self._start_ns is not None else 0
         count = sum(self.counts.values())
@@ -348,7 +348,29 @@ class BagWriter:
             "custom_data": {},
             "ros_distro": "",
         }
-        return json.dumps(info)
+        return "\n".join(_yaml(info))
+
+
+def _yaml(value: Any, indent: int = 0) -> list[str]:
+    """Block YAML of nested mappings and lists of mappings, as rosbag2
+    writes ``metadata.yaml``; every string double-quoted (JSON's quoting,
+    which YAML shares), so that no name can change the structure."""
+    pad = " " * indent
+    lines: list[str] = []
+    items = value.items() if isinstance(value, dict) else enumerate(value)
+    for key, v in items:
+        lead = f"{pad}{key}:" if isinstance(value, dict) else f"{pad}-"
+        if isinstance(v, dict | list) and v:
+            if isinstance(value, list) and isinstance(v, dict):
+                sub = _yaml(v, indent + 2)
+                lines.append(f"{pad}- {sub[0].lstrip()}")
+                lines += sub[1:]
+            else:
+                lines.append(lead)
+                lines += _yaml(v, indent + 2)
+        else:
+            lines.append(f"{lead} {json.dumps(v, ensure_ascii=False)}")
+    return lines
 
 
 # --------------------------------------------------------------------------
