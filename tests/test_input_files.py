@@ -245,6 +245,13 @@ def test_the_depth_check_is_linear_in_the_text() -> None:
         assert time.perf_counter() - t0 < 10.0  # seconds on a loaded 2-core machine; quadratic would be hours
 
 
+def test_names_no_file_can_have_are_refused_by_name() -> None:
+    for name, words in (("a\x00b.toml", "the name holds a NUL byte"), ("x" * 5000, "File name too long")):
+        with pytest.raises(InputFileError, match=words) as info:
+            delaytrack.load_scenario(name)
+        assert info.value.key == name
+
+
 def test_an_input_file_error_survives_pickling() -> None:
     import pickle
 

@@ -82,6 +82,8 @@ def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_BYTE
         raise InputFileError(p, f"is a directory, not a {what}") from None
     except OSError as e:
         raise InputFileError(p, f"cannot read: {e.strerror or e}") from None
+    except ValueError:  # the name holds a NUL byte
+        raise InputFileError(p, "cannot read: the name holds a NUL byte") from None
     if len(data) > max_bytes:
         raise InputFileError(p, f"larger than {_size(max_bytes)}, the limit for a {what}; refused unread")
     try:
