@@ -11,8 +11,8 @@ second and, at the end, reads the node's summary. It reports
 - ticks run, ticks missed (the loop a whole period late), overruns;
 - the median, p99 and largest tick time (the node's own ring of the last
   4096 ticks);
-- RSS after the warm-up (10 % of the run, at least 5 s) and at the end, and
-  its growth;
+- RSS after the warm-up (the node tracking and the flood on for 10 % of
+  the run, at least 5 s) and at the end, and its growth;
 - the poses the node refused from the flood, and the flood's count.
 
 Goal: no missed tick, RSS flat within 5 MB. Writes ``--out`` (JSON;
@@ -72,6 +72,8 @@ class Flood:
         self._odom = DataReader(dp, Topic(dp, dds_topic_name("/odom"), msgs.Odometry), qos=SENSOR_QOS)
         self._predicted = DataReader(dp, Topic(dp, dds_topic_name(PREDICTED_POSE_TOPIC), msgs.PoseStamped), qos=STATE_QOS)
         self.tracking = False
+        #: When the node was first seen tracking (monotonic clock, s).
+        self.tracking_since: float | None = None
         self.period = 1.0 / rate
         self.offset = offset
         self.written = 0
@@ -86,7 +88,8 @@ class Flood:
                 if isinstance(o, msgs.Odometry):
                     pose = o.pose.pose
             # From the node's first predicted pose on: it tracks, it has its source.
-            self.tracking = self.tracking or bool(self._predicted.take(N=10))
+            if not self.tracking and self._predicted.take(N=10):
+                self.tracking, self.tracking_since = True, time.monotonic()
             if self.tracking and pose is not None:
                 header = msgs.Header(stamp=msgs.Time.from_seconds(time.time()), frame_id="world")
                 moved = msgs.Pose(position=msgs.Point(x=pose.position.x + self.offset, y=pose.position.y), orientation=pose.orientation)
@@ -165,7 +168,10 @@ def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool
     if node.returncode != 0:
         raise RuntimeError(f"the node exited with status {node.returncode}: {stdout}")
     result = parse_summary(stdout)
-    warm = max(5.0, 0.1 * duration)
+    if flood.tracking_since is None:
+        raise RuntimeError(f"the node never tracked: {stdout}")
+    # Warm: the node tracking and the flood on for 10 % of the run (at least 5 s).
+    warm = flood.tracking_since - began + max(5.0, 0.1 * duration)
     after = [m for t, m in rss if t >= warm]
     if len(after) < 2:
         raise RuntimeError(f"too few RSS samples after {warm:g} s: {rss}")
@@ -175,12 +181,14 @@ def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool
         flood_rate_hz=flood_rate,
         flood_written=flood.written,
         expected_ticks=round(duration * rate),
-        rss_warm_s=warm,
+        rss_warm_s=round(warm, 1),
         rss_warm_mb=round(after[0], 2),
         rss_end_mb=round(after[-1], 2),
         rss_max_mb=round(max(after), 2),
         rss_growth_mb=round(after[-1] - after[0], 2),
         log_mb=round(log_mb, 2),
+        stops=next((line for line in stdout.splitlines() if line.startswith("safety stops: ")), ""),
+        refused=next((line for line in stdout.splitlines() if line.startswith("pose samples refused: ")), ""),
         machine_cpus=os.cpu_count(),
         load_average=os.getloadavg()[0],
     )
@@ -205,7 +213,7 @@ def main() -> None:
     rss = f"RSS: {r['rss_warm_mb']:.1f} MB at {r['rss_warm_s']:g} s, {r['rss_end_mb']:.1f} MB at the end"
     print(f"{rss}: growth {r['rss_growth_mb']:+.2f} MB")
     poses = f"poses: {r['poses']} taken, {r['foreign_refused']} foreign refused unread ({r['foreign_writers']} writer)"
-    print(f"{poses}; {r['safety_stops']} stops")
+    print(f"{poses}; {r['safety_stops']} stops ({r['stops']})")
     met = r["missed_ticks"] == 0 and abs(r["rss_growth_mb"]) <= 5.0
     load = f"load average {r['load_average']:.1f} on {r['machine_cpus']} CPUs"
     print(f"goal (no missed tick, RSS flat within 5 MB): {'met' if met else 'not met'}; {load}")

@@ -3,9 +3,10 @@ while a second writer floods the pose topic at 1 kHz.
 
 The bounds are loose enough for a loaded 2-core machine (ticks missed to
 load, not to the node) and tight enough to catch a stall (ticks stop, a
-tick takes seconds) or memory that grows with the samples taken: from 5 s
-to the end the flood alone is about 15,000 samples, so keeping 350 bytes
-of each would grow the node's RSS by 5 MB.
+tick takes seconds) or memory that grows with the samples taken: between
+the warm-up (the node tracking for 5 s) and the end the flood alone is
+about 12,000 samples, so keeping 400 bytes of each would grow the node's
+RSS by 5 MB.
 """
 
 from __future__ import annotations
@@ -39,5 +40,5 @@ def test_twenty_seconds_under_a_foreign_flood(tmp_path):
     # The node tracked (a command most ticks) and refused the flood unread.
     assert r["commands"] >= 0.7 * r["ticks"], r
     assert r["foreign_writers"] == 1 and r["foreign_refused"] >= 0.5 * r["flood_written"] > 5000, r
-    # Flat memory from 5 s on.
+    # Flat memory after the warm-up.
     assert abs(r["rss_growth_mb"]) < 5.0, r

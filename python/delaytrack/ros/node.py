@@ -586,6 +586,8 @@ class Stats:
     overruns: int = 0
     #: Other publishers matched on the command topic.
     cmd_publishers: int = 0
+    #: Safety stops by cause (the reason up to its details in parentheses).
+    stop_reasons: collections.Counter[str] = field(default_factory=collections.Counter)
     #: Age of the pose a command was computed from when it was published, s.
     latencies: Ring = field(default_factory=Ring)
     #: Time from the tick's start (poses taken) to publication, s.
@@ -719,6 +721,9 @@ class ControllerNode:
         self._publish(0.0, 0.0, reason)
         if self._stopped_for != reason:
             self.stats.stops += 1
+            cause = reason.split(" (")[0]
+            if cause in self.stats.stop_reasons or len(self.stats.stop_reasons) < 32:
+                self.stats.stop_reasons[cause] += 1
             self._event(f"stop: {reason}")
         self._stopped_for = reason
 
@@ -1016,6 +1021,7 @@ class ControllerNode:
             f"reference paths: {s.paths_accepted} accepted, {s.paths_refused} refused, {s.paths_repeated} repeats ignored",
             f"pose samples refused: {refused}; {g.foreign_writers} foreign writers, {s.undecodable} undecodable, {g.resyncs} clock resyncs",
             "tracker: " + ", ".join(f"{n} {k}" for k, n in s.tracker.items()),
+            "safety stops: " + ("; ".join(f"{n} {k}" for k, n in s.stop_reasons.most_common()) or "none"),
         ]
         ticks = f"ticks: {s.ticks}, missed {s.missed_ticks}, overruns {s.overruns}, failed {s.tick_failures}"
         if s.tick_time:
