@@ -453,6 +453,48 @@ def test_flush_timer_closes_chunks_and_an_unclosed_bag_reads_to_its_last_flush(t
     assert len(bag.read_bag(path).messages) == 9
 
 
+_CHILD = """
+import sys
+from delaytrack.ros import bag, msgs as m
+w = bag.BagWriter(sys.argv[1], {bag.COMMAND_LINE: "child"}, flush_every=1e9)
+i = 0
+while True:
+    w.write("/cmd_vel", m.twist(i * 1e-3, -1.0), int(sys.argv[2]) + i)
+    i += 1
+    if i % 40 == 0:
+        w.flush()
+        print(i, flush=True)
+"""
+
+
+def test_sigkill_loses_only_what_followed_the_last_flush(tmp_path: Path) -> None:
+    """A writer killed with SIGKILL mid-stream: its bag reads, says it was
+    cut, and holds every message up to its last flush (and no other)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "killed.mcap"
+    child = subprocess.Popen([sys.executable, "-c", _CHILD, str(path), str(T0)], stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None
+    flushed = 0
+    deadline = time.monotonic() + 60
+    while flushed < 400 and time.monotonic() < deadline:
+        line = child.stdout.readline()
+        if not line:
+            break
+        flushed = int(line)
+    child.send_signal(signal.SIGKILL)
+    child.wait(timeout=10)
+    assert child.returncode == -signal.SIGKILL and flushed >= 400
+    data = bag.read_bag(path)
+    assert data.cut is not None and data.command_line == "child"
+    n = len(data.messages)
+    assert n >= flushed and n % 40 == 0  # whole flushes only
+    assert [x.msg for x in data.messages] == [m.twist(i * 1e-3, -1.0) for i in range(n)]
+
+
 def _chunks(path: Path, written: list[tuple[str, int, Any]]) -> list[tuple[int, int, int]]:
     """(start offset, end offset, messages) of each chunk, from the mcap
     library's chunk index (the sample bags' log times are all different,
