@@ -129,7 +129,7 @@ def parse_summary(stdout: str) -> dict[str, Any]:
     }
 
 
-def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool) -> dict[str, Any]:
+def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool, scenario: Path) -> dict[str, Any]:
     env = dict(os.environ, CYCLONEDDS_URI=f"file://{ROOT / 'dds' / 'loopback.xml'}", ROS_DOMAIN_ID=str(domain))
     os.environ.update(CYCLONEDDS_URI=env["CYCLONEDDS_URI"])
     flood = Flood(domain, flood_rate)
@@ -142,7 +142,7 @@ def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool
     with tempfile.TemporaryDirectory() as tmp:
         try:
             time.sleep(1.0)
-            args = ["node", "--scenario", str(ROOT / "scenarios" / "turtlebot3.toml"), "--rate", str(rate), "--duration", str(duration)]
+            args = ["node", "--scenario", str(scenario), "--rate", str(rate), "--duration", str(duration)]
             if log:
                 args += ["--log", str(Path(tmp) / "soak.mcap")]
             began = time.monotonic()
@@ -202,9 +202,10 @@ def main() -> None:
     p.add_argument("--flood-rate", type=float, default=1000.0, metavar="HZ", help="foreign poses per second (default 1000)")
     p.add_argument("--domain", type=int, default=171, help="ROS_DOMAIN_ID of the run (default 171)")
     p.add_argument("--no-log", action="store_true", help="the node writes no MCAP log")
+    p.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "turtlebot3.toml", help="the node's scenario (default turtlebot3)")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "soak.json", help="JSON report")
     a = p.parse_args()
-    r = soak(a.duration, a.rate, a.flood_rate, a.domain, not a.no_log)
+    r = soak(a.duration, a.rate, a.flood_rate, a.domain, not a.no_log, a.scenario)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(r, indent=2) + "\n")
     print(f"{r['duration_s']:g} s at {r['rate_hz']:g} Hz, foreign flood at {r['flood_rate_hz']:g} Hz ({r['flood_written']} poses written)")

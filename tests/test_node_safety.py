@@ -129,6 +129,8 @@ def test_plausible_poses_pass():
     assert gate.screen(wall + 0.01, 70.04, -70.0, UNIT, wall + 0.01, SOURCE) is not None  # 4 m/s
     # After a long gap a pose far off is plausible again (1 m in 1 s).
     assert gate.screen(wall + 1.01, 70.0, -69.0, UNIT, wall + 1.01, SOURCE) is not None
+    # Two samples 0.3 ms apart, 4 mm on (a publisher catching up): noise, not 13 m/s.
+    assert gate.screen(wall + 1.0103, 70.0, -68.996, UNIT, wall + 1.0103, SOURCE) is not None
     assert not gate.refused
 
 

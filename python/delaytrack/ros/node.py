@@ -330,6 +330,9 @@ RESYNC_SAMPLES = 10
 #: How far (s) the source's clock may drift against the node's within those
 #: samples for them to count as consistent (latency jitter, not a new step).
 RESYNC_TOLERANCE = 0.1
+#: The speed check allows this much more distance (m): measurement noise
+#: and stamp jitter between samples close in time.
+POSITION_TOLERANCE = 0.01
 #: A quaternion whose norm is off 1 by more than this is refused.
 QUATERNION_TOLERANCE = 0.01
 #: The gate locks onto a writer once it has been the only one sending
@@ -381,7 +384,8 @@ class PoseGate:
       corrects its stamps by the step from then on (an event says so) and
       accepts the last of them;
     - if it implies a speed above ``max_pose_speed`` (m/s) from the last
-      accepted pose (distance over the difference of their stamps).
+      accepted pose: its distance from it, less :data:`POSITION_TOLERANCE`,
+      over the difference of their stamps.
 
     A refused sample changes nothing but :attr:`refused` (counts by reason)
     and :attr:`reason` (the last refusal's message). Times are seconds, the
@@ -480,9 +484,9 @@ class PoseGate:
         self._behind.clear()
         if self._last is not None:
             dt, dist = stamp - self._last[0], math.hypot(x - self._last[1], y - self._last[2])
-            if dist > 0 and (dt <= 0 or dist / dt > self.max_pose_speed):
-                speed = dist / dt if dt > 0 else math.inf
-                self._refuse(self.SPEED, f"{speed:.6g} m/s from the last accepted pose, limit {self.max_pose_speed:g} m/s")
+            if dist > self.max_pose_speed * max(dt, 0.0) + POSITION_TOLERANCE:
+                speed = f"{dist / dt:.6g} m/s" if dt > 0 else f"{dist:.6g} m at the same stamp"
+                self._refuse(self.SPEED, f"{speed} from the last accepted pose, limit {self.max_pose_speed:g} m/s")
                 return None
         return self._accept(stamp, x, y, theta, wall)
 
