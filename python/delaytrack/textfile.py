@@ -25,7 +25,8 @@ from typing import Any
 from delaytrack._core import ScenarioError
 
 MAX_BYTES = 1_000_000
-"""The largest TOML file read, bytes (1 MB; the paper's scenario is 0.5 kB)."""
+"""The largest TOML file read, bytes (1 MB; the scenarios in scenarios/ are 0.7 to 1.8 kB,
+``wc -c scenarios/*.toml``)."""
 
 MAX_CSV_BYTES = 16_000_000
 """The largest CSV reference file read, bytes (16 MB: some 500,000 rows of
