@@ -453,6 +453,22 @@ def test_flush_timer_closes_chunks_and_an_unclosed_bag_reads_to_its_last_flush(t
     assert len(bag.read_bag(path).messages) == 9
 
 
+def test_flush_without_mcap_writer_flush(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """mcap before 1.5 has no Writer.flush: chunks still close on flush."""
+    import mcap.writer
+
+    monkeypatch.delattr(mcap.writer.Writer, "flush")
+    path = tmp_path / "old-mcap.mcap"
+    w = bag.BagWriter(path, flush_every=1e9)
+    for i in range(6):
+        w.write("/cmd_vel", _twist(i), T0 + i)
+        if i % 2:
+            w.flush()
+    assert bag.read_bag(path).chunks == 3
+    w.close()
+    assert [x.msg for x in bag.read_bag(path).messages] == [_twist(i) for i in range(6)]
+
+
 _CHILD = """
 import sys
 from delaytrack.ros import bag, msgs as m

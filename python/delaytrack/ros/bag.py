@@ -12,7 +12,7 @@ with its 4-byte encapsulation header (what the DDS wire carries and what
 log time (when it was received or published, ns since the epoch) and a
 publish time.
 
-Writing (:class:`BagWriter`). Messages go into zstd-compressed chunks, each
+Writing (:class:`BagWriter`, from one thread). Messages go into zstd-compressed chunks, each
 with the CRC-32 of its records; the chunk in progress is closed, written and
 the file flushed at least every ``flush_every`` seconds (1 s), so a process
 killed at any moment loses only the messages of its last second. Closing
@@ -21,9 +21,10 @@ metadata indexes) with its own CRC-32. The scenario and the command line
 go in as MCAP metadata records (:data:`SCENARIO`, :data:`COMMAND_LINE`) at
 the start of the file, so that even a cut file says what produced it.
 
-Reading (:func:`read_bag`) walks the records itself (opcode u8, length u64
-LE, body) and is strict; it reads any rosbag2 MCAP file, delaytrack's own
-and other programs':
+Reading (:func:`read_bag`: a file, or a bag directory as ``ros2 bag
+record`` leaves it) walks the records itself (opcode u8, length u64 LE,
+body) and is strict; it reads any rosbag2 MCAP file, delaytrack's own and
+other programs':
 
 * a file cut short at its end (no footer: the writer was killed) is read up
   to its last whole chunk; :attr:`BagData.cut` says where it ends and how
@@ -288,7 +289,14 @@ class BagWriter:
         """Closes the chunk in progress, writes it and flushes the file."""
         if self._closed:
             return
-        self._writer.flush()
+        flush = getattr(self._writer, "flush", None)
+        if flush is not None:
+            flush()
+        else:
+            # mcap before 1.5 has no Writer.flush; its private chunk closer
+            # (the one finish() calls) writes the chunk and its indexes.
+            self._writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
+            self._file.flush()
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
