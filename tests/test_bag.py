@@ -623,3 +623,51 @@ def test_flip_anywhere_in_a_closed_bag_is_detected(tmp_path: Path) -> None:
             continue
         missed.append((p, data.cut))
     assert missed == []
+
+
+# ---------------------------------------------------------------------------
+# What the tools take from a bag
+# ---------------------------------------------------------------------------
+
+
+def test_choose_topic_finds_the_usual_names_and_refuses_ambiguity(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    write_sample_bag(path, n=2)
+    data = bag.read_bag(path)
+    # /pose and /odom are both poses; /delaytrack/* never count.
+    with pytest.raises(bag.BagError, match=r"2 pose topics \(/odom, /pose\)"):
+        bag.choose_topic(data, "pose", bag.POSE_TYPES)
+    assert bag.choose_topic(data, "pose", bag.POSE_TYPES, preferred=["/odom"]) == "/odom"
+    assert bag.choose_topic(data, "pose", ["geometry_msgs/PoseStamped"]) == "/pose"
+    # /cmd_vel (Twist) and /t/twist_stamped: the preferred name wins.
+    assert bag.choose_topic(data, "command", bag.COMMAND_TYPES, preferred=["/cmd_vel"]) == "/cmd_vel"
+    assert bag.choose_topic(data, "command", bag.COMMAND_TYPES, given="/t/twist_stamped") == "/t/twist_stamped"
+    with pytest.raises(bag.BagError, match=r"/rosout is rcl_interfaces/msg/Log, not a command"):
+        bag.choose_topic(data, "command", bag.COMMAND_TYPES, given="/rosout")
+    with pytest.raises(bag.BagError, match=r"no topic /nope; its topics: /cmd_vel \(geometry_msgs/msg/Twist\)"):
+        bag.choose_topic(data, "command", bag.COMMAND_TYPES, given="/nope")
+    only_error = tmp_path / "err.mcap"
+    with bag.BagWriter(only_error) as w:
+        w.write("/delaytrack/predicted_pose", m.PoseStamped(), T0)
+    with pytest.raises(bag.BagError, match="no pose topic"):
+        bag.choose_topic(bag.read_bag(only_error), "pose", bag.POSE_TYPES)
+
+
+def test_planar_pose_command_stamp_and_flatten() -> None:
+    s = samples(3)
+    x, y, th = bag.planar_pose(s["/odom"])
+    assert (x, y) == (1.5, -3.75) and th == pytest.approx(0.3 - 1.0)
+    assert bag.planar_pose(s["/pose"]) == bag.planar_pose(s["/t/pose"]) == (x, y, th)
+    assert bag.planar_command(s["/cmd_vel"]) == bag.planar_command(s["/t/twist_stamped"]) == (0.2 + 0.01 * 3, 0.3 - 0.05 * 3)
+    with pytest.raises(TypeError):
+        bag.planar_pose(s["/cmd_vel"])
+    with pytest.raises(TypeError):
+        bag.planar_command(s["/pose"])
+    assert bag.stamp_seconds(s["/odom"]) == pytest.approx(1_765_000_003.037037, abs=1e-6)
+    assert bag.stamp_seconds(s["/rosout"]) == bag.stamp_seconds(s["/odom"])
+    assert bag.stamp_seconds(s["/cmd_vel"]) is None
+    row = bag.flatten(s["/odom"])
+    assert list(row)[:5] == ["header.stamp.sec", "header.stamp.nanosec", "header.frame_id", "child_frame_id", "pose.pose.position.x"]
+    assert row["pose.covariance[35]"] == s["/odom"].pose.covariance[35] and len(row) == 3 + 1 + 7 + 36 + 6 + 36
+    path_row = bag.flatten(s["/delaytrack/reference_path"])
+    assert path_row["poses[2].pose.position.x"] == 1.0 and "poses[3].header.frame_id" not in path_row

@@ -168,6 +168,9 @@ QOS_SENSOR = Qos(depth=5, reliability="best_effort")
 """rclcpp's SensorDataQoS: best effort, keep last 5."""
 QOS_ROSOUT = Qos(depth=1000, durability="transient_local", lifespan=10.0)
 """rcl's ``/rosout`` QoS: reliable, transient local, keep last 1000, 10 s lifespan."""
+QOS_LATCHED = Qos(depth=1, durability="transient_local")
+"""A latched topic's QoS (``/map``, the node's reference paths): reliable,
+transient local, keep last 1."""
 
 
 # --------------------------------------------------------------------------
@@ -1306,3 +1309,108 @@ def _merge(into: BagData, part: BagData) -> None:
     into.chunks += part.chunks
     if part.cut is not None:
         into.cut, into.cut_offset = part.cut, part.cut_offset
+
+
+# --------------------------------------------------------------------------
+# What the tools take from a bag
+# --------------------------------------------------------------------------
+
+POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry")
+"""Types a robot's pose arrives in (a motion-capture pose, odometry)."""
+COMMAND_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
+"""Types a velocity command is published in."""
+OWN_NAMESPACE = "/delaytrack/"
+"""The node's own topics (predicted and reference poses, tracking error,
+reference path): never taken for the robot's pose or commands."""
+
+
+def choose_topic(
+    data: BagData,
+    what: str,
+    types: Iterable[str],
+    given: str | None = None,
+    preferred: Iterable[str] = (),
+) -> str:
+    """The topic to take ``what`` (``"pose"``, ``"command"``: for messages)
+    from: ``given`` if named (it must exist and be of one of ``types``);
+    else the first of ``preferred`` that the bag holds messages on; else the
+    one topic of one of ``types`` outside :data:`OWN_NAMESPACE` with
+    messages.
+
+    Raises :class:`BagError` (one line: the candidates, or the bag's topics
+    with their types) when there is none, or several and none preferred.
+    """
+    want = [msgdefs.normalize(t) for t in types]
+    listing = ", ".join(f"{n} ({i.type or i.message_encoding})" for n, i in sorted(data.topics.items())) or "none"
+    if given is not None:
+        info = data.topics.get(given)
+        if info is None:
+            raise BagError(f"{data.path}: no topic {given}; its topics: {listing}")
+        if info.type not in want:
+            raise BagError(f"{data.path}: {given} is {info.type or info.message_encoding}, not a {what} ({' or '.join(want)})")
+        return given
+    candidates = [t for t in data.topics_of_type(*want) if not t.startswith(OWN_NAMESPACE) and data.topics[t].count > 0]
+    for name in preferred:
+        if name in candidates:
+            return name
+    if len(candidates) == 1:
+        return candidates[0]
+    if not candidates:
+        raise BagError(f"{data.path}: no {what} topic ({' or '.join(want)}) with messages; its topics: {listing}")
+    raise BagError(f"{data.path}: {len(candidates)} {what} topics ({', '.join(candidates)}); name the one to use")
+
+
+def planar_pose(msg: Any) -> tuple[float, float, float]:
+    """(x, y, θ) of a PoseStamped, Odometry or Pose: position in m, yaw in
+    rad in (−π, π] (roll and pitch ignored)."""
+    if isinstance(msg, msgs.PoseStamped):
+        pose = msg.pose
+    elif isinstance(msg, msgs.Odometry):
+        pose = msg.pose.pose
+    elif isinstance(msg, msgs.Pose):
+        pose = msg
+    else:
+        raise TypeError(f"{type(msg).__name__} is not a pose")
+    return float(pose.position.x), float(pose.position.y), msgs.yaw_from_quaternion(pose.orientation)
+
+
+def planar_command(msg: Any) -> tuple[float, float]:
+    """(v, ω) of a Twist or TwistStamped: linear x in m/s, angular z in rad/s."""
+    twist = msg.twist if isinstance(msg, msgs.TwistStamped) else msg
+    if not isinstance(twist, msgs.Twist):
+        raise TypeError(f"{type(msg).__name__} is not a velocity command")
+    return float(twist.linear.x), float(twist.angular.z)
+
+
+def stamp_seconds(msg: Any) -> float | None:
+    """The header stamp of a stamped message (s since the epoch, or since
+    whatever clock the publisher stamps with), or ``None`` for a message
+    without a header."""
+    header = getattr(msg, "header", None)
+    if isinstance(header, msgs.Header):
+        return header.stamp.to_seconds()
+    stamp = getattr(msg, "stamp", None)
+    if isinstance(stamp, msgs.Time):
+        return stamp.to_seconds()
+    return None
+
+
+def flatten(msg: Any, prefix: str = "") -> dict[str, Any]:
+    """A message's leaves by dotted field name (``pose.position.x``; an
+    array's elements as ``covariance[0]`` …, a sequence of messages as
+    ``poses[0].pose.position.x`` …), in field order: one row of a table."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(msg):
+        value = getattr(msg, f.name)
+        name = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            out.update(flatten(value, f"{name}."))
+        elif isinstance(value, list | tuple):
+            for i, v in enumerate(value):
+                if dataclasses.is_dataclass(v):
+                    out.update(flatten(v, f"{name}[{i}]."))
+                else:
+                    out[f"{name}[{i}]"] = v
+        else:
+            out[name] = value
+    return out
