@@ -13,6 +13,7 @@ second and, at the end, reads the node's summary. It reports
   4096 ticks);
 - RSS after the warm-up (the node tracking and the flood on for 10 % of
   the run, at least 5 s) and at the end, and its growth;
+- the node's CPU use after the warm-up (% of one core);
 - the poses the node refused from the flood, and the flood's count.
 
 Goal: no missed tick, RSS flat within 5 MB. Writes ``--out`` (JSON;
@@ -51,6 +52,15 @@ def rss_mb(pid: int) -> float | None:
     except OSError:
         return None
     return None
+
+
+def cpu_s(pid: int) -> float | None:
+    """User and system CPU time of process ``pid`` so far (s), None once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 class Flood:
@@ -138,7 +148,7 @@ def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool
     robot = subprocess.Popen(
         [*EXE, "sim-robot", "--initial-pose", START, "--duration", str(duration + 60)], env=env, stdout=subprocess.DEVNULL
     )
-    rss: list[tuple[float, float]] = []  # seconds since the node started, MB
+    rss: list[tuple[float, float, float]] = []  # seconds since the node started, MB, CPU s
     with tempfile.TemporaryDirectory() as tmp:
         try:
             time.sleep(1.0)
@@ -152,9 +162,9 @@ def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool
             for r in readers:
                 r.start()
             while node.poll() is None:
-                m = rss_mb(node.pid)
-                if m is not None:
-                    rss.append((time.monotonic() - began, m))
+                m, c = rss_mb(node.pid), cpu_s(node.pid)
+                if m is not None and c is not None:
+                    rss.append((time.monotonic() - began, m, c))
                 time.sleep(1.0)
             for r in readers:
                 r.join(10)
@@ -172,7 +182,8 @@ def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool
         raise RuntimeError(f"the node never tracked: {stdout}")
     # Warm: the node tracking and the flood on for 10 % of the run (at least 5 s).
     warm = flood.tracking_since - began + max(5.0, 0.1 * duration)
-    after = [m for t, m in rss if t >= warm]
+    after = [m for t, m, _ in rss if t >= warm]
+    timed = [(t, c) for t, _, c in rss if t >= warm]
     if len(after) < 2:
         raise RuntimeError(f"too few RSS samples after {warm:g} s: {rss}")
     result.update(
@@ -186,6 +197,7 @@ def soak(duration: float, rate: float, flood_rate: float, domain: int, log: bool
         rss_end_mb=round(after[-1], 2),
         rss_max_mb=round(max(after), 2),
         rss_growth_mb=round(after[-1] - after[0], 2),
+        node_cpu_percent=round(100 * (timed[-1][1] - timed[0][1]) / (timed[-1][0] - timed[0][0]), 1),
         log_mb=round(log_mb, 2),
         stops=next((line for line in stdout.splitlines() if line.startswith("safety stops: ")), ""),
         refused=next((line for line in stdout.splitlines() if line.startswith("pose samples refused: ")), ""),
@@ -212,7 +224,7 @@ def main() -> None:
     print(f"ticks: {r['ticks']} of {r['expected_ticks']}, missed {r['missed_ticks']}, overruns {r['overruns']}, failed {r['failed_ticks']}")
     print(f"tick time: median {r['tick_median_ms']:.3f} ms, p99 {r['tick_p99_ms']:.3f} ms, max {r['tick_max_ms']:.3f} ms")
     rss = f"RSS: {r['rss_warm_mb']:.1f} MB at {r['rss_warm_s']:g} s, {r['rss_end_mb']:.1f} MB at the end"
-    print(f"{rss}: growth {r['rss_growth_mb']:+.2f} MB")
+    print(f"{rss}: growth {r['rss_growth_mb']:+.2f} MB; the node's CPU {r['node_cpu_percent']:.1f} % of one core")
     poses = f"poses: {r['poses']} taken, {r['foreign_refused']} foreign refused unread ({r['foreign_writers']} writer)"
     print(f"{poses}; {r['safety_stops']} stops ({r['stops']})")
     met = r["missed_ticks"] == 0 and abs(r["rss_growth_mb"]) <= 5.0
