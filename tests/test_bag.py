@@ -671,3 +671,18 @@ def test_planar_pose_command_stamp_and_flatten() -> None:
     assert row["pose.covariance[35]"] == s["/odom"].pose.covariance[35] and len(row) == 3 + 1 + 7 + 36 + 6 + 36
     path_row = bag.flatten(s["/delaytrack/reference_path"])
     assert path_row["poses[2].pose.position.x"] == 1.0 and "poses[3].header.frame_id" not in path_row
+
+
+def test_sequence_gap_in_a_delaytrack_bag_is_corrupt(tmp_path: Path) -> None:
+    """delaytrack's bags number each topic's messages from 0: a message
+    missing from a chunk shows as a gap."""
+    path = tmp_path / "gap.mcap"
+    with bag.BagWriter(path, flush_every=1e9) as w:
+        for i in range(6):
+            w.write("/cmd_vel", _twist(i), T0 + i)
+            if i == 2:
+                w.flush()
+                w.counts["/cmd_vel"] += 1  # as if a message had gone
+    with pytest.raises(bag.BagCorrupt, match=r"/cmd_vel message 3 has sequence 4: messages are missing") as e:
+        bag.read_bag(path)
+    assert e.value.messages == 3 and [x.msg for x in e.value.bag.messages] == [_twist(i) for i in range(3)]

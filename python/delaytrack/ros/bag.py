@@ -650,6 +650,15 @@ def _plausible_tail(data: bytes | mmap.mmap, pos: int) -> bool:
     return True
 
 
+def _crc(data: bytes | mmap.mmap, start: int, end: int) -> int:
+    """CRC-32 of ``data[start:end]``, 16 MiB at a time (a bag may be larger
+    than is wise to copy at once)."""
+    crc = 0
+    for at in range(start, end, 1 << 24):
+        crc = zlib.crc32(data[at : min(end, at + (1 << 24))], crc)
+    return crc
+
+
 def _decompress(compression: str, data: bytes, size: int, offset: int) -> bytes:
     if compression == "":
         return data
@@ -1146,7 +1155,7 @@ class _Reader:
                 elif op == _DATA_END:
                     crc = b.u32()
                     b.done()
-                    if crc != 0 and zlib.crc32(data[:offset]) != crc:
+                    if crc != 0 and _crc(data, 0, offset) != crc:
                         raise _Corrupt(offset, "data section CRC does not match")
                     summary = offset + 9 + 4
                     break
@@ -1174,7 +1183,7 @@ class _Reader:
                         raise _Corrupt(offset, f"footer says the summary starts at byte {summary_start}, it starts at {start}")
                     if not (offsets_start == 0 or start <= offsets_start <= offset):
                         raise _Corrupt(offset, f"footer's summary offset {offsets_start} lies outside the summary")
-                    if crc != 0 and zlib.crc32(data[start : offset + 1 + 8 + 8 + 8]) != crc:
+                    if crc != 0 and _crc(data, start, offset + 1 + 8 + 8 + 8) != crc:
                         raise _Corrupt(offset, "summary CRC does not match")
                     end = offset + 9 + 20
                     tail = data[end:]
