@@ -909,7 +909,6 @@ class _Reader:
         # chunk's records) — what its message index records must say.
         self.index_due: dict[int, list[tuple[int, int]]] = {}
         self.index_seen: set[int] = set()
-        self.order = 0
 
     # -- records -------------------------------------------------------
     def schema(self, b: _Body, offset: int) -> None:
