@@ -289,6 +289,47 @@ def test_fast_decoders_give_what_cyclonedds_gives(cls: type) -> None:
     assert taken > 100
 
 
+@pytest.mark.parametrize("cls", sorted(bag._FAST_ENCODE, key=lambda c: c.__name__), ids=lambda c: c.__name__)
+def test_fast_encoders_write_what_cyclonedds_writes(cls: type) -> None:
+    """Byte for byte, on every sample and on random values: frame ids of
+    every length mod 8 (the padding before the float64s), non-ASCII text,
+    infinities, extreme stamps; a value struct cannot pack goes to
+    cyclonedds."""
+    fast = bag._FAST_ENCODE[cls]
+    msgs_ = [msg for i in range(8) for msg in samples(i).values() if type(msg) is cls]
+    rng = random.Random(11)
+    for _ in range(200):
+        frame = "".join(rng.choice("aZ_/ü€") for _ in range(rng.randrange(0, 19)))
+        stamp = m.Time(sec=rng.choice([0, -1, 2**31 - 1, -(2**31), rng.randrange(-(2**31), 2**31)]), nanosec=rng.randrange(2**32))
+        vals = [rng.choice([0.0, -0.0, float("inf"), -1e308, 5e-324, rng.uniform(-1e3, 1e3)]) for _ in range(85)]
+        h = m.Header(stamp=stamp, frame_id=frame)
+        pose = m.Pose(position=m.Point(*vals[:3]), orientation=m.Quaternion(*vals[3:7]))
+        tw = m.Twist(linear=m.Vector3(*vals[7:10]), angular=m.Vector3(*vals[10:13]))
+        msgs_ += [
+            {
+                m.Twist: tw,
+                m.PoseStamped: m.PoseStamped(header=h, pose=pose),
+                m.TwistStamped: m.TwistStamped(header=h, twist=tw),
+                m.Vector3Stamped: m.Vector3Stamped(header=h, vector=m.Vector3(*vals[13:16])),
+                m.Odometry: m.Odometry(
+                    header=h,
+                    child_frame_id=frame[::-1] + "x" * rng.randrange(4),
+                    pose=m.PoseWithCovariance(pose=pose, covariance=vals[16:52]),
+                    twist=m.TwistWithCovariance(twist=tw, covariance=vals[49:85]),
+                ),
+            }[cls]
+        ]
+    for msg in msgs_:
+        assert fast(msg) == msg.serialize() == bag.encode(msg)
+    if cls is not m.Twist:
+        out_of_range = msgs_[0]
+        out_of_range.header.stamp.sec = 2**31
+        with pytest.raises(struct.error):
+            fast(out_of_range)
+        with pytest.raises(Exception):  # noqa: B017 - whatever cyclonedds raises, encode raises too
+            bag.encode(out_of_range)
+
+
 # ---------------------------------------------------------------------------
 # Bags other programs wrote
 # ---------------------------------------------------------------------------

@@ -187,6 +187,92 @@ def type_name(msg_or_class: Any) -> str:
         raise TypeError(f"{cls.__name__} is not a ROS 2 message type delaytrack writes") from None
 
 
+# Encoders of the commonest types written with struct, byte for byte what
+# cyclonedds's ``serialize`` writes (``tests/test_bag.py`` compares them),
+# several times faster; anything they cannot pack goes to ``serialize``.
+_HEAD_LE = b"\x00\x01\x00\x00"
+_TIME = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_W3, _W6, _W7 = struct.Struct("<3d"), struct.Struct("<6d"), struct.Struct("<7d")
+_W85 = struct.Struct("<85d")
+
+
+def _put_string(b: bytearray, text: str) -> None:
+    b += bytes(-(len(b) - 4) % 4)
+    raw = text.encode("utf-8")
+    b += _U32.pack(len(raw) + 1)
+    b += raw
+    b += b"\x00"
+
+
+def _put_header(h: msgs.Header, pad: bool = True) -> bytearray:
+    """Encapsulation and Header; ``pad``: then aligned for a float64."""
+    b = bytearray(_HEAD_LE)
+    b += _TIME.pack(h.stamp.sec, h.stamp.nanosec)
+    _put_string(b, h.frame_id)
+    if pad:
+        b += bytes(-(len(b) - 4) % 8)
+    return b
+
+
+def _pose_values(p: msgs.Pose) -> tuple[float, ...]:
+    q = p.orientation
+    return (p.position.x, p.position.y, p.position.z, q.x, q.y, q.z, q.w)
+
+
+def _twist_values(t: msgs.Twist) -> tuple[float, ...]:
+    return (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z)
+
+
+def _enc_twist(msg: Any) -> bytes:
+    return _HEAD_LE + _W6.pack(*_twist_values(msg))
+
+
+def _enc_pose_stamped(msg: Any) -> bytes:
+    return bytes(_put_header(msg.header) + _W7.pack(*_pose_values(msg.pose)))
+
+
+def _enc_twist_stamped(msg: Any) -> bytes:
+    return bytes(_put_header(msg.header) + _W6.pack(*_twist_values(msg.twist)))
+
+
+def _enc_vector3_stamped(msg: Any) -> bytes:
+    v = msg.vector
+    return bytes(_put_header(msg.header) + _W3.pack(v.x, v.y, v.z))
+
+
+def _enc_odometry(msg: Any) -> bytes:
+    b = _put_header(msg.header, pad=False)
+    _put_string(b, msg.child_frame_id)
+    b += bytes(-(len(b) - 4) % 8)
+    pose, twist = msg.pose, msg.twist
+    if len(pose.covariance) != 36 or len(twist.covariance) != 36:
+        raise ValueError("covariance of 36")
+    b += _W85.pack(*_pose_values(pose.pose), *pose.covariance, *_twist_values(twist.twist), *twist.covariance)
+    return bytes(b)
+
+
+_FAST_ENCODE: dict[type[Any], Any] = {
+    msgs.Twist: _enc_twist,
+    msgs.PoseStamped: _enc_pose_stamped,
+    msgs.TwistStamped: _enc_twist_stamped,
+    msgs.Vector3Stamped: _enc_vector3_stamped,
+    msgs.Odometry: _enc_odometry,
+}
+
+
+def encode(msg: Any) -> bytes:
+    """The CDR payload of ``msg`` (encapsulation header first), as
+    ``msg.serialize()`` gives it."""
+    fast = _FAST_ENCODE.get(type(msg))
+    if fast is not None:
+        try:
+            return bytes(fast(msg))
+        except (struct.error, ValueError, TypeError, AttributeError):
+            pass
+    return bytes(msg.serialize())
+
+
 class BagWriter:
     """Writes a rosbag2 MCAP file (see the module's docstring).
 
@@ -281,7 +367,7 @@ class BagWriter:
             raise TypeError(f"{topic} carries {declared}, not {name}")
         log_time_ns = int(log_time_ns)
         publish = log_time_ns if publish_time_ns is None else int(publish_time_ns)
-        self._writer.add_message(cid, log_time=log_time_ns, data=msg.serialize(), publish_time=publish, sequence=self.counts[topic])
+        self._writer.add_message(cid, log_time=log_time_ns, data=encode(msg), publish_time=publish, sequence=self.counts[topic])
         self.counts[topic] += 1
         self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
         self._end_ns = max(self._end_ns, log_time_ns)
