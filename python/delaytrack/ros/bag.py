@@ -8,9 +8,10 @@ under its ROS name, of message encoding ``cdr``, whose metadata holds
 ``offered_qos_profiles`` (the publishers' QoS, YAML) and, from ROS 2 Jazzy
 on, ``topic_type_hash``; and messages whose data is the CDR of the message
 with its 4-byte encapsulation header (what the DDS wire carries and what
-``msg.serialize()`` of :mod:`delaytrack.ros.msgs` gives). Each message has a
-log time (when it was received or published, ns since the epoch) and a
-publish time.
+``msg.serialize()`` of :mod:`delaytrack.ros.msgs` gives; :func:`encode` and
+:func:`decode` make and read those bytes, with struct for the commonest
+types and cyclonedds for the rest). Each message has a log time (when it
+was received or published, ns since the epoch) and a publish time.
 
 Writing (:class:`BagWriter`, from one thread). Messages go into zstd-compressed chunks, each
 with the CRC-32 of its records; the chunk in progress is closed, written and
