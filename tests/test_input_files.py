@@ -123,6 +123,22 @@ def test_the_real_command_refuses_them_without_a_traceback(tmp_path: Path, case:
         assert p.returncode == 2 and len(lines) == 1 and "nested more than 16 levels deep" in lines[0], err
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["design", "--delay", "0.12", "--gains", "4,4,4", "--scenario", "{bad}"],
+        ["stability-map", "--out", "{dir}/m", "--quiet", "--scenario", "{bad}"],
+        ["sweep", "{spec}", "--out", "{dir}/runs.parquet", "--quiet"],
+    ],
+)
+def test_every_command_that_takes_a_scenario_file_refuses_it_by_name(tmp_path: Path, argv: list[str]) -> None:
+    bad = bad_file(tmp_path, "dotted")
+    spec = _write(tmp_path / "spec.toml", SPEC_TEXT.replace('"paper"', f'"{bad.name}"'))
+    rc, err = cli([a.format(bad=bad, dir=tmp_path, spec=spec) for a in argv])
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and f"{bad}: nested more than 16 levels deep" in lines[0], err
+
+
 def test_a_byte_order_mark_is_accepted(tmp_path: Path) -> None:
     bom = b"\xef\xbb\xbf"
     scenario = tmp_path / "bom.toml"
