@@ -657,6 +657,7 @@ class ControllerNode:
         self._cmd_monitor = DataReader(self._dp, cmd_topic, qos=MONITOR_QOS)
         self._own_cmd_writer = _handle(self._cmd_writer.instance_handle)
         self._cmd_publishers: set[int] = set()
+        self._watch_failed = False
         path_topic = Topic(self._dp, dds_topic_name(PATH_TOPIC), msgs.Path)
         self._path_readers = [DataReader(self._dp, path_topic, qos=qos) for qos in (PATH_QOS, PATH_VOLATILE_QOS)]
         self._seen_paths: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
@@ -778,7 +779,14 @@ class ControllerNode:
 
     def _watch_cmd_publishers(self) -> None:
         """Names each other writer matched on the command topic, once."""
-        handles = {_handle(h) for h in self._cmd_monitor.get_matched_publications()} - {self._own_cmd_writer}
+        try:
+            matched = self._cmd_monitor.get_matched_publications()
+        except Exception as e:  # noqa: BLE001 - a watch that fails must not stop the control
+            if not self._watch_failed:
+                self._watch_failed = True
+                self._warn(f"cannot list the publishers on {self.config.cmd_topic} ({type(e).__name__}: {e})")
+            return
+        handles = {_handle(h) for h in matched} - {self._own_cmd_writer}
         for h in sorted(handles - self._cmd_publishers):
             self.stats.cmd_publishers += 1
             try:
