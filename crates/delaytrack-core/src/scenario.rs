@@ -100,6 +100,11 @@ pub struct Scenario {
     pub max_linear_speed: Option<f64>,
     /// `[robot] max_angular_speed`, rad/s (None: unlimited).
     pub max_angular_speed: Option<f64>,
+    /// `[robot] max_linear_accel`, m/s²: the tracker's limit on how fast
+    /// the command it sends changes (None: unlimited; sampled mode only).
+    pub max_linear_accel: Option<f64>,
+    /// `[robot] max_angular_accel`, rad/s² (None: unlimited; sampled mode only).
+    pub max_angular_accel: Option<f64>,
     /// `[delay] input`, the input delay h the controller is designed for, s.
     pub delay: f64,
     /// `[delay] actual`, the delay the plant really applies, s (None: `delay`;
@@ -170,8 +175,13 @@ impl Scenario {
         if linear.is_none() && angular.is_none() {
             return Ok(Vec::new());
         }
-        let horizon = self.duration + self.delay;
-        let ((v, tv), (w, tw)) = self.reference.peaks(0.0, horizon, FEASIBILITY_STEP.min(horizon / 16.0));
+        // The run's span, or the path's own where it is shorter (one lap of
+        // a path that repeats: later laps have the same peaks), sampled at
+        // most FEASIBILITY_SAMPLES times, so that the check's work is
+        // bounded whatever the duration.
+        let horizon = (self.duration + self.delay).min(self.reference.horizon().max(FEASIBILITY_STEP));
+        let dt = FEASIBILITY_STEP.min(horizon / 16.0).max(horizon / FEASIBILITY_SAMPLES);
+        let ((v, tv), (w, tw)) = self.reference.peaks(0.0, horizon, dt);
         let mut warnings = Vec::new();
         for (peak, at, lim, what, unit) in [(v, tv, linear, "vd", "m/s"), (w, tw, angular, "|ωd|", "rad/s")] {
             let Some((lim, key)) = lim else { continue };
@@ -199,9 +209,11 @@ impl Scenario {
         positive("delay.input", self.delay)?;
         positive("simulation.step", self.step)?;
         positive("simulation.duration", self.duration)?;
-        // Sizes first, before anything is allocated by them: the run's
-        // steps, the delay's (every history holds h/Δ rows) and one step at
-        // least per stage.
+        // Sizes first, before anything is allocated by them: the work of
+        // the chain (stages × steps) and its stored past (stages × the
+        // delay's steps), the run's steps, the delay's (every history holds
+        // h/Δ rows) and one step at least per stage.
+        check_work(self)?;
         let actual = self.actual_delay.filter(|a| a.is_finite()).unwrap_or(0.0);
         for (key, span) in [("simulation.duration", self.duration), ("delay.input", self.delay), ("delay.actual", actual)] {
             let steps = span / self.step;
@@ -289,6 +301,15 @@ impl Scenario {
         match d.mode {
             SimulationMode::Continuous => {
                 let only = |key: &str| ConfigError::new(key, "is supported only with simulation.mode = \"sampled\"");
+                // The continuous loop's command is the law's value at every
+                // instant; limiting its rate would make it a state of the
+                // delay system, which the integrator does not have.
+                if self.max_linear_accel.is_some() {
+                    return Err(only("robot.max_linear_accel"));
+                }
+                if self.max_angular_accel.is_some() {
+                    return Err(only("robot.max_angular_accel"));
+                }
                 if d.jitter > 0.0 {
                     return Err(only("delay.jitter"));
                 }
@@ -426,6 +447,10 @@ impl Scenario {
                 linear: self.deploy.plant.max_linear_speed.unwrap_or(f64::INFINITY),
                 angular: self.deploy.plant.max_angular_speed.unwrap_or(f64::INFINITY),
             },
+            accel_limits: CommandLimits {
+                linear: self.max_linear_accel.unwrap_or(f64::INFINITY),
+                angular: self.max_angular_accel.unwrap_or(f64::INFINITY),
+            },
         })
     }
 
@@ -517,12 +542,77 @@ impl LoopVisitor for RecordRun<'_> {
 /// a run that never ends or an allocation that fails.
 pub const MAX_STEPS: usize = 100_000_000;
 
+/// The most stage-steps a run's chain computes, `predictor.stages ×
+/// simulation.duration / simulation.step`: 10⁹. Each step evaluates every
+/// stage (four times in the continuous loop), at some 10⁷ stage-steps a
+/// second on one core, so the budget is a run of minutes at most; the paper's is 1.8·10⁵, the largest the tests
+/// run 6·10⁷ (20,000 s of it, summarised). A scenario above it is a typing
+/// slip (`stages = 1e6` with `step = 1e-7` would be 6·10¹⁴) and is refused
+/// by name before anything is allocated.
+pub const MAX_STAGE_STEPS: f64 = 1e9;
+
+/// The most stage-steps of stored past, `predictor.stages × delay.input /
+/// simulation.step`: 10⁶. The continuous loop keeps every stage's state at
+/// each half step of the last h (3 numbers each, in a ring rounded up to a
+/// power of two: at most 96 bytes a stage-step, so 96 MB at the budget);
+/// the paper keeps 360, the tests 14,400 at most (120 stages of 1 ms).
+pub const MAX_STAGE_HISTORY: f64 = 1e6;
+
+/// The most numbers a recorded run keeps, rows × columns (a row holds
+/// 18 + 3n numbers for n stages): 4·10⁸, 3.2 GB of [`Trajectory`], what
+/// [`MAX_RECORDED_ROWS`] rows of the paper's three stages take; the
+/// paper's run records 1.6·10⁶. A longer run can still be summarised
+/// ([`crate::batch`]), so this is [`simulate`]'s refusal, not validation's.
+pub const MAX_RECORDED_VALUES: f64 = 4e8;
+
+/// Refuses a scenario whose chain would compute more than
+/// [`MAX_STAGE_STEPS`] or store more than [`MAX_STAGE_HISTORY`]
+/// stage-steps, naming `predictor.stages` and the step: checked first of
+/// all, on the plain numbers, so that nothing is allocated by them.
+fn check_work(s: &Scenario) -> Result<(), ConfigError> {
+    if s.predictor.kind != PredictorKind::Subpredictor {
+        return Ok(());
+    }
+    let n = s.predictor.stages as f64;
+    let steps = s.duration / s.step;
+    if n * steps > MAX_STAGE_STEPS {
+        return Err(ConfigError::new(
+            "predictor.stages",
+            format!(
+                "{n} stages × {steps:.3e} steps (simulation.duration / simulation.step = {} s / {} s) is {:.3e} stage-steps; \
+                 a run computes at most {MAX_STAGE_STEPS:.0e} (fewer stages, a coarser simulation.step or a shorter run)",
+                s.duration,
+                s.step,
+                n * steps
+            ),
+        ));
+    }
+    let past = s.delay / s.step;
+    if n * past > MAX_STAGE_HISTORY {
+        return Err(ConfigError::new(
+            "predictor.stages",
+            format!(
+                "{n} stages × {past:.3e} steps of delay (delay.input / simulation.step = {} s / {} s) is {:.3e} stage-steps to store; \
+                 a run keeps at most {MAX_STAGE_HISTORY:.0e} (fewer stages or a coarser simulation.step)",
+                s.delay,
+                s.step,
+                n * past
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The fraction of a robot limit above which a reference runs with a
 /// warning ([`Scenario::feasibility`]).
 pub const FEASIBILITY_MARGIN: f64 = 0.8;
 
 /// The sampling step of [`Scenario::feasibility`], s.
 const FEASIBILITY_STEP: f64 = 0.005;
+
+/// The most points [`Scenario::feasibility`] samples: 2·10⁶ (tens of
+/// milliseconds; 10,000 s at [`FEASIBILITY_STEP`], coarser beyond).
+const FEASIBILITY_SAMPLES: f64 = 2e6;
 
 /// The most rows [`simulate`] records: 2·10⁷ (5.5 hours at 1 ms, 4.3 GB of
 /// [`Trajectory`]); longer runs are summarised ([`crate::batch`]).
@@ -561,6 +651,24 @@ pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {
 /// [`simulate`] of a scenario already validated into `grid`, `law` and, in
 /// sampled mode, the built `tracker` (cloned here, not built again).
 fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw, tracker: Option<&Tracker>) -> Result<Trajectory, SimError> {
+    // A sampled run records a row per tick, the continuous one per step.
+    let rows = match tracker {
+        Some(t) => (scenario.duration / t.config().period).round() as usize + 1,
+        None => grid.steps + 1,
+    };
+    let columns = 18 + 3 * scenario.recorded_stages();
+    let values = rows as f64 * columns as f64;
+    if values > MAX_RECORDED_VALUES {
+        return Err(ConfigError::new(
+            "simulation.duration",
+            format!(
+                "{} s is {rows} rows to record of {columns} numbers each (predictor.stages = {}), {values:.3e} in all; \
+                 a recorded run keeps at most {MAX_RECORDED_VALUES:.0e} numbers (use a coarser step, or summarise it: delaytrack sweep)",
+                scenario.duration, scenario.predictor.stages,
+            ),
+        )
+        .into());
+    }
     if grid.steps >= MAX_RECORDED_ROWS {
         return Err(ConfigError::new(
             "simulation.duration",
@@ -608,10 +716,16 @@ mod tests {
             ..paper.clone()
         };
         assert!(simulate(&Scenario { duration: 1.0, ..none }).is_ok());
-        assert_eq!(refused_key(&Scenario { step: 1e-12, duration: 0.5, ..paper.clone() }), "simulation.duration");
-        assert_eq!(refused_key(&Scenario { duration: 1e6, ..paper.clone() }), "simulation.duration");
-        assert_eq!(refused_key(&Scenario { duration: 1e12, ..paper.clone() }), "simulation.duration");
-        assert_eq!(refused_key(&Scenario { delay: 2e5, duration: 1.0, ..paper.clone() }), "delay.input");
+        // The chain's work, stages × steps, is what these exceed first.
+        assert_eq!(refused_key(&Scenario { step: 1e-12, duration: 0.5, ..paper.clone() }), "predictor.stages");
+        assert_eq!(refused_key(&Scenario { duration: 1e6, ..paper.clone() }), "predictor.stages");
+        assert_eq!(refused_key(&Scenario { duration: 1e12, ..paper.clone() }), "predictor.stages");
+        assert_eq!(refused_key(&Scenario { delay: 2e5, duration: 1.0, ..paper.clone() }), "predictor.stages");
+        // Without a chain, by the key alone.
+        let one = PredictorSpec { kind: PredictorKind::None, stages: 1, ..paper.predictor.clone() };
+        assert_eq!(refused_key(&Scenario { step: 1e-12, duration: 0.5, predictor: one.clone(), ..paper.clone() }), "simulation.duration");
+        assert_eq!(refused_key(&Scenario { duration: 1e12, predictor: one.clone(), ..paper.clone() }), "simulation.duration");
+        assert_eq!(refused_key(&Scenario { delay: 2e5, duration: 1.0, predictor: one, ..paper.clone() }), "delay.input");
         assert_eq!(refused_key(&Scenario { actual_delay: Some(1e6), duration: 1.0, ..paper.clone() }), "delay.actual");
         // One step per stage at least: 120 stages of 1 ms make h = 0.12 s.
         s.predictor.stages = 120;

@@ -13,6 +13,13 @@
 use crate::error::ConfigError;
 use crate::rules;
 
+/// How deep a document may nest, in tables and lists: 16. A scenario is
+/// four levels deep at most (the document, a section, a key's list, a
+/// point); every reader of a document tree (TOML here, Python values in
+/// the binding) refuses a deeper one, naming the key, before its own
+/// recursion can exhaust the stack.
+pub const MAX_DEPTH: usize = 16;
+
 /// A plain configuration value, as a TOML document holds it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Value {
@@ -400,6 +407,27 @@ pub const KEYS: &[KeySpec] = &[
         sweep: true,
         only: None,
         doc: "the law's command saturation",
+    },
+    KeySpec {
+        key: "robot.max_linear_accel",
+        kind: Kind::Number(Rule::Positive),
+        default: Default::Off("unlimited"),
+        unit: "m/s²",
+        field: "max_linear_accel",
+        sweep: true,
+        only: None,
+        doc: "the tracker's acceleration limit: each tick v changes by at most this × Ts from the last command sent, and the chain is fed \
+              the limited command (as Nav2's velocity smoother does); sampled mode and the tracker only: the continuous loop refuses it",
+    },
+    KeySpec {
+        key: "robot.max_angular_accel",
+        kind: Kind::Number(Rule::Positive),
+        default: Default::Off("unlimited"),
+        unit: "rad/s²",
+        field: "max_angular_accel",
+        sweep: true,
+        only: None,
+        doc: "the same for ω: each tick it changes by at most this × Ts; sampled mode and the tracker only",
     },
     KeySpec {
         key: "delay.input",
@@ -900,7 +928,11 @@ impl Document {
             }
             let Some(s) = SECTIONS.iter().position(|s| s.name == name) else {
                 let names: Vec<&str> = SECTIONS.iter().map(|s| s.name).collect();
-                return Err(ConfigError::new(name.as_str(), format!("unknown key (expected name or one of: {})", names.join(", "))));
+                let expected = format!("expected name or one of: {}", names.join(", "));
+                if name.is_empty() {
+                    return Err(ConfigError::new("scenario", format!("has a key with an empty name ({expected})")));
+                }
+                return Err(ConfigError::new(name.as_str(), format!("unknown key ({expected})")));
             };
             let Value::Table(entries) = value else {
                 return Err(ConfigError::new(name.as_str(), format!("must be a table ([{name}]), not {}", value.describe())));

@@ -61,6 +61,23 @@
 //! | before the first accepted pose | (0, 0); the chain starts at the first pose (`waiting_ticks`) |
 //!
 //! No allocation happens after construction: every buffer is sized once.
+//!
+//! # Acceleration limits (beyond the paper)
+//!
+//! With `accel_limits` `(a_v, a_ω)` set, the command goes through a rate
+//! limiter, as Nav2's velocity smoother and ros2_control's diff drive
+//! controller have one: the limited command `s_k` follows the law's `u_k`
+//! by at most `a·Ts` a tick, per axis, and stays within the robot's clamp
+//! (so that it never winds up beyond what the wheels can get):
+//! `s_k = clamp(s_{k−1} + clamp(u_k − s_{k−1}, ±a·Ts), ±robot_limits)`.
+//! Then, in this order, the resolution grid (the grid value nearest `s_k`,
+//! within the law's limits) and the robot's clamp give what the wheels get,
+//! and that is what the chain (10) is fed, so an exact model keeps an exact
+//! prediction (tested with the limit active). Without a grid the commands
+//! sent change by at most `a·Ts` a tick; with one they are `s_k` on the
+//! grid, so a change is at most `a·Ts` plus one grid step, and `a·Ts` on
+//! average (the robot, truncating a smoother's output, gets the same). The limiter holds through stops and timeouts (the command
+//! ramps down to zero); [`Tracker::reset`] starts it again from zero.
 
 use crate::control::{CommandLimits, TrackingLaw};
 use crate::error::ConfigError;
@@ -125,6 +142,12 @@ pub struct TrackerConfig {
     /// with the truncation, so the chain sees a saturated command as the
     /// wheels get it. [`CommandLimits::NONE`] for none.
     pub robot_limits: CommandLimits,
+    /// Acceleration limits, m/s² and rad/s² (`robot.max_linear_accel`,
+    /// `robot.max_angular_accel`; Turtlebot3's Nav2 velocity smoother:
+    /// 2.5, 3.2): each tick the command may change by at most `a·Ts` per
+    /// axis from the last one (see the module's "Acceleration limits").
+    /// [`CommandLimits::NONE`] for none.
+    pub accel_limits: CommandLimits,
 }
 
 impl TrackerConfig {
@@ -192,6 +215,8 @@ pub struct Tracker {
     last_theta: f64,
     last_body: Pose,
     last_command: Command,
+    /// The rate limiter's state `s_{k−1}` (the limited command before the grid).
+    limited: Command,
     stats: TrackerStats,
 }
 
@@ -204,6 +229,8 @@ impl Tracker {
         positive("delay.input", cfg.delay)?;
         positive("timeout", cfg.timeout)?;
         positive_or_off("plant.command_resolution", cfg.command_resolution)?;
+        crate::rules::positive_limit("robot.max_linear_accel", cfg.accel_limits.linear)?;
+        crate::rules::positive_limit("robot.max_angular_accel", cfg.accel_limits.angular)?;
         let h_ticks = periods(cfg.delay, ts).ok_or_else(|| fit_error("delay.input", "h", cfg.delay, ts))?;
         let age_ticks = match positive_or_off("delay.pose_age", cfg.pose_age)? {
             None => 0,
@@ -239,6 +266,7 @@ impl Tracker {
             last_theta: 0.0,
             last_body: [0.0; 3],
             last_command: [0.0; 2],
+            limited: [0.0; 2],
             stats: TrackerStats::default(),
             cfg,
         })
@@ -330,6 +358,7 @@ impl Tracker {
         self.last_t = f64::NEG_INFINITY;
         self.last_stamp = f64::NEG_INFINITY;
         self.last_command = [0.0; 2];
+        self.limited = [0.0; 2];
         self.stats = TrackerStats::default();
     }
 
@@ -436,6 +465,7 @@ impl Tracker {
             self.stats.stopped_ticks += 1;
             u = [0.0; 2];
         }
+        u = self.rate_limited(u);
         // The chain is fed what the wheels will get.
         let applied = match self.cfg.command_resolution {
             Some(q) => {
@@ -455,6 +485,23 @@ impl Tracker {
         self.k += 1;
         self.last_command = u;
         u
+    }
+
+    /// The rate limiter (module docs, "Acceleration limits"): `u` moved at
+    /// most `a·Ts` per axis from the last limited command, within the
+    /// robot's clamp. An axis without a limit passes `u` as it is.
+    fn rate_limited(&mut self, u: Command) -> Command {
+        let (acc, clamp, ts) = (self.cfg.accel_limits, self.cfg.robot_limits, self.cfg.period);
+        let mut out = u;
+        for (i, (a, lim)) in [(acc.linear, clamp.linear), (acc.angular, clamp.angular)].into_iter().enumerate() {
+            if a.is_finite() {
+                let prev = self.limited[i];
+                let step = a * ts;
+                out[i] = (prev + (u[i] - prev).clamp(-step, step)).clamp(-lim, lim);
+            }
+        }
+        self.limited = out;
+        out
     }
 
     fn start(&mut self, body: &Pose) {
@@ -573,6 +620,7 @@ mod tests {
             timeout: 0.5,
             command_resolution: None,
             robot_limits: CommandLimits::NONE,
+            accel_limits: CommandLimits::NONE,
         }
     }
 
@@ -587,26 +635,28 @@ mod tests {
         assert!(err.problem.contains("0.013333") && err.problem.contains("0.02"), "{}", err.problem);
     }
 
-    #[test]
-    fn exact_prediction_is_a_fixed_point() {
-        // Stage j started at ξr(j h̄) of the robot at rest, u = 0: with the
-        // measured initial state the prediction stays exact (all zero
-        // injection) while the robot, driven by the same delayed commands,
-        // moves. Checked by running the tracker against the exact unicycle.
-        let mut tr = Tracker::new(paper_config(0.01, InitialPrediction::Measured)).unwrap();
+    /// Runs `cfg` (Ts = 10 ms, h = 0.12 s: 12 ticks) against the exact
+    /// discrete unicycle for `ticks` ticks, the wheels getting `wheels(sent)`
+    /// 12 ticks after it was sent. Returns the worst prediction error (the
+    /// prediction made 12 ticks earlier against the body state now) and
+    /// the commands sent.
+    fn against_exact_unicycle(cfg: TrackerConfig, wheels: impl Fn(Command) -> Command, ticks: usize) -> (f64, Vec<Command>) {
+        let mut tr = Tracker::new(cfg).unwrap();
         let mut body = world_to_body(&[0.7, -0.5, std::f64::consts::FRAC_PI_2]);
         let mut past = vec![[0.0; 2]; 12];
         let mut worst: f64 = 0.0;
         let mut preds = Vec::new();
-        for k in 0..2000 {
+        let mut sent = Vec::new();
+        for k in 0..ticks {
             let t = k as f64 * 0.01;
             let u = tr.update(t, Some(PoseSample { stamp: t, pose: body_to_world(&body) }));
+            sent.push(u);
             preds.push(tr.prediction());
             if k >= 12 {
                 let p = preds[k - 12];
                 worst = worst.max((0..3).map(|i| (p[i] - body[i]).abs()).fold(0.0, f64::max));
             }
-            past.push(u);
+            past.push(wheels(u));
             let ud = past[past.len() - 13];
             // Exact unicycle over one period with held ud.
             let a = 0.5 * ud[1] * 0.01;
@@ -616,7 +666,69 @@ mod tests {
             let (pr, pi) = (0.01 * sinc * a.cos(), -0.01 * sinc * a.sin());
             body = [er * zr - ei * zi + pr * ud[0], er * zi + ei * zr + pi * ud[0], body[2] + ud[1] * 0.01];
         }
+        (worst, sent)
+    }
+
+    #[test]
+    fn exact_prediction_is_a_fixed_point() {
+        // Stage j started at ξr(j h̄) of the robot at rest, u = 0: with the
+        // measured initial state the prediction stays exact (all zero
+        // injection) while the robot, driven by the same delayed commands,
+        // moves. Checked by running the tracker against the exact unicycle.
+        let (worst, _) = against_exact_unicycle(paper_config(0.01, InitialPrediction::Measured), |u| u, 2000);
         assert!(worst < 1e-12, "{worst}");
+    }
+
+    /// The ticks on which the limiter held the change of axis `i` to `a·Ts`
+    /// (the limit was active), and the largest change of that axis, the
+    /// first command's from rest included.
+    fn limited_ticks(sent: &[Command], i: usize, a_ts: f64) -> (usize, f64) {
+        let from_rest: Vec<Command> = std::iter::once([0.0; 2]).chain(sent.iter().copied()).collect();
+        let deltas: Vec<f64> = from_rest.windows(2).map(|w| (w[1][i] - w[0][i]).abs()).collect();
+        (deltas.iter().filter(|d| (**d - a_ts).abs() < 1e-12).count(), deltas.iter().copied().fold(0.0, f64::max))
+    }
+
+    #[test]
+    fn acceleration_limits_keep_the_prediction_exact() {
+        // 0.5 m/s² and 1 rad/s² at Ts = 10 ms: 5 mm/s and 10 mrad/s a tick,
+        // which the law's first commands exceed (the robot starts 0.5 m off
+        // the path), so the limiter is active for many ticks. The chain is
+        // fed the limited command, so an exact model still predicts exactly.
+        let cfg =
+            TrackerConfig { accel_limits: CommandLimits { linear: 0.5, angular: 1.0 }, ..paper_config(0.01, InitialPrediction::Measured) };
+        let (worst, sent) = against_exact_unicycle(cfg, |u| u, 2000);
+        assert!(worst < 1e-12, "{worst}");
+        let (active_v, max_dv) = limited_ticks(&sent, 0, 0.005);
+        let (active_w, max_dw) = limited_ticks(&sent, 1, 0.01);
+        assert!(active_v > 50 && active_w > 10, "limit active on {active_v}, {active_w} ticks");
+        assert!(max_dv <= 0.005 + 1e-15 && max_dw <= 0.01 + 1e-15, "{max_dv} {max_dw}");
+        // Without the limits the first command jumps from rest by more.
+        let (_, free) = against_exact_unicycle(paper_config(0.01, InitialPrediction::Measured), |u| u, 2000);
+        let (free_dv, free_dw) = (limited_ticks(&free, 0, 0.005).1, limited_ticks(&free, 1, 0.01).1);
+        assert!(free_dv > 0.01 && free_dw > 0.02, "{free_dv} {free_dw}");
+    }
+
+    #[test]
+    fn acceleration_limits_with_the_grid_and_the_robots_clamp_keep_the_prediction_exact() {
+        // The Turtlebot3 case: the wheels get the sent command truncated to
+        // 0.01 and clamped to 0.26 m/s, 1.82 rad/s; the smoother's 2.5 m/s²
+        // and 3.2 rad/s² (25 mm/s and 32 mrad/s a tick here).
+        let robot = CommandLimits { linear: 0.26, angular: 1.82 };
+        let cfg = TrackerConfig {
+            command_resolution: Some(0.01),
+            robot_limits: robot,
+            accel_limits: CommandLimits { linear: 2.5, angular: 3.2 },
+            ..paper_config(0.01, InitialPrediction::Measured)
+        };
+        let wheels = |u: Command| robot.apply([crate::plant::truncated(u[0], 0.01), crate::plant::truncated(u[1], 0.01)]);
+        let (worst, sent) = against_exact_unicycle(cfg, wheels, 2000);
+        assert!(worst < 1e-12, "{worst}");
+        // On the grid, a change is at most a·Ts plus one grid step.
+        let read: Vec<Command> = sent.iter().map(|u| wheels(*u)).collect();
+        let (_, max_dv) = limited_ticks(&read, 0, 0.025);
+        let (_, max_dw) = limited_ticks(&read, 1, 0.032);
+        assert!(max_dv <= 0.035 + 1e-12 && max_dw <= 0.042 + 1e-12, "{max_dv} {max_dw}");
+        assert!(read.iter().all(|u| u[0].abs() <= 0.26 && u[1].abs() <= 1.82));
     }
 
     #[test]

@@ -30,6 +30,7 @@ fn tracker_config() -> TrackerConfig {
         timeout: 0.5,
         command_resolution: None,
         robot_limits: CommandLimits::NONE,
+        accel_limits: CommandLimits::NONE,
     }
 }
 

@@ -14,6 +14,7 @@ use delaytrack_core::{
 fn the_papers_scenario_gives_the_papers_tracker() {
     let mut s = Scenario::paper();
     s.max_linear_speed = Some(0.3);
+    s.max_linear_accel = Some(2.5);
     s.deploy.plant = PlantSpec { command_resolution: Some(0.01), max_linear_speed: Some(0.26), ..PlantSpec::default() };
     let expected = TrackerConfig {
         period: 0.01,
@@ -27,6 +28,7 @@ fn the_papers_scenario_gives_the_papers_tracker() {
         timeout: 0.5,
         command_resolution: Some(0.01),
         robot_limits: CommandLimits { linear: 0.26, angular: f64::INFINITY },
+        accel_limits: CommandLimits { linear: 2.5, angular: f64::INFINITY },
     };
     assert_eq!(s.tracker_config(0.01, Some(0.03)).unwrap(), expected);
     // Without a predictor the law acts on the pose: no stages.

@@ -12,7 +12,7 @@ use crate::predictor::InitialPrediction;
 use std::sync::Arc;
 
 use crate::reference::{Circle, Lemniscate, Samples, WaypointOptions, Waypoints};
-use crate::schema::{Document, Value};
+use crate::schema::{Document, Value, MAX_DEPTH};
 use crate::sim::Grid;
 use crate::tracker::Tracker;
 use crate::trajectory::Trajectory;
@@ -23,21 +23,38 @@ use crate::{DeploySpec, PredictorKind, ReferenceSpec};
 pub const PAPER_TOML: &str = include_str!("../../../../scenarios/paper.toml");
 
 impl Value {
-    /// A TOML document as a value tree (dates are refused: no key takes one).
+    /// A TOML document as a value tree (dates are refused: no key takes
+    /// one; nesting deeper than [`MAX_DEPTH`] is refused by the key it is under).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let table: toml::Table = text.parse().map_err(|e| ConfigError::new("scenario", format!("not valid TOML: {e}")))?;
-        fn convert(v: toml::Value) -> Result<Value, ConfigError> {
+        fn convert(v: toml::Value, path: &str, depth: usize) -> Result<Value, ConfigError> {
+            let name = if path.is_empty() { "scenario" } else { path };
+            if depth > MAX_DEPTH {
+                return Err(ConfigError::new(name, format!("nests more than {MAX_DEPTH} levels deep")));
+            }
             Ok(match v {
                 toml::Value::String(s) => Value::Str(s),
                 toml::Value::Integer(i) => Value::Int(i),
                 toml::Value::Float(x) => Value::Float(x),
                 toml::Value::Boolean(b) => Value::Bool(b),
-                toml::Value::Datetime(d) => return Err(ConfigError::new("scenario", format!("a date ({d}) is not a scenario value"))),
-                toml::Value::Array(a) => Value::List(a.into_iter().map(convert).collect::<Result<_, _>>()?),
-                toml::Value::Table(t) => Value::Table(t.into_iter().map(|(k, v)| Ok((k, convert(v)?))).collect::<Result<_, _>>()?),
+                toml::Value::Datetime(d) => return Err(ConfigError::new(name, format!("a date ({d}) is not a scenario value"))),
+                toml::Value::Array(a) => Value::List(a.into_iter().map(|v| convert(v, path, depth + 1)).collect::<Result<_, _>>()?),
+                toml::Value::Table(t) => Value::Table(
+                    t.into_iter()
+                        .map(|(k, v)| {
+                            // Named down to `section.key`, as a document is.
+                            let dotted = match depth {
+                                0 => k.clone(),
+                                1 => format!("{path}.{k}"),
+                                _ => path.to_string(),
+                            };
+                            Ok((k, convert(v, &dotted, depth + 1)?))
+                        })
+                        .collect::<Result<_, _>>()?,
+                ),
             })
         }
-        convert(toml::Value::Table(table))
+        convert(toml::Value::Table(table), "", 0)
     }
 }
 
@@ -119,6 +136,8 @@ impl Scenario {
             initial_pose: doc.numbers3("robot.initial_pose").ok_or_else(|| missing("robot.initial_pose"))?,
             max_linear_speed: doc.number("robot.max_linear_speed"),
             max_angular_speed: doc.number("robot.max_angular_speed"),
+            max_linear_accel: doc.number("robot.max_linear_accel"),
+            max_angular_accel: doc.number("robot.max_angular_accel"),
             delay: number("delay.input")?,
             actual_delay: doc.number("delay.actual"),
             noise,
