@@ -8,9 +8,11 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use crate::errors::scenario_error;
 
-/// How deep a document may nest: a scenario is three levels deep, and a
-/// deeper one is refused before it can exhaust the stack.
-const MAX_DEPTH: usize = 32;
+/// How deep a document may nest ([`core::schema::MAX_DEPTH`], 16): the
+/// conversion recurses once a level, so a deeper one (or a list that holds
+/// itself) is refused, as a `ScenarioError` naming the key, before it can
+/// exhaust the stack.
+use core::schema::MAX_DEPTH;
 
 /// A plain Python value as a [`core::Value`]; `path` (the dotted key so
 /// far) names it in errors. `None` inside a table means "absent" and is
