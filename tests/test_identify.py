@@ -93,3 +93,19 @@ def test_too_few_samples_are_refused() -> None:
     t = np.arange(5) * PERIOD
     with pytest.raises(IdentificationError, match="too few samples"):
         identify_delay(t, t, t, t, t, t, t)
+
+
+@pytest.mark.parametrize("delay", [0.03, 0.10, 0.25])
+def test_the_suggested_chain_is_on_the_control_grid_and_meets_the_design_bound(delay: float) -> None:
+    from delaytrack.design import design
+    from delaytrack.identify import suggest_chain
+
+    scenario = delaytrack.load_scenario("scenarios/turtlebot3.toml")
+    chain = suggest_chain(delay, PERIOD, (4.0, 4.0, 4.0), scenario, injected=0.12)
+    periods = round(chain.input_delay / PERIOD)
+    assert abs(periods * PERIOD - chain.input_delay) < 1e-12
+    assert abs(chain.input_delay - (delay + 0.12)) <= PERIOD / 2 + 1e-12  # rounded to the grid
+    assert chain.n_min == design(chain.input_delay, (4.0, 4.0, 4.0), scenario=scenario).n_min
+    assert chain.stages >= chain.n_min and periods % chain.stages == 0  # h̄ = h/n whole periods
+    # The least such n: no smaller one qualifies.
+    assert not any(periods % k == 0 for k in range(chain.n_min, chain.stages))

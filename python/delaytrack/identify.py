@@ -38,10 +38,15 @@ Units: s, m, rad, m/s, rad/s.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from delaytrack.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -389,3 +394,53 @@ def identify_delay(
         samples=n,
         segment=w,
     )
+
+
+@dataclass(frozen=True)
+class ChainSuggestion:
+    """The chain to build for a measured delay.
+
+    Attributes
+    ----------
+    input_delay : float
+        ``delay.input``, s: the injected delay plus the one identified,
+        rounded to a whole number of control periods (the tracker needs
+        h̄ = h/n on the control grid).
+    stages : int
+        ``predictor.stages``: the design tool's n_min for the scenario's
+        gains (Corollary 1 (31)), raised, if need be, to the least n that
+        puts h/n on the control grid; at most h/Ts (h̄ = Ts), which is
+        below n_min only when the control period is too long for the
+        gains (``stages < n_min`` then says so).
+    n_min : int
+        The design tool's n_min itself.
+    control_period : float
+        Ts, s, the grid both are rounded to.
+    """
+
+    input_delay: float
+    stages: int
+    n_min: int
+    control_period: float
+
+
+def suggest_chain(
+    delay: float, control_period: float, gains: Sequence[float], scenario: Scenario | None = None, injected: float = 0.0
+) -> ChainSuggestion:
+    """``delay.input`` and ``predictor.stages`` for a delay identified by
+    :func:`identify_delay` (s), at control period ``control_period`` (s),
+    with stage gains ``gains`` (1/s) and ``injected`` s of delay added in
+    software ahead of the measured loop."""
+    from delaytrack.design import design
+
+    if not (math.isfinite(control_period) and control_period > 0):
+        raise IdentificationError(f"control period must be a finite number > 0, not {control_period!r}")
+    total = delay + injected
+    periods = max(1, round(total / control_period))
+    h = periods * control_period
+    n_min = design(h, gains, scenario=scenario).n_min
+    # The least n >= n_min dividing the delay's periods (more stages cost a
+    # little computation and shorten h̄, which the bound only welcomes);
+    # h̄ cannot go below one period, so n is at most their number.
+    n = next((k for k in range(n_min, periods + 1) if periods % k == 0), periods)
+    return ChainSuggestion(input_delay=h, stages=n, n_min=n_min, control_period=control_period)
