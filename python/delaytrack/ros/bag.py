@@ -389,6 +389,12 @@ class BagWriter:
             self._file.flush()
         self._last_flush = time.monotonic()
 
+    def flush_due(self) -> None:
+        """:meth:`flush` when the last flush is ``flush_every`` old (for a
+        caller's timer: messages may pause, the flush must not)."""
+        if time.monotonic() - self._last_flush >= self._flush_every:
+            self.flush()
+
     def close(self) -> None:
         """Writes the last chunk, rosbag2's own metadata record and the
         summary, and closes the file (idempotent)."""
