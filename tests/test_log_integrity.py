@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -30,7 +31,9 @@ LOOPBACK = ROOT / "dds" / "loopback.xml"
 os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
 
 from delaytrack.ros import log as flightlog  # noqa: E402
+from delaytrack.ros.bag import read_bag  # noqa: E402
 from delaytrack.ros.log import FlightLog, FlightLogData, LogCut, LogError, LogFieldError, read_log  # noqa: E402
+from delaytrack.ros.logdata import load_run  # noqa: E402
 
 EXE = [sys.executable, "-m", "delaytrack.cli"]
 SCENARIO = ROOT / "scenarios" / "turtlebot3.toml"
@@ -311,7 +314,7 @@ def test_sigkill_of_the_node_leaves_every_message_up_to_the_last_flush(tmp_path)
         # appear at a flush, so the kill falls half-way between two.
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and node.poll() is None:
-            if log.exists() and len(read_log(log)["/cmd_vel"]) > 0:
+            if log.exists() and len(load_run(log).cmd_t) > 0:
                 break
             time.sleep(0.2)
         if node.poll() is not None:
@@ -328,26 +331,24 @@ def test_sigkill_of_the_node_leaves_every_message_up_to_the_last_flush(tmp_path)
         out, err = robot.communicate(timeout=30)
     assert node.returncode == -signal.SIGKILL
 
-    data = read_log(log)  # never raises: a cut, not corruption
-    assert data.cut is not None and "no footer" in data.cut
-    commands, poses = data["/cmd_vel"], [p for p in data["/pose"] if p["valid"]]
-    assert len(commands) > 2 * rate and poses
-    # Up to within a flush of the kill: the node's clock (t) mapped to the
-    # wall clock by the poses' stamps (the robot stamps them with its wall
-    # clock as it publishes them).
-    offset = min(p["t"] - p["stamp"] for p in poses)
-    last = max(commands[-1]["t"], poses[-1]["t"]) - offset
+    # The node's log is a rosbag2 MCAP; never raises: a cut, not corruption.
+    bag = read_bag(log)
+    run = load_run(log)
+    assert bag.cut is not None and "no footer" in bag.cut and run.cut == bag.cut
+    commands = run.cmd_t
+    assert len(commands) > 2 * rate and run.pose_valid.sum() > 0
+    # Up to within a flush of the kill: log times are the wall clock.
+    last = max(commands[-1], run.pose_t[-1])
     assert killed_at - last < flush_every + 0.5, f"last message {killed_at - last:.2f} s before the kill"
     # Contiguous: no gap between commands longer than a few ticks.
-    t = [c["t"] for c in commands]
-    gaps = [b - a for a, b in zip(t, t[1:], strict=False)]
+    gaps = np.diff(commands)
     assert max(gaps) < 0.5, f"a gap of {max(gaps):.2f} s in the commands"
     # None missing: the robot obeyed every command the node published; the
     # log holds all of them but those written after its last flush.
     received = int(re.search(r"(\d+) commands", out).group(1))
     lost = received - len(commands)
     assert -2 <= lost <= rate * flush_every + 5, f"robot obeyed {received}, log holds {len(commands)}"
-    # Sequences count from 0 on every channel (read_log checks each against
+    # Sequences count from 0 on every channel (read_bag checks each against
     # its index), and the mcap library's reader sees the same messages.
     from mcap.stream_reader import StreamReader
 
@@ -358,7 +359,7 @@ def test_sigkill_of_the_node_leaves_every_message_up_to_the_last_flush(tmp_path)
                 seen.setdefault(record.channel_id, []).append(record.sequence)
     except Exception:
         pass  # its reader stops at the incomplete last record
-    assert sorted(len(s) for s in seen.values()) == sorted(len(r) for r in data.values() if r)
+    assert sorted(len(s) for s in seen.values()) == sorted(info.count for info in bag.topics.values() if info.count)
     assert all(s == list(range(len(s))) for s in seen.values())
 
     p = subprocess.run([*EXE, "plot", str(log), "--out", str(tmp_path / "fig")], capture_output=True, text=True, timeout=120)

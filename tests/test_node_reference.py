@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from delaytrack.ros import msgs
-from delaytrack.ros.log import read_log
+from delaytrack.ros.logdata import flight_rows, load_run
 from delaytrack.ros.node import PATH_BLEND, PathRefused, reference_from_path
 from delaytrack.ros.topics import (
     PATH_QOS,
@@ -36,6 +36,13 @@ from delaytrack.ros.topics import (
 )
 from delaytrack.scenario import load_scenario
 from test_ros import SCENARIO, domain_for, finish, reference_pose, start
+
+
+def read_log(path):
+    """The node's log (a rosbag2 MCAP) in the old flight log's channels
+    (delaytrack.ros.logdata.flight_rows: t on the node's reference clock)."""
+    return flight_rows(load_run(path))
+
 
 ROBOT_START = "0.7,0.0,1.5707963267948966"  # the lemniscate's start, scenarios/turtlebot3.toml
 H = 0.12  # s, scenarios/turtlebot3.toml's delay

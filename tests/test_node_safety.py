@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from delaytrack.ros import msgs
-from delaytrack.ros.log import read_log
+from delaytrack.ros.logdata import flight_rows, load_run
 from delaytrack.ros.node import (
     FAILING_FOR,
     LOCK_WINDOW,
@@ -39,6 +39,13 @@ from delaytrack.ros.sim_robot import command_for
 from delaytrack.ros.topics import COMMAND_QOS, PREDICTED_POSE_TOPIC, SENSOR_QOS, STATE_QOS, dds_topic_name
 from delaytrack.scenario import load_scenario
 from test_ros import EXE, SCENARIO, domain_for, env, finish, reference_pose, start
+
+
+def read_log(path):
+    """The node's log (a rosbag2 MCAP) in the old flight log's channels
+    (delaytrack.ros.logdata.flight_rows: t on the node's reference clock)."""
+    return flight_rows(load_run(path))
+
 
 Q = msgs.quaternion_from_yaw(0.3)
 UNIT = (Q.x, Q.y, Q.z, Q.w)

@@ -229,9 +229,21 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     robot.add_argument(
         "--plant", choices=("kinematic", "mujoco"), default="kinematic", help="kinematic unicycle or the MuJoCo robot (needs mujoco)"
     )
-    plot = sub.add_parser("plot", help="draw a node's MCAP flight log")
-    plot.add_argument("log", type=Path, help="FILE.mcap written by delaytrack node --log")
+    plot = sub.add_parser("plot", help="draw a run's figures from a node's log or any rosbag2 MCAP with poses and cmd_vel")
+    plot.add_argument("log", type=Path, help="FILE.mcap (delaytrack node --log, ros2 bag record) or a bag directory")
     plot.add_argument("--out", type=Path, required=True, help="output directory")
+    _log_topic_arguments(plot)
+    plot.add_argument("--scenario", type=Path, help="the reference of a bag without the node's: the tracking error against it")
+    export = sub.add_parser("export", help="one CSV per topic of a log, for MATLAB and spreadsheets")
+    export.add_argument("log", type=Path, help="FILE.mcap (delaytrack node --log, ros2 bag record) or a bag directory")
+    export.add_argument("--out", type=Path, required=True, help="output directory")
+
+
+def _log_topic_arguments(p: argparse.ArgumentParser) -> None:
+    """``--pose-topic``, ``--cmd-topic``, ``--pose-type`` of the commands that read logs."""
+    p.add_argument("--pose-topic", help="the pose or odometry topic (default: the node's, or the bag's one pose topic)")
+    p.add_argument("--cmd-topic", help="the velocity command topic (default: /cmd_vel, or the bag's one command topic)")
+    p.add_argument("--pose-type", choices=("pose", "odom"), help="take the pose topic of this type (PoseStamped or Odometry)")
 
 
 def _pose(text: str) -> tuple[float, float, float]:
@@ -335,46 +347,81 @@ def _sim_robot(args: argparse.Namespace) -> int:
     return robot_main(config)
 
 
-def _plot_log(args: argparse.Namespace) -> int:
-    """Draws a flight log's figures. A log cut short at its end (the node
-    was killed) is drawn up to its last flush, with one note on stderr, exit
-    0. A corrupt log is drawn up to the corrupt record, with one line on
-    stderr naming its byte offset and the messages read, exit 2. A message
-    without a field, or a file that is not a flight log: one line, exit 2,
-    no figures."""
-    try:
-        from delaytrack.ros.log import LogCut, LogError, read_log
-        from delaytrack.ros.logplot import plot_log
-    except ImportError as e:
-        raise UsageError(f"plot needs the extra delaytrack[ros] (mcap): {e}") from None
-
-    if args.log.is_dir():
-        raise UsageError(f"{args.log}: is a directory, not an MCAP file")
-    if not args.log.is_file():
+def _log_path(args: argparse.Namespace) -> None:
+    """Refuses a log that does not exist and an --out that cannot be made."""
+    if not args.log.exists():
         raise UsageError(f"{args.log}: no such file")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
-    cut: LogCut | None = None
+
+
+def _plot_log(args: argparse.Namespace) -> int:
+    """Draws a run's figures from a log (the node's rosbag2 MCAP, another
+    program's rosbag2 MCAP or bag directory, an old JSON flight log; see
+    delaytrack.ros.logdata). A log cut short at its end (the writer was
+    killed) is drawn up to its last flush, with one note on stderr, exit 0.
+    A corrupt log is drawn up to the corrupt record, with one line on stderr
+    naming its byte offset and the messages read, exit 2. A message without
+    a field (old JSON logs), a file that is not a log, no pose or command
+    topic, a topic named that the log lacks: one line, exit 2, no figures."""
     try:
-        log = read_log(args.log)
-    except LogCut as e:
-        cut, log = e, e.log
-    except LogError as e:
+        from delaytrack.ros.logdata import RunCorrupt, RunError, load_run
+        from delaytrack.ros.logplot import plot_log
+    except ImportError as e:
+        raise UsageError(f"plot needs the extra delaytrack[ros] (mcap): {e}") from None
+
+    _log_path(args)
+    scenario = _scenario_file(args.scenario) if args.scenario is not None else None
+    cut: RunCorrupt | None = None
+    try:
+        run = load_run(args.log, args.pose_topic, args.cmd_topic, args.pose_type)
+    except RunCorrupt as e:
+        cut, run = e, e.run
+    except RunError as e:
         raise UsageError(str(e)) from None
     try:
-        written = plot_log(log, args.out, cut_at=cut.offset if cut else None)
+        written = plot_log(run, args.out, cut_at=cut.offset if cut else None, scenario=scenario)
     except OSError as e:
         print(f"delaytrack: {e}", file=sys.stderr)
         return 1
     for path in written:
         print(f"wrote {path}")
     if cut is not None:
-        print(f"delaytrack: error: {cut} (the figures show those)", file=sys.stderr)
+        print(f"delaytrack: error: {_one_line(cut)} (the figures show those)", file=sys.stderr)
         return 2
-    if log.cut is not None:
-        print(f"delaytrack: note: {log.cut}", file=sys.stderr)
+    if run.cut is not None:
+        print(f"delaytrack: note: {run.cut}", file=sys.stderr)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    """One CSV per topic of a log (delaytrack.ros.logdata.export_csv). Exit
+    codes as plot's: a cut log exports what it holds (a note, exit 0); a
+    corrupt one what was read before the corrupt record (one line, exit 2)."""
+    try:
+        from delaytrack.ros.logdata import RunCorrupt, RunError, export_csv
+    except ImportError as e:
+        raise UsageError(f"export needs the extra delaytrack[ros] (mcap): {e}") from None
+
+    _log_path(args)
+    try:
+        written, cut, notes = export_csv(args.log, args.out)
+    except RunCorrupt as e:
+        print(f"delaytrack: error: {_one_line(e)} (the CSV files hold those)", file=sys.stderr)
+        return 2
+    except RunError as e:
+        raise UsageError(str(e)) from None
+    except OSError as e:
+        print(f"delaytrack: {e}", file=sys.stderr)
+        return 1
+    for path, rows in written:
+        print(f"wrote {path} ({rows} rows)")
+    for note in notes:
+        print(f"delaytrack: note: {note}", file=sys.stderr)
+    if cut is not None:
+        print(f"delaytrack: note: {cut}", file=sys.stderr)
     return 0
 
 
@@ -564,6 +611,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _sim_robot(args)
         if args.command == "plot":
             return _plot_log(args)
+        if args.command == "export":
+            return _export(args)
         raise UsageError(f"unknown command {args.command!r}")
     except (UsageError, ScenarioError) as e:
         print(f"delaytrack: error: {_one_line(e)}", file=sys.stderr)

@@ -265,6 +265,9 @@ def _series(messages: list[rosbag.BagMessage]) -> Series:
 def _from_bag(data: rosbag.BagData, pose_topic: str | None, cmd_topic: str | None, pose_type: str | None, lenient: bool = False) -> Run:
     types = _pose_types(pose_type)
     ours = _node_wrote(data)
+    # A bag without messages (a writer killed before its first flush) is an
+    # empty run, not a bag without a pose topic.
+    lenient = lenient or not data.messages
     cmd_pref: tuple[str, ...] = PREFERRED_CMD_TOPICS
     pose_pref: tuple[str, ...] = PREFERRED_POSE_TOPICS
     if ours and data.command_line:
@@ -434,3 +437,96 @@ def flight_rows(run: Run) -> dict[str, list[dict[str, Any]]]:
         "/reference_path": [{"t": t - o, "x": list(xs), "y": list(ys)} for t, xs, ys in run.paths],
         "/event": [{"t": t - o, "message": m} for t, m in run.events],
     }
+
+
+def csv_name(topic: str) -> str:
+    """The CSV file of a topic: its name without the leading slash, the
+    others replaced by ``_`` (``/delaytrack/tracking_error`` →
+    ``delaytrack_tracking_error.csv``)."""
+    stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in topic.strip("/").replace("/", "_"))
+    return f"{stem or 'topic'}.csv"
+
+
+def export_csv(path: str | Path, out: str | Path) -> tuple[list[tuple[Path, int]], str | None, list[str]]:
+    """One CSV per topic of the log ``path`` in ``out``: a header row, then
+    one row per message, ``t`` (log time, s) first, then the message's
+    flattened fields (:func:`delaytrack.ros.bag.flatten`; an old JSON log's
+    fields as they are, arrays as ``x[0]`` …), for MATLAB
+    (``readtable``) and spreadsheets. A topic whose messages vary in shape
+    (a path's poses) has the union of their columns, empty where a
+    message has none. The scenario the log holds goes to ``scenario.toml``.
+
+    Returns (each CSV and its row count, the cut note or None, notes on
+    topics not exported). Raises :class:`RunCorrupt` after writing what
+    was read before a corrupt record (its ``run`` is empty), and
+    :class:`RunError` for a file that is not a log.
+    """
+    import csv
+
+    path, out = Path(path), Path(out)
+    corrupt: rosbag.BagCorrupt | None = None
+    notes: list[str] = []
+    scenario: str | None = None
+    try:
+        data = rosbag.read_bag(path)
+    except rosbag.BagCorrupt as e:
+        corrupt, data = e, e.bag
+    except rosbag.NotABag as e:
+        if e.profile is None or path.is_dir():
+            raise RunError(str(e)) from None
+        data = None
+    except rosbag.BagError as e:
+        raise RunError(str(e)) from None
+    if data is not None:
+        tables = topic_rows(data)
+        cut = data.cut
+        scenario = data.scenario
+        notes = [f"{topic}: not exported ({why})" for topic, why in sorted(data.skipped.items())]
+    else:
+        from delaytrack.ros.log import LogCut, LogError, read_log
+
+        json_corrupt: LogCut | None = None
+        try:
+            log = read_log(path)
+        except LogCut as e:
+            json_corrupt, log = e, e.log
+        except LogError as e:
+            raise RunError(str(e)) from None
+        tables = {}
+        for topic, rows in log.items():
+            flat = []
+            for r in rows:
+                row: dict[str, Any] = {"t": r.get("t")}
+                for k, v in r.items():
+                    if isinstance(v, list):
+                        row.update({f"{k}[{i}]": x for i, x in enumerate(v)})
+                    elif k != "t":
+                        row[k] = v
+                flat.append(row)
+            tables[topic] = flat
+        cut = log.cut
+        if json_corrupt is not None:
+            _write_tables(tables, out, csv)
+            raise RunCorrupt(str(json_corrupt), json_corrupt.offset, Run(path=path, kind="json"))
+    written = _write_tables(tables, out, csv)
+    if scenario is not None:
+        (out / "scenario.toml").write_text(scenario, encoding="utf-8")
+    if corrupt is not None:
+        raise RunCorrupt(str(corrupt), corrupt.offset, Run(path=path))
+    return written, cut, notes
+
+
+def _write_tables(tables: dict[str, list[dict[str, Any]]], out: Path, csv: Any) -> list[tuple[Path, int]]:
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for topic, rows in sorted(tables.items()):
+        columns: dict[str, None] = {"t": None}
+        for r in rows:
+            columns.update(dict.fromkeys(r))
+        target = out / csv_name(topic)
+        with target.open("w", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, fieldnames=list(columns), restval="")
+            w.writeheader()
+            w.writerows(rows)
+        written.append((target, len(rows)))
+    return written

@@ -1,73 +1,122 @@
-"""``delaytrack plot FILE.mcap --out DIR``: the simulator's figures from a
-node's flight log (:mod:`delaytrack.ros.log`).
+"""``delaytrack plot LOG --out DIR``: the simulator's figures from a run's
+log (:func:`delaytrack.ros.logdata.load_run`: the node's rosbag2 MCAP, any
+other rosbag2 MCAP with a pose and a command topic, an old JSON flight log).
 
 Writes ``xy.png`` (desired against travelled path, cf. Fig. 12),
-``tracking_errors.png`` (cf. Fig. 6) and ``commands.png`` (the commands
-published, cf. Fig. 8).
+``tracking_errors.png`` (the errors e1, e2, e3 of eq. (34), cf. Fig. 6)
+and ``commands.png`` (the commands published, cf. Fig. 8; stops shaded
+when the log says why each command went out).
 
-A log cut short at its end (the node was killed) is drawn up to its last
+The node's logs hold their reference and tracking error. For another bag
+the desired path and the errors come from a scenario (``--scenario``): its
+reference from t = 0 at the first command (when the node would have
+started it), the errors (34) of each pose against it; without one, the
+path figure shows the travelled path alone and the error figure is empty.
+
+A log cut short at its end (the writer was killed) is drawn up to its last
 whole chunk. A corrupt log is drawn up to the record where reading stopped
-(:class:`delaytrack.ros.log.LogCut` carries what was read before it), and
+(:class:`delaytrack.ros.logdata.RunCorrupt` carries what was read), and
 the figures' titles say where it was cut.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from delaytrack.plots import path_figure, plt, save
-from delaytrack.ros.log import FlightLogData, read_log
+from delaytrack.ros.logdata import Run, load_run
+from delaytrack.scenario import Scenario
 
 
-def _column(rows: list[dict[str, Any]], key: str) -> np.ndarray:
-    return np.array([r[key] for r in rows], dtype=float)
+def scenario_errors(run: Run, scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The scenario's reference and the tracking errors (34) of the run's
+    accepted poses against it, the reference timed from the first command
+    (from the first pose when there is none): (pose times on that clock
+    (s), reference (n, 3): x, y, θ, errors (n, 3): e1, e2, e3)."""
+    from delaytrack.ros.node import make_tracker
+
+    ok = run.pose_valid
+    t0 = float(run.cmd_t[0]) if len(run.cmd_t) else run.t0
+    t = run.pose_t[ok] - t0
+    keep = t >= 0.0
+    t = t[keep]
+    poses = np.column_stack([run.x[ok], run.y[ok], run.theta[ok]])[keep]
+    tracker = make_tracker(scenario, 0.02)
+    ref = np.array([tracker.reference(float(s)) for s in t], dtype=float).reshape(-1, 3)
+    err = np.array([tracker.tracking_error(float(s), (float(p[0]), float(p[1]), float(p[2]))) for s, p in zip(t, poses, strict=True)])
+    return t, ref, err.reshape(-1, 3)
 
 
-def plot_log(log: str | Path | FlightLogData, out: str | Path, cut_at: int | None = None) -> list[Path]:
+def plot_log(
+    log: str | Path | Run,
+    out: str | Path,
+    cut_at: int | None = None,
+    scenario: Scenario | None = None,
+) -> list[Path]:
     """Draws the figures of ``log`` (a file, or what
-    :func:`delaytrack.ros.log.read_log` read from one) into ``out``; returns
-    their paths. ``cut_at``: the byte offset where a corrupt log stopped
-    reading, for the titles.
+    :func:`delaytrack.ros.logdata.load_run` read from one) into ``out``;
+    returns their paths. ``cut_at``: the byte offset where a corrupt log
+    stopped reading, for the titles; ``scenario``: the reference of a bag
+    without the node's own (see the module's docstring).
 
-    Raises :class:`delaytrack.ros.log.LogError` (before writing anything)
-    when ``log`` is a file that cannot be read whole (a corrupt record, a
-    message without a field, not MCAP at all)."""
-    if not isinstance(log, FlightLogData):
-        log = read_log(log)
-    path, out = log.path, Path(out)
+    Raises :class:`delaytrack.ros.logdata.RunError` (before writing
+    anything) when ``log`` is a file that cannot be read whole."""
+    run = log if isinstance(log, Run) else load_run(log)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    written = []
-    poses = [p for p in log["/pose"] if p["valid"]]
-    errors, commands = log["/tracking_error"], log["/cmd_vel"]
-    title = f"{path.name}: {len(poses)} poses, {len(commands)} commands"
+    ok = run.pose_valid
+    measured = np.column_stack([run.x[ok], run.y[ok]])
+    title = f"{run.path.name}: {len(measured)} poses ({run.pose_topic or 'none'}), {len(run.cmd_t)} commands ({run.cmd_topic or 'none'})"
     if cut_at is not None:
-        title += f" (corrupt: read up to byte {cut_at})"
-    elif log.cut is not None:
-        title += " (cut short: the writer did not close it)"
+        title += f"\n(corrupt: read up to byte {cut_at})"
+    elif run.cut is not None:
+        title += "\n(cut short: the writer did not close it)"
+    t0 = run.t0
 
-    ref = np.column_stack([_column(errors, "x_ref"), _column(errors, "y_ref")]) if errors else np.zeros((0, 2))
-    measured = np.column_stack([_column(poses, "x"), _column(poses, "y")]) if poses else np.zeros((0, 2))
-    fig = path_figure(ref, {"robot (measured)": measured}, title, start=measured[0] if len(measured) else None)
-    written.append(save(fig, out / "xy.png"))
+    # The reference and errors: the node's own, else the scenario's.
+    err_t, err = run.error_t - t0, run.error
+    ref_xy = np.column_stack([run.reference.x, run.reference.y])
+    source = "logged by the node"
+    if scenario is not None and (run.kind == "bag" or not len(run.error_t)):
+        t_ref, ref, err = scenario_errors(run, scenario)
+        start = float(run.cmd_t[0]) if len(run.cmd_t) else t0
+        err_t = t_ref + start - t0
+        ref_xy = ref[:, :2]
+        source = f"against scenario {scenario.name!r}"
+    elif not len(run.error_t):
+        source = "none in the log: give --scenario"
+
+    paths = {"robot (measured)": measured}
+    if len(run.predicted):
+        paths["predicted (t + h)"] = np.column_stack([run.predicted.x, run.predicted.y])
+    fig = path_figure(ref_xy, paths, title, start=measured[0] if len(measured) else None)
+    written = [save(fig, out / "xy.png")]
 
     fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.4), sharex=True)
-    for ax, key, label in zip(axes, ("e1", "e2", "e3"), ("e_s1 [m]", "e_s2 [m]", "e_s3 [rad]"), strict=True):
-        if errors:
-            ax.plot(_column(errors, "t"), _column(errors, key), "b-", lw=1.0)
+    for k, (ax, label) in enumerate(zip(axes, ("e_s1 [m]", "e_s2 [m]", "e_s3 [rad]"), strict=True)):
+        if len(err_t):
+            ax.plot(err_t, err[:, k], "b-", lw=1.0)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"tracking errors (34)\n{title}", fontsize=9)
+    fig.suptitle(f"tracking errors (34), {source}\n{title}", fontsize=9)
     written.append(save(fig, out / "tracking_errors.png"))
 
     fig, axes = plt.subplots(2, 1, figsize=(7.0, 4.8), sharex=True)
-    if commands:
-        t = _column(commands, "t")
-        axes[0].step(t, _column(commands, "v"), "b-", where="post", lw=1.0)
-        axes[1].step(t, _column(commands, "omega"), "r-", where="post", lw=1.0)
+    if len(run.cmd_t):
+        t = run.cmd_t - t0
+        axes[0].step(t, run.v, "b-", where="post", lw=1.0)
+        axes[1].step(t, run.omega, "r-", where="post", lw=1.0)
+        if run.reason is not None:
+            stopped = np.array([r != "track" for r in run.reason])
+            for ax in axes:
+                lo, hi = ax.get_ylim()
+                ax.fill_between(t, lo, hi, where=stopped, step="post", color="0.85", lw=0, label="safety stop")
+                ax.set_ylim(lo, hi)
+            if stopped.any():
+                axes[0].legend(loc="best", fontsize=8)
     axes[0].set_ylabel("v [m/s]")
     axes[1].set_ylabel("ω [rad/s]")
     for ax in axes:

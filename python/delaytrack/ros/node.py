@@ -60,13 +60,32 @@ Viewers. Every second the next 10 s of the reference goes out on
 tick the chain's prediction of the pose at t + h on
 ``/delaytrack/predicted_pose`` (geometry_msgs/PoseStamped), both in the
 frame of the received poses, so RViz and Foxglove draw them as they are.
+
+Log (``--log FILE.mcap``): a rosbag2 MCAP (:class:`delaytrack.ros.bag.BagWriter`)
+that ``ros2 bag play``, RViz and Foxglove replay and
+:func:`delaytrack.ros.logdata.load_run` reads: the pose topic as received,
+the command topic as published, ``/delaytrack/predicted_pose``,
+``/delaytrack/reference_pose`` and ``/delaytrack/tracking_error`` (e1, e2,
+e3 of eq. (34)) each tick, ``/delaytrack/reference_path`` each preview,
+refused poses again on ``/delaytrack/refused_pose``, and ``/rosout``
+(rcl_interfaces/Log, name ``delaytrack``): the events, and before the
+first command of each new reason a DEBUG line ``command reason: …``. The
+scenario (TOML) and the command line are its metadata. Log times are the
+wall clock at receipt or publication; the tick's messages are stamped with
+the ROS time of the tick, ``t0_wall + t`` (t the reference clock, t0_wall
+the wall clock at its origin: the ``start`` event's stamp). The file is
+flushed from the tick every second, so a killed node loses at most its
+last second.
 """
 
 from __future__ import annotations
 
 import collections
+import json
 import math
 import os
+import re
+import shlex
 import signal
 import sys
 import threading
@@ -77,7 +96,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
-from delaytrack.ros import msgs
+from delaytrack.ros import logdata, msgs
+from delaytrack.ros.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
 from delaytrack.ros.topics import (
     COMMAND_QOS,
     MONITOR_QOS,
@@ -158,6 +178,42 @@ class NodeConfig:
             raise ValueError(f"--inject-delay must be a number in [0, {MAX_INJECT_DELAY:g}] s, not {self.inject_delay!r}")
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"--duration must be a finite number > 0, not {self.duration!r}")
+
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # JSON's escapes are TOML's basic string's
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"{type(v).__name__} has no TOML form")
+
+
+def _toml_key(k: Any) -> str:
+    k = str(k)
+    return k if _BARE_KEY.match(k) else json.dumps(k, ensure_ascii=False)
+
+
+def scenario_toml(document: Mapping[str, Any]) -> str:
+    """A scenario document (:meth:`Scenario.document`) as TOML text, the form
+    ``--scenario`` reads: top-level values first, then one table per
+    section (nested tables inline)."""
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in document.items() if not isinstance(v, Mapping)]
+    for k, v in document.items():
+        if isinstance(v, Mapping):
+            lines += ["", f"[{_toml_key(k)}]"]
+            lines += [f"{_toml_key(kk)} = {_toml_value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
 
 
 def make_tracker(scenario: Scenario, period: float, timeout: float = 0.5) -> Tracker:
@@ -639,8 +695,6 @@ class ControllerNode:
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
 
-        from delaytrack.ros.log import FlightLog
-
         self.config = config
         self.period = 1.0 / config.rate
         self.tracker = make_tracker(config.scenario, self.period, config.pose_timeout)
@@ -667,7 +721,9 @@ class ControllerNode:
         predicted_topic = Topic(self._dp, dds_topic_name(PREDICTED_POSE_TOPIC), msgs.PoseStamped)
         self._predicted_writer = DataWriter(self._dp, predicted_topic, qos=STATE_QOS)
         self._timing = self._path_timing(config)
-        self.log = FlightLog(config.log) if config.log else None
+        self.log = self._open_log(config) if config.log else None
+        self._reason_logged: str | None = None  # the reason of the last command logged
+        self._wall0_ns = 0  # the wall clock (ns) at the reference clock's origin
         self.stats = Stats()
         self.stop_event = threading.Event()
         #: Why the node gave up (exit status 1), or None.
@@ -697,28 +753,55 @@ class ControllerNode:
 
     # -- helpers ------------------------------------------------------------
 
-    def _now(self) -> float:
-        return time.monotonic() - (self._t0 if self._t0 is not None else time.monotonic())
+    def _open_log(self, config: NodeConfig) -> BagWriter:
+        """The log's bag, its topics declared with the QoS they are published with."""
+        assert config.log is not None
+        command_line = " ".join(shlex.quote(a) for a in ["delaytrack", *sys.argv[1:]])
+        bag = BagWriter(config.log, {SCENARIO: scenario_toml(config.scenario.document()), COMMAND_LINE: command_line})
+        bag.add_topic(config.pose_topic, self._pose_type, QOS_SENSOR)
+        bag.add_topic(config.cmd_topic, msgs.TwistStamped if config.stamped else msgs.Twist)
+        for topic, kind in (
+            (logdata.PREDICTED_POSE_TOPIC, msgs.PoseStamped),
+            (logdata.REFERENCE_POSE_TOPIC, msgs.PoseStamped),
+            (logdata.TRACKING_ERROR_TOPIC, msgs.Vector3Stamped),
+        ):
+            bag.add_topic(topic, kind)
+        bag.add_topic(logdata.REFERENCE_PATH_TOPIC, msgs.Path, QOS_LATCHED)
+        bag.add_topic(logdata.REFUSED_POSE_TOPIC, self._pose_type, QOS_SENSOR)
+        bag.add_topic(logdata.ROSOUT, msgs.Log, QOS_ROSOUT)
+        return bag
 
-    def _event(self, message: str) -> None:
+    def _rosout(self, level: int, message: str, now_ns: int | None = None) -> None:
         if self.log:
-            self.log.write("/event", t=self._now(), message=message)
+            now_ns = time.time_ns() if now_ns is None else now_ns
+            stamp = msgs.Time(sec=now_ns // 1_000_000_000, nanosec=now_ns % 1_000_000_000)
+            line = msgs.Log(stamp=stamp, level=level, name=logdata.NODE_NAME, msg=message, file="", function="", line=0)
+            self.log.write(logdata.ROSOUT, line, now_ns)
+
+    def _event(self, message: str, level: int = msgs.Log.INFO) -> None:
+        self._rosout(level, message)
 
     def _warn(self, message: str) -> None:
         """On stderr and in the log."""
         print(f"delaytrack node: {message}", file=sys.stderr, flush=True)
-        self._event(message)
+        self._event(message, msgs.Log.WARN)
 
     def _publish(self, v: float, omega: float, reason: str) -> None:
         twist = msgs.twist(v, omega)
+        cmd: msgs.Twist | msgs.TwistStamped = twist
         if self.config.stamped:
             header = msgs.Header(stamp=msgs.Time.from_seconds(time.time()), frame_id="base_link")
-            self._cmd_writer.write(msgs.TwistStamped(header=header, twist=twist))
-        else:
-            self._cmd_writer.write(twist)
+            cmd = msgs.TwistStamped(header=header, twist=twist)
+        self._cmd_writer.write(cmd)
         self.stats.commands += 1
         if self.log:
-            self.log.write("/cmd_vel", t=self._now(), v=v, omega=omega, reason=reason)
+            now_ns = time.time_ns()
+            if reason != self._reason_logged:
+                # Same log time as the command, written before it: a reader
+                # meets the reason first (load_run keeps equal times in order).
+                self._rosout(msgs.Log.DEBUG, logdata.REASON_PREFIX + reason, now_ns)
+                self._reason_logged = reason
+            self.log.write(self.config.cmd_topic, cmd, now_ns)
 
     def _stop(self, reason: str) -> None:
         """Zero velocity now, queue dropped; logged once per stop."""
@@ -756,8 +839,10 @@ class ControllerNode:
             screened = gate.screen(stamp, x, y, q, wall, source)
             self.stats.poses += 1
             if self.log:
-                theta = screened.theta if screened else math.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2))
-                self.log.write("/pose", t=self._now(), stamp=stamp, x=x, y=y, theta=theta, valid=screened is not None)
+                now_ns = time.time_ns()
+                self.log.write(self.config.pose_topic, sample, now_ns)
+                if screened is None:
+                    self.log.write(logdata.REFUSED_POSE_TOPIC, sample, now_ns)
             if screened is None:
                 if gate.kind in (gate.CHOOSING, gate.SEVERAL):
                     continue  # nothing accepted yet: the robot is still
@@ -874,9 +959,10 @@ class ControllerNode:
             ys.append(y)
             poses.append(self._stamped(stamps[-1], x, y, th))
         header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=self._frame)
-        self._preview_writer.write(msgs.Path(header=header, poses=poses))
+        path = msgs.Path(header=header, poses=poses)
+        self._preview_writer.write(path)
         if self.log:
-            self.log.write("/reference_path", t=t, stamp=stamps, x=xs, y=ys)
+            self.log.write(logdata.REFERENCE_PATH_TOPIC, path, time.time_ns())
 
     def _tick(self) -> None:
         arrival, wall = time.monotonic(), time.time()
@@ -885,6 +971,8 @@ class ControllerNode:
             t = arrival - self._t0
             self._next_preview = max(self._next_preview + PREVIEW_PERIOD, t)
             self._publish_preview(t, wall)
+        if self.log:
+            self.log.flush_due()
 
     def _tracker_zero(self) -> str | None:
         """Why the tracker's last command was its own zero (it stopped, or
@@ -914,8 +1002,10 @@ class ControllerNode:
             self._stop(f"no pose for {self.config.pose_timeout:g} s")
             return
         if self._t0 is None:
-            self._t0 = arrival
-            self._event("start: first valid pose")
+            self._t0, self._wall0_ns = arrival, round(wall * 1e9)
+            # Stamped with the origin's wall time: a reader maps the tick
+            # stamps back to the reference clock with it.
+            self._rosout(msgs.Log.INFO, "start: first valid pose", self._wall0_ns)
         if self._stopped_for is not None:
             if self._stopped_for != WAITING:
                 self._event(f"resume after: {self._stopped_for}")
@@ -939,7 +1029,7 @@ class ControllerNode:
             return
         v = max(-self.config.max_linear_speed, min(self.config.max_linear_speed, v))
         w = max(-self.config.max_angular_speed, min(self.config.max_angular_speed, w))
-        self._log_state(t, pose, predicted)
+        self._log_state(t, pose, predicted, wall)
         self._queue.append((arrival + self.config.inject_delay, v, w, screened.stamp))
         now = time.monotonic()
         while self._queue and self._queue[0][0] <= now + 1e-6:
@@ -951,18 +1041,30 @@ class ControllerNode:
         # For viewers, after the command: the pose the law acted on, at the
         # ROS time it is predicted for.
         h = self.config.scenario.delay
-        self._predicted_writer.write(self._stamped(wall + h, *predicted))
+        predicted_msg = self._stamped(wall + h, *predicted)
+        self._predicted_writer.write(predicted_msg)
         if self.log:
-            self.log.write("/predicted_pose", t=t, stamp=wall + h, x=predicted[0], y=predicted[1], theta=predicted[2])
+            self.log.write(logdata.PREDICTED_POSE_TOPIC, predicted_msg, time.time_ns())
 
-    def _log_state(self, t: float, pose: tuple[float, float, float], predicted: tuple[float, float, float]) -> None:
+    def _log_state(self, t: float, pose: tuple[float, float, float], predicted: tuple[float, float, float], wall: float) -> None:
+        """The reference and the tracking error (34) at the tick's time,
+        stamped ``t0_wall + t`` (its ROS time on the reference clock)."""
         if not self.log:
             return
-        x, y, th = predicted
-        self.log.write("/prediction", t=t, x=x, y=y, theta=th)
+        now_ns = time.time_ns()
+        # In integer ns: seconds since the epoch in a float keep only 0.2 µs.
+        stamp_ns = self._wall0_ns + round(t * 1e9)
+        stamp = msgs.Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
         xd, yd, thd = self.tracker.reference(t)
+        header = msgs.Header(stamp=stamp, frame_id=self._frame)
+        reference = msgs.PoseStamped(
+            header=header,
+            pose=msgs.Pose(position=msgs.Point(x=xd, y=yd), orientation=msgs.quaternion_from_yaw(thd)),
+        )
+        self.log.write(logdata.REFERENCE_POSE_TOPIC, reference, now_ns)
         e = self.tracker.tracking_error(t, pose)
-        self.log.write("/tracking_error", t=t, e1=e[0], e2=e[1], e3=e[2], x_ref=xd, y_ref=yd, theta_ref=thd)
+        error = msgs.Vector3Stamped(header=header, vector=msgs.Vector3(x=e[0], y=e[1], z=e[2]))
+        self.log.write(logdata.TRACKING_ERROR_TOPIC, error, now_ns)
 
     # -- running ------------------------------------------------------------
 
