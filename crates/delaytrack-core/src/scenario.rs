@@ -579,8 +579,8 @@ fn check_work(s: &Scenario) -> Result<(), ConfigError> {
         return Err(ConfigError::new(
             "predictor.stages",
             format!(
-                "{n} stages × {steps:.3e} steps (simulation.duration / simulation.step = {} s / {} s) is {:.3e} stage-steps; \
-                 a run computes at most {MAX_STAGE_STEPS:.0e} (fewer stages, a coarser simulation.step or a shorter run)",
+                "{n} stages × {steps:.2e} steps (simulation.duration {} s / simulation.step {} s) is {:.2e} stage-steps; \
+                 the budget is {MAX_STAGE_STEPS:.0e} (fewer stages or steps)",
                 s.duration,
                 s.step,
                 n * steps
@@ -592,8 +592,8 @@ fn check_work(s: &Scenario) -> Result<(), ConfigError> {
         return Err(ConfigError::new(
             "predictor.stages",
             format!(
-                "{n} stages × {past:.3e} steps of delay (delay.input / simulation.step = {} s / {} s) is {:.3e} stage-steps to store; \
-                 a run keeps at most {MAX_STAGE_HISTORY:.0e} (fewer stages or a coarser simulation.step)",
+                "{n} stages × {past:.2e} steps (delay.input {} s / simulation.step {} s) is {:.2e} stage-steps to store; \
+                 the budget is {MAX_STAGE_HISTORY:.0e} (fewer stages or steps)",
                 s.delay,
                 s.step,
                 n * past

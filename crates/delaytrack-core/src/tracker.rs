@@ -67,16 +67,18 @@
 //! With `accel_limits` `(a_v, a_ω)` set, the command goes through a rate
 //! limiter, as Nav2's velocity smoother and ros2_control's diff drive
 //! controller have one: the limited command `s_k` follows the law's `u_k`
-//! by at most `a·Ts` a tick, per axis, and stays within the robot's clamp
-//! (so that it never winds up beyond what the wheels can get):
-//! `s_k = clamp(s_{k−1} + clamp(u_k − s_{k−1}, ±a·Ts), ±robot_limits)`.
+//! by at most `a·Ts` a tick, per axis, and stays within the law's and the
+//! robot's clamps (so that it never winds up beyond what the wheels get):
+//! `s_k = clamp(s_{k−1} + clamp(u_k − s_{k−1}, ±a·Ts), ±min(limits, robot_limits))`.
 //! Then, in this order, the resolution grid (the grid value nearest `s_k`,
 //! within the law's limits) and the robot's clamp give what the wheels get,
 //! and that is what the chain (10) is fed, so an exact model keeps an exact
 //! prediction (tested with the limit active). Without a grid the commands
 //! sent change by at most `a·Ts` a tick; with one they are `s_k` on the
 //! grid, so a change is at most `a·Ts` plus one grid step, and `a·Ts` on
-//! average (the robot, truncating a smoother's output, gets the same). The limiter holds through stops and timeouts (the command
+//! average (the robot, truncating a smoother's output, gets the same); a
+//! limited command halfway between two grid values takes the one nearer
+//! the last, the smaller change. The limiter holds through stops and timeouts (the command
 //! ramps down to zero); [`Tracker::reset`] starts it again from zero.
 
 use crate::control::{CommandLimits, TrackingLaw};
@@ -217,6 +219,8 @@ pub struct Tracker {
     last_command: Command,
     /// The rate limiter's state `s_{k−1}` (the limited command before the grid).
     limited: Command,
+    /// The grid value the robot read of the last command (with a resolution).
+    last_read: Command,
     stats: TrackerStats,
 }
 
@@ -267,6 +271,7 @@ impl Tracker {
             last_body: [0.0; 3],
             last_command: [0.0; 2],
             limited: [0.0; 2],
+            last_read: [0.0; 2],
             stats: TrackerStats::default(),
             cfg,
         })
@@ -359,6 +364,7 @@ impl Tracker {
         self.last_stamp = f64::NEG_INFINITY;
         self.last_command = [0.0; 2];
         self.limited = [0.0; 2];
+        self.last_read = [0.0; 2];
         self.stats = TrackerStats::default();
     }
 
@@ -470,8 +476,10 @@ impl Tracker {
         let applied = match self.cfg.command_resolution {
             Some(q) => {
                 let lim = self.cfg.law.limits;
-                let ((v, v_read), (w, w_read)) = (on_grid(u[0], q, lim.linear), on_grid(u[1], q, lim.angular));
+                let (v, w) = (self.tie_toward_last(0, u[0], q), self.tie_toward_last(1, u[1], q));
+                let ((v, v_read), (w, w_read)) = (on_grid(v, q, lim.linear), on_grid(w, q, lim.angular));
                 u = [v, w];
+                self.last_read = [v_read, w_read];
                 [v_read, w_read]
             }
             None => u,
@@ -489,19 +497,42 @@ impl Tracker {
 
     /// The rate limiter (module docs, "Acceleration limits"): `u` moved at
     /// most `a·Ts` per axis from the last limited command, within the
-    /// robot's clamp. An axis without a limit passes `u` as it is.
+    /// law's and the robot's clamps. An axis without a limit passes `u` as it is.
     fn rate_limited(&mut self, u: Command) -> Command {
-        let (acc, clamp, ts) = (self.cfg.accel_limits, self.cfg.robot_limits, self.cfg.period);
+        let (acc, robot, law, ts) = (self.cfg.accel_limits, self.cfg.robot_limits, self.cfg.law.limits, self.cfg.period);
         let mut out = u;
-        for (i, (a, lim)) in [(acc.linear, clamp.linear), (acc.angular, clamp.angular)].into_iter().enumerate() {
+        for (i, (a, lim)) in
+            [(acc.linear, robot.linear.min(law.linear)), (acc.angular, robot.angular.min(law.angular))].into_iter().enumerate()
+        {
             if a.is_finite() {
-                let prev = self.limited[i];
-                let step = a * ts;
-                out[i] = (prev + (u[i] - prev).clamp(-step, step)).clamp(-lim, lim);
+                let (prev, step) = (self.limited[i], a * ts);
+                // `u` itself where it is within reach (prev + (u − prev) may
+                // round past it, and past the law's limit).
+                let next = if (u[i] - prev).abs() <= step { u[i] } else { prev + step.copysign(u[i] - prev) };
+                out[i] = next.clamp(-lim, lim);
             }
         }
         self.limited = out;
         out
+    }
+
+    /// With an acceleration limit on axis `i`, a limited command `x` halfway
+    /// between two grid values (as `a·Ts` often is: 2.5 m/s² × 10 ms is 2.5
+    /// steps of 0.01) goes to the one nearer the last grid value read, the
+    /// smaller change; otherwise `x` as it is.
+    fn tie_toward_last(&self, i: usize, x: f64, q: f64) -> f64 {
+        let a = [self.cfg.accel_limits.linear, self.cfg.accel_limits.angular][i];
+        let k = x / q;
+        if !(a.is_finite() && k.is_finite()) || (k - k.floor() - 0.5).abs() > 1e-9 {
+            return x;
+        }
+        let (lo, hi) = (k.floor() * q, k.ceil() * q);
+        let last = self.last_read[i];
+        if (lo - last).abs() <= (hi - last).abs() {
+            lo
+        } else {
+            hi
+        }
     }
 
     fn start(&mut self, body: &Pose) {
