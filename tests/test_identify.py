@@ -8,6 +8,9 @@ the truth is the number the simulator applied.
 from __future__ import annotations
 
 import dataclasses
+import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,3 +112,94 @@ def test_the_suggested_chain_is_on_the_control_grid_and_meets_the_design_bound(d
     assert chain.stages >= chain.n_min and periods % chain.stages == 0  # h̄ = h/n whole periods
     # The least such n: no smaller one qualifies.
     assert not any(periods % k == 0 for k in range(chain.n_min, chain.stages))
+
+
+# -- delaytrack identify on a rosbag2 MCAP -------------------------------------
+
+T0 = 1_700_000_000.0  # s: log times are wall-clock times
+LATENCY = 0.005  # s, from a pose's capture (its stamp) to its receipt
+
+
+def _write_bag(path: Path, result: delaytrack.SimulationResult, edit=None) -> Path:  # type: ignore[no-untyped-def]
+    """A bag as another program records it: /cmd_vel (Twist) when published,
+    the poses (PoseStamped, stamped at capture) when received."""
+    from delaytrack.ros import msgs
+    from delaytrack.ros.bag import QOS_SENSOR, BagWriter
+
+    t, pose = result.t.copy(), result.pose.copy()
+    stamps = T0 + t
+    if edit is not None:
+        edit(stamps, pose)
+    with BagWriter(path) as bag:
+        bag.add_topic("/cmd_vel", msgs.Twist)
+        bag.add_topic("/pose", msgs.PoseStamped, QOS_SENSOR)
+        for k in range(len(t)):
+            bag.write("/cmd_vel", msgs.twist(float(result.command[k, 0]), float(result.command[k, 1])), round((T0 + t[k]) * 1e9))
+            x, y, th = (float(c) for c in pose[k])
+            header = msgs.Header(stamp=msgs.Time.from_seconds(float(stamps[k])), frame_id="world")
+            message = msgs.PoseStamped(
+                header=header, pose=msgs.Pose(position=msgs.Point(x=x, y=y), orientation=msgs.quaternion_from_yaw(th))
+            )
+            bag.write("/pose", message, round((T0 + t[k] + LATENCY) * 1e9))
+    return path
+
+
+def _identify(*argv: str) -> tuple[int, str, str]:
+    import contextlib
+    import io
+
+    from delaytrack.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(["identify", *argv])
+    return status, out.getvalue(), err.getvalue()
+
+
+def test_identify_reads_a_bag_and_suggests_the_chain(tmp_path: Path, run_022: delaytrack.SimulationResult) -> None:
+    bag = _write_bag(tmp_path / "run.mcap", run_022)
+    status, out, err = _identify(str(bag), "--json", "--scenario", "scenarios/turtlebot3.toml")
+    assert status == 0, err
+    result = json.loads(out)
+    assert set(result) >= {"delay", "delay_stderr", "lag", "residual", "samples", "suggested_input_delay", "suggested_stages"}
+    assert abs(result["delay"] - 0.22) < 1e-3  # the simulator's delay.actual
+    assert result["pose_time"] == "stamp" and abs(result["pose_latency"] - LATENCY) < 1e-6
+    assert result["lag"] is None and result["samples"] == len(run_022.t)
+    # 0.22 + 0.005 s on the 20 ms grid (the commands' interval): 0.22 s, 11 periods; 11 is prime.
+    assert abs(result["suggested_input_delay"] - 0.22) < 1e-9
+    assert result["suggested_stages"] == 11
+    status, out, _ = _identify(str(bag))
+    assert status == 0 and "delay d = 220.0 ± 0.0 ms" in out and "predictor.stages = 11" in out
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda stamps, pose: pose.__setitem__((40, 0), np.inf), r"x\[40\] is not finite"),
+        (lambda stamps, pose: stamps.__setitem__(30, stamps[28]), "pose stamps must increase: sample 30"),
+    ],
+)
+def test_identify_names_a_bad_value_in_one_line_with_exit_2(
+    tmp_path: Path, run_022: delaytrack.SimulationResult, edit, message: str
+) -> None:  # type: ignore[no-untyped-def]
+    bag = _write_bag(tmp_path / "bad.mcap", run_022, edit)
+    status, out, err = _identify(str(bag))
+    assert status == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and re.search(message, err), err
+
+
+def test_identify_refuses_a_log_without_the_topics_or_samples(tmp_path: Path) -> None:
+    from delaytrack.ros import msgs
+    from delaytrack.ros.bag import BagWriter
+
+    with BagWriter(tmp_path / "cmd_only.mcap") as bag:
+        bag.add_topic("/cmd_vel", msgs.Twist)
+        for k in range(100):
+            bag.write("/cmd_vel", msgs.twist(0.1, 0.1), round((T0 + 0.02 * k) * 1e9))
+    status, _, err = _identify(str(tmp_path / "cmd_only.mcap"))
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "pose" in err
+    short = _run(0.22, duration=0.1)
+    status, _, err = _identify(str(_write_bag(tmp_path / "short.mcap", short)))
+    assert status == 2 and "too few samples" in err
+    status, _, err = _identify(str(tmp_path / "missing.mcap"))
+    assert status == 2 and "no such file" in err

@@ -237,6 +237,16 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     export = sub.add_parser("export", help="one CSV per topic of a log, for MATLAB and spreadsheets")
     export.add_argument("log", type=Path, help="FILE.mcap (delaytrack node --log, ros2 bag record) or a bag directory")
     export.add_argument("--out", type=Path, required=True, help="output directory")
+    ident = sub.add_parser("identify", help="estimate the loop's input delay from a log, and the chain to build for it")
+    ident.add_argument("log", type=Path, help="FILE.mcap (delaytrack node --log, ros2 bag record) or a bag directory")
+    _log_topic_arguments(ident)
+    ident.add_argument("--lag", action="store_true", help="fit a first-order lag as well as the delay")
+    ident.add_argument("--scenario", type=Path, help="whose stage gains size the chain (default: the log's scenario, else the paper's)")
+    ident.add_argument(
+        "--inject-delay", type=_nonnegative, metavar="S", help="delay added in software before publishing (default: the logged node's)"
+    )
+    ident.add_argument("--max-delay", type=_positive, default=2.0, metavar="S", help="the longest delay searched (default 2 s)")
+    ident.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def _log_topic_arguments(p: argparse.ArgumentParser) -> None:
@@ -422,6 +432,48 @@ def _export(args: argparse.Namespace) -> int:
         print(f"delaytrack: note: {note}", file=sys.stderr)
     if cut is not None:
         print(f"delaytrack: note: {cut}", file=sys.stderr)
+    return 0
+
+
+def _identify(args: argparse.Namespace) -> int:
+    """The loop's input delay from a log (delaytrack.identify.identify_run):
+    d ± its standard error, the residual, and the suggested delay.input and
+    predictor.stages. A log that cannot tell the delay (too few samples, a
+    robot that barely moves or never turns, stamps out of order, values not
+    finite), a file that is not a log, no pose or command topic: one line,
+    exit 2. A corrupt log is refused too (a delay fitted on part of a run
+    would be taken for the run's)."""
+    try:
+        from delaytrack.identify import IdentificationError, identify_run
+        from delaytrack.ros.logdata import RunError, load_run
+    except ImportError as e:
+        raise UsageError(f"identify needs the extra delaytrack[ros] (mcap): {e}") from None
+
+    if not args.log.exists():
+        raise UsageError(f"{args.log}: no such file")
+    scenario = _scenario_file(args.scenario) if args.scenario is not None else None
+    try:
+        run = load_run(args.log, args.pose_topic, args.cmd_topic, args.pose_type)
+        result = identify_run(run, lag=args.lag, scenario=scenario, injected=args.inject_delay, max_delay=args.max_delay)
+    except (RunError, IdentificationError) as e:
+        raise UsageError(f"{args.log}: {e}" if str(args.log) not in str(e) else str(e)) from None
+    if run.cut is not None:
+        print(f"delaytrack: note: {run.cut}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    lag = f", lag τ = {result['lag'] * 1e3:.1f} ± {result['lag_stderr'] * 1e3:.1f} ms" if result["lag"] is not None else ""
+    if result["pose_time"] == "stamp":
+        basis = f"from publication to the motion at the poses' stamps; they arrive {result['pose_latency'] * 1e3:.1f} ms later"
+    else:
+        basis = "from publication to the poses' receipt"
+    print(f"delay d = {result['delay'] * 1e3:.1f} ± {result['delay_stderr'] * 1e3:.1f} ms{lag} ({basis})")
+    print(f"residual: {result['residual'] * 1e3:.2f} mm, {result['residual_heading'] * 1e3:.2f} mrad RMS over {result['samples']} poses")
+    print(
+        f"suggested: delay.input = {result['suggested_input_delay']:.6g} s (injected {result['injected_delay']:g} s, the delay, "
+        f"the pose latency, on the {result['control_period'] * 1e3:.6g} ms control grid), "
+        f"predictor.stages = {result['suggested_stages']} (the design tool's n_min = {result['n_min']})"
+    )
     return 0
 
 
@@ -613,6 +665,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _plot_log(args)
         if args.command == "export":
             return _export(args)
+        if args.command == "identify":
+            return _identify(args)
         raise UsageError(f"unknown command {args.command!r}")
     except (UsageError, ScenarioError) as e:
         print(f"delaytrack: error: {_one_line(e)}", file=sys.stderr)

@@ -40,12 +40,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 if TYPE_CHECKING:
+    from delaytrack.ros.logdata import Run
     from delaytrack.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -444,3 +445,126 @@ def suggest_chain(
     # h̄ cannot go below one period, so n is at most their number.
     n = next((k for k in range(n_min, periods + 1) if periods % k == 0), periods)
     return ChainSuggestion(input_delay=h, stages=n, n_min=n_min, control_period=control_period)
+
+
+def _logged_option(command_line: str | None, flag: str) -> float | None:
+    """The number a node's logged command line gave ``flag`` (None when
+    it gave none, or not a finite number >= 0)."""
+    import shlex
+
+    if not command_line:
+        return None
+    try:
+        words = shlex.split(command_line)
+    except ValueError:
+        return None
+    for k, word in enumerate(words):
+        value = None
+        if word.startswith(flag + "="):
+            value = word.split("=", 1)[1]
+        elif word == flag and k + 1 < len(words):
+            value = words[k + 1]
+        if value is not None:
+            try:
+                number = float(value)
+            except ValueError:
+                return None
+            return number if math.isfinite(number) and number >= 0 else None
+    return None
+
+
+#: Stamps are taken for the log's clock when the median time from stamp to
+#: receipt lies within this range, s (a clock skewed by more is not).
+STAMP_LATENCY_RANGE = (-0.005, 0.5)
+
+
+def _stamp_latency(receipt: FloatArray, stamp: FloatArray) -> float | None:
+    """The median time from the poses' header stamps to their receipt (s),
+    when the stamps are times on the log's clock (the median within
+    :data:`STAMP_LATENCY_RANGE`); else None (the poses are then timed when
+    received).
+
+    Raises
+    ------
+    IdentificationError
+        Stamps on the log's clock that are not finite or do not increase.
+    """
+    if len(stamp) != len(receipt) or len(stamp) < 2:
+        return None
+    finite = np.isfinite(stamp)
+    latency = float(np.median(receipt[finite] - stamp[finite])) if finite.any() else math.nan
+    if not STAMP_LATENCY_RANGE[0] <= latency <= STAMP_LATENCY_RANGE[1]:
+        return None
+    _as_array("pose stamps", stamp)
+    _increasing("pose stamps", stamp)
+    return max(latency, 0.0)
+
+
+def identify_run(
+    run: Run,
+    *,
+    lag: bool = False,
+    scenario: Scenario | None = None,
+    injected: float | None = None,
+    max_delay: float = 2.0,
+    segment: float = 5.0,
+) -> dict[str, Any]:
+    """:func:`identify_delay` on a log read by :func:`delaytrack.ros.logdata.load_run`,
+    and the chain :func:`suggest_chain` builds for it.
+
+    The poses are those the node accepted (all of another program's bag);
+    the commands are timed when they were published. When the poses' header
+    stamps are on the log's clock (:func:`_stamp_latency`), the poses are
+    timed by them: ``delay`` is then from publication to the motion at its
+    capture, and ``pose_latency`` the median time from capture to receipt,
+    which the chain must compensate as well (a measurement delay adds to
+    the input delay for the unicycle); otherwise they are timed when
+    received and ``delay`` holds both. ``injected`` (s): the delay the node added in software
+    before publishing (default: the ``--inject-delay`` of the logged command
+    line). ``scenario`` gives the stage gains for the suggestion (default:
+    the log's own scenario, else the paper's).
+
+    Returns the keys of ``delaytrack identify --json``: ``delay``,
+    ``delay_stderr``, ``lag``, ``lag_stderr``, ``residual`` (m),
+    ``residual_heading`` (rad), ``samples``, ``pose_time`` (``stamp`` or
+    ``receipt``), ``pose_latency`` (s), ``control_period``,
+    ``injected_delay``, ``suggested_input_delay``, ``suggested_stages``,
+    ``n_min``.
+    """
+    from delaytrack.scenario import paper_scenario, parse_scenario
+    from delaytrack.textfile import parse_toml
+
+    valid = run.pose_valid if len(run.pose_valid) == len(run.pose_t) else np.ones(len(run.pose_t), dtype=bool)
+    receipt, stamp = run.pose_t[valid], run.pose_stamp[valid] if len(run.pose_stamp) == len(run.pose_t) else np.zeros(0)
+    latency = _stamp_latency(receipt, stamp)
+    times = receipt if latency is None else stamp
+    poses = (times, run.x[valid], run.y[valid], run.theta[valid])
+    estimate = identify_delay(run.cmd_t, run.v, run.omega, *poses, lag=lag, max_delay=max_delay, segment=segment)
+    if injected is None:
+        injected = (_logged_option(run.metadata.get("command_line"), "--inject-delay") if run.kind == "node" else None) or 0.0
+    if scenario is None:
+        text = run.scenario
+        scenario = parse_scenario(parse_toml(text, run.path, "scenario in the log")) if text else paper_scenario()
+    # The control period: the node's --rate (default 50 Hz) when the log is
+    # the node's, else the commands' median interval.
+    rate = _logged_option(run.metadata.get("command_line"), "--rate") if run.kind == "node" else None
+    # (to the microsecond: log times are whole nanoseconds, seconds since 1970).
+    period = 1.0 / (rate or 50.0) if run.kind == "node" and rate != 0.0 else round(float(np.median(np.diff(run.cmd_t))), 6)
+    gains = scenario.predictor_gains[0] if scenario.predictor_gains else (4.0, 4.0, 4.0)
+    chain = suggest_chain(estimate.delay + (latency or 0.0), period, gains, scenario, injected=injected)
+    return {
+        "delay": estimate.delay,
+        "delay_stderr": estimate.delay_stderr,
+        "lag": estimate.lag,
+        "lag_stderr": estimate.lag_stderr,
+        "residual": estimate.residual,
+        "residual_heading": estimate.residual_heading,
+        "samples": estimate.samples,
+        "pose_time": "receipt" if latency is None else "stamp",
+        "pose_latency": latency or 0.0,
+        "control_period": period,
+        "injected_delay": injected,
+        "suggested_input_delay": chain.input_delay,
+        "suggested_stages": chain.stages,
+        "n_min": chain.n_min,
+    }
