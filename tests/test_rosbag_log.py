@@ -241,3 +241,32 @@ def test_a_bag_recorded_by_another_program_is_plotted_and_its_error_taken_agains
         p = cli("plot", str(tmp_path / "rec"), "--out", str(tmp_path / "none"), *extra)
         assert p.returncode == 2 and p.stderr.count("\n") == 1 and words in p.stderr, p.stderr
     assert not (tmp_path / "none" / "xy.png").exists()
+
+
+def test_the_foxglove_layout_shows_the_node_topics(node_log: Path) -> None:
+    """docs/foxglove-layout.json: a 3D panel on the reference path and the
+    poses, plots of the tracking error and the commands, each on a topic and
+    field the node's log holds."""
+    import json
+
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    panels = layout["configById"]
+    data = bag.read_bag(node_log)
+    scene = next(v for k, v in panels.items() if k.startswith("3D!"))
+    shown = set(scene["topics"])
+    assert {"/delaytrack/reference_path", "/delaytrack/predicted_pose", POSE_TOPIC} <= shown
+    # Every topic it names is the node's, but for the other --pose-type's default.
+    assert shown - set(data.topics) == {"/odom"}
+    fields = {topic: set(bag.flatten(data.on(topic)[0].msg)) for topic in data.topics if data.on(topic)}
+    plotted = [p["value"] for k, v in panels.items() if k.startswith("Plot!") for p in v["paths"]]
+    found = [v for v in plotted if v.split(".", 1)[0] in fields and v.split(".", 1)[1] in fields[v.split(".", 1)[0]]]
+    wanted = {"/delaytrack/tracking_error.vector.x", "/delaytrack/tracking_error.vector.z", "/cmd_vel.linear.x", "/cmd_vel.angular.z"}
+    assert wanted <= set(found)
+    # The rest are the --stamped command's fields.
+    assert set(plotted) - set(found) == {"/cmd_vel.twist.linear.x", "/cmd_vel.twist.angular.z"}
+
+    # The layout's mosaic places each panel once.
+    def leaves(node: Any) -> list[str]:
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)

@@ -1380,7 +1380,7 @@ def _read_directory(path: Path, want: set[str] | None) -> BagData:
             raise BagError(f"{path}: a rosbag2 bag compressed per {mode.group(1).lower()}; decompress it (ros2 bag convert) to read it")
     files = sorted(path.glob("*.mcap"), key=_split_index)
     if not files:
-        raise BagError(f"{path}: a directory without .mcap files, not a rosbag2 bag")
+        raise BagError(f"{path}: is a directory without .mcap files, not a rosbag2 bag")
     merged = BagData(path)
     for f in files:
         try:

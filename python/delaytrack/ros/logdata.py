@@ -280,8 +280,9 @@ def _from_bag(data: rosbag.BagData, pose_topic: str | None, cmd_topic: str | Non
                     pose_pref = (name, *pose_pref)
                 else:
                     cmd_pref = (name, *cmd_pref)
-    ptopic = _choose(data, "pose", types, pose_topic, pose_pref, lenient)
-    ctopic = _choose(data, "command", rosbag.COMMAND_TYPES, cmd_topic, cmd_pref, lenient)
+    # The node's own bag may hold no pose or command yet (no robot seen).
+    ptopic = _choose(data, "pose", types, pose_topic, pose_pref, lenient or (ours and pose_topic is None))
+    ctopic = _choose(data, "command", rosbag.COMMAND_TYPES, cmd_topic, cmd_pref, lenient or (ours and cmd_topic is None))
     run = Run(path=data.path, kind="node" if ours else "bag", cut=data.cut, pose_topic=ptopic, cmd_topic=ctopic)
     run.pose_type = data.topics[ptopic].type if ptopic in data.topics else ""
     if data.scenario is not None:
