@@ -1,4 +1,10 @@
-"""The node's flight log: an MCAP file (JSON messages) that Foxglove opens.
+"""The node's older flight log: an MCAP file of JSON messages.
+
+The node now logs a rosbag2 MCAP (:class:`delaytrack.ros.bag.BagWriter`;
+its topics are listed in docs/deploying.md). This module stays so that the
+logs written before are still read, strictly (:func:`read_log`, which
+:func:`delaytrack.ros.logdata.load_run` calls for them), and so that tests
+can write one (:class:`FlightLog`).
 
 Channels (one JSON object per message, times in seconds):
 
