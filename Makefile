@@ -12,7 +12,7 @@ RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml
 # Loopback-only DDS for anything that opens a participant (tests, benches).
 export CYCLONEDDS_URI := file://$(CURDIR)/dds/loopback.xml
 
-.PHONY: scenario-keys docs install demo test lint test-rust test-python bench bench-deps clean
+.PHONY: scenario-keys docs install demo test lint test-rust test-python fuzz bench bench-deps clean
 
 DEPS := $(VENV)/.deps-installed
 
@@ -57,6 +57,21 @@ test-rust:
 test-python: install
 	$(VENV)/bin/pytest -q
 
+# The property tests of `make test`, each run for minutes instead of a
+# bounded number of examples: hypothesis (scenario files and dicts, sweep
+# specs and damaged sweep parts, CDR decoders, mutated flight logs) with
+# FUZZ_EXAMPLES examples each, proptest (scenario validation, the tracker
+# under hostile pose streams) with PROPTEST_CASES cases each. Each prints
+# how many cases ran.
+FUZZ_EXAMPLES ?= 2000
+PROPTEST_CASES ?= 20000
+fuzz: install
+	PROPTEST_CASES=$(PROPTEST_CASES) cargo test --release -p delaytrack-core --test fuzz_scenario --test fuzz_tracker -- --nocapture
+	DELAYTRACK_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(VENV)/bin/pytest -q --hypothesis-show-statistics \
+		tests/test_scenario_properties.py tests/test_sweep_properties.py tests/test_cdr_fuzz.py \
+		tests/test_log_integrity.py::test_a_mutated_log_gives_its_messages_or_a_log_error \
+		"tests/test_sweep_resume.py::test_any_damage_to_the_parts_resumes_to_a_clean_runs_rows"
+
 # The DDE solvers bench/compare_solvers.py races against (bench only).
 BENCH_DEPS := $(VENV)/.bench-deps-installed
 $(BENCH_DEPS): $(PY)
@@ -77,6 +92,7 @@ bench: install bench-deps
 	$(PY) bench/batch_throughput.py
 	$(PY) bench/references.py
 	$(PY) bench/node_latency.py
+	$(PY) bench/soak.py
 
 # The documentation site (mkdocs.yml) into site/; warnings are errors.
 .PHONY: docs

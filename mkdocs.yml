@@ -47,5 +47,6 @@ nav:
       - paper.md
       - Full comparison table: paper/results.md
   - Deploying: deploying.md
+  - Safety and security: safety.md
   - Performance: performance.md
   - Python API: api.md

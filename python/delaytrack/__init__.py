@@ -28,11 +28,13 @@ from delaytrack.scenario import (
     parse_scenario,
 )
 from delaytrack.simulate import SimulationResult, simulate
+from delaytrack.textfile import InputFileError
 
 __all__ = [
     "Circle",
     "DesignReport",
     "File",
+    "InputFileError",
     "Lemniscate",
     "Plant",
     "ReferencePoints",
