@@ -229,6 +229,19 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     robot.add_argument(
         "--plant", choices=("kinematic", "mujoco"), default="kinematic", help="kinematic unicycle or the MuJoCo robot (needs mujoco)"
     )
+    robot.add_argument(
+        "--network-delay-change",
+        type=_delay_change,
+        action="append",
+        default=[],
+        metavar="T,D",
+        help="from T s after the start, the network delay is D s (queued commands keep theirs; repeatable)",
+    )
+    robot.add_argument(
+        "--pose-noise", type=_pose_noise, metavar="SIGMA_M,SIGMA_RAD", help="Gaussian noise on the published pose's position and yaw"
+    )
+    robot.add_argument("--lag", type=_positive, metavar="TAU", help="first-order actuator lag on the body velocities, time constant s")
+    robot.add_argument("--seed", type=int, default=0, help="seed of the pose noise (default 0)")
     plot = sub.add_parser("plot", help="draw a run's figures from a node's log or any rosbag2 MCAP with poses and cmd_vel")
     plot.add_argument("log", type=Path, help="FILE.mcap (delaytrack node --log, ros2 bag record) or a bag directory")
     plot.add_argument("--out", type=Path, required=True, help="output directory")
@@ -266,6 +279,27 @@ def _pose(text: str) -> tuple[float, float, float]:
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise argparse.ArgumentTypeError(f"expected x,y,theta (three finite numbers), not {text!r}")
     return values[0], values[1], values[2]
+
+
+def _pair(text: str, what: str) -> tuple[float, float]:
+    """Two finite numbers >= 0, ``a,b``."""
+    try:
+        values = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(math.isfinite(v) and v >= 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected {what} (two finite numbers >= 0), not {text!r}")
+    return values[0], values[1]
+
+
+def _delay_change(text: str) -> tuple[float, float]:
+    """argparse type: ``T,D``, a time and a delay (s)."""
+    return _pair(text, "T,D")
+
+
+def _pose_noise(text: str) -> tuple[float, float]:
+    """argparse type: ``sigma_m,sigma_rad``."""
+    return _pair(text, "SIGMA_M,SIGMA_RAD")
 
 
 def _nonnegative(text: str) -> float:
@@ -351,6 +385,10 @@ def _sim_robot(args: argparse.Namespace) -> int:
         cmd_topic=args.cmd_topic,
         duration=args.duration,
         plant=args.plant,
+        network_delay_changes=tuple(args.network_delay_change),
+        pose_noise=args.pose_noise,
+        lag=args.lag,
+        seed=args.seed,
     )
     if args.initial_pose is not None:
         config.initial_pose = tuple(args.initial_pose)

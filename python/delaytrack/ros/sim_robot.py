@@ -10,6 +10,33 @@ inertia, torque-limited wheel servos) at 1 kHz — and publishes its pose as
 geometry_msgs/PoseStamped at 100 Hz (best effort, as vrpn_mocap does) and
 nav_msgs/Odometry at 20 Hz.
 
+Options for identification tests (:class:`RobotConfig`):
+
+* ``network_delay_changes``: ``(T, D)`` pairs; a command received ``T`` s
+  or more after :meth:`SimRobot.run` starts is delayed by ``D`` s instead
+  (the last change reached applies). A command already queued keeps its
+  delivery time, and commands are obeyed in the order of their delivery
+  times. So after a *decrease* by Δ the commands received after the change
+  overtake those still queued: for Δ s both streams arrive interleaved
+  (each command is obeyed when it arrives, an older one after a newer one
+  included, as a robot without sequence numbers on a re-routed network
+  does), after which only the new ones arrive. After an *increase* by Δ no
+  command arrives for Δ s and the last one is held (zero once it is older
+  than ``cmd_timeout``).
+* ``pose_noise``: ``(σ_m, σ_rad)``, Gaussian noise on the published
+  PoseStamped (each position coordinate, m, and the yaw, rad), as a motion
+  capture system adds; seeded by ``seed``. The odometry is not noised.
+* ``lag``: τ, s, a first-order actuator lag ``ẏ = (u − y)/τ`` on the body
+  velocities (v, ω), as the simulator's ``plant.lag``: integrated exactly
+  over each 1 kHz step (``y ← u + (y − u) e^{−Δt/τ}``) and the pose moved
+  with the step's exact mean velocity. With ``plant = "mujoco"`` the lagged
+  velocity is the servos' set point.
+
+The truth for an identified delay: from a command's publication to the
+motion, at the pose's stamp, is the network delay plus up to one 1 kHz
+step (the command is polled once per step and takes effect from the
+next one), plus the loopback DDS latency (tens of µs).
+
 A command older than ``cmd_timeout`` (default 0.5 s, like the robot's own
 watchdog) is replaced by zero. Any finite command is clamped to the limits
 before the truncation (1e307 and subnormals included; :func:`command_for`);
@@ -20,8 +47,9 @@ exit.
 
 from __future__ import annotations
 
-import collections
+import heapq
 import math
+import random
 import signal
 import threading
 import time
@@ -63,6 +91,117 @@ class RobotConfig:
     duration: float | None = None
     frame_id: str = "world"
     plant: str = "kinematic"  # or "mujoco"
+    #: (T, D) pairs, s: from T s after the start the network delay is D.
+    network_delay_changes: tuple[tuple[float, float], ...] = ()
+    #: (σ position m, σ yaw rad) of the published PoseStamped, or None.
+    pose_noise: tuple[float, float] | None = None
+    #: Actuator time constant τ, s, or None.
+    lag: float | None = None
+    seed: int = 0
+
+
+class RobotModel:
+    """The robot without DDS: the command queue, the firmware, the lag and
+    the kinematics; times in s on any clock, ``start`` its origin.
+
+    :meth:`receive` queues a command, :meth:`step` advances by ``dt``
+    (delivering what is due first), :meth:`measured_pose` is the pose as
+    the motion capture publishes it (noise included).
+    """
+
+    def __init__(self, config: RobotConfig, start: float = 0.0):
+        for t, d in config.network_delay_changes:
+            if not (math.isfinite(t) and t >= 0 and math.isfinite(d) and d >= 0):
+                raise ValueError(f"network delay change must be T,D with finite T >= 0 and D >= 0 (s), not {t!r},{d!r}")
+        if config.pose_noise is not None and not all(math.isfinite(x) and x >= 0 for x in config.pose_noise):
+            raise ValueError(f"pose noise must be finite and >= 0, not {config.pose_noise!r}")
+        if config.lag is not None and not (math.isfinite(config.lag) and config.lag > 0):
+            raise ValueError(f"lag must be a finite number > 0 (s), not {config.lag!r}")
+        self.config = config
+        self.start = start
+        self.pose = list(config.initial_pose)
+        self._changes = sorted(config.network_delay_changes)
+        # (delivery time, receipt order, v, ω): a heap, so that commands are
+        # obeyed in the order of their delivery times (ties: as received).
+        self._pending: list[tuple[float, int, float, float]] = []
+        self._received = 0
+        self._command = (0.0, 0.0)
+        self._command_time = -math.inf
+        #: The lag's state: the body velocities (v, ω) the robot moves with.
+        self.velocity = (0.0, 0.0)
+        self._rng = random.Random(config.seed)
+        #: Commands obeyed, commands not finite (zero instead).
+        self.commands = self.nonfinite_commands = 0
+
+    def network_delay(self, now: float) -> float:
+        """The delay (s) of a command received at ``now``."""
+        delay = self.config.network_delay
+        for t, d in self._changes:
+            if now - self.start >= t:
+                delay = d
+        return delay
+
+    def receive(self, now: float, v: float, omega: float) -> None:
+        """Queue ``cmd_vel`` (v, ω) received at ``now``."""
+        heapq.heappush(self._pending, (now + self.network_delay(now), self._received, v, omega))
+        self._received += 1
+
+    def deliver(self, now: float) -> None:
+        """Obey, in delivery order, the commands due by ``now``."""
+        while self._pending and self._pending[0][0] <= now:
+            _, _, v, w = heapq.heappop(self._pending)
+            command = command_for(v, w)
+            if command is None:
+                self.nonfinite_commands += 1
+                command = (0.0, 0.0)
+            else:
+                self.commands += 1
+            self._command = command
+            self._command_time = now
+
+    def command(self, now: float) -> tuple[float, float]:
+        """The command in force at ``now`` (zero once older than ``cmd_timeout``)."""
+        return self._command if now - self._command_time <= self.config.cmd_timeout else (0.0, 0.0)
+
+    def actuate(self, u: tuple[float, float], dt: float) -> tuple[float, float]:
+        """The body velocities over the next ``dt`` s under command ``u``:
+        ``u`` itself without a lag; with one, the exact mean of
+        ``ẏ = (u − y)/τ`` over the step, the state advanced exactly."""
+        tau = self.config.lag
+        if tau is None:
+            self.velocity = u
+            return u
+        decay = math.exp(-dt / tau)
+        mean = tau / dt * (1.0 - decay)
+        (v0, w0), (uv, uw) = self.velocity, u
+        self.velocity = (uv + (v0 - uv) * decay, uw + (w0 - uw) * decay)
+        return (uv + (v0 - uv) * mean, uw + (w0 - uw) * mean)
+
+    def move(self, v: float, w: float, dt: float) -> None:
+        """One exact step of (1) at constant (v, ω) (an arc of a circle)."""
+        x, y, th = self.pose
+        if abs(w) > 1e-12:
+            x += v / w * (math.sin(th + w * dt) - math.sin(th))
+            y -= v / w * (math.cos(th + w * dt) - math.cos(th))
+        else:
+            x += v * dt * math.cos(th)
+            y += v * dt * math.sin(th)
+        self.pose = [x, y, th + w * dt]
+
+    def step(self, now: float, dt: float) -> None:
+        """Deliver what is due at ``now``, then move the kinematic robot ``dt`` s."""
+        self.deliver(now)
+        self.move(*self.actuate(self.command(now), dt), dt)
+
+    def measured_pose(self) -> tuple[float, float, float]:
+        """The pose as published on the pose topic: with ``pose_noise``,
+        Gaussian noise on x, y (m) and the yaw (rad)."""
+        x, y, th = self.pose
+        if self.config.pose_noise is None:
+            return (x, y, th)
+        sp, sh = self.config.pose_noise
+        gauss = self._rng.gauss
+        return (x + gauss(0.0, sp), y + gauss(0.0, sp), th + gauss(0.0, sh))
 
 
 class SimRobot:
@@ -75,16 +214,13 @@ class SimRobot:
         from cyclonedds.topic import Topic
 
         self.config = config
-        self.pose = list(config.initial_pose)
+        self.model = RobotModel(config)
         self._dp = DomainParticipant(domain_id())
         self._cmd_reader = DataReader(self._dp, Topic(self._dp, dds_topic_name(config.cmd_topic), msgs.Twist), qos=COMMAND_QOS)
         self._pose_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.pose_topic), msgs.PoseStamped), qos=SENSOR_QOS)
         self._odom_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.odom_topic), msgs.Odometry), qos=SENSOR_QOS)
-        self._pending: collections.deque[tuple[float, float, float]] = collections.deque()
-        self._command = (0.0, 0.0)
-        self._command_time = -math.inf
-        #: Commands obeyed, commands not finite (zero instead), samples that did not decode.
-        self.commands = self.nonfinite_commands = self.undecodable = 0
+        #: Samples that did not decode.
+        self.undecodable = 0
         self._physics = None
         if config.plant == "mujoco":
             from delaytrack.mujoco_plant import MujocoRobot
@@ -96,6 +232,19 @@ class SimRobot:
             raise ValueError(f"plant must be kinematic or mujoco, not {config.plant!r}")
         self.stop_event = threading.Event()
 
+    @property
+    def pose(self) -> list[float]:
+        """The true pose (x m, y m, θ rad)."""
+        return self.model.pose
+
+    @property
+    def commands(self) -> int:
+        return self.model.commands
+
+    @property
+    def nonfinite_commands(self) -> int:
+        return self.model.nonfinite_commands
+
     def _poll_commands(self, now: float) -> None:
         try:
             samples = self._cmd_reader.take(N=100)
@@ -104,26 +253,19 @@ class SimRobot:
             samples = []
         for sample in samples:
             if isinstance(sample, msgs.Twist):
-                self._pending.append((now + self.config.network_delay, float(sample.linear.x), float(sample.angular.z)))
-        while self._pending and self._pending[0][0] <= now:
-            _, v, w = self._pending.popleft()
-            command = command_for(v, w)
-            if command is None:
-                self.nonfinite_commands += 1
-                command = (0.0, 0.0)
-            else:
-                self.commands += 1
-            self._command = command
-            self._command_time = now
+                self.model.receive(now, float(sample.linear.x), float(sample.angular.z))
+        self.model.deliver(now)
 
     def _publish(self, wall: float, pose: bool, odom: bool) -> None:
-        x, y, th = self.pose
         header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=self.config.frame_id)
-        p = msgs.Pose(position=msgs.Point(x=x, y=y), orientation=msgs.quaternion_from_yaw(th))
         if pose:
-            self._pose_writer.write(msgs.PoseStamped(header=header, pose=p))
+            mx, my, mth = self.model.measured_pose()
+            measured = msgs.Pose(position=msgs.Point(x=mx, y=my), orientation=msgs.quaternion_from_yaw(mth))
+            self._pose_writer.write(msgs.PoseStamped(header=header, pose=measured))
         if odom:
-            v, w = self._command
+            x, y, th = self.model.pose
+            p = msgs.Pose(position=msgs.Point(x=x, y=y), orientation=msgs.quaternion_from_yaw(th))
+            v, w = self.model.velocity
             self._odom_writer.write(
                 msgs.Odometry(
                     header=msgs.Header(stamp=header.stamp, frame_id="odom"),
@@ -136,6 +278,7 @@ class SimRobot:
     def run(self) -> None:
         dt = 0.001
         start = time.monotonic()
+        self.model.start = start
         next_tick = start
         pose_every = max(1, round(1.0 / (self.config.pose_rate * dt)))
         odom_every = max(1, round(1.0 / (self.config.odom_rate * dt)))
@@ -145,21 +288,13 @@ class SimRobot:
             if self.config.duration is not None and now - start >= self.config.duration:
                 break
             self._poll_commands(now)
-            v, w = self._command if now - self._command_time <= self.config.cmd_timeout else (0.0, 0.0)
+            velocity = self.model.actuate(self.model.command(now), dt)
             if self._physics is not None:
-                self._physics.command(v, w)
+                self._physics.command(*velocity)
                 self._physics.step(dt)
-                self.pose = list(self._physics.pose())
+                self.model.pose = list(self._physics.pose())
             else:
-                # One exact step of (1) under a held command (arc of a circle).
-                x, y, th = self.pose
-                if abs(w) > 1e-12:
-                    x += v / w * (math.sin(th + w * dt) - math.sin(th))
-                    y -= v / w * (math.cos(th + w * dt) - math.cos(th))
-                else:
-                    x += v * dt * math.cos(th)
-                    y += v * dt * math.sin(th)
-                self.pose = [x, y, th + w * dt]
+                self.model.move(*velocity, dt)
             if k % pose_every == 0 or k % odom_every == 0:
                 self._publish(time.time(), k % pose_every == 0, k % odom_every == 0)
             k += 1
