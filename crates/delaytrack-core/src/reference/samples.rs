@@ -27,6 +27,12 @@ pub const MIN_FILE_ROWS: usize = 6;
 /// The speed below which a sampled path's turn rate is damped, m/s.
 pub const REST_SPEED: f64 = 1e-3;
 
+/// The largest CSV file [`Samples::from_csv`] reads, bytes (16 MB: some
+/// 500,000 rows). A larger file, or one that is not a regular file (a
+/// device, a pipe), is refused before it is read, and no more than this
+/// is ever read from it.
+pub const MAX_CSV_BYTES: u64 = 16_000_000;
+
 /// A path through timed samples.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Samples {
@@ -34,6 +40,27 @@ pub struct Samples {
     /// First and last sample times, s.
     first: f64,
     last: f64,
+}
+
+/// The text of a regular file of at most [`MAX_CSV_BYTES`] bytes.
+fn read_bounded(path: &std::path::Path) -> Result<String, String> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
+    let meta = file.metadata().map_err(|e| format!("cannot read: {e}"))?;
+    if !meta.is_file() {
+        return Err("not a regular file".into());
+    }
+    if meta.len() > MAX_CSV_BYTES {
+        return Err(format!("larger than {MAX_CSV_BYTES} bytes ({} bytes), the limit for a reference CSV", meta.len()));
+    }
+    // The file may grow between the check and the read: read one byte more
+    // than the limit at most, and refuse it if that byte is there.
+    let mut bytes = Vec::new();
+    file.take(MAX_CSV_BYTES + 1).read_to_end(&mut bytes).map_err(|e| format!("cannot read: {e}"))?;
+    if bytes.len() as u64 > MAX_CSV_BYTES {
+        return Err(format!("larger than {MAX_CSV_BYTES} bytes, the limit for a reference CSV"));
+    }
+    String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text (byte {} is not)", e.utf8_error().valid_up_to()))
 }
 
 impl Samples {
@@ -65,10 +92,11 @@ impl Samples {
     /// lines and lines starting with `#` are skipped). Refusals name
     /// `reference.path` and the file's row: too few rows (fewer than
     /// [`MIN_FILE_ROWS`]), a value that is not a finite number, `t` not
-    /// increasing, a step faster than [`MAX_FILE_SPEED`].
+    /// increasing, a step faster than [`MAX_FILE_SPEED`], a file over
+    /// [`MAX_CSV_BYTES`] or not a regular file.
     pub fn from_csv(path: &std::path::Path) -> Result<Self, ConfigError> {
         let key = "reference.path";
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::new(key, format!("cannot read {}: {e}", path.display())))?;
+        let text = read_bounded(path).map_err(|e| ConfigError::new(key, format!("{}: {e}", path.display())))?;
         let (mut t, mut x, mut y): (Vec<f64>, Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new(), Vec::new());
         let mut rows: Vec<usize> = Vec::new();
         for (i, line) in text.lines().enumerate() {
@@ -170,5 +198,30 @@ impl Reference for Samples {
             return [j[0], [0.0; 2], [0.0; 2]];
         }
         [j[0], j[1], j[2]]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_csv_over_the_limit_or_not_a_regular_file_is_refused_unread() {
+        let dir = std::env::temp_dir().join(format!("delaytrack-samples-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let big = dir.join("big.csv");
+        // A sparse file one byte over the limit: nothing is written, and
+        // nothing is read from it.
+        std::fs::File::create(&big).unwrap().set_len(MAX_CSV_BYTES + 1).unwrap();
+        let e = Samples::from_csv(&big).unwrap_err().to_string();
+        assert!(e.contains("reference.path") && e.contains("larger than 16000000 bytes"), "{e}");
+        let e = Samples::from_csv(&dir).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        #[cfg(unix)]
+        {
+            let e = Samples::from_csv(std::path::Path::new("/dev/zero")).unwrap_err().to_string();
+            assert!(e.contains("not a regular file"), "{e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
