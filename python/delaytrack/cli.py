@@ -217,6 +217,16 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
         help="refuse poses implying a faster move from the last accepted one (default 5)",
     )
     node.add_argument("--any-pose-source", action="store_true", help="accept poses from every writer, not only the one the node locks onto")
+    node.add_argument(
+        "--delay-window",
+        type=_nonnegative,
+        default=10.0,
+        metavar="S",
+        help="sliding window of the live delay estimate (default 10, 2 to 120; 0: no estimate)",
+    )
+    node.add_argument(
+        "--adapt-delay", action="store_true", help="rebuild the tracker for the estimated delay once the estimate is steady for 5 s"
+    )
     robot = sub.add_parser("sim-robot", help="a simulated Turtlebot3 Waffle Pi on the same topics")
     robot.add_argument(
         "--initial-pose", type=_pose, default=None, metavar="X,Y,THETA", help="start pose (default: the paper's 0.7,-0.5,pi/2)"
@@ -344,6 +354,8 @@ def _node(args: argparse.Namespace) -> int:
             workspace=args.workspace,
             max_pose_speed=args.max_pose_speed,
             any_pose_source=args.any_pose_source,
+            delay_window=args.delay_window or None,
+            adapt_delay=args.adapt_delay,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
         )

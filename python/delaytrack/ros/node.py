@@ -96,7 +96,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
-from delaytrack.ros import logdata, msgs
+from delaytrack.ros import live_delay, logdata, msgs
 from delaytrack.ros.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
 from delaytrack.ros.topics import (
     COMMAND_QOS,
@@ -161,6 +161,10 @@ class NodeConfig:
     max_pose_speed: float = 5.0
     #: Accept poses from every writer, not only the first.
     any_pose_source: bool = False
+    #: The live delay estimate's sliding window, s (None: no estimate).
+    delay_window: float | None = 10.0
+    #: Rebuild the tracker for the estimated delay once it is steady.
+    adapt_delay: bool = False
 
     def __post_init__(self) -> None:
         if self.pose_type not in ("pose", "odom"):
@@ -178,6 +182,10 @@ class NodeConfig:
             raise ValueError(f"--inject-delay must be a number in [0, {MAX_INJECT_DELAY:g}] s, not {self.inject_delay!r}")
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"--duration must be a finite number > 0, not {self.duration!r}")
+        if self.delay_window is not None and not (math.isfinite(self.delay_window) and 2.0 <= self.delay_window <= 120.0):
+            raise ValueError(f"--delay-window must be a number in [2, 120] s, not {self.delay_window!r}")
+        if self.adapt_delay and self.delay_window is None:
+            raise ValueError("--adapt-delay needs the live delay estimate (a --delay-window)")
 
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -400,6 +408,9 @@ FOREIGN_NAMED = 64
 RING_SIZE = 4096
 #: The node exits (status 1) when every tick has failed for this long, s.
 FAILING_FOR = 1.0
+#: A tracker rebuilt for a new delay runs beside the one in charge this
+#: long, plus twice its delay, before it takes over, s.
+WARM_UP = 2.0
 
 
 @dataclass(frozen=True)
@@ -697,6 +708,8 @@ class ControllerNode:
 
         self.config = config
         self.period = 1.0 / config.rate
+        #: The scenario the tracker runs (its delay changed by --adapt-delay).
+        self.scenario = config.scenario
         self.tracker = make_tracker(config.scenario, self.period, config.pose_timeout)
         self.gate = PoseGate(config.max_clock_skew, config.workspace, config.max_pose_speed, config.any_pose_source)
         self._dp = DomainParticipant(domain_id())
@@ -728,7 +741,8 @@ class ControllerNode:
         self.stop_event = threading.Event()
         #: Why the node gave up (exit status 1), or None.
         self.failure: str | None = None
-        self._queue: collections.deque[tuple[float, float, float, float]] = collections.deque()
+        # (due, v, ω, pose stamp, computed at): the injected delay's FIFO.
+        self._queue: collections.deque[tuple[float, float, float, float, float]] = collections.deque()
         self._t0: float | None = None
         self._last_valid_arrival = -math.inf
         #: The newest accepted pose: its receipt (monotonic clock, s) and the gate's verdict.
@@ -741,6 +755,35 @@ class ControllerNode:
         self._tracker_summed = False
         self._frame = ""  # the received poses' frame
         self._next_preview = 0.0
+        self._path_reference: tuple[dict[str, Any], float] | None = None  # the accepted path and its start
+        #: The tracker warming up for --adapt-delay: it, its scenario, when it takes over (s), why.
+        self._warming: tuple[Tracker, Scenario, float, str] | None = None
+        self._delay_setup(config, Topic, DataWriter)
+
+    def _delay_setup(self, config: NodeConfig, topic: Any, writer: Any) -> None:
+        """The live delay estimate (:mod:`delaytrack.ros.live_delay`): its
+        window, worker thread, monitor and topic; nothing without a window."""
+        self.window: live_delay.DelayWindow | None = None
+        self.monitor: live_delay.DelayMonitor | None = None
+        self._estimator: live_delay.EstimatorThread | None = None
+        self._next_estimate = math.inf
+        self._no_estimate_logged = ""
+        #: Estimate windows skipped because the last one was still being fitted.
+        self.estimates_skipped = 0
+        #: Tracker rebuilds (--adapt-delay): (t, old h, old n, new h, new n).
+        self.rebuilds: list[tuple[float, float, int, float, int]] = []
+        if config.delay_window is None:
+            return
+        h = config.scenario.delay
+        max_delay = live_delay.max_delay_for(h)
+        self.window = live_delay.DelayWindow(config.delay_window, max_delay)
+        self.monitor = live_delay.DelayMonitor(h, self.period, adapt=config.adapt_delay)
+        self._chains = live_delay.ChainCache(config.scenario, self.period)
+        segment = min(5.0, config.delay_window / 2.0)
+        self._estimator = live_delay.EstimatorThread(max_delay, segment, self._chains if config.adapt_delay else None)
+        self._estimate_writer = writer(
+            self._dp, topic(self._dp, dds_topic_name(live_delay.DELAY_ESTIMATE_TOPIC), msgs.Vector3Stamped), qos=STATE_QOS
+        )
 
     @staticmethod
     def _path_timing(config: NodeConfig) -> dict[str, Any]:
@@ -786,7 +829,9 @@ class ControllerNode:
         print(f"delaytrack node: {message}", file=sys.stderr, flush=True)
         self._event(message, msgs.Log.WARN)
 
-    def _publish(self, v: float, omega: float, reason: str) -> None:
+    def _publish(self, v: float, omega: float, reason: str, computed: float | None = None) -> None:
+        """Publishes (v, ω); ``computed``: when the tracker computed it
+        (monotonic clock, s), for the live estimate's injected delay."""
         twist = msgs.twist(v, omega)
         cmd: msgs.Twist | msgs.TwistStamped = twist
         if self.config.stamped:
@@ -794,6 +839,9 @@ class ControllerNode:
             cmd = msgs.TwistStamped(header=header, twist=twist)
         self._cmd_writer.write(cmd)
         self.stats.commands += 1
+        if self.window is not None:
+            now = time.monotonic()
+            self.window.add_command(now, float(twist.linear.x), float(twist.angular.z), None if computed is None else now - computed)
         if self.log:
             now_ns = time.time_ns()
             if reason != self._reason_logged:
@@ -853,6 +901,9 @@ class ControllerNode:
                     self._refusal_logged = gate.kind
                 continue
             self._refusal_logged = ""
+            if self.window is not None:
+                # Its capture on the monotonic clock: the receipt less its age.
+                self.window.add_pose(arrival - screened.age, screened.x, screened.y, screened.theta)
             self._last_valid_arrival = arrival
             self._frame = header.frame_id
             self._latest = (arrival, screened)
@@ -888,7 +939,11 @@ class ControllerNode:
         return dict(cast(Mapping[str, int], self.tracker.stats))
 
     def _reset_tracker(self) -> None:
-        """The tracker back to its start (its counts kept in ``stats.tracker``)."""
+        """The tracker back to its start (its counts kept in ``stats.tracker``);
+        a tracker warming up for a new delay takes over now (both restart
+        from the measured pose)."""
+        if self._warming is not None:
+            self._switch(time.monotonic() - (self._t0 or 0.0))
         self.stats.tracker.update(self._tracker_counts())
         self.tracker.reset()
         self._tracker_seen = {}
@@ -927,8 +982,9 @@ class ControllerNode:
                 self.stats.paths_repeated += 1
                 continue
             try:
-                ref, start = reference_from_path(sample, t, self._clock, self.config.scenario.delay, self._timing, self._frame)
+                ref, start = reference_from_path(sample, t, self._clock, self.scenario.delay, self._timing, self._frame)
                 self.tracker.set_reference(ref, start, PATH_BLEND)
+                self._path_reference = (ref, start)
             except (PathRefused, ScenarioError) as e:
                 self.stats.paths_refused += 1
                 message = f"path refused: {e}"
@@ -971,8 +1027,97 @@ class ControllerNode:
             t = arrival - self._t0
             self._next_preview = max(self._next_preview + PREVIEW_PERIOD, t)
             self._publish_preview(t, wall)
+        if self._estimator is not None:
+            self._delay_tick(arrival)
         if self.log:
             self.log.flush_due()
+
+    # -- the live delay estimate ----------------------------------------------
+
+    def _delay_tick(self, now: float) -> None:
+        """Once a second, the window to the worker thread; every tick, the
+        results it finished (logged, and the monitor's actions taken)."""
+        assert self._estimator is not None and self.window is not None and self.monitor is not None
+        if self._t0 is not None and now >= self._next_estimate:
+            self._next_estimate = max(self._next_estimate + 1.0, now)
+            if self.window.full(now) and not self._estimator.submit(self.window.snapshot(now), self.period):
+                self.estimates_skipped += 1
+        elif self._t0 is not None and self._next_estimate == math.inf:
+            self._next_estimate = now + 1.0
+        for result in self._estimator.poll():
+            self._delay_result(result)
+
+    def _delay_result(self, result: live_delay.Result) -> None:
+        assert self.monitor is not None
+        if isinstance(result, live_delay.NoEstimate):
+            # Once per kind of reason (its text up to the numbers), not every second.
+            kind = result.reason.split(":")[0]
+            if kind != self._no_estimate_logged:
+                self._no_estimate_logged = kind
+                self._event(f"{live_delay.ESTIMATE_PREFIX}none ({result.reason})")
+        else:
+            self._no_estimate_logged = ""
+            self._event(live_delay.estimate_text(result, self.scenario.delay))
+            now_ns = time.time_ns()
+            stamp = msgs.Time(sec=now_ns // 1_000_000_000, nanosec=now_ns % 1_000_000_000)
+            vector = msgs.Vector3(x=result.delay, y=result.delay_stderr, z=result.total)
+            message = msgs.Vector3Stamped(header=msgs.Header(stamp=stamp, frame_id=""), vector=vector)
+            self._estimate_writer.write(message)
+            if self.log:
+                self.log.write(live_delay.DELAY_ESTIMATE_TOPIC, message, now_ns)
+        for action in self.monitor.feed(result):
+            if action.kind == "warn":
+                self._warn(action.message)
+            elif action.kind == "agree":
+                self._event(action.message)
+            elif action.kind == "adapt" and self._warming is None:
+                self._rebuild(action.h, action.message)
+
+    def _rebuild(self, h: float, why: str) -> None:
+        """A new tracker for the delay ``h`` (s, on the control grid) with the
+        design tool's stages. It starts from the measured pose, as after a
+        stop, and runs beside the one in charge, fed the same poses on the
+        same reference clock, for :data:`WARM_UP` s plus 2 h before it takes
+        over (:meth:`_switch`): a chain started on a moving robot holds no
+        commands yet and predicts it standing still, and the law's answer to
+        that would reach the wheels. The commands in the injected delay's
+        FIFO still go out (the robot gets them either way)."""
+        assert self.monitor is not None
+        old_h = self.scenario.delay
+        try:
+            chain = self._chains(h)
+            changes: dict[str, Any] = {"delay": chain.input_delay, "stages": chain.stages}
+            if self.scenario.predictor_gains and len(self.scenario.predictor_gains) not in (1, chain.stages):
+                changes["predictor_gains"] = (self.scenario.predictor_gains[0],)
+            scenario = self.scenario.with_(**changes)
+            tracker = make_tracker(scenario, self.period, self.config.pose_timeout)
+            if self._path_reference is not None:
+                tracker.set_reference(*self._path_reference, PATH_BLEND)
+        except (ScenarioError, ValueError) as e:
+            self._warn(f"delay adaptation refused: h = {h:.3f} s ({type(e).__name__}: {e}); the chain stays at h = {old_h:.3f} s")
+            self.monitor.rebuilt(old_h)
+            return
+        t = time.monotonic() - (self._t0 or 0.0)
+        until = t + WARM_UP + 2.0 * scenario.delay
+        self._warming = (tracker, scenario, until, f"(n_min {chain.n_min}); {why}")
+        self._event(
+            f"delay adaptation: a chain for h = {scenario.delay:.3f} s, n = {scenario.stages} warms up until t = {until:.2f} s; {why}"
+        )
+
+    def _switch(self, t: float) -> None:
+        """The warmed-up tracker takes over (:meth:`_rebuild`)."""
+        assert self._warming is not None and self.monitor is not None
+        tracker, scenario, _, why = self._warming
+        self._warming = None
+        old_h, old_n = self.scenario.delay, self.scenario.stages
+        self.stats.tracker.update(self._tracker_counts())
+        warm = cast(Mapping[str, int], tracker.stats)
+        self.stats.tracker.subtract(warm)  # its warm-up ticks are not the node's
+        self.tracker, self.scenario = tracker, scenario
+        self._tracker_seen = dict(warm)
+        self.rebuilds.append((t, old_h, old_n, scenario.delay, scenario.stages))
+        self.monitor.rebuilt(scenario.delay)
+        self._warn(f"delay adapted: h {old_h:.3f} s, n {old_n} -> h {scenario.delay:.3f} s, n {scenario.stages} {why}")
 
     def _tracker_zero(self) -> str | None:
         """Why the tracker's last command was its own zero (it stopped, or
@@ -1017,7 +1162,13 @@ class ControllerNode:
         # The pose's capture time on the reference clock: its receipt less
         # its age, the same on every tick it is held (the tracker counts a
         # held pose once, and as repeated after).
-        v, w = self.tracker.update(t, pose, received - self._t0 - screened.age)
+        capture = received - self._t0 - screened.age
+        if self._warming is not None:
+            if t >= self._warming[2]:
+                self._switch(t)
+            else:
+                self._warming[0].update(t, pose, capture)
+        v, w = self.tracker.update(t, pose, capture)
         zero = self._tracker_zero()
         if zero is not None:
             self._stop(zero)
@@ -1030,17 +1181,20 @@ class ControllerNode:
         v = max(-self.config.max_linear_speed, min(self.config.max_linear_speed, v))
         w = max(-self.config.max_angular_speed, min(self.config.max_angular_speed, w))
         self._log_state(t, pose, predicted, wall)
-        self._queue.append((arrival + self.config.inject_delay, v, w, screened.stamp))
+        if self.window is not None:
+            # The pose's age at this tick: what the chain's h must cover besides the input delay.
+            self.window.add_latency(arrival, arrival - (received - screened.age))
+        self._queue.append((arrival + self.config.inject_delay, v, w, screened.stamp, arrival))
         now = time.monotonic()
         while self._queue and self._queue[0][0] <= now + 1e-6:
-            _, qv, qw, qstamp = self._queue.popleft()
-            self._publish(qv, qw, "track")
+            _, qv, qw, qstamp, computed = self._queue.popleft()
+            self._publish(qv, qw, "track", computed)
             if self.config.inject_delay == 0.0:
                 self.stats.latencies.append(time.time() - qstamp)
                 self.stats.compute.append(time.monotonic() - arrival)
         # For viewers, after the command: the pose the law acted on, at the
         # ROS time it is predicted for.
-        h = self.config.scenario.delay
+        h = self.scenario.delay
         predicted_msg = self._stamped(wall + h, *predicted)
         self._predicted_writer.write(predicted_msg)
         if self.log:
@@ -1143,6 +1297,13 @@ class ControllerNode:
             median, p99 = quantile(tt, 0.5) * 1e3, quantile(tt, 0.99) * 1e3
             ticks += f"; tick time median {median:.3f} ms, p99 {p99:.3f} ms, max {tt[-1] * 1e3:.3f} ms"
         lines.append(ticks + f"; other command publishers {s.cmd_publishers}")
+        if self.monitor is not None:
+            m = self.monitor
+            lines.append(
+                f"delay estimate: {m.estimates} estimates, {m.failures} windows without one, {self.estimates_skipped} skipped (busy), "
+                f"{m.warnings} mismatch warnings, {len(self.rebuilds)} rebuilds; "
+                f"h = {self.scenario.delay:.3f} s, n = {self.scenario.stages}"
+            )
         if s.latencies:
             lat, comp = s.latencies.sorted(), s.compute.sorted()
             lines.append(
@@ -1157,6 +1318,8 @@ class ControllerNode:
     def shutdown(self) -> None:
         """Zero velocity and the log closed (idempotent)."""
         self._queue.clear()
+        if self._estimator is not None:
+            self._estimator.close()
         if not self._tracker_summed:
             self._tracker_summed = True
             self.stats.tracker.update(self._tracker_counts())
