@@ -229,6 +229,12 @@ class EstimatorThread:
                 return out
 
     def _work(self) -> None:
+        # One fit at start, thrown away: the thread's first fit allocates its
+        # memory (~3 MB of the allocator's arena), which then stays flat.
+        try:
+            estimate_window(_warm_up_window(), self.max_delay, self.segment)
+        except Exception:  # noqa: BLE001 - only a warm-up
+            pass
         while True:
             item = self._in.get()
             if item is None:
@@ -253,6 +259,18 @@ class EstimatorThread:
         except queue.Full:
             return
         self._thread.join(timeout)
+
+
+def _warm_up_window() -> Snapshot:
+    """6 s of a unicycle weaving at 0.1 m/s, 0.1 s behind its commands (50 Hz)."""
+    t = np.arange(0.0, 6.0, 0.02)
+    w = 0.8 * np.sin(2.0 * t)
+    theta = np.concatenate(([0.0], np.cumsum(np.interp(t[:-1] - 0.1, t, w, left=0.0) * 0.02)))
+    x = np.concatenate(([0.0], np.cumsum(0.1 * np.cos(theta[:-1]) * 0.02)))
+    y = np.concatenate(([0.0], np.cumsum(0.1 * np.sin(theta[:-1]) * 0.02)))
+    commands = [(float(a), 0.1, float(b)) for a, b in zip(t, w, strict=True)]
+    poses = [(float(a), float(b), float(c), float(d)) for a, b, c, d in zip(t, x, y, theta, strict=True)]
+    return Snapshot(float(t[-1]), commands, poses, [], [])
 
 
 def rounded(total: float, period: float) -> float:
