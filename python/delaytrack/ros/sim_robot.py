@@ -32,10 +32,12 @@ Options for identification tests (:class:`RobotConfig`):
   with the step's exact mean velocity. With ``plant = "mujoco"`` the lagged
   velocity is the servos' set point.
 
-The truth for an identified delay: from a command's publication to the
-motion, at the pose's stamp, is the network delay plus up to one 1 kHz
-step (the command is polled once per step and takes effect from the
-next one), plus the loopback DDS latency (tens of µs).
+The simulated time is kept on the wall clock (a pause of the process is
+made up at once) and each pose is stamped with the instant it holds. So
+the truth for an identified delay, from a command's publication to the
+motion at the pose's stamp, is the network delay plus 0 to 2 ms (the
+command waits up to one 1 kHz step to be polled, and up to one more for
+the step that delivers it), plus the loopback DDS latency (tens of µs).
 
 A command older than ``cmd_timeout`` (default 0.5 s, like the robot's own
 watchdog) is replaced by zero. Any finite command is clamped to the limits
@@ -204,6 +206,11 @@ class RobotModel:
         return (x + gauss(0.0, sp), y + gauss(0.0, sp), th + gauss(0.0, sh))
 
 
+#: The longest pause of the process, s, that :meth:`SimRobot.run` makes up
+#: by running the missed steps at once.
+MAX_CATCH_UP = 1.0
+
+
 class SimRobot:
     """The simulated robot; :meth:`run` blocks until stopped or the duration ends."""
 
@@ -245,7 +252,8 @@ class SimRobot:
     def nonfinite_commands(self) -> int:
         return self.model.nonfinite_commands
 
-    def _poll_commands(self, now: float) -> None:
+    def _cmd_poll(self, now: float) -> None:
+        """Queue the commands received by ``now`` (monotonic s)."""
         try:
             samples = self._cmd_reader.take(N=100)
         except Exception:  # noqa: BLE001 - a sample that does not decode is dropped (with its batch)
@@ -254,7 +262,6 @@ class SimRobot:
         for sample in samples:
             if isinstance(sample, msgs.Twist):
                 self.model.receive(now, float(sample.linear.x), float(sample.angular.z))
-        self.model.deliver(now)
 
     def _publish(self, wall: float, pose: bool, odom: bool) -> None:
         header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=self.config.frame_id)
@@ -276,34 +283,42 @@ class SimRobot:
             )
 
     def run(self) -> None:
+        """Step at 1 kHz on the monotonic clock until stopped. The simulated
+        time is kept on the wall clock: after a pause of the process (a
+        loaded machine) the missed steps are run at once, so the robot
+        never loses motion, and each pose is stamped with the instant it
+        holds, not with when it was sent; a pause longer than
+        :data:`MAX_CATCH_UP` is skipped instead (the robot stands still
+        through it)."""
         dt = 0.001
-        start = time.monotonic()
+        start, wall_start = time.monotonic(), time.time()
         self.model.start = start
-        next_tick = start
         pose_every = max(1, round(1.0 / (self.config.pose_rate * dt)))
         odom_every = max(1, round(1.0 / (self.config.odom_rate * dt)))
         k = 0
         while not self.stop_event.is_set():
-            now = time.monotonic()
-            if self.config.duration is not None and now - start >= self.config.duration:
+            t = start + k * dt  # the simulated instant, on the monotonic clock
+            if self.config.duration is not None and t - start >= self.config.duration:
                 break
-            self._poll_commands(now)
-            velocity = self.model.actuate(self.model.command(now), dt)
+            # Commands are queued when received (now), obeyed from the step
+            # whose instant reaches their delivery time.
+            self._cmd_poll(time.monotonic())
+            self.model.deliver(t)
+            velocity = self.model.actuate(self.model.command(t), dt)
             if self._physics is not None:
                 self._physics.command(*velocity)
                 self._physics.step(dt)
                 self.model.pose = list(self._physics.pose())
             else:
                 self.model.move(*velocity, dt)
-            if k % pose_every == 0 or k % odom_every == 0:
-                self._publish(time.time(), k % pose_every == 0, k % odom_every == 0)
             k += 1
-            next_tick += dt
-            delay = next_tick - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -0.05:
-                next_tick = time.monotonic()  # fell behind: do not try to catch up
+            if k % pose_every == 0 or k % odom_every == 0:
+                self._publish(wall_start + k * dt, k % pose_every == 0, k % odom_every == 0)
+            late = time.monotonic() - (start + k * dt)
+            if late < 0:
+                time.sleep(-late)
+            elif late > MAX_CATCH_UP:
+                k += int(late / dt)  # too far behind: skip the pause
 
     def close(self) -> None:
         self.stop_event.set()
