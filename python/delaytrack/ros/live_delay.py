@@ -58,6 +58,8 @@ TOLERANCE = 0.1
 #: How long a mismatch lasts before the warning, and how long the estimate
 #: must be steady before the tracker is rebuilt, s.
 WARN_AFTER, STEADY_FOR = 5.0, 5.0
+#: Fewest estimates a steady stretch holds.
+STEADY_COUNT = 4
 
 
 def max_delay_for(h: float) -> float:
@@ -316,8 +318,9 @@ class DelayMonitor:
     (every estimate in between a mismatch; windows without an estimate
     neither break nor extend it) gives one ``warn``; the next agreeing
     estimate gives one ``agree`` and re-arms it. The estimate is steady once
-    the estimates of the last ``steady_for`` s all lie within ±``period``
-    of their median, with no window between them that gave none; with
+    the estimates of the last ``steady_for`` s (at least
+    :data:`STEADY_COUNT`; windows without one between them are no
+    evidence either way) all lie within ±``period`` of their median; with
     ``adapt`` on, a steady total whose rounding to the control period is
     not h and that is off h by more than 10 % or more than one period gives
     ``adapt`` (the steadiness then starts over).
@@ -350,14 +353,13 @@ class DelayMonitor:
 
     def steady_total(self) -> float | None:
         """The median total of the steady run, or None when not steady."""
-        if not self._run or self._run[-1][0] - self._run[0][0] < self.steady_for - 1e-9:
+        if len(self._run) < STEADY_COUNT or self._run[-1][0] - self._run[0][0] < self.steady_for - 1e-9:
             return None
         return float(np.median([total for _, total in self._run]))
 
     def feed(self, result: Result) -> list[Action]:
         if isinstance(result, NoEstimate):
             self.failures += 1
-            self._run = []
             return []
         self.estimates += 1
         actions = []
