@@ -61,13 +61,21 @@ tick the chain's prediction of the pose at t + h on
 ``/delaytrack/predicted_pose`` (geometry_msgs/PoseStamped), both in the
 frame of the received poses, so RViz and Foxglove draw them as they are.
 
+Delay. Once a second a worker thread fits the loop's delay over the last
+``--delay-window`` s (default 10) of published commands and accepted poses
+(:mod:`delaytrack.ros.live_delay`); the estimate goes to ``/rosout`` and
+``/delaytrack/delay_estimate``, a total off h by more than 10 % for 5 s is
+warned about, and ``--adapt-delay`` rebuilds the tracker for a steady
+estimate (:meth:`ControllerNode._rebuild`).
+
 Log (``--log FILE.mcap``): a rosbag2 MCAP (:class:`delaytrack.ros.bag.BagWriter`)
 that ``ros2 bag play``, RViz and Foxglove replay and
 :func:`delaytrack.ros.logdata.load_run` reads: the pose topic as received,
 the command topic as published, ``/delaytrack/predicted_pose``,
 ``/delaytrack/reference_pose`` and ``/delaytrack/tracking_error`` (e1, e2,
 e3 of eq. (34)) each tick, ``/delaytrack/reference_path`` each preview,
-refused poses again on ``/delaytrack/refused_pose``, and ``/rosout``
+refused poses again on ``/delaytrack/refused_pose``, the delay estimates
+on ``/delaytrack/delay_estimate``, and ``/rosout``
 (rcl_interfaces/Log, name ``delaytrack``): the events, and before the
 first command of each new reason a DEBUG line ``command reason: …``. The
 scenario (TOML) and the command line are its metadata. Log times are the
