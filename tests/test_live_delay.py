@@ -257,8 +257,9 @@ def test_the_node_adapts_to_a_network_delay_that_changes_mid_run(tmp_path: Path)
     e = np.hypot(run.error[:, 0], run.error[:, 1])
     end = float(t[-1])
     after_change = _rms(t, e, 14.0, 19.0)
-    # The best 5 s after the rebuild: a loaded machine can stall sim-robot,
-    # whose pose then lags and takes the controller seconds to recover, at any time.
+    # The best 5 s after the rebuild: a loaded machine's stalls (ticks
+    # missed, commands late) disturb the loop at any time, and the
+    # controller takes seconds to take such a disturbance out.
     recovered = min(_rms(t, e, a, a + 5.0) for a in np.arange(adapted, end - 5.0, 0.5))
     last = _rms(t, e, end - 5.0, end)
     print(
