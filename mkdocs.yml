@@ -48,5 +48,6 @@ nav:
       - Full comparison table: paper/results.md
   - Deploying: deploying.md
   - Safety and security: safety.md
+  - Identifying the delay: identify.md
   - Performance: performance.md
   - Python API: api.md
