@@ -14,8 +14,8 @@ the node's log.
 The truth: ``identify`` measures from a command's publication to the
 motion at the pose's header stamp; that is the robot's network delay plus
 sim-robot's own (its 1 kHz step: the command waits up to 1 ms to be polled
-and up to 1 ms for the step that delivers it, the pose stamped at most one
-step early; with the loopback DDS latency, under about 1 ms on average).
+and up to 1 ms more for the step that delivers it; each pose is stamped with
+the instant it holds) and the loopback DDS latency: 0 to 2 ms.
 The error below is against the network delay alone, except in the row of
 the lagged robot fitted without ``--lag``: a pure delay model takes the lag
 for delay there, and its truth is the network delay plus τ. Pass: within
@@ -25,8 +25,9 @@ of the robot's).
     .venv/bin/python bench/identify_accuracy.py [--duration 45] [--domain 91]
 
 Prints a Markdown table (and each case's command lines with ``-v``);
-writes ``bench/results/identify_accuracy.json``. Takes about 8 × (duration
-+ 5) s.
+writes ``bench/results/identify_accuracy.json``. Seven recordings (the
+lagged one is identified twice): 6 min 40 s at the default 45 s each, on a
+2-core machine.
 """
 
 from __future__ import annotations
