@@ -410,6 +410,14 @@ def test_rate_and_injected_delay_are_bounded():
         assert what in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
 
 
+def test_a_log_the_node_cannot_write_is_refused_before_it_starts(tmp_path):
+    for log, what in ((tmp_path / "missing" / "x.mcap", "no such directory"), (tmp_path, "is a directory")):
+        argv = [*EXE, "node", "--scenario", str(SCENARIO), "--log", str(log)]
+        p = subprocess.run(argv, capture_output=True, text=True, timeout=60, env=env(0))
+        assert p.returncode == 2, p.stderr
+        assert what in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
 # -- over DDS -------------------------------------------------------------
 
 START = "0.7,0.0,1.5707963267948966"

@@ -337,6 +337,15 @@ def _node(args: argparse.Namespace) -> int:
         except ScenarioError as e:
             name = str(args.reference)
             raise ScenarioError(str(e) if str(e).startswith(name) else f"{name}: {e}") from None
+    if args.log is not None:
+        # Checked before the node starts, so a typo is one line, not a robot
+        # that drives without its log.
+        if args.log.is_dir():
+            raise UsageError(f"--log {args.log}: is a directory, not a file")
+        if not args.log.parent.is_dir():
+            raise UsageError(f"--log {args.log}: no such directory {args.log.parent}")
+        if not os.access(args.log.parent, os.W_OK):
+            raise UsageError(f"--log {args.log}: cannot write to {args.log.parent}")
     try:
         config = NodeConfig(
             scenario=scenario,
