@@ -10,7 +10,6 @@ exception, never a hang. Unmutated encodings decode to themselves.
 from __future__ import annotations
 
 import math
-import os
 import struct
 import time
 
@@ -19,8 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from delaytrack.ros import msgs
+from fuzzing import examples
 
-EXAMPLES = int(os.environ.get("DELAYTRACK_FUZZ_EXAMPLES", "200"))
+EXAMPLES = examples(200)
 """Hypothesis examples per property (``make fuzz`` sets a large number)."""
 
 TYPES = [msgs.PoseStamped, msgs.Odometry, msgs.Twist, msgs.TwistStamped, msgs.Path]

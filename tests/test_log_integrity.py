@@ -34,10 +34,11 @@ from delaytrack.ros import log as flightlog  # noqa: E402
 from delaytrack.ros.bag import read_bag  # noqa: E402
 from delaytrack.ros.log import FlightLog, FlightLogData, LogCut, LogError, LogFieldError, read_log  # noqa: E402
 from delaytrack.ros.logdata import load_run  # noqa: E402
+from fuzzing import examples  # noqa: E402
 
 EXE = [sys.executable, "-m", "delaytrack.cli"]
 SCENARIO = ROOT / "scenarios" / "turtlebot3.toml"
-EXAMPLES = int(os.environ.get("DELAYTRACK_FUZZ_EXAMPLES", "100"))
+EXAMPLES = examples(100)
 """Hypothesis examples per property (``make fuzz`` sets a large number)."""
 
 STEPS = 3

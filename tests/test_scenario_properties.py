@@ -10,7 +10,6 @@ import atexit
 import copy
 import json
 import math
-import os
 import random
 import shutil
 import tempfile
@@ -27,29 +26,17 @@ import delaytrack
 from delaytrack import ScenarioError, _core
 from delaytrack.scenario import KEYS, SECTIONS
 from delaytrack.textfile import MAX_DEPTH, InputFileError, check_depth
-
-# `make fuzz` sets DELAYTRACK_FUZZ_EXAMPLES to run each property for minutes;
-# `make test` runs the bounded counts below.
-FUZZ = int(os.environ.get("DELAYTRACK_FUZZ_EXAMPLES", "0"))
+from fuzzing import examples as fuzz_examples
+from fuzzing import plain
 
 
 def examples(default: int) -> settings:
-    return settings(max_examples=FUZZ or default, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    """Bounded under `make test`, minutes under `make fuzz` (:func:`fuzzing.examples`)."""
+    return settings(max_examples=fuzz_examples(default), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 PAPER = _core.paper_document()
 SECTION_NAMES = {s["name"] for s in SECTIONS}
-
-# Any plain value a TOML document (or a careless caller) may hold.
-plain = st.recursive(
-    st.none()
-    | st.booleans()
-    | st.integers(min_value=-(2**70), max_value=2**70)
-    | st.floats(allow_nan=True, allow_infinity=True)
-    | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
-    max_leaves=12,
-)
 
 
 @examples(300)

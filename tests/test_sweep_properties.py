@@ -12,7 +12,6 @@ import contextlib
 import io
 import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -25,27 +24,12 @@ from hypothesis.control import currently_in_test_context
 from delaytrack import ScenarioError, cli
 from delaytrack.scenario import KEYS
 from delaytrack.sweep import MAX_RUNS, SUMMARY_KEYS, SweepSpec, load_spec, parse_spec
-
-
-def examples(default: int) -> int:
-    """The example count: DELAYTRACK_FUZZ_EXAMPLES when set, else ``default``."""
-    return int(os.environ.get("DELAYTRACK_FUZZ_EXAMPLES") or default)
-
+from fuzzing import examples, plain
 
 FUZZ = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large]}
 SWEEPABLE = sorted(k for k, v in KEYS.items() if v["sweep"])
 LIMIT_S = 1.0  # each document is answered within this
 
-# Any plain value a TOML document (or a careless caller) may hold.
-plain = st.recursive(
-    st.none()
-    | st.booleans()
-    | st.integers(min_value=-(2**70), max_value=2**70)
-    | st.floats(allow_nan=True, allow_infinity=True)
-    | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
-    max_leaves=12,
-)
 # Values near the ones a spec holds: small steps and delays, stages, gains, the string choices.
 number = (
     st.sampled_from([0.01, 0.02, 0.03, 0.04, 0.06, 0.12, 1.0, 2.0, 3.0, 0.0, -1.0, 1e308, 1e-300])

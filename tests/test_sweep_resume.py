@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 
 from delaytrack import ScenarioError
 from delaytrack.sweep import _stamped, parse_spec, read_runs, run_sweep
+from fuzzing import examples
 
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
@@ -407,7 +408,7 @@ damage = st.lists(
 )
 
 
-@settings(max_examples=int(os.environ.get("DELAYTRACK_FUZZ_EXAMPLES") or 25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(edits=damage)
 def test_any_damage_to_the_parts_resumes_to_a_clean_runs_rows(tmp_path_factory, finished_parts, clean, edits):
     out = tmp_path_factory.mktemp("damaged") / "runs.parquet"
