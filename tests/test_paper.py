@@ -50,14 +50,15 @@ def test_every_figure_is_a_png(out, name):
 
 
 def test_the_table_has_every_method_and_condition(out, rows):
-    # Two delays x five methods x three conditions, and at h = 1.7 s [25],
-    # n = 1 and n = 3 at each equal gain.
-    assert len(rows) == 2 * 5 * 3 + 3 * len(paper.EQUAL_GAINS)
+    # Two delays x five methods x three conditions, the four methods with a
+    # predictor identified and designed again at each delay, and at
+    # h = 1.7 s [25], n = 1 and n = 3 at each equal gain.
+    assert len(rows) == 2 * 5 * 3 + 2 * 4 + 3 * len(paper.EQUAL_GAINS)
     md = (out / "results.md").read_text()
-    for method in ("none", "open-loop"):
-        assert md.count(f"| {method} |") == 6
+    assert md.count("| none |") == 6
+    assert md.count("| open-loop |") == 6 + 2
     for method in paper.FIG13_LABELS:
-        assert md.count(f"| {method} |") == 6 + len(paper.EQUAL_GAINS)
+        assert md.count(f"| {method} |") == 6 + 2 + len(paper.EQUAL_GAINS)
     # Every method's gains are stated with their condition.
     assert "1/(λ e)" in md and "1/(k e)" in md
 
@@ -90,6 +91,24 @@ def test_table_numbers_come_from_the_runs(rows):
     for key in paper.METRICS:
         written = float(r[key])
         assert (math.isnan(written) and math.isnan(m[key])) or written == m[key], key
+
+
+@pytest.mark.parametrize("h", [0.12, paper.LONG_DELAY])
+@pytest.mark.parametrize("method", ["open-loop", *paper.FIG13_LABELS])
+def test_a_mismatched_delay_identified_and_designed_for_tracks_again(rows, h, method):
+    # The plant's delay is 1.1 h. Identified from the mismatched run it is
+    # within 5 ms (issue's accuracy goal; measured: within 0.1 ms); the
+    # design for it brings the last lap's RMS down (measured: 0.81 ->
+    # 0.10 mm for n = 3 at 0.12 s, 33.5 -> 0.51 mm at 1.7 s) to within 2x
+    # of what the method reaches at h = 1.1 h known from the start, bounded
+    # here by its exact row at h.
+    identified = row(rows, h, method, paper.IDENTIFIED)
+    found = float(identified["note"].split(" ± ")[0])
+    assert abs(found - paper.MISMATCH * h) < 5e-3
+    mismatched = float(row(rows, h, method, "delay +10 %")["rms_last_lap"])
+    adapted = float(identified["rms_last_lap"])
+    assert adapted < mismatched / 5
+    assert adapted < 2 * max(float(row(rows, h, method, "exact")["rms_last_lap"]), 1e-4)
 
 
 def test_table_metrics_agree_with_the_core_summary():

@@ -169,6 +169,10 @@ def track(scenario: Scenario, control_period: float = 0.01, duration: float | No
     (as a scenario's ``[plant]`` tells it) where the scenario does not say,
     so that it sends what the robot reads as the nearest grid value and
     predicts with what the wheels get."""
+    if scenario.delay_change_at is not None or scenario.delay_drift:
+        # The queue below is a fixed number of ticks long.
+        key = "delay.drift" if scenario.delay_change_at is None else "delay.change_at"
+        raise delaytrack.ScenarioError(f"{key}: the MuJoCo plant applies a constant delay; a step or drift is the sampled run's")
     duration = scenario.duration if duration is None else duration
     bot = MujocoRobot(scenario.initial_pose, **robot)
     keys = ("command_resolution", "max_linear_speed", "max_angular_speed")

@@ -206,6 +206,57 @@ CONDITIONS: dict[str, Callable[[Scenario], Scenario]] = {
 }
 
 
+#: The condition of the rows that identify the delay from the mismatched run
+#: and design again for it.
+IDENTIFIED = "delay +10 %, identified"
+
+#: How often the identification reads a run's commands and poses, s: a
+#: motion-capture log's rate, not the integrator's step.
+IDENTIFY_PERIOD = 0.005
+
+
+@dataclass(frozen=True)
+class Redesign:
+    """A mismatched run's delay identified, and the method designed again for it.
+
+    ``scenario``: the run with ``delay.input`` the identified delay (on the
+    grid of h/n in whole steps) and the method's gains chosen for it as
+    :func:`methods_for` chooses them; the plant keeps its delay.
+    ``identified``, ``stderr``: the estimate and its standard error, s.
+    """
+
+    scenario: Scenario
+    method: Method
+    identified: float
+    stderr: float
+
+
+def identified_redesign(mismatched: SimulationResult, label: str) -> Redesign:
+    """What a user reaches from the run ``mismatched`` of method ``label``:
+    :func:`delaytrack.identify.identify_delay` on its commands and poses, read
+    every :data:`IDENTIFY_PERIOD` (as a log holds them), then ``delay.input``
+    set to the delay found and the method's gains chosen again for it.
+
+    Each command read stands for the continuous command over the interval
+    about it, so it is taken as published half an interval early; held
+    from its own time instead, it would bias the estimate by that half.
+    """
+    from delaytrack.identify import identify_delay
+
+    s = mismatched.scenario
+    every = max(1, round(IDENTIFY_PERIOD / s.step))
+    t, cmd, pose = mismatched.t[::every], mismatched.command[::every], mismatched.pose[::every]
+    est = identify_delay(
+        t - every * s.step / 2, cmd[:, 0], cmd[:, 1], t, pose[:, 0], pose[:, 1], pose[:, 2], max_delay=2 * s.plant_delay + 1.0
+    )
+    stages = s.stages if s.predictor == "subpredictor" else 1
+    grid = stages * s.step
+    h = round(est.delay / grid) * grid
+    method = next(m for m in methods_for(h) if m.label == label)
+    designed = s.with_(delay=round(h, 12), **method.changes)
+    return Redesign(scenario=designed, method=method, identified=est.delay, stderr=est.delay_stderr)
+
+
 # --- metrics -------------------------------------------------------------------
 
 
@@ -270,6 +321,22 @@ def _run(s: Scenario) -> tuple[SimulationResult | None, str]:
         return None, f"diverged at t = {e.time:.3g} s"
 
 
+def _identified_row(h: float, method: Method, mismatched: SimulationResult | None) -> _Row:
+    """The row of ``method`` designed again for the delay identified from
+    its run ``mismatched`` (None: it diverged, and nothing is identified)."""
+    row: _Row = {"delay": h, "method": method.label, "condition": IDENTIFIED}
+    if mismatched is None:
+        row.update(dict.fromkeys(METRICS, math.nan), gains=method.condition, note="the mismatched run diverged")
+        return row
+    redesign = identified_redesign(mismatched, method.label)
+    r, failure = _run(redesign.scenario)
+    row.update(metrics(r) if r is not None else dict.fromkeys(METRICS, math.nan))
+    row["gains"] = redesign.method.condition
+    found = f"{redesign.identified:.4f} ± {redesign.stderr:.1g} s found, h = {redesign.scenario.delay:.4g} s designed"
+    row["note"] = f"{found}; {failure}" if failure else found
+    return row
+
+
 def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, Path]:
     """Writes the figures and the table into ``out``; returns their paths."""
     out = Path(out)
@@ -306,6 +373,8 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
                 rows.append(row)
                 if h == LONG_DELAY and cond == "exact" and r is not None:
                     long_runs[method.label] = (method, r)
+                if cond == "delay +10 %" and method.label != "none":
+                    rows.append(_identified_row(h, method, r))
 
     fig13 = plots.xy_comparison(
         {
@@ -372,7 +441,9 @@ def _write_md(rows: list[_Row], path: Path, extra: str = "") -> Path:
         "Same law (37), k = (1, 5, 2), for every method; only the prediction differs.",
         f"Conditions: *exact* model and measurement; *mocap noise* σ = {MOCAP_NOISE.position * 1e3:g} mm,"
         f" {MOCAP_NOISE.heading:g} rad (seed {MOCAP_NOISE.seed}); *delay +10 %*: the plant's delay is"
-        f" {MISMATCH:g} h while the predictor is designed for h.",
+        f" {MISMATCH:g} h while the predictor is designed for h; *{IDENTIFIED}*: that run's delay identified from its"
+        f" commands and poses (read every {IDENTIFY_PERIOD * 1e3:g} ms, as `delaytrack identify` reads a log), and the method"
+        " designed again for it (h, and its gains at their bound for that h).",
         f"Runs of {TABLE_DURATION:g} s (three laps), from the paper's initial pose with the predictor started at zero.",
         "RMS over the last lap (40 s); settle: time after which the position error stays below 1 cm"
         " (— never); ω roughness: RMS step-to-step change of ω over the last lap;"

@@ -313,7 +313,9 @@ class Scenario(_core.Scenario):
     ``name``; ``initial_pose`` (x, y, θ at t = 0, m, m, rad);
     ``max_linear_speed``, ``max_angular_speed`` (m/s, rad/s); ``delay`` (the
     input delay h of (3), s); ``actual_delay`` (the plant's, s; None:
-    ``delay``); ``jitter``, ``jitter_seed``; ``noise`` (:class:`Noise` or
+    ``delay``); ``delay_change_at``, ``delay_change_to`` (s: the plant's
+    delay steps to the second at the first), ``delay_drift`` (s/s);
+    ``jitter``, ``jitter_seed``; ``noise`` (:class:`Noise` or
     None); ``reference`` (:class:`Lemniscate`, :class:`Circle`, :class:`Waypoints`,
     :class:`File` or :class:`Samples`); ``predictor`` (the kind);
     ``stages`` (n, h̄ = h/n); ``predictor_gains`` (triples (λj1, λj2, λj3),

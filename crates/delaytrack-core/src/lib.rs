@@ -26,6 +26,7 @@ pub mod baselines;
 pub mod batch;
 pub mod control;
 mod cpu;
+pub mod delay_profile;
 pub mod error;
 mod fastmath;
 pub mod history;

@@ -11,10 +11,12 @@
 //! 2. the tracker is given the newest sample that has arrived by t_k;
 //! 3. the plant integrates `[t_k, t_{k+1}]` by RK4 with `simulation.step`
 //!    sub-steps under the held command computed `h` earlier (`delay.actual`
-//!    when set), through the `[plant]` non-idealities.
+//!    when set; a delay that steps or drifts, [`crate::delay_profile`], is
+//!    read at each sub-step's start), through the `[plant]` non-idealities.
 //!
 //! One row per tick is recorded, in the layout of the continuous run.
 
+use crate::delay_profile::DelayProfile;
 use crate::error::{ConfigError, SimError};
 use crate::measurement::{uniform, Exact, Measurement, PoseNoise};
 use crate::model::{body_to_world, Command, Pose};
@@ -40,9 +42,10 @@ pub struct SampledRun {
     pub duration: f64,
     /// The plant's RK4 sub-step, s: divides Ts.
     pub step: f64,
-    /// The delay the plant applies, s (None: the tracker's h; 0: none); a
-    /// whole number of control periods.
-    pub actual_delay: Option<f64>,
+    /// The delay the plant applies over time (its initial value, s, a
+    /// whole number of control periods; the tracker's h unless
+    /// `delay.actual` says otherwise).
+    pub delay: DelayProfile,
     /// Jitter bound J, s: each pose arrives after a latency uniform in [0, J).
     pub jitter: f64,
     pub jitter_seed: u64,
@@ -87,12 +90,13 @@ fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, mut tracker: Tracker, 
     let ticks = periods(run.duration, ts).expect("validated");
     let sub = periods(ts, run.step).expect("validated");
     let dt = ts / sub as f64;
-    let plant_delay = match run.actual_delay {
-        None => periods(run.tracker.delay, ts),
-        Some(0.0) => Some(0),
-        Some(a) => periods(a, ts),
+    let plant_delay = match run.delay.initial {
+        0.0 => Some(0),
+        a => periods(a, ts),
     }
     .ok_or_else(|| ConfigError::new("delay.actual", format!("is not a whole number of control periods of {ts} s")))?;
+    // The commands sent, as far back as the plant's largest delay reaches.
+    let kept = if run.delay.is_constant() { plant_delay + 1 } else { (run.delay.max_over(run.duration) / ts).ceil() as usize + 2 };
     let law = tracker.config().law;
     let stages = tracker.stages();
     let rows = ticks + 1;
@@ -103,7 +107,7 @@ fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, mut tracker: Tracker, 
     plant.initial_state(&run.initial_pose, &mut x[..p]);
     // Commands on their way to the robot, and the captured samples still
     // in flight (stamp, noisy world pose, arrival time; NaN arrival: lost).
-    let mut queue: Vec<Command> = vec![[0.0; 2]; plant_delay + 1];
+    let mut queue: Vec<Command> = vec![[0.0; 2]; kept];
     let flight = (run.jitter / ts).ceil() as usize + 2;
     let mut captured: Vec<(PoseSample, f64)> = vec![(PoseSample { stamp: f64::NAN, pose: [0.0; 3] }, f64::NAN); flight];
     for k in 0..=ticks {
@@ -118,7 +122,7 @@ fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, mut tracker: Tracker, 
         let newest =
             (0..flight.min(k + 1)).map(|back| captured[(k - back) % flight]).find(|(_, arr)| *arr <= t + 1e-12).map(|(smp, _)| smp);
         let u = tracker.update(t, newest);
-        queue[k % (plant_delay + 1)] = u;
+        queue[k % kept] = u;
         let r = run.tracker.reference.at(t);
         tr.t.push(t);
         tr.pose.extend_from_slice(&body_to_world(&body));
@@ -131,10 +135,13 @@ fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, mut tracker: Tracker, 
         if k == ticks {
             break;
         }
-        // 3. The plant over the tick, under the command computed h earlier.
-        let held = if k >= plant_delay { queue[(k - plant_delay) % (plant_delay + 1)] } else { [0.0; 2] };
-        for _ in 0..sub {
-            rk4(plant, &mut x[..p], held, dt);
+        // 3. The plant over the tick, under the command computed h earlier
+        // (for a varying delay, the one in effect at each sub-step's start).
+        let sent = |tick: Option<usize>| tick.map_or([0.0; 2], |i| queue[i % kept]);
+        let held = sent(k.checked_sub(plant_delay));
+        for j in 0..sub {
+            let u = if run.delay.is_constant() { held } else { sent(run.delay.tick_in_effect(t + j as f64 * dt, ts)) };
+            rk4(plant, &mut x[..p], u, dt);
         }
         if x[..p].iter().any(|v| !v.is_finite()) {
             return Err(SimError::Diverged { time: t + ts });

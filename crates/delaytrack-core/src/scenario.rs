@@ -10,6 +10,7 @@ pub use document::{reference_of_section, ValidScenario, PAPER_TOML};
 
 use crate::baselines::{AlvarezAguirrePredictor, OpenLoopPredictor};
 use crate::control::{CommandLimits, ErrorDefinition, TrackingLaw};
+use crate::delay_profile::{DelayChange, DelayProfile};
 use crate::error::{ConfigError, SimError};
 use crate::measurement::{Exact, Measurement, PoseNoise};
 use crate::model::Pose;
@@ -88,6 +89,14 @@ pub struct DeploySpec {
     pub drop_rate: f64,
     /// `[plant] drop_seed`.
     pub drop_seed: u64,
+    /// `[delay] change_at`, s: when the plant's delay steps (sampled mode;
+    /// with `delay_change_to`).
+    pub delay_change_at: Option<f64>,
+    /// `[delay] change_to`, s: the plant's delay from `delay_change_at` on.
+    pub delay_change_to: Option<f64>,
+    /// `[delay] drift`, s/s: the rate the plant's delay changes at (sampled
+    /// mode; 0: none). See [`crate::delay_profile`].
+    pub delay_drift: f64,
 }
 
 /// A whole scenario file, in SI units.
@@ -297,6 +306,7 @@ impl Scenario {
         let d = &self.deploy;
         d.plant.validate()?;
         non_negative("delay.jitter", d.jitter)?;
+        self.check_delay_profile()?;
         crate::rules::fraction("plant.drop_rate", d.drop_rate)?;
         match d.mode {
             SimulationMode::Continuous => {
@@ -315,6 +325,14 @@ impl Scenario {
                 }
                 if d.drop_rate > 0.0 {
                     return Err(only("plant.drop_rate"));
+                }
+                // The integrator's plant reads its input a fixed number of
+                // steps back; a varying delay is the sampled loop's.
+                if d.delay_change_at.is_some() {
+                    return Err(only("delay.change_at"));
+                }
+                if d.delay_drift != 0.0 {
+                    return Err(only("delay.drift"));
                 }
                 if d.timestamps != Timestamps::Latest {
                     return Err(only("simulation.timestamps"));
@@ -343,6 +361,49 @@ impl Scenario {
             }
         }
         Ok(None)
+    }
+
+    /// The delay the plant applies over the run ([`crate::delay_profile`]):
+    /// `delay.actual` (or h) at the start, `delay.change_at`/`change_to`,
+    /// `delay.drift`.
+    pub fn plant_delay_profile(&self) -> DelayProfile {
+        let d = &self.deploy;
+        DelayProfile {
+            initial: self.actual_delay.unwrap_or(self.delay),
+            change: match (d.delay_change_at, d.delay_change_to) {
+                (Some(at), Some(to)) => Some(DelayChange { at, to }),
+                _ => None,
+            },
+            drift: d.delay_drift,
+        }
+    }
+
+    /// The change and drift keys as a pair and in range; the plant's
+    /// largest delay within the work budget (its commands are stored).
+    fn check_delay_profile(&self) -> Result<(), ConfigError> {
+        let d = &self.deploy;
+        match (d.delay_change_at, d.delay_change_to) {
+            (Some(at), Some(to)) => {
+                non_negative("delay.change_at", at)?;
+                non_negative("delay.change_to", to)?;
+            }
+            (Some(_), None) => return Err(ConfigError::new("delay.change_to", "is required with delay.change_at")),
+            (None, Some(_)) => return Err(ConfigError::new("delay.change_at", "is required with delay.change_to")),
+            (None, None) => {}
+        }
+        if !d.delay_drift.is_finite() {
+            return Err(ConfigError::new("delay.drift", format!("must be finite, not {}", d.delay_drift)));
+        }
+        let largest = self.plant_delay_profile().max_over(self.duration);
+        let steps = largest / self.step;
+        if steps > MAX_STEPS as f64 {
+            let key = if d.delay_drift != 0.0 { "delay.drift" } else { "delay.change_to" };
+            return Err(ConfigError::new(
+                key,
+                format!("makes the plant's delay reach {largest:.3e} s, {steps:.3e} steps of {} s; at most {MAX_STEPS:.0e}", self.step),
+            ));
+        }
+        Ok(())
     }
 
     /// Number of chain stages a run records (0 for predictors without).
@@ -484,7 +545,7 @@ impl Scenario {
             initial_pose: self.initial_pose,
             duration: self.duration,
             step: self.step,
-            actual_delay: self.actual_delay,
+            delay: self.plant_delay_profile(),
             jitter: d.jitter,
             jitter_seed: d.jitter_seed,
             drop_rate: d.drop_rate,

@@ -450,6 +450,38 @@ pub const KEYS: &[KeySpec] = &[
         doc: "the delay the plant really applies (0: none), a whole number of steps (sampled: of control periods)",
     },
     KeySpec {
+        key: "delay.change_at",
+        kind: Kind::Number(Rule::NonNegative),
+        default: Default::Off("no change"),
+        unit: "s",
+        field: "delay_change_at",
+        sweep: true,
+        only: None,
+        doc: "when the plant's delay steps to `delay.change_to` (sampled only; with `delay.change_to`)",
+    },
+    KeySpec {
+        key: "delay.change_to",
+        kind: Kind::Number(Rule::NonNegative),
+        default: Default::Off("no change"),
+        unit: "s",
+        field: "delay_change_to",
+        sweep: true,
+        only: None,
+        doc: "the plant's delay from `delay.change_at` on; need not be whole control periods: the command in effect at t is the one \
+              sent at or before t − d(t)",
+    },
+    KeySpec {
+        key: "delay.drift",
+        kind: Kind::Number(Rule::Finite),
+        default: Default::Number(0.0),
+        unit: "s/s",
+        field: "delay_drift",
+        sweep: true,
+        only: None,
+        doc: "the plant's delay changes at this rate from t = 0: d(t) = max(0, d₀(t) + drift·t), d₀ `delay.actual`, then \
+              `delay.change_to` (sampled only)",
+    },
+    KeySpec {
         key: "delay.jitter",
         kind: Kind::Number(Rule::NonNegative),
         default: Default::Number(0.0),

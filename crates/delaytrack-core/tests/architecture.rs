@@ -21,8 +21,8 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("foundation", &["cpu", "error", "fastmath", "spline"]),
     // The unicycle and its frames: (1), (3)-(5); the rules a configuration value meets.
     ("model", &["model", "rules"]),
-    // The parts of a loop: path (35), history, measurement, plant, predictors (10)-(12).
-    ("parts", &["history", "measurement", "plant", "predictor", "reference"]),
+    // The parts of a loop: path (35), history, measurement, plant and its delay over time, predictors (10)-(12).
+    ("parts", &["delay_profile", "history", "measurement", "plant", "predictor", "reference"]),
     // The tracking law (34), (36)-(37), the baseline predictors, Theorem 1 and Corollary 1.
     ("laws and bounds", &["baselines", "control", "stability"]),
     // The two ways of closing the loop: the continuous simulator and the discrete tracker.

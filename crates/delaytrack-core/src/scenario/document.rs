@@ -129,6 +129,9 @@ impl Scenario {
             jitter_seed: seed("delay.jitter_seed"),
             drop_rate: doc.number("plant.drop_rate").unwrap_or(0.0),
             drop_seed: seed("plant.drop_seed"),
+            delay_change_at: doc.number("delay.change_at"),
+            delay_change_to: doc.number("delay.change_to"),
+            delay_drift: doc.number("delay.drift").unwrap_or(0.0),
         };
         let missing = |key: &str| ConfigError::new(key, "is missing");
         Ok(Self {
