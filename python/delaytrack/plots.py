@@ -47,10 +47,13 @@ def path_figure(
     """Desired path and travelled paths in the X–Y plane (m).
 
     ``reference_xy`` and each value of ``paths`` (keyed by legend label) are
-    (N, ≥2) arrays of x, y; ``start`` an optional (x, y) marked with a dot.
+    (N, ≥2) arrays of x, y (a reference of no rows, a log's without one,
+    is left out of the figure and its legend); ``start`` an optional (x, y)
+    marked with a dot.
     """
     fig, ax = plt.subplots(figsize=(6.8, 5.2))
-    ax.plot(reference_xy[:, 0], reference_xy[:, 1], "r-", lw=1.6, label="desired (virtual robot)")
+    if len(reference_xy):
+        ax.plot(reference_xy[:, 0], reference_xy[:, 1], "r-", lw=1.6, label="desired (virtual robot)")
     # Five line styles: a sixth path and beyond are not drawn.
     for (label, xy), style in zip(paths.items(), ["b--", "g-.", "m:", "c--", "k-."], strict=False):
         ax.plot(xy[:, 0], xy[:, 1], style, lw=1.2, label=label)

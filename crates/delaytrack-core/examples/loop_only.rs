@@ -4,21 +4,13 @@
 //! the portable integrator, alternately in one process (so that both see
 //! the same machine). `loop_only [RUNS]` prints the fastest and median of
 //! each.
-use std::ops::ControlFlow;
+mod common;
+use common::Last;
 
 use delaytrack_core::measurement::Exact;
 use delaytrack_core::plant::KinematicUnicycle;
-use delaytrack_core::sim::{ClosedLoop, Observer, Sample};
+use delaytrack_core::sim::ClosedLoop;
 use delaytrack_core::{Scenario, SubpredictorChain};
-
-struct Last(f64);
-
-impl Observer for Last {
-    fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
-        self.0 = s.body[0];
-        ControlFlow::Continue(())
-    }
-}
 
 fn main() {
     let runs: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(40);

@@ -5,23 +5,15 @@
 //! lemniscate's (docs/performance.md, "Reference kinds").
 //!
 //! `taskset -c 1 cargo run --release -p delaytrack-core --example reference_loop_ab [ROUNDS]`
+mod common;
+use common::Last;
 
-use std::ops::ControlFlow;
 use std::time::Instant;
 
 use delaytrack_core::plant::KinematicUnicycle;
 use delaytrack_core::schema::Value;
-use delaytrack_core::sim::{ClosedLoop, Observer, Sample};
+use delaytrack_core::sim::ClosedLoop;
 use delaytrack_core::{Scenario, SubpredictorChain, ValidScenario};
-
-struct Last(f64);
-
-impl Observer for Last {
-    fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
-        self.0 = s.body[0];
-        ControlFlow::Continue(())
-    }
-}
 
 fn main() {
     let rounds: usize = std::env::args().nth(1).map_or(15, |a| a.parse().expect("ROUNDS is a whole number"));
