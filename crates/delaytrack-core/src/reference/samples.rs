@@ -93,7 +93,7 @@ impl Samples {
     /// `reference.path` and the file's row: too few rows (fewer than
     /// [`MIN_FILE_ROWS`]), a value that is not a finite number, `t` not
     /// increasing, a step faster than [`MAX_FILE_SPEED`], a file over
-    /// [`MAX_CSV_BYTES`] or not a regular file.
+    /// `MAX_CSV_BYTES` (16 MB) or not a regular file.
     pub fn from_csv(path: &std::path::Path) -> Result<Self, ConfigError> {
         let key = "reference.path";
         let text = read_bounded(path).map_err(|e| ConfigError::new(key, format!("{}: {e}", path.display())))?;
