@@ -360,6 +360,20 @@ def worker(name: str, reference: list[float], repeat: int, budget: float) -> dic
             if setting != solver.settings[-1]:
                 out["cut_at"] = setting
             break
+    if name == "jitcdde":
+        # Also at the tolerance that names the target, whatever error it
+        # reaches: the setting a user would pick without the ladder.
+        times = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            end = solver.run(TARGET)
+            times.append(time.perf_counter() - t0)
+        out["at_target_tolerance"] = {
+            "setting": TARGET,
+            "error": float(np.max(np.abs(end - ref))),
+            "median_s": statistics.median(times),
+            "times": times,
+        }
     if matched is None:
         last = out["ladder"][-1]
         out.update(
@@ -452,6 +466,7 @@ def main() -> None:
         "ddeint_s": results["ddeint"]["median_s"],
         "solve_ivp_s": results["solve_ivp"]["median_s"],
         "speedup_vs_jitcdde": jit["median_s"] / core["median_s"],
+        "speedup_vs_jitcdde_at_1e-6": jit["at_target_tolerance"]["median_s"] / core["median_s"],
         "target_error": TARGET,
         "reference": "delaytrack core, RK4, step 1e-4 s",
         "independent_check_solve_ivp_error": min(x["error"] for x in results["solve_ivp"]["ladder"]),
@@ -494,6 +509,9 @@ def main() -> None:
         "",
         f"jitcdde's symbolic set-up and C compilation: {jit['compile_s']:.2f} s (once; not in its run time).",
         f"Speed-up of delaytrack over jitcdde's integration at matched accuracy: **{summary['speedup_vs_jitcdde']:.0f}×**.",
+        f"At jitcdde's rtol = atol = {TARGET:g} itself (end-state error {jit['at_target_tolerance']['error']:.1e},"
+        f" {jit['at_target_tolerance']['median_s'] * 1e3:.2f} ms, median of {len(jit['at_target_tolerance']['times'])}):"
+        f" **{summary['speedup_vs_jitcdde_at_1e-6']:.0f}×**.",
         "",
         "Work-precision (every setting run once): ![work-precision](work_precision.png)",
         "",
@@ -506,7 +524,7 @@ def main() -> None:
         if "cut_at" in r:
             lines.append(f"| {name} | finer settings skipped to keep the bench in its time budget | | |")
     (RESULTS / "solvers.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines[: 8 + len(results) + 4]))
+    print("\n".join(lines[: 8 + len(results) + 5]))
 
 
 if __name__ == "__main__":
