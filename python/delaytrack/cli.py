@@ -75,6 +75,16 @@ def _positive(text: str) -> float:
     return x
 
 
+def _topic(text: str) -> str:
+    """argparse type: a ROS 2 topic name, made absolute (``cmd_vel`` → ``/cmd_vel``)."""
+    from delaytrack.ros.names import TopicNameError, ros_topic_name
+
+    try:
+        return ros_topic_name(text)
+    except TopicNameError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _count(text: str) -> int:
     """argparse type: an integer >= 1."""
     try:
@@ -173,11 +183,11 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     """``node``, ``sim-robot`` and ``plot`` (the ROS 2 side; see delaytrack.ros.node)."""
     node = sub.add_parser("node", help="run the tracker as a ROS 2 node over DDS (needs delaytrack[ros])")
     node.add_argument("--scenario", type=Path, required=True, help="scenario TOML (gains, delay, reference)")
-    node.add_argument("--pose-topic", default="/vrpn_mocap/turtlebot3/pose", help="pose input topic")
+    node.add_argument("--pose-topic", type=_topic, default="/vrpn_mocap/turtlebot3/pose", help="pose input topic")
     node.add_argument(
         "--pose-type", choices=("pose", "odom"), default="pose", help="PoseStamped (vrpn_mocap) or Odometry (turtlebot3_node)"
     )
-    node.add_argument("--cmd-topic", default="/cmd_vel", help="command output topic")
+    node.add_argument("--cmd-topic", type=_topic, default="/cmd_vel", help="command output topic")
     node.add_argument("--stamped", action="store_true", help="publish TwistStamped instead of Twist")
     node.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="control rate (default 50, at most 1000)")
     node.add_argument(
@@ -232,9 +242,9 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
         "--initial-pose", type=_pose, default=None, metavar="X,Y,THETA", help="start pose (default: the paper's 0.7,-0.5,pi/2)"
     )
     robot.add_argument("--network-delay", type=_nonnegative, default=0.0, metavar="S", help="delay on the command path (default 0)")
-    robot.add_argument("--pose-topic", default="/vrpn_mocap/turtlebot3/pose")
-    robot.add_argument("--odom-topic", default="/odom")
-    robot.add_argument("--cmd-topic", default="/cmd_vel")
+    robot.add_argument("--pose-topic", type=_topic, default="/vrpn_mocap/turtlebot3/pose")
+    robot.add_argument("--odom-topic", type=_topic, default="/odom")
+    robot.add_argument("--cmd-topic", type=_topic, default="/cmd_vel")
     robot.add_argument("--duration", type=_positive, metavar="S", help="stop after this many seconds")
     robot.add_argument(
         "--plant", choices=("kinematic", "mujoco"), default="kinematic", help="kinematic unicycle or the MuJoCo robot (needs mujoco)"
@@ -274,8 +284,8 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 def _log_topic_arguments(p: argparse.ArgumentParser) -> None:
     """``--pose-topic``, ``--cmd-topic``, ``--pose-type`` of the commands that read logs."""
-    p.add_argument("--pose-topic", help="the pose or odometry topic (default: the node's, or the bag's one pose topic)")
-    p.add_argument("--cmd-topic", help="the velocity command topic (default: /cmd_vel, or the bag's one command topic)")
+    p.add_argument("--pose-topic", type=_topic, help="the pose or odometry topic (default: the node's, or the bag's one pose topic)")
+    p.add_argument("--cmd-topic", type=_topic, help="the velocity command topic (default: /cmd_vel, or the bag's one command topic)")
     p.add_argument("--pose-type", choices=("pose", "odom"), help="take the pose topic of this type (PoseStamped or Odometry)")
 
 

@@ -7,13 +7,14 @@ import os
 from cyclonedds.core import Policy, Qos
 from cyclonedds.util import duration
 
+from delaytrack.ros.names import ros_topic_name
+
 
 def dds_topic_name(ros_topic: str) -> str:
-    """ROS 2 topic ``/a/b`` → DDS topic ``rt/a/b`` (a leading ``/`` is implied)."""
-    name = ros_topic.strip()
-    if not name or name == "/":
-        raise ValueError(f"invalid ROS topic name {ros_topic!r}")
-    return "rt/" + name.lstrip("/")
+    """ROS 2 topic ``/a/b`` → DDS topic ``rt/a/b`` (a leading ``/`` is
+    implied); :class:`delaytrack.ros.names.TopicNameError` for a name ROS 2
+    would refuse."""
+    return "rt" + ros_topic_name(ros_topic)
 
 
 def domain_id() -> int:
