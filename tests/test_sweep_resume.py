@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from delaytrack import ScenarioError
@@ -410,6 +410,9 @@ damage = st.lists(
 
 @settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(edits=damage)
+# Found by `make fuzz`: with pyarrow 26 this flip lands in a column name of
+# the part's schema, which pyarrow then fails to decode as UTF-8.
+@example(edits=[("flip", 0, 0, 0.25, 128)])
 def test_any_damage_to_the_parts_resumes_to_a_clean_runs_rows(tmp_path_factory, finished_parts, clean, edits):
     out = tmp_path_factory.mktemp("damaged") / "runs.parquet"
     parts = out.with_name(out.name + ".parts")

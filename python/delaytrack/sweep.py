@@ -631,7 +631,11 @@ def _prepare(spec: SweepSpec, out: Path, warn: Warn) -> tuple[Path, dict[int, An
     for path in sorted(parts.glob("part-*.parquet")):
         table, reason = _read_part(path)
         if reason is None:
-            k, reason = _part_problem(spec, path, table, taken)
+            try:
+                k, reason = _part_problem(spec, path, table, taken)
+            except UnicodeDecodeError:
+                # A damaged column name: pyarrow reads it, and fails to decode it only when asked.
+                k, reason = -1, "unreadable (a column name that is not UTF-8)"
         if reason is not None:
             _set_aside(path, reason, warn)
             continue
