@@ -95,8 +95,11 @@ fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, mut tracker: Tracker, 
         a => periods(a, ts),
     }
     .ok_or_else(|| ConfigError::new("delay.actual", format!("is not a whole number of control periods of {ts} s")))?;
-    // The commands sent, as far back as the plant's largest delay reaches.
-    let kept = if run.delay.is_constant() { plant_delay + 1 } else { (run.delay.max_over(run.duration) / ts).ceil() as usize + 2 };
+    // The commands sent, as far back as the plant's largest delay reaches,
+    // and never more than the run sends (a delay longer than the run keeps
+    // every command, not a ring sized for the delay).
+    let reach = if run.delay.is_constant() { plant_delay + 1 } else { (run.delay.max_over(run.duration) / ts).ceil() as usize + 2 };
+    let kept = reach.min(ticks + 2);
     let law = tracker.config().law;
     let stages = tracker.stages();
     let rows = ticks + 1;
