@@ -59,14 +59,12 @@ impl DelayProfile {
     /// The largest d(t) over [0, `duration`], s: d is piecewise linear, so
     /// it is the largest of its values at the ends of the pieces.
     pub fn max_over(&self, duration: f64) -> f64 {
-        let mut ends = vec![self.at(0.0), self.at(duration)];
-        if let Some(c) = self.change {
-            if c.at <= duration {
-                let before = (self.initial + self.drift * c.at).max(0.0);
-                ends.extend([before, self.at(c.at)]);
-            }
+        let ends = self.at(0.0).max(self.at(duration));
+        match self.change {
+            // Just before the step, and at it.
+            Some(c) if c.at <= duration => ends.max((self.initial + self.drift * c.at).max(0.0)).max(self.at(c.at)),
+            _ => ends,
         }
-        ends.into_iter().fold(0.0, f64::max)
     }
 
     /// The tick whose command is in effect at time `t` (s) on the control

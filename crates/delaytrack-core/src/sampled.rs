@@ -100,6 +100,7 @@ fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, mut tracker: Tracker, 
     // every command, not a ring sized for the delay).
     let reach = if run.delay.is_constant() { plant_delay + 1 } else { (run.delay.max_over(run.duration) / ts).ceil() as usize + 2 };
     let kept = reach.min(ticks + 2);
+    let varying = !run.delay.is_constant();
     let law = tracker.config().law;
     let stages = tracker.stages();
     let rows = ticks + 1;
@@ -143,7 +144,7 @@ fn run_plant<M: Measurement, Pl: Plant>(run: &SampledRun, mut tracker: Tracker, 
         let sent = |tick: Option<usize>| tick.map_or([0.0; 2], |i| queue[i % kept]);
         let held = sent(k.checked_sub(plant_delay));
         for j in 0..sub {
-            let u = if run.delay.is_constant() { held } else { sent(run.delay.tick_in_effect(t + j as f64 * dt, ts)) };
+            let u = if varying { sent(run.delay.tick_in_effect(t + j as f64 * dt, ts)) } else { held };
             rk4(plant, &mut x[..p], u, dt);
         }
         if x[..p].iter().any(|v| !v.is_finite()) {
