@@ -18,6 +18,8 @@ use std::ops::ControlFlow;
 
 use rayon::prelude::*;
 
+mod packed;
+
 use crate::control::TrackingLaw;
 use crate::error::{ConfigError, SimError};
 use crate::measurement::Measurement;
@@ -117,26 +119,69 @@ pub struct BatchError {
 /// An [`Observer`] that reduces a run to a [`RunSummary`] as it goes.
 pub struct SummaryObserver<'a> {
     reference: &'a ReferenceSpec,
-    options: SummaryOptions,
-    step: f64,
+    schedule: Schedule,
     /// What is checked, kept until the state it predicted is measured:
     /// the stage states (or the prediction of a predictor without stages).
     past: PastRows,
+    /// Whether the rows hold stage states (else the prediction).
+    store_state: bool,
+    tally: Tally,
+}
+
+/// When, in a run over a given grid, each part of a summary is taken: the
+/// same for every run of one grid and predictor (the packed runs share it).
+#[derive(Debug, Clone)]
+pub(crate) struct Schedule {
+    options: SummaryOptions,
+    step: f64,
     /// How many steps ahead each stage (or the prediction) predicts,
     /// ascending.
     lags: Vec<usize>,
-    /// Whether the rows hold stage states (else the prediction).
-    store_state: bool,
     final_from: usize,
     half: usize,
     three_quarters: usize,
     tail_from: usize,
     tail: f64,
+    settle_sq: f64,
+}
+
+impl Schedule {
+    /// For a run over `grid` of a predictor with `stages` chain stages of
+    /// `lag_steps` steps each (with `stages = 0`, one prediction
+    /// `lag_steps` ahead).
+    fn new(reference: &ReferenceSpec, grid: Grid, stages: usize, lag_steps: usize, options: SummaryOptions) -> Self {
+        let lap = reference_lap(reference);
+        let steps = grid.steps;
+        let lags = if stages > 0 { (1..=stages).map(|j| j * lag_steps).collect::<Vec<_>>() } else { vec![lag_steps] };
+        let duration = steps as f64 * grid.step;
+        let tail = options.tail.unwrap_or(match lap {
+            Some(l) if l <= duration => l,
+            _ => 10.0,
+        });
+        let tail = tail.min(duration);
+        let from = |seconds: f64| steps.saturating_sub((seconds / grid.step).round() as usize);
+        Self {
+            options,
+            step: grid.step,
+            lags,
+            final_from: from(options.final_window).min(steps.saturating_sub(1)),
+            half: steps / 2,
+            three_quarters: (3 * steps) / 4,
+            tail_from: from(tail),
+            tail,
+            settle_sq: options.settle_radius * options.settle_radius,
+        }
+    }
+}
+
+/// What a run has come to so far: the running maxima and sums a
+/// [`RunSummary`] is made of.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Tally {
     final_max: f64,
     q3_max: f64,
     q4_max: f64,
     checked_final: bool,
-    settle_sq: f64,
     sq_sum: f64,
     sq_count: usize,
     last_outside: Option<usize>,
@@ -147,49 +192,10 @@ pub struct SummaryObserver<'a> {
     end_time: f64,
 }
 
-impl<'a> SummaryObserver<'a> {
-    /// An observer for a run over `grid` of a predictor with `stages`
-    /// chain stages of `lag_steps` steps each (stage j predicts `j·lag_steps`
-    /// steps ahead); with `stages = 0`, its prediction is compared with the
-    /// state `lag_steps` later.
-    pub fn new(reference: &'a ReferenceSpec, grid: Grid, stages: usize, lag_steps: usize, options: SummaryOptions) -> Self {
-        let lap = reference_lap(reference);
-        let steps = grid.steps;
-        let (lags, store_state) =
-            if stages > 0 { ((1..=stages).map(|j| j * lag_steps).collect::<Vec<_>>(), true) } else { (vec![lag_steps], false) };
-        let duration = steps as f64 * grid.step;
-        let tail = options.tail.unwrap_or(match lap {
-            Some(l) if l <= duration => l,
-            _ => 10.0,
-        });
-        let tail = tail.min(duration);
-        let from = |seconds: f64| steps.saturating_sub((seconds / grid.step).round() as usize);
-        Self {
-            reference,
-            options,
-            step: grid.step,
-            past: PastRows::new(lags.len(), lags.last().map_or(0, |l| l + 1)),
-            lags,
-            store_state,
-            final_from: from(options.final_window).min(steps.saturating_sub(1)),
-            half: steps / 2,
-            three_quarters: (3 * steps) / 4,
-            tail_from: from(tail),
-            tail,
-            final_max: 0.0,
-            q3_max: 0.0,
-            q4_max: 0.0,
-            checked_final: false,
-            settle_sq: options.settle_radius * options.settle_radius,
-            sq_sum: 0.0,
-            sq_count: 0,
-            last_outside: None,
-            last_inside: true,
-            peak_v: 0.0,
-            peak_w: 0.0,
-            diverged_at: None,
-            end_time: 0.0,
-        }
+impl Tally {
+    /// Nothing observed yet.
+    fn new() -> Self {
+        Self { last_inside: true, ..Self::default() }
     }
 
     fn mark_diverged(&mut self, t: f64) {
@@ -198,21 +204,20 @@ impl<'a> SummaryObserver<'a> {
         }
     }
 
-    /// The summary of what was observed; `finished` says whether the run
-    /// reached its last step.
-    pub fn summary(&self, finished: bool) -> RunSummary {
+    /// The summary; `finished` says whether the run reached its last step.
+    fn summary(&self, schedule: &Schedule, finished: bool) -> RunSummary {
         let final_error = if self.checked_final { self.final_max } else { f64::NAN };
         let finished = finished && self.diverged_at.is_none();
         let trend = if finished && self.q3_max > 0.0 { self.q4_max / self.q3_max } else { f64::NAN };
         RunSummary {
-            converged: finished && final_error < self.options.tolerance,
+            converged: finished && final_error < schedule.options.tolerance,
             final_prediction_error: final_error,
             prediction_error_trend: trend,
             rms_position_error: if self.sq_count > 0 { (self.sq_sum / self.sq_count as f64).sqrt() } else { f64::NAN },
-            tail: self.tail,
+            tail: schedule.tail,
             settling_time: match (finished, self.last_inside, self.last_outside) {
                 (true, true, None) => Some(0.0),
-                (true, true, Some(k)) => Some((k + 1) as f64 * self.step),
+                (true, true, Some(k)) => Some((k + 1) as f64 * schedule.step),
                 _ => None,
             },
             peak_linear_speed: self.peak_v,
@@ -223,6 +228,33 @@ impl<'a> SummaryObserver<'a> {
     }
 }
 
+impl<'a> SummaryObserver<'a> {
+    /// An observer for a run over `grid` of a predictor with `stages`
+    /// chain stages of `lag_steps` steps each (stage j predicts `j·lag_steps`
+    /// steps ahead); with `stages = 0`, its prediction is compared with the
+    /// state `lag_steps` later.
+    pub fn new(reference: &'a ReferenceSpec, grid: Grid, stages: usize, lag_steps: usize, options: SummaryOptions) -> Self {
+        let schedule = Schedule::new(reference, grid, stages, lag_steps, options);
+        Self {
+            reference,
+            past: PastRows::new(schedule.lags.len(), schedule.lags.last().map_or(0, |l| l + 1)),
+            schedule,
+            store_state: stages > 0,
+            tally: Tally::new(),
+        }
+    }
+
+    fn mark_diverged(&mut self, t: f64) {
+        self.tally.mark_diverged(t);
+    }
+
+    /// The summary of what was observed; `finished` says whether the run
+    /// reached its last step.
+    pub fn summary(&self, finished: bool) -> RunSummary {
+        self.tally.summary(&self.schedule, finished)
+    }
+}
+
 impl Observer for SummaryObserver<'_> {
     // Inlined into the loop, where it then needs no `Sample` in memory (and
     // compiles for the loop's CPU features); left to itself the compiler
@@ -230,36 +262,37 @@ impl Observer for SummaryObserver<'_> {
     #[inline(always)]
     fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
         let i = s.index;
-        self.end_time = s.t;
+        let (sched, tally) = (&self.schedule, &mut self.tally);
+        tally.end_time = s.t;
         // Prediction errors whose true state is measured now: this step's
         // row is stored first (a row outlives the longest lag), then the
         // rows the stages predicted it from are read. (`x > err` rather
         // than `max`: a NaN is passed over either way, and the comparison
         // is one instruction.)
         self.past.store(i, if self.store_state { s.predictor_state } else { &s.prediction });
-        let err = self.past.largest_miss(i, &self.lags, &s.body);
+        let err = self.past.largest_miss(i, &sched.lags, &s.body);
         if err >= 0.0 {
-            if i >= self.final_from {
-                self.final_max = self.final_max.max(err);
-                self.checked_final = true;
+            if i >= sched.final_from {
+                tally.final_max = tally.final_max.max(err);
+                tally.checked_final = true;
             }
-            if i >= self.three_quarters {
-                self.q4_max = self.q4_max.max(err);
-            } else if i >= self.half {
-                self.q3_max = self.q3_max.max(err);
+            if i >= sched.three_quarters {
+                tally.q4_max = tally.q4_max.max(err);
+            } else if i >= sched.half {
+                tally.q3_max = tally.q3_max.max(err);
             }
         }
         let (v, w) = (s.command[0].abs(), s.command[1].abs());
-        if v > self.peak_v {
-            self.peak_v = v;
+        if v > tally.peak_v {
+            tally.peak_v = v;
         }
-        if w > self.peak_w {
-            self.peak_w = w;
+        if w > tally.peak_w {
+            tally.peak_w = w;
         }
         // `!(x <= b)` is also true for NaN.
-        let big = self.options.blow_up;
+        let big = sched.options.blow_up;
         if !(err <= big && v <= big && w <= big) {
-            self.mark_diverged(s.t);
+            tally.mark_diverged(s.t);
         }
         // Position error against the reference at t (squared: no root
         // needed), from the loop's own reference where it has one at hand
@@ -268,15 +301,15 @@ impl Observer for SummaryObserver<'_> {
             Some(r) => r.distance_sq(&s.body),
             None => self.reference.at(s.t).distance_sq(&s.body),
         };
-        self.last_inside = d2 < self.settle_sq;
-        if !self.last_inside {
-            self.last_outside = Some(i);
+        tally.last_inside = d2 < sched.settle_sq;
+        if !tally.last_inside {
+            tally.last_outside = Some(i);
         }
-        if i >= self.tail_from {
-            self.sq_sum += d2;
-            self.sq_count += 1;
+        if i >= sched.tail_from {
+            tally.sq_sum += d2;
+            tally.sq_count += 1;
         }
-        if self.diverged_at.is_some() && self.options.stop_on_blow_up {
+        if tally.diverged_at.is_some() && sched.options.stop_on_blow_up {
             ControlFlow::Break(())
         } else {
             ControlFlow::Continue(())
@@ -432,15 +465,37 @@ pub fn run_batch_valid(scenarios: &[ValidScenario], options: &SummaryOptions) ->
 }
 
 /// Every scenario continuous (checked before any runs), then all run on
-/// rayon's pool, in the slice's order.
+/// rayon's pool, in the slice's order: runs of one structure packed one per
+/// SIMD lane, a group of up to four at a time (`packed`), the rest alone.
 fn run_all(scenarios: &[ValidScenario], options: &SummaryOptions) -> Result<Vec<RunSummary>, BatchError> {
     let refuse = |index: usize, error: ConfigError| BatchError { index, name: scenarios[index].scenario().name.clone(), error };
     for (i, s) in scenarios.iter().enumerate() {
         continuous_only(s.scenario()).map_err(|e| refuse(i, e))?;
     }
-    let results: Vec<Result<RunSummary, ConfigError>> =
-        scenarios.par_iter().map(|s| summarise(s.scenario(), s.grid(), s.law(), options)).collect();
-    results.into_iter().enumerate().map(|(i, r)| r.map_err(|e| refuse(i, e))).collect()
+    let plan = packed::plan(scenarios);
+    let alone = |i: usize| (i, summarise(scenarios[i].scenario(), scenarios[i].grid(), scenarios[i].law(), options));
+    // A group, or one run alone (`None`).
+    let jobs: Vec<(&[usize], Option<usize>)> =
+        plan.packed.iter().map(|g| (g.as_slice(), None)).chain(plan.alone.iter().map(|&i| (&[][..], Some(i)))).collect();
+    let done: Vec<Vec<(usize, Result<RunSummary, ConfigError>)>> = jobs
+        .par_iter()
+        .map(|&(runs, single)| {
+            if let Some(i) = single {
+                return vec![alone(i)];
+            }
+            let group: Vec<&ValidScenario> = runs.iter().map(|&i| &scenarios[i]).collect();
+            match packed::run_group(&group, options) {
+                Ok(sums) => runs.iter().copied().zip(sums.into_iter().map(Ok)).collect(),
+                // Alone, each run's refusal names its own index.
+                Err(_) => runs.iter().map(|&i| alone(i)).collect(),
+            }
+        })
+        .collect();
+    let mut results: Vec<Option<Result<RunSummary, ConfigError>>> = vec![None; scenarios.len()];
+    for (i, r) in done.into_iter().flatten() {
+        results[i] = Some(r);
+    }
+    results.into_iter().enumerate().map(|(i, r)| r.expect("every run planned once").map_err(|e| refuse(i, e))).collect()
 }
 
 #[cfg(test)]

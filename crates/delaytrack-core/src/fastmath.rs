@@ -212,7 +212,7 @@ impl MulAdd for Fused {
 }
 
 /// Below this, [`sin_cos_sinc_with`] uses its short series.
-const SMALL: f64 = 1.0 / 16.0;
+pub(crate) const SMALL: f64 = 1.0 / 16.0;
 
 // fdlibm's atan (musl src/math/atan.c).
 const ATANHI: [f64; 4] = [

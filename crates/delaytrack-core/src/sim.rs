@@ -24,6 +24,7 @@ use std::ops::ControlFlow;
 
 #[cfg(target_arch = "x86_64")]
 mod lanes;
+pub(crate) mod packed;
 
 use crate::control::TrackingLaw;
 use crate::error::{ConfigError, SimError};

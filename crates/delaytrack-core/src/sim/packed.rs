@@ -1,0 +1,672 @@
+//! Runs of one structure side by side, one run per SIMD lane: the paper's
+//! loop (the kinematic unicycle (5), measured exactly, the chain (10)–(12)
+//! and the law (37)) for [`LANES`] runs at once that share the step, the
+//! delays, the number of stages and the reference, and differ in anything
+//! else a lane can hold: the law's and the chain's gains, the initial pose,
+//! the initial prediction.
+//!
+//! It is the portable integrator ([`super::ClosedLoop::run_portable`]) with
+//! every number widened to [`Lanes`]: the same RK4 stages, the same stored
+//! past (grid points and Hermite midpoints), the same one-sided evaluations
+//! where a delayed input jumps, the same interpolated midpoint commands, and
+//! every operation the portable one's, written once per lane. Each lane is
+//! therefore its run through the portable integrator *bit for bit* (tested),
+//! whatever the other lanes hold. Where the portable code branches on a
+//! value (the law's short series for `|e3| < 1/16`, `wrap_angle`'s fast path
+//! for `|a| < 3`), the lanes take the common branch together and a lane off
+//! it is computed alone by the same scalar function.
+//!
+//! The lanes are plain arrays: the loop is compiled once for AVX2 and FMA
+//! (four doubles to a register) and once for any CPU, where the compiler
+//! vectorises them for what the target has (SSE2's two doubles on any
+//! x86-64, NEON's on an ARM computer such as a Turtlebot3's). No multiply–add
+//! is fused (the portable integrator's roundings), so both builds give the
+//! same numbers.
+//!
+//! A lane's run can end before the others (its observer stops it, or its
+//! state blows up): it is then refilled with a copy of a lane still running,
+//! so that a blown-up lane's NaNs do not send every step down the scalar
+//! branches, and its observer ignores it from then on.
+
+use super::{jump_schedule, CubicSteps, Grid, PastTargets, Sub, REF_BLOCK};
+use crate::control::{CommandLimits, ErrorDefinition};
+use crate::error::SimError;
+use crate::fastmath::{sin_cos, sin_cos_sinc_with, Unfused, SMALL};
+use crate::model::wrap_angle;
+use crate::reference::{RefPoint, Reference};
+
+#[cfg(target_arch = "x86_64")]
+mod avx;
+
+use std::ops::{self, Add, Mul, Neg};
+
+/// Runs per group: four doubles fill an AVX register.
+pub const LANES: usize = 4;
+
+/// One number of each of [`LANES`] runs, and the lane-by-lane arithmetic
+/// the packed loop is written in: IEEE operations, each lane rounded as the
+/// scalar operation would round it (no fused multiply–add).
+///
+/// Two kinds: [`Lanes`], plain arrays, for any CPU, and on x86-64 one
+/// register of AVX (`avx::Avx`, used only inside code compiled for AVX2).
+/// A scalar operand is on the right (`a * 2.0`): IEEE addition and
+/// multiplication commute exactly, so `x * a` rounds as `a * x`.
+pub trait Pack:
+    Copy
+    + Add<Output = Self>
+    + ops::Sub<Output = Self>
+    + Mul<Output = Self>
+    + Neg<Output = Self>
+    + Add<f64, Output = Self>
+    + ops::Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+{
+    /// One flag per lane.
+    type Mask: Copy;
+    /// Every lane `x`.
+    fn splat(x: f64) -> Self;
+    fn from_array(a: [f64; LANES]) -> Self;
+    fn to_array(self) -> [f64; LANES];
+    /// `|x|` (the sign bit cleared, as `f64::abs`).
+    fn abs(self) -> Self;
+    /// `self < b`, false where either is NaN.
+    fn lt(self, b: Self) -> Self::Mask;
+    /// `self ≤ b`, false where either is NaN.
+    fn le(self, b: Self) -> Self::Mask;
+    /// Lane by lane, `m ? a : self`.
+    fn pick(self, m: Self::Mask, a: Self) -> Self;
+    fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    fn not(m: Self::Mask) -> Self::Mask;
+    /// Whether any flag is set.
+    fn any(m: Self::Mask) -> bool;
+    fn flags(m: Self::Mask) -> Mask;
+    fn mask(f: Mask) -> Self::Mask;
+
+    /// `f` of each lane, computed lane by lane (for the rare lanes off the
+    /// common branch).
+    #[inline(always)]
+    fn map(self, f: impl Fn(f64) -> f64) -> Self {
+        Self::from_array(self.to_array().map(f))
+    }
+
+    /// Lane `l`'s number.
+    #[inline(always)]
+    fn lane(self, l: usize) -> f64 {
+        self.to_array()[l]
+    }
+
+    /// `self.clamp(-limit, limit)` of `f64`, lane by lane (NaN stays NaN).
+    #[inline(always)]
+    fn clamp_sym(self, limit: f64) -> Self {
+        let (lo, hi) = (Self::splat(-limit), Self::splat(limit));
+        let x = self.pick(self.lt(lo), lo);
+        x.pick(hi.lt(x), hi)
+    }
+
+    /// `if e > self { e } else { self }`: the larger, a NaN `e` passed over.
+    #[inline(always)]
+    fn max_of(self, e: Self) -> Self {
+        self.pick(self.lt(e), e)
+    }
+}
+
+/// One flag per lane, as plain booleans.
+pub type Mask = [bool; LANES];
+
+/// Whether any flag is set.
+#[inline(always)]
+pub fn any(m: Mask) -> bool {
+    m.iter().any(|&b| b)
+}
+
+/// [`Pack`] as plain arrays: for any CPU (the compiler vectorises what it
+/// can for the target).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(32))]
+pub struct Lanes(pub [f64; LANES]);
+
+impl Lanes {
+    #[inline(always)]
+    fn zip(self, b: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let mut o = self.0;
+        for (v, b) in o.iter_mut().zip(b.0) {
+            *v = f(*v, b);
+        }
+        Self(o)
+    }
+
+    #[inline(always)]
+    fn test(self, b: Self, f: impl Fn(f64, f64) -> bool) -> Mask {
+        let mut o = [false; LANES];
+        for ((m, a), b) in o.iter_mut().zip(self.0).zip(b.0) {
+            *m = f(a, b);
+        }
+        o
+    }
+}
+
+macro_rules! lanes_op {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl ops::$tr for Lanes {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, b: Self) -> Self {
+                self.zip(b, |a, b| a $op b)
+            }
+        }
+        impl ops::$tr<f64> for Lanes {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, b: f64) -> Self {
+                self.zip(Self::splat(b), |a, b| a $op b)
+            }
+        }
+    };
+}
+lanes_op!(Add, add, +);
+lanes_op!(Sub, sub, -);
+lanes_op!(Mul, mul, *);
+
+impl Neg for Lanes {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        Self(self.0.map(|a| -a))
+    }
+}
+
+impl Pack for Lanes {
+    type Mask = Mask;
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        Self([x; LANES])
+    }
+    #[inline(always)]
+    fn from_array(a: [f64; LANES]) -> Self {
+        Self(a)
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f64; LANES] {
+        self.0
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        Self(self.0.map(f64::abs))
+    }
+    #[inline(always)]
+    fn lt(self, b: Self) -> Mask {
+        self.test(b, |a, b| a < b)
+    }
+    #[inline(always)]
+    fn le(self, b: Self) -> Mask {
+        self.test(b, |a, b| a <= b)
+    }
+    #[inline(always)]
+    fn pick(self, m: Mask, a: Self) -> Self {
+        let mut o = self.0;
+        for ((v, a), p) in o.iter_mut().zip(a.0).zip(m) {
+            *v = if p { a } else { *v };
+        }
+        Self(o)
+    }
+    #[inline(always)]
+    fn and(a: Mask, b: Mask) -> Mask {
+        std::array::from_fn(|l| a[l] && b[l])
+    }
+    #[inline(always)]
+    fn not(m: Mask) -> Mask {
+        m.map(|b| !b)
+    }
+    #[inline(always)]
+    fn any(m: Mask) -> bool {
+        any(m)
+    }
+    #[inline(always)]
+    fn flags(m: Mask) -> Mask {
+        m
+    }
+    #[inline(always)]
+    fn mask(f: Mask) -> Mask {
+        f
+    }
+}
+
+/// `wrap_angle` of each lane: the fast path (`|a| < 3`, the angle itself)
+/// for all, the general function for a lane off it.
+#[inline(always)]
+pub fn wrap_lanes<V: Pack>(a: V) -> V {
+    if V::any(V::not(a.abs().lt(V::splat(3.0)))) {
+        return a.map(wrap_angle);
+    }
+    a
+}
+
+/// `(sin x, cos x, sin(x)/x)` of each lane, as the law's
+/// `sin_cos_sinc_with::<Unfused>` gives them: its short series for all
+/// lanes when every `|x| < 1/16`, else that function lane by lane.
+#[inline(always)]
+pub fn sin_cos_sinc_lanes<V: Pack>(x: V) -> (V, V, V) {
+    if V::any(V::not(x.abs().lt(V::splat(SMALL)))) {
+        let (s, c, q) = sin_cos_sinc_apart(x.to_array());
+        return (V::from_array(s), V::from_array(c), V::from_array(q));
+    }
+    // The series of `sin_cos_sinc_with`, operation for operation (its
+    // multiply–adds a multiply, then an add).
+    let z = x * x;
+    let z2 = z * z;
+    let q = z2 * (z2 * (1.0 / 362_880.0) + (z * (-1.0 / 5040.0) + 1.0 / 120.0)) + (z * (-1.0 / 6.0) + 1.0);
+    let c = z2 * (z2 * (1.0 / 40_320.0) + (z * (-1.0 / 720.0) + 1.0 / 24.0)) + (z * (-0.5) + 1.0);
+    (x * q, c, q)
+}
+
+/// The lane-by-lane path of [`sin_cos_sinc_lanes`] (out of line: a lane off
+/// the series is rare once a run has settled).
+#[cold]
+#[inline(never)]
+fn sin_cos_sinc_apart(x: [f64; LANES]) -> ([f64; LANES], [f64; LANES], [f64; LANES]) {
+    let (mut s, mut c, mut q) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        (s[l], c[l], q[l]) = sin_cos_sinc_with::<Unfused>(x[l]);
+    }
+    (s, c, q)
+}
+
+/// The law (37) of each lane: the gains per lane, the error definition and
+/// the limits shared. [`crate::control::TrackingLaw::command`], lane by
+/// lane.
+#[derive(Debug, Clone, Copy)]
+pub struct PackedLaw {
+    /// `(k1, k2, k3)`, each lane's own (1/s, rad/m², 1/s).
+    pub gains: [Lanes; 3],
+    pub error: ErrorDefinition,
+    pub limits: CommandLimits,
+}
+
+impl PackedLaw {
+    /// The command `(v, ω)` of each lane's body-frame state `body` against
+    /// the shared virtual robot `r`.
+    #[inline(always)]
+    fn command<V: Pack>(&self, gains: &[V; 3], body: &[V; 3], r: &RefPoint) -> [V; 2] {
+        let (xrd, yrd) = match self.error {
+            ErrorDefinition::Paper => (V::splat(r.body_x), V::splat(r.body_y)),
+            ErrorDefinition::RobotFrame => robot_frame(body[2], r),
+        };
+        let e = [xrd - body[0], yrd - body[1], wrap_lanes(V::splat(r.theta) - body[2])];
+        let [k1, k2, k3] = *gains;
+        let (_, cos_e3, sinc_e3) = sin_cos_sinc_lanes(e[2]);
+        let v = cos_e3 * r.v + k1 * e[0];
+        let w = (k2 * r.v * e[1]) * sinc_e3 + (k3 * e[2] + r.omega);
+        if self.limits == CommandLimits::NONE {
+            [v, w]
+        } else {
+            [v.clamp_sym(self.limits.linear), w.clamp_sym(self.limits.angular)]
+        }
+    }
+}
+
+/// The virtual robot's position in each lane's robot frame (the
+/// robot-frame errors' `(xrd, yrd)`), lane by lane.
+#[inline(always)]
+fn robot_frame<V: Pack>(theta: V, r: &RefPoint) -> (V, V) {
+    let (mut x, mut y) = ([0.0; LANES], [0.0; LANES]);
+    for (l, th) in theta.to_array().into_iter().enumerate() {
+        let (s, c) = sin_cos(th);
+        (x[l], y[l]) = (c * r.x + s * r.y, -s * r.x + c * r.y);
+    }
+    (V::from_array(x), V::from_array(y))
+}
+
+/// The chain (10)–(12) of each lane: `gains[j]` stage j's `(λ1, λ2, λ3)`,
+/// each lane's own; `steps_per_stage` the steps of h̄, shared.
+#[derive(Debug, Clone)]
+pub struct PackedChain {
+    pub gains: Vec<[Lanes; 3]>,
+    pub steps_per_stage: usize,
+}
+
+/// One grid row of every lane, handed to a [`PackedObserver`].
+#[derive(Debug, Clone, Copy)]
+pub struct PackedRow<'a, V> {
+    pub index: usize,
+    /// Time, s.
+    pub t: f64,
+    /// The true body-frame state ξr(t) (measured exactly).
+    pub body: [V; 3],
+    /// The stage states ŵ1..ŵn, three numbers a stage.
+    pub stages: &'a [V],
+    /// The command computed at t, `u(t)`.
+    pub command: [V; 2],
+    /// ξd(t), where the loop has it at hand (t ≥ h), as in
+    /// [`super::Sample::reference`].
+    pub reference: Option<&'a RefPoint>,
+}
+
+/// Receives every grid row of a group of packed runs.
+pub trait PackedObserver {
+    /// Takes one row; returns the lanes whose runs end after it.
+    fn observe<V: Pack>(&mut self, row: &PackedRow<'_, V>) -> Mask;
+    /// The runs of `lanes` blew up: their state stopped being finite at
+    /// `time`, the end of the last observed row's step.
+    fn blew_up(&mut self, lanes: Mask, time: f64);
+}
+
+/// The stored past of the lanes: `super::Store` with lanes for numbers.
+struct Store<V> {
+    width: usize,
+    half_mask: usize,
+    w: Vec<V>,
+    mask: usize,
+    u: Vec<[[V; 2]; 3]>,
+}
+
+impl<V: Pack> Store<V> {
+    fn new(width: usize, lag_capacity: usize, w0: &[V]) -> Self {
+        let steps = lag_capacity.max(1).next_power_of_two();
+        let halves = 2 * steps;
+        let zero = V::splat(0.0);
+        let mut w = vec![zero; width * halves];
+        for row in w.chunks_exact_mut(width) {
+            row.copy_from_slice(w0);
+        }
+        Self { width, half_mask: halves - 1, w, mask: steps - 1, u: vec![[[zero; 2]; 3]; steps] }
+    }
+
+    #[inline(always)]
+    fn w_row(&self, h: usize) -> &[V] {
+        let i = (h & self.half_mask) * self.width;
+        &self.w[i..i + self.width]
+    }
+
+    #[inline(always)]
+    fn w_row_mut(&mut self, h: usize) -> &mut [V] {
+        let i = (h & self.half_mask) * self.width;
+        &mut self.w[i..i + self.width]
+    }
+
+    /// Step `k`'s commands.
+    #[inline(always)]
+    fn u_slots(&mut self, k: usize) -> &mut [[V; 2]; 3] {
+        &mut self.u[k & self.mask]
+    }
+
+    /// The delayed input `lag` steps back at the RK stage `sub` of step
+    /// `piece` (`u_now` for no lag), as `super::View::input` reads it.
+    #[inline(always)]
+    fn input(&self, piece: usize, sub: Sub, lag: usize, u_now: [V; 2]) -> [V; 2] {
+        if lag == 0 {
+            return u_now;
+        }
+        self.u[piece.wrapping_sub(lag) & self.mask][sub as usize]
+    }
+
+    /// The stage states `lag` steps back, as `super::View::state` reads them.
+    #[inline(always)]
+    fn state(&self, piece: usize, sub: Sub, lag: usize) -> &[V] {
+        self.w_row(piece.wrapping_sub(lag).wrapping_mul(2).wrapping_add(sub as usize))
+    }
+
+    /// Every stored number of lane `from` copied into the lanes of `to`.
+    fn copy_lane(&mut self, from: usize, to: V::Mask) {
+        for v in self.w.iter_mut().chain(self.u.iter_mut().flatten().flatten()) {
+            copy_lane(v, from, to);
+        }
+    }
+}
+
+/// Lane `from` of `v` copied into the lanes of `to`.
+#[inline(always)]
+fn copy_lane<V: Pack>(v: &mut V, from: usize, to: V::Mask) {
+    *v = v.pick(to, V::splat(v.lane(from)));
+}
+
+/// The packed loop: law, chain and the shared reference.
+pub struct PackedLoop<'a, R> {
+    pub law: &'a PackedLaw,
+    pub chain: &'a PackedChain,
+    pub reference: &'a R,
+}
+
+/// The gains of law and chain as the loop's lanes.
+struct Gains<V> {
+    law: [V; 3],
+    chain: Vec<[V; 3]>,
+}
+
+impl<R: Reference> PackedLoop<'_, R> {
+    /// Runs every lane from its state `initial` (`[ξr | ŵ1 … ŵn]`, the
+    /// portable integrator's starting state) over `grid` (a plant delay of
+    /// at least one step, the chain spanning the horizon), handing every
+    /// row to `observer`, until every lane's run has ended.
+    pub fn run<O: PackedObserver>(&self, initial: &[Lanes], grid: Grid, observer: &mut O) -> Result<(), SimError> {
+        let n = self.chain.gains.len();
+        assert!(n > 0 && grid.delay_steps > 0 && initial.len() == 3 + 3 * n, "the packed loop's preconditions");
+        assert_eq!(n * self.chain.steps_per_stage, grid.horizon_steps, "the chain spans the horizon");
+        crate::rules::positive("grid.step", grid.step)?;
+        #[cfg(target_arch = "x86_64")]
+        if crate::cpu::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { self.run_avx2(initial, grid, observer) };
+        }
+        self.run_in::<Lanes, O>(initial, grid, observer)
+    }
+
+    /// [`PackedLoop::run`] in plain arrays whatever the CPU: what the AVX
+    /// registers are tested against.
+    pub fn run_any_cpu<O: PackedObserver>(&self, initial: &[Lanes], grid: Grid, observer: &mut O) -> Result<(), SimError> {
+        crate::rules::positive("grid.step", grid.step)?;
+        self.run_in::<Lanes, O>(initial, grid, observer)
+    }
+
+    /// [`PackedLoop::run_in`] in AVX registers, compiled for AVX2 (no
+    /// multiply–add is fused all the same).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn run_avx2<O: PackedObserver>(&self, initial: &[Lanes], grid: Grid, observer: &mut O) -> Result<(), SimError> {
+        self.run_in::<avx::Avx, O>(initial, grid, observer)
+    }
+
+    /// The right-hand side of every lane at one RK stage of step `piece`;
+    /// returns the command computed from the stage's state.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn rates<V: Pack>(
+        &self,
+        gains: &Gains<V>,
+        store: &Store<V>,
+        delay: usize,
+        piece: usize,
+        sub: Sub,
+        y: &[V],
+        r: &RefPoint,
+        out: &mut [V],
+    ) -> [V; 2] {
+        let n = gains.chain.len();
+        let m = self.chain.steps_per_stage;
+        let last = 3 * n;
+        let u_now = self.law.command(&gains.law, &[y[last], y[last + 1], y[last + 2]], r);
+        // The plant (5), fed u(t − h).
+        let u = store.input(piece, sub, delay, u_now);
+        let x = [y[0], y[1], y[2]];
+        out[0] = u[0] + u[1] * x[1];
+        out[1] = -u[1] * x[0];
+        out[2] = u[1];
+        // The chain (10)–(12): stage j reads u(t − (n − 1 − j) h̄), its own
+        // state h̄ ago and the stage before it now (ξr for the first).
+        let delayed = store.state(piece, sub, m);
+        let mut prev = x;
+        for (j, l) in gains.chain.iter().enumerate() {
+            let u = store.input(piece, sub, (n - 1 - j) * m, u_now);
+            let (w, wd) = (&y[3 + 3 * j..6 + 3 * j], &delayed[3 * j..3 * j + 3]);
+            let o = &mut out[3 + 3 * j..6 + 3 * j];
+            o[0] = u[0] + u[1] * w[1] + l[0] * (prev[0] - wd[0]);
+            o[1] = -u[1] * w[0] + l[1] * (prev[1] - wd[1]);
+            o[2] = u[1] + l[2] * (prev[2] - wd[2]);
+            prev = [w[0], w[1], w[2]];
+        }
+        u_now
+    }
+
+    /// The loop of [`super::ClosedLoop`]'s portable integrator, every number
+    /// a lane of each run.
+    #[inline(always)]
+    fn run_in<V: Pack, O: PackedObserver>(&self, initial: &[Lanes], grid: Grid, observer: &mut O) -> Result<(), SimError> {
+        let n = self.chain.gains.len();
+        let m = self.chain.steps_per_stage;
+        let (p, q) = (3, 3 * n);
+        let d = p + q;
+        let dt = grid.step;
+        let (half_dt, sixth_dt) = (0.5 * dt, dt / 6.0);
+        let delay = grid.delay_steps;
+        let ahead = grid.horizon_steps;
+        let horizon = dt * ahead as f64;
+        let to_v = |g: &[Lanes; 3]| g.map(|l| V::from_array(l.0));
+        let gains = Gains { law: to_v(&self.law.gains), chain: self.chain.gains.iter().map(to_v).collect() };
+        // The chain's largest lag and the steps at which its inputs reach
+        // the command's jump at t = 0 (`SubpredictorChain::max_lag`,
+        // `derivative_jumps`).
+        let max_lag = m * (n - 1).max(1);
+        let jumps = jump_schedule((1..n).map(|k| k * m).collect(), delay);
+        let mut next_jump = 0;
+        let mut cubic = CubicSteps::new::<crate::measurement::Exact>(&jumps, max_lag);
+
+        let zero = V::splat(0.0);
+        let [mut y, mut y_next, mut k1, mut k1_next, mut k2, mut k3, mut k4, mut d1, mut tmp] =
+            std::array::from_fn::<Vec<V>, 9, _>(|_| vec![zero; d]);
+        for (v, l) in y.iter_mut().zip(initial) {
+            *v = V::from_array(l.0);
+        }
+        let mut store = Store::new(q, delay.max(max_lag) + 2, &y[p..]);
+
+        let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
+        self.reference.sample(horizon, half_dt, &mut refs);
+        let mut targets = PastTargets::new(refs[0], ahead);
+
+        let mut alive = [true; LANES];
+        let mut u_i = self.rates(&gains, &store, delay, 0, Sub::Start, &y, &refs[0], &mut k1);
+        store.u_slots(0)[0] = u_i;
+        for i in 0..=grid.steps {
+            let t = i as f64 * dt;
+            let row =
+                PackedRow { index: i, t, body: [y[0], y[1], y[2]], stages: &y[p..], command: u_i, reference: targets.reference_at(i) };
+            let ended = observer.observe(&row);
+            if any(ended) {
+                // Those lanes refilled from one still running.
+                let Some(dead) = bury(&mut alive, ended) else {
+                    return Ok(());
+                };
+                store.copy_lane(dead.0, V::mask(dead.1));
+                for v in y.iter_mut().chain(&mut k1).chain(&mut u_i) {
+                    copy_lane(v, dead.0, V::mask(dead.1));
+                }
+            }
+            if i == grid.steps {
+                break;
+            }
+
+            let s = i % REF_BLOCK;
+            if s == 0 && i > 0 {
+                self.reference.sample(t + horizon, half_dt, &mut refs);
+            }
+            let (r_mid, r_end) = (refs[2 * s + 1], refs[2 * s + 2]);
+            axpy(&mut tmp, &y, half_dt, &k1);
+            self.rates(&gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k2);
+            axpy(&mut tmp, &y, half_dt, &k2);
+            self.rates(&gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k3);
+            axpy(&mut tmp, &y, dt, &k3);
+            self.rates(&gains, &store, delay, i, Sub::End, &tmp, &r_end, &mut k4);
+            // The new state, its stages also the next grid row of the past;
+            // a lane is finite while |x| < ∞ for all its numbers.
+            let inf = V::splat(f64::INFINITY);
+            let mut finite = V::mask([true; LANES]);
+            let row = store.w_row_mut(2 * i + 2);
+            for k in 0..d {
+                let next = y[k] + (k1[k] + (k2[k] + k3[k]) * 2.0 + k4[k]) * sixth_dt;
+                finite = V::and(finite, next.abs().lt(inf));
+                y_next[k] = next;
+                if k >= p {
+                    row[k - p] = next;
+                }
+            }
+            if V::any(V::not(finite)) {
+                let finite = V::flags(finite);
+                let blown: Mask = std::array::from_fn(|l| alive[l] && !finite[l]);
+                if any(blown) {
+                    observer.blew_up(blown, t + dt);
+                    let Some(dead) = bury(&mut alive, blown) else {
+                        return Ok(());
+                    };
+                    store.copy_lane(dead.0, V::mask(dead.1));
+                    for v in y.iter_mut().chain(&mut y_next).chain(&mut k1).chain(&mut u_i) {
+                        copy_lane(v, dead.0, V::mask(dead.1));
+                    }
+                }
+            }
+
+            // The next step's first slope and command; the end slope and
+            // the command's left limit, one-sided where a delayed input
+            // jumps; the Hermite midpoint of the stages and the command
+            // there.
+            let u_next = self.rates(&gains, &store, delay, i + 1, Sub::Start, &y_next, &r_end, &mut k1_next);
+            store.u_slots(i + 1)[0] = u_next;
+            let jump = jumps[next_jump] == i + 1;
+            next_jump += jump as usize;
+            let u_end = if jump { self.rates(&gains, &store, delay, i, Sub::End, &y_next, &r_end, &mut d1) } else { u_next };
+            let end_slope: &[V] = if jump { &d1 } else { &k1_next };
+            store.u_slots(i)[2] = u_end;
+            let row = store.w_row_mut(2 * i + 1);
+            for k in 0..q {
+                row[k] = hermite_lanes(y[p + k], k1[p + k], y_next[p + k], end_slope[p + k], dt);
+            }
+            let u_mid = if cubic.interpolates(i) {
+                let u = |k: usize| store.u[k & store.mask][0];
+                let (a, b, c) = (u(i - 2), u(i - 1), u(i));
+                std::array::from_fn(|ch| mid_lanes(a[ch], b[ch], c[ch], u_next[ch]))
+            } else {
+                // The law at the Hermite midpoint (the chain's prediction
+                // needs the stage states only).
+                let w = store.w_row(2 * i + 1);
+                self.law.command(&gains.law, &[w[q - 3], w[q - 2], w[q - 1]], &r_mid)
+            };
+            store.u_slots(i)[1] = u_mid;
+
+            std::mem::swap(&mut y, &mut y_next);
+            std::mem::swap(&mut k1, &mut k1_next);
+            targets.record(i + 1, &r_end);
+            u_i = u_next;
+        }
+        Ok(())
+    }
+}
+
+/// Ends the lanes of `ended` (`alive` updated); returns a lane still
+/// running and every lane that is not, or `None` if none runs on.
+fn bury(alive: &mut Mask, ended: Mask) -> Option<(usize, Mask)> {
+    for (a, e) in alive.iter_mut().zip(ended) {
+        *a &= !e;
+    }
+    let donor = alive.iter().position(|&a| a)?;
+    Some((donor, alive.map(|a| !a)))
+}
+
+/// `out = y + a·k`, lane by lane.
+#[inline(always)]
+fn axpy<V: Pack>(out: &mut [V], y: &[V], a: f64, k: &[V]) {
+    for ((o, &y), &k) in out.iter_mut().zip(y).zip(k) {
+        *o = y + k * a;
+    }
+}
+
+/// `history::hermite_mid`, lane by lane: the same sums.
+#[inline(always)]
+fn hermite_lanes<V: Pack>(y0: V, d0: V, y1: V, d1: V, dt: f64) -> V {
+    (y0 + y1) * 0.5 + (d0 - d1) * (0.125 * dt)
+}
+
+/// `mid_command` of one channel, lane by lane: the same sums.
+#[inline(always)]
+fn mid_lanes<V: Pack>(a: V, b: V, c: V, d: V) -> V {
+    (a - b * 5.0 + c * 15.0 + d * 5.0) * (1.0 / 16.0)
+}
