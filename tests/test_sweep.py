@@ -47,7 +47,10 @@ def test_grid_rows_follow_the_spec_and_match_the_core(tmp_path):
     assert list(c["controller.gains_2"]) == [5.0] * 6 + [10.0] * 3
     for m in ("converged", "rms_position_error", "settling_time", "peak_linear_speed", "peak_angular_speed"):
         assert m in c
-    # Row 4 (k = (2, 5, 2), n = 3) is exactly the core's own run of it.
+    # Row 4 (k = (2, 5, 2), n = 3) is the core's own run of it: in the sweep
+    # it runs packed with the other n = 3 rows, one run per SIMD lane, and
+    # alone it runs by itself, so the two agree to rounding (the batch
+    # runner's 1e-12, docs/performance.md).
     base = spec.base
     direct = _core.run_batch(
         base,
@@ -58,8 +61,9 @@ def test_grid_rows_follow_the_spec_and_match_the_core(tmp_path):
             "simulation.duration": np.array([5.0]),
         },
     )
-    assert c["rms_position_error"][4] == direct["rms_position_error"][0]
-    assert c["peak_angular_speed"][4] == direct["peak_angular_speed"][0]
+    assert abs(c["rms_position_error"][4] - direct["rms_position_error"][0]) <= 1e-12
+    assert abs(c["peak_angular_speed"][4] - direct["peak_angular_speed"][0]) <= 1e-12
+    assert c["rms_position_error"][4] != c["rms_position_error"][3]
     assert not (tmp_path / "runs.parquet.parts").exists()
 
 
