@@ -35,6 +35,11 @@ struct Structure<'a> {
     reference: &'a ReferenceSpec,
 }
 
+/// The fewest stages the lanes take: a chain of one stage runs faster alone
+/// (the SIMD lanes within one run) than four to a register (the stability
+/// map, one stage, 1.79 s alone against 1.96 s packed, `bench/stability_map.py`).
+const MIN_STAGES: usize = 2;
+
 /// The structure of a scenario whose loop the lanes run (`None`: it runs
 /// alone).
 fn structure(s: &ValidScenario) -> Option<Structure<'_>> {
@@ -43,7 +48,7 @@ fn structure(s: &ValidScenario) -> Option<Structure<'_>> {
     let packable = sc.noise.is_none()
         && sc.deploy.plant.is_ideal()
         && sc.predictor.kind == PredictorKind::Subpredictor
-        && sc.predictor.stages > 0
+        && sc.predictor.stages >= MIN_STAGES
         && grid.delay_steps > 0;
     packable.then(|| Structure {
         grid,
@@ -463,12 +468,12 @@ mod tests {
         assert!(sums.iter().any(|s| s.peak_linear_speed == 0.3), "saturated: {sums:?}");
     }
 
-    /// One stage at h̄ = 0.3 s: λ h̄ > π/2 blows up (λ > 5.2).
-    fn one_stage(lambda: f64) -> Scenario {
+    /// Two stages of h̄ = 0.3 s: a large λ h̄ blows up.
+    fn two_stages(lambda: f64) -> Scenario {
         let mut s = Scenario::paper();
-        s.predictor.stages = 1;
+        s.predictor.stages = 2;
         s.predictor.gains = vec![[lambda; 3]];
-        s.delay = 0.3;
+        s.delay = 0.6;
         s.duration = 20.0;
         s.step = 0.01;
         s
@@ -476,7 +481,7 @@ mod tests {
 
     #[test]
     fn lanes_that_blow_up_end_alone_and_the_others_run_on() {
-        let lanes: Vec<Scenario> = [2.0, 9.0, 4.0, 14.0].map(one_stage).to_vec();
+        let lanes: Vec<Scenario> = [2.0, 9.0, 4.0, 14.0].map(two_stages).to_vec();
         let stop = SummaryOptions::default();
         let sums = check_group(&lanes, &stop);
         assert!(sums[0].converged && sums[2].diverged_at.is_none(), "{sums:?}");
@@ -488,8 +493,8 @@ mod tests {
         let sums = check_group(&lanes, &on);
         assert!(sums[1].diverged_at.is_some() && sums[3].end_time > sums[3].diverged_at.unwrap());
         // Every lane blows up.
-        check_group(&[9.0, 14.0, 12.0, 10.0].map(one_stage), &stop);
-        check_group(&[9.0, 14.0, 12.0, 10.0].map(one_stage), &on);
+        check_group(&[9.0, 14.0, 12.0, 10.0].map(two_stages), &stop);
+        check_group(&[9.0, 14.0, 12.0, 10.0].map(two_stages), &on);
     }
 
     #[test]
@@ -497,7 +502,7 @@ mod tests {
         let mut runs: Vec<Scenario> = Vec::new();
         for k in 0..6 {
             runs.push(paper_lane(k % 4));
-            runs.push(one_stage(1.0 + 2.0 * k as f64));
+            runs.push(two_stages(1.0 + 2.0 * k as f64));
         }
         // Runs that cannot be packed: noise, no predictor, a structure of
         // its own.
@@ -507,13 +512,16 @@ mod tests {
         none.predictor.kind = PredictorKind::None;
         let mut lone = paper_lane(2);
         lone.step = 0.005;
-        runs.extend([noisy, none, lone]);
+        // One stage runs alone, however many share it (MIN_STAGES).
+        let mut one = paper_lane(3);
+        (one.predictor.stages, one.predictor.gains) = (1, vec![[4.0; 3]]);
+        runs.extend([noisy, none, lone, one.clone(), one]);
         let valid: Vec<ValidScenario> = runs.iter().cloned().map(valid).collect();
         let p = plan(&valid);
         assert_eq!(p.packed.iter().map(Vec::len).collect::<Vec<_>>(), [4, 2, 4, 2]);
         let mut alone = p.alone.clone();
         alone.sort_unstable();
-        assert_eq!(alone, [12, 13, 14]);
+        assert_eq!(alone, [12, 13, 14, 15, 16]);
         let opts = SummaryOptions::default();
         let batch = run_batch(&runs, &opts).unwrap();
         for (i, (s, b)) in valid.iter().zip(&batch).enumerate() {
@@ -532,7 +540,7 @@ mod tests {
         // has them (other roundings): the packed runs agree with it to
         // rounding, and in every verdict.
         let opts = SummaryOptions::default();
-        let lanes: Vec<Scenario> = (0..4).map(paper_lane).chain([2.0, 9.0, 4.0, 14.0].map(one_stage)).collect();
+        let lanes: Vec<Scenario> = (0..4).map(paper_lane).chain([2.0, 9.0, 4.0, 14.0].map(two_stages)).collect();
         let batch = run_batch(&lanes, &opts).unwrap();
         for (s, b) in lanes.iter().zip(&batch) {
             let one = run_one(s, &opts).unwrap();
