@@ -51,6 +51,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 FLOOR_CYCLES_PER_STEP = 260.0  # the estimate above
+# Runs per second on two CPUs (docs/performance.md).
+TARGETS = {"step_0p04": 20_000, "step_0p001": 1_000, "noisy_step_0p001": 300}
 
 
 def clock_ghz() -> float | None:
@@ -114,7 +116,7 @@ def noisy_seeds(runs: int, repeat: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=2000, help="runs per batch at Δ = 0.04 s (a fortieth of it at 1 ms)")
+    ap.add_argument("--runs", type=int, default=2000, help="runs per batch at Δ = 0.04 s (a tenth of it at 1 ms)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -123,7 +125,8 @@ def main() -> None:
         print(json.dumps(r))
         return
     coarse = batch(0.04, args.runs, args.repeat)
-    fine = batch(0.001, max(2, args.runs // 40), args.repeat)
+    # A tenth: enough groups of packed runs to keep every CPU busy.
+    fine = batch(0.001, max(2, args.runs // 10), args.repeat)
     noisy = noisy_seeds(max(2, args.runs // 40), args.repeat)
     env = dict(os.environ, RAYON_NUM_THREADS="1")
     child = subprocess.run([sys.executable, __file__, "--single"], env=env, capture_output=True, text=True, check=True)
@@ -141,20 +144,23 @@ def main() -> None:
         "floor_cycles_per_step_estimate": FLOOR_CYCLES_PER_STEP,
         "clock_ghz": ghz,
         "floor_ns_per_step_estimate": floor_ns,
-        "target_runs_per_s": 1000,
+        "target_runs_per_s": TARGETS,
     }
     out = ROOT / "bench" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "batch_throughput.json").write_text(json.dumps(res, indent=2) + "\n")
-    for name, r in (("Δ = 0.04 s (matched accuracy)", coarse), ("Δ = 1 ms (scenario step)", fine)):
-        verdict = "meets" if r["runs_per_s"] >= 1000 else "misses"
+    for name, r, target in (
+        ("Δ = 0.04 s (matched accuracy)", coarse, TARGETS["step_0p04"]),
+        ("Δ = 1 ms (scenario step)", fine, TARGETS["step_0p001"]),
+    ):
+        verdict = "meets" if r["runs_per_s"] >= target else "misses"
         print(
             f"{name}: {r['runs']} runs of 60 s in {r['median_s']:.3f} s (median of {args.repeat}) = "
-            f"{r['runs_per_s']:.0f} runs/s on {os.cpu_count()} CPUs ({verdict} the 1,000 runs/s target)"
+            f"{r['runs_per_s']:.0f} runs/s on {os.cpu_count()} CPUs ({verdict} the {target:,} runs/s target)"
         )
     print(
         f"Δ = 1 ms under mocap noise, one seed per run (one batch): {noisy['runs']} runs in "
-        f"{noisy['median_s']:.3f} s = {noisy['runs_per_s']:.0f} runs/s"
+        f"{noisy['median_s']:.3f} s = {noisy['runs_per_s']:.0f} runs/s (target {TARGETS['noisy_step_0p001']})"
     )
     line = f"one run, one thread, Δ = 1 ms: {single['median_s'] * 1e3:.1f} ms = {ns_per_step:.0f} ns/step"
     if floor_ns:

@@ -532,10 +532,18 @@ def test_sim_robot_survives_extreme_commands(tmp_path):
     deadline = time.monotonic() + 30
     while not writer.get_matched_subscriptions() and time.monotonic() < deadline:
         time.sleep(0.05)
+    # Our writer has found the robot's reader; the robot finds our writer on
+    # its own discovery round, which on a loaded machine comes later, and a
+    # command written before it is lost (volatile). Its first poses show it
+    # running; half a second more covers its discovery.
+    seen = []
+    while not seen and time.monotonic() < deadline:
+        seen += [p for p in poses.take(N=100) if isinstance(p, msgs.PoseStamped)]
+        time.sleep(0.05)
+    time.sleep(0.5)
     for v, w in ((1e307, -1e307), (-1e307, 1e307), (5e-324, -5e-324), (math.nan, 0.0), (0.0, math.inf), (1e307, 1e307)):
         writer.write(msgs.twist(v, w))
         time.sleep(0.1)
-    seen = []
     while time.monotonic() < deadline and robot.poll() is None:
         seen += [p for p in poses.take(N=100) if isinstance(p, msgs.PoseStamped)]
         time.sleep(0.05)

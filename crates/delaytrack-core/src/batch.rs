@@ -10,12 +10,12 @@
 //! validated again.
 //!
 //! Runs of one structure (the same grid, stages, law kind and reference,
-//! each the paper's loop measured exactly) run four at a time, one run per
+//! each the paper's loop measured exactly) run eight at a time, one run per
 //! SIMD lane (`packed`): each such run's summary is its run through the
-//! portable integrator bit for bit, whatever else is in the batch. A run
-//! whose structure no other run shares runs alone, through the same
-//! integrator as [`run_one`] (the SIMD lanes within one run where the CPU
-//! has them); the two agree to rounding (tested: 1e-12).
+//! portable integrator bit for bit. A run left over (a group of fewer than
+//! four), a one-stage chain and every other loop run alone, through the
+//! same integrator as [`run_one`] (the SIMD lanes within one run where the
+//! CPU has them); the two agree to rounding (tested: 1e-12).
 //!
 //! The summaries come from [`SummaryObserver`], which keeps `O(h/Δ)`
 //! numbers: a ring of the last `h` seconds of stage states (to form the

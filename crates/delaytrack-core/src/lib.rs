@@ -14,8 +14,8 @@
 //! buffers, Hermite); [`plant`]; [`sim`] (closed-loop RK4, the paper's loop
 //! in SIMD lanes where the CPU has AVX2); [`trajectory`]; [`scenario`];
 //! [`stability`] (Theorem 1 (24), Corollary 1 (31), the exact margins);
-//! [`batch`] (many runs on rayon, summarised, runs of one structure four
-//! to a SIMD register); [`tracker`] (the deployable
+//! [`batch`] (many runs on rayon, summarised, runs of one structure
+//! eight at a time in SIMD lanes); [`tracker`] (the deployable
 //! discrete tracker); [`sampled`] (the tracker driving the plant through a
 //! zero-order hold).
 //!

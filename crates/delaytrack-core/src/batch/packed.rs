@@ -35,10 +35,17 @@ struct Structure<'a> {
     reference: &'a ReferenceSpec,
 }
 
-/// The fewest stages the lanes take: a chain of one stage runs faster alone
-/// (the SIMD lanes within one run) than four to a register (the stability
-/// map, one stage, 1.79 s alone against 1.96 s packed, `bench/stability_map.py`).
+/// The fewest stages the lanes take: a chain of one stage runs as fast alone
+/// (the SIMD lanes within one run) as packed (the stability map, one stage,
+/// alternating: 1.78–1.81 s alone against 1.81–1.84 s packed eight at a
+/// time, `bench/stability_map.py`), and alone it is the run `run_one` makes.
 const MIN_STAGES: usize = 2;
+
+/// The fewest runs a group is run for: a group costs about what three runs
+/// alone cost (the paper's loop at 1 ms, one thread: 22.4 ms a group of
+/// eight, 7.2 ms a run alone; `examples/batch_paper.rs` and
+/// `examples/run_paper.rs ... summary`), so fewer run alone.
+const MIN_GROUP: usize = 4;
 
 /// The structure of a scenario whose loop the lanes run (`None`: it runs
 /// alone).
@@ -73,7 +80,7 @@ pub(super) struct Plan {
 const GROUPS_SEARCHED: usize = 8;
 
 /// Packs the runs of `scenarios` that share a structure, in the batch's
-/// order; a structure with one run runs it alone.
+/// order; a group of fewer than [`MIN_GROUP`] runs runs them alone.
 pub(super) fn plan(scenarios: &[ValidScenario]) -> Plan {
     // Structures by the numbers that hash (the reference compared apart),
     // each with its groups' runs.
@@ -110,10 +117,12 @@ pub(super) fn plan(scenarios: &[ValidScenario]) -> Plan {
     }
     for key in order {
         for (_, runs) in buckets.remove(&key).unwrap_or_default() {
-            if runs.len() == 1 {
-                plan.alone.push(runs[0]);
-            } else {
-                plan.packed.extend(runs.chunks(LANES).map(<[usize]>::to_vec));
+            for chunk in runs.chunks(LANES) {
+                if chunk.len() >= MIN_GROUP {
+                    plan.packed.push(chunk.to_vec());
+                } else {
+                    plan.alone.extend_from_slice(chunk);
+                }
             }
         }
     }
@@ -518,10 +527,13 @@ mod tests {
         runs.extend([noisy, none, lone, one.clone(), one]);
         let valid: Vec<ValidScenario> = runs.iter().cloned().map(valid).collect();
         let p = plan(&valid);
-        assert_eq!(p.packed.iter().map(Vec::len).collect::<Vec<_>>(), [4, 2, 4, 2]);
+        // Two structures of six runs each, in groups of up to LANES (a
+        // group short of MIN_GROUP alone).
+        let six: Vec<usize> = (0..6).step_by(LANES).map(|k| (6 - k).min(LANES)).filter(|&g| g >= MIN_GROUP).collect();
+        assert_eq!(p.packed.iter().map(Vec::len).collect::<Vec<_>>(), [six.clone(), six.clone()].concat());
         let mut alone = p.alone.clone();
         alone.sort_unstable();
-        assert_eq!(alone, [12, 13, 14, 15, 16]);
+        assert!(alone.ends_with(&[12, 13, 14, 15, 16]) && alone.len() == 5 + 12 - 2 * six.iter().sum::<usize>());
         let opts = SummaryOptions::default();
         let batch = run_batch(&runs, &opts).unwrap();
         for (i, (s, b)) in valid.iter().zip(&batch).enumerate() {

@@ -31,7 +31,7 @@
 use super::{jump_schedule, CubicSteps, Grid, PastTargets, Sub, REF_BLOCK};
 use crate::control::{CommandLimits, ErrorDefinition};
 use crate::error::SimError;
-use crate::fastmath::{sin_cos, sin_cos_sinc_with, Unfused, SMALL};
+use crate::fastmath::{sin_cos, sin_cos_sinc_with, Unfused, C1, C2, C3, C4, C5, C6, PIO4, S1, S2, S3, S4, S5, S6, SMALL};
 use crate::model::wrap_angle;
 use crate::reference::{RefPoint, Reference};
 
@@ -40,8 +40,8 @@ mod avx;
 
 use std::ops::{self, Add, Mul, Neg};
 
-/// Runs per group: four doubles fill an AVX register.
-pub const LANES: usize = 4;
+/// Runs per group: two AVX registers of four doubles.
+pub const LANES: usize = 8;
 
 /// One number of each of [`LANES`] runs, and the lane-by-lane arithmetic
 /// the packed loop is written in: IEEE operations, each lane rounded as the
@@ -231,14 +231,24 @@ impl Pack for Lanes {
     }
 }
 
-/// `wrap_angle` of each lane: the fast path (`|a| < 3`, the angle itself)
-/// for all, the general function for a lane off it.
+/// `wrap_angle` of each lane, as its branches give it: the angle itself for
+/// `|a| < 3`, one turn off for `π < |a| < 3π` (a continuous heading against
+/// a wrapped one that has crossed ±π: common), and for a lane in neither
+/// (rare) the function itself, lane by lane.
 #[inline(always)]
 pub fn wrap_lanes<V: Pack>(a: V) -> V {
-    if V::any(V::not(a.abs().lt(V::splat(3.0)))) {
+    use std::f64::consts::{PI, TAU};
+    let near = a.abs().lt(V::splat(3.0));
+    if !V::any(V::not(near)) {
+        return a;
+    }
+    let above = V::and(V::splat(PI).lt(a), a.lt(V::splat(3.0 * PI)));
+    let below = V::and(a.lt(V::splat(-PI)), V::splat(-3.0 * PI).lt(a));
+    let rest = V::and(V::and(V::not(near), V::not(above)), V::not(below));
+    if V::any(rest) {
         return a.map(wrap_angle);
     }
-    a
+    a.pick(above, a - TAU).pick(below, a + TAU)
 }
 
 /// `(sin x, cos x, sin(x)/x)` of each lane, as the law's
@@ -246,10 +256,27 @@ pub fn wrap_lanes<V: Pack>(a: V) -> V {
 /// lanes when every `|x| < 1/16`, else that function lane by lane.
 #[inline(always)]
 pub fn sin_cos_sinc_lanes<V: Pack>(x: V) -> (V, V, V) {
-    if V::any(V::not(x.abs().lt(V::splat(SMALL)))) {
-        let (s, c, q) = sin_cos_sinc_apart(x.to_array());
-        return (V::from_array(s), V::from_array(c), V::from_array(q));
+    let a = x.abs();
+    let short = a.lt(V::splat(SMALL));
+    if V::any(V::not(short)) {
+        // Off the series but within π/4: fdlibm's kernels, as
+        // `sin_cos_sinc_with` takes them there (a large tracking error,
+        // early in a run); beyond, the function lane by lane.
+        let kernel = a.le(V::splat(PIO4));
+        if V::any(V::and(V::not(short), V::not(kernel))) {
+            let (s, c, q) = sin_cos_sinc_apart(x.to_array());
+            return (V::from_array(s), V::from_array(c), V::from_array(q));
+        }
+        let (ss, cs, qs) = series(x);
+        let (sk, ck, qk) = kernels(x);
+        return (ss.pick(V::not(short), sk), cs.pick(V::not(short), ck), qs.pick(V::not(short), qk));
     }
+    series(x)
+}
+
+/// `sin_cos_sinc_with`'s short series (`|x| < 1/16`), lane by lane.
+#[inline(always)]
+fn series<V: Pack>(x: V) -> (V, V, V) {
     // The series of `sin_cos_sinc_with`, operation for operation (its
     // multiply–adds a multiply, then an add).
     let z = x * x;
@@ -257,6 +284,22 @@ pub fn sin_cos_sinc_lanes<V: Pack>(x: V) -> (V, V, V) {
     let q = z2 * (z2 * (1.0 / 362_880.0) + (z * (-1.0 / 5040.0) + 1.0 / 120.0)) + (z * (-1.0 / 6.0) + 1.0);
     let c = z2 * (z2 * (1.0 / 40_320.0) + (z * (-1.0 / 720.0) + 1.0 / 24.0)) + (z * (-0.5) + 1.0);
     (x * q, c, q)
+}
+
+/// fdlibm's kernels `k_sin_sinc(x)` and `k_cos(x, 0)` (`|x| ≤ π/4`), lane
+/// by lane, operation for operation.
+#[inline(always)]
+fn kernels<V: Pack>(x: V) -> (V, V, V) {
+    let z = x * x;
+    let w = z * z;
+    let r = z * (z * S4 + S3) + S2 + z * w * (z * S6 + S5);
+    let q = z * r + S1;
+    let (sin, sinc) = (x + z * x * q, z * q + 1.0);
+    let r = z * (z * (z * C3 + C2) + C1) + w * w * (z * (z * C6 + C5) + C4);
+    let hz = z * 0.5;
+    let w = V::splat(1.0) - hz;
+    let cos = w + (((V::splat(1.0) - w) - hz) + (z * r - x * 0.0));
+    (sin, cos, sinc)
 }
 
 /// The lane-by-lane path of [`sin_cos_sinc_lanes`] (out of line: a lane off
@@ -669,4 +712,53 @@ fn hermite_lanes<V: Pack>(y0: V, d0: V, y1: V, d1: V, dt: f64) -> V {
 #[inline(always)]
 fn mid_lanes<V: Pack>(a: V, b: V, c: V, d: V) -> V {
     (a - b * 5.0 + c * 15.0 + d * 5.0) * (1.0 / 16.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Lanes of `xs` (cycled) in both kinds of [`Pack`] this CPU runs.
+    fn check_lanes(xs: &[f64], f: &dyn Fn(f64) -> [f64; 3], g: &dyn Fn([f64; LANES]) -> [[f64; LANES]; 3]) {
+        for chunk in xs.chunks(LANES) {
+            let x: [f64; LANES] = std::array::from_fn(|l| chunk[l % chunk.len()]);
+            let got = g(x);
+            for l in 0..LANES {
+                let want = f(x[l]);
+                for k in 0..3 {
+                    assert_eq!(got[k][l].to_bits(), want[k].to_bits(), "x = {:e}, output {k}", x[l]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn lanes_give_the_scalar_functions_bit_for_bit() {
+        // Dense over the series, the kernels and beyond, their edges, and
+        // lanes that mix them.
+        let mut xs: Vec<f64> = (-4000..=4000).map(|k| k as f64 * 1e-3 * 2.5).collect();
+        for e in [SMALL, PIO4, 3.0, std::f64::consts::PI, 3.0 * std::f64::consts::PI, 0.0, 1e-9] {
+            for x in [e, -e, f64::from_bits(e.to_bits() + 1), f64::from_bits(e.to_bits().saturating_sub(1))] {
+                xs.push(x);
+            }
+        }
+        xs.extend([f64::NAN, f64::INFINITY, -20.0, 1e6]);
+        let scalar = |x: f64| {
+            let (s, c, q) = sin_cos_sinc_with::<Unfused>(x);
+            [s, c, q]
+        };
+        let lanes = |x: [f64; LANES]| {
+            let (s, c, q) = sin_cos_sinc_lanes(Lanes(x));
+            [s.0, c.0, q.0]
+        };
+        check_lanes(&xs, &scalar, &lanes);
+        let wrap = |x: f64| [wrap_angle(x), 0.0, 0.0];
+        let wraps = |x: [f64; LANES]| [wrap_lanes(Lanes(x)).0, [0.0; LANES], [0.0; LANES]];
+        check_lanes(&xs, &wrap, &wraps);
+        #[cfg(target_arch = "x86_64")]
+        if crate::cpu::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA.
+            unsafe { avx::check(&xs, &scalar, &wrap, check_lanes) };
+        }
+    }
 }

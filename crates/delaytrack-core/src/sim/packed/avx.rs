@@ -14,9 +14,18 @@ use std::ops;
 
 use super::{Mask, Pack, LANES};
 
-/// Four doubles in an AVX register.
+/// AVX registers of four doubles each, as many as [`LANES`] needs.
+const REGS: usize = LANES / 4;
+
+/// [`LANES`] doubles in AVX registers.
 #[derive(Clone, Copy)]
-pub(super) struct Avx(__m256d);
+pub(super) struct Avx([__m256d; REGS]);
+
+/// `f` of each register.
+#[inline(always)]
+fn each(f: impl Fn(usize) -> __m256d) -> [__m256d; REGS] {
+    std::array::from_fn(f)
+}
 
 macro_rules! avx_op {
     ($tr:ident, $f:ident, $intr:ident) => {
@@ -25,7 +34,7 @@ macro_rules! avx_op {
             #[inline(always)]
             fn $f(self, b: Self) -> Self {
                 // SAFETY: see the module's documentation.
-                Self(unsafe { $intr(self.0, b.0) })
+                Self(each(|r| unsafe { $intr(self.0[r], b.0[r]) }))
             }
         }
         impl ops::$tr<f64> for Avx {
@@ -47,88 +56,127 @@ impl ops::Neg for Avx {
     fn neg(self) -> Self {
         // The sign bit flipped, as `-x` does.
         // SAFETY: see the module's documentation.
-        Self(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
+        Self(each(|r| unsafe { _mm256_xor_pd(self.0[r], _mm256_set1_pd(-0.0)) }))
     }
 }
 
 impl Pack for Avx {
     /// All ones in a lane for true, zeros for false.
-    type Mask = __m256d;
+    type Mask = [__m256d; REGS];
 
     #[inline(always)]
     fn splat(x: f64) -> Self {
         // SAFETY: see the module's documentation.
-        Self(unsafe { _mm256_set1_pd(x) })
+        Self(each(|_| unsafe { _mm256_set1_pd(x) }))
     }
 
     #[inline(always)]
     fn from_array(a: [f64; LANES]) -> Self {
-        // SAFETY: see the module's documentation; `a` is four readable f64s.
-        Self(unsafe { _mm256_loadu_pd(a.as_ptr()) })
+        // SAFETY: see the module's documentation; each pointer is to four
+        // readable f64s of `a`.
+        Self(each(|r| unsafe { _mm256_loadu_pd(a.as_ptr().add(4 * r)) }))
     }
 
     #[inline(always)]
     fn to_array(self) -> [f64; LANES] {
         let mut a = [0.0; LANES];
-        // SAFETY: see the module's documentation; `a` is four writable f64s.
-        unsafe { _mm256_storeu_pd(a.as_mut_ptr(), self.0) };
+        for r in 0..REGS {
+            // SAFETY: see the module's documentation; the pointer is to four
+            // writable f64s of `a`.
+            unsafe { _mm256_storeu_pd(a.as_mut_ptr().add(4 * r), self.0[r]) };
+        }
         a
     }
 
     #[inline(always)]
     fn abs(self) -> Self {
         // SAFETY: see the module's documentation.
-        Self(unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) })
+        Self(each(|r| unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0[r]) }))
     }
 
     #[inline(always)]
-    fn lt(self, b: Self) -> __m256d {
+    fn lt(self, b: Self) -> Self::Mask {
         // Ordered, quiet: false where either is NaN, as `<`.
         // SAFETY: see the module's documentation.
-        unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, b.0) }
+        each(|r| unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(self.0[r], b.0[r]) })
     }
 
     #[inline(always)]
-    fn le(self, b: Self) -> __m256d {
+    fn le(self, b: Self) -> Self::Mask {
         // SAFETY: see the module's documentation.
-        unsafe { _mm256_cmp_pd::<_CMP_LE_OQ>(self.0, b.0) }
+        each(|r| unsafe { _mm256_cmp_pd::<_CMP_LE_OQ>(self.0[r], b.0[r]) })
     }
 
     #[inline(always)]
-    fn pick(self, m: __m256d, a: Self) -> Self {
+    fn pick(self, m: Self::Mask, a: Self) -> Self {
         // SAFETY: see the module's documentation.
-        Self(unsafe { _mm256_blendv_pd(self.0, a.0, m) })
+        Self(each(|r| unsafe { _mm256_blendv_pd(self.0[r], a.0[r], m[r]) }))
     }
 
     #[inline(always)]
-    fn and(a: __m256d, b: __m256d) -> __m256d {
+    fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask {
         // SAFETY: see the module's documentation.
-        unsafe { _mm256_and_pd(a, b) }
+        each(|r| unsafe { _mm256_and_pd(a[r], b[r]) })
     }
 
     #[inline(always)]
-    fn not(m: __m256d) -> __m256d {
+    fn not(m: Self::Mask) -> Self::Mask {
         // SAFETY: see the module's documentation.
-        unsafe { _mm256_xor_pd(m, _mm256_castsi256_pd(_mm256_set1_epi64x(-1))) }
+        each(|r| unsafe { _mm256_xor_pd(m[r], _mm256_castsi256_pd(_mm256_set1_epi64x(-1))) })
     }
 
     #[inline(always)]
-    fn any(m: __m256d) -> bool {
+    fn any(m: Self::Mask) -> bool {
         // SAFETY: see the module's documentation.
-        unsafe { _mm256_movemask_pd(m) != 0 }
+        let mut all = m[0];
+        for r in &m[1..] {
+            all = unsafe { _mm256_or_pd(all, *r) };
+        }
+        unsafe { _mm256_movemask_pd(all) != 0 }
     }
 
     #[inline(always)]
-    fn flags(m: __m256d) -> Mask {
+    fn flags(m: Self::Mask) -> Mask {
         // SAFETY: see the module's documentation.
-        let bits = unsafe { _mm256_movemask_pd(m) };
-        std::array::from_fn(|l| bits & (1 << l) != 0)
+        let bits: [i32; REGS] = std::array::from_fn(|r| unsafe { _mm256_movemask_pd(m[r]) });
+        std::array::from_fn(|l| bits[l / 4] & (1 << (l % 4)) != 0)
     }
 
     #[inline(always)]
-    fn mask(f: Mask) -> __m256d {
+    fn mask(f: Mask) -> Self::Mask {
         let a: [i64; LANES] = f.map(|b| -(b as i64));
-        // SAFETY: see the module's documentation; `a` is four readable i64s.
-        unsafe { _mm256_castsi256_pd(_mm256_loadu_si256(a.as_ptr().cast())) }
+        // SAFETY: see the module's documentation; each pointer is to four
+        // readable i64s of `a`.
+        each(|r| unsafe { _mm256_castsi256_pd(_mm256_loadu_si256(a.as_ptr().add(4 * r).cast())) })
     }
+}
+
+/// A scalar function of the test, three outputs.
+#[cfg(test)]
+type Scalar<'a> = &'a dyn Fn(f64) -> [f64; 3];
+
+/// A lane function of the test, three outputs.
+#[cfg(test)]
+type OfLanes<'a> = &'a dyn Fn([f64; LANES]) -> [[f64; LANES]; 3];
+
+/// The test of `sim::packed` run in AVX registers: `check(xs, f, g)` with
+/// `g` the lane functions on [`Avx`].
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(test)]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn check(
+    xs: &[f64],
+    sin_cos_sinc: Scalar<'_>,
+    wrap: Scalar<'_>,
+    check: fn(&[f64], Scalar<'_>, OfLanes<'_>),
+) {
+    let lanes = |x: [f64; LANES]| {
+        let (s, c, q) = super::sin_cos_sinc_lanes(Avx::from_array(x));
+        [s.to_array(), c.to_array(), q.to_array()]
+    };
+    check(xs, sin_cos_sinc, &lanes);
+    let wraps = |x: [f64; LANES]| [super::wrap_lanes(Avx::from_array(x)).to_array(), [0.0; LANES], [0.0; LANES]];
+    check(xs, wrap, &wraps);
 }
