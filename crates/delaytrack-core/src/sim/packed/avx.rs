@@ -166,12 +166,7 @@ type OfLanes<'a> = &'a dyn Fn([f64; LANES]) -> [[f64; LANES]; 3];
 /// The CPU must have AVX2 and FMA.
 #[cfg(test)]
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn check(
-    xs: &[f64],
-    sin_cos_sinc: Scalar<'_>,
-    wrap: Scalar<'_>,
-    check: fn(&[f64], Scalar<'_>, OfLanes<'_>),
-) {
+pub(super) unsafe fn check(xs: &[f64], sin_cos_sinc: Scalar<'_>, wrap: Scalar<'_>, check: fn(&[f64], Scalar<'_>, OfLanes<'_>)) {
     let lanes = |x: [f64; LANES]| {
         let (s, c, q) = super::sin_cos_sinc_lanes(Avx::from_array(x));
         [s.to_array(), c.to_array(), q.to_array()]
