@@ -121,7 +121,7 @@ enum Sub {
 /// history, so a lookup never branches on "is this before the start": the
 /// index simply wraps into those pre-filled slots (the rings hold more than
 /// the largest lag, so they are still intact when read).
-struct Store {
+struct Store<T = f64> {
     /// Predictor width q.
     width: usize,
     /// Mask of the half-step ring (its length, a power of two, minus 1).
@@ -129,44 +129,45 @@ struct Store {
     /// Predictor states: row `2k` is ŵ(t_k), row `2k + 1` the Hermite
     /// midpoint of step k. The state is continuous, so the end of step k is
     /// row `2k + 2`. Before t = 0, ŵ(0).
-    w: Vec<f64>,
+    w: Vec<T>,
     /// Mask of the step ring.
     mask: usize,
     /// Commands per step k: u(t_k), u(t_k + Δ/2), and the left limit
     /// u(t_{k+1}⁻), which differs from u(t_{k+1}) where the measurement
     /// jumps (held noise). Before t = 0, zero (so the left limit at t = 0
     /// is too).
-    u: Vec<[Command; 3]>,
+    u: Vec<[[T; 2]; 3]>,
 }
 
-impl Store {
-    fn new(width: usize, lag_capacity: usize, w0: &[f64]) -> Self {
+/// The numbers are `f64` for one run, or lanes of several (`packed`).
+impl<T: Copy + Default> Store<T> {
+    fn new(width: usize, lag_capacity: usize, w0: &[T]) -> Self {
         let steps = lag_capacity.max(1).next_power_of_two();
         let halves = 2 * steps;
-        let mut w = vec![0.0; width * halves];
+        let mut w = vec![T::default(); width * halves];
         if width > 0 {
             for row in w.chunks_exact_mut(width) {
                 row.copy_from_slice(w0);
             }
         }
-        Self { width, half_mask: halves - 1, w, mask: steps - 1, u: vec![[[0.0; 2]; 3]; steps] }
+        Self { width, half_mask: halves - 1, w, mask: steps - 1, u: vec![[[T::default(); 2]; 3]; steps] }
     }
 
     /// Half-step row `h` (absolute; wraps).
     #[inline(always)]
-    fn w_row(&self, h: usize) -> &[f64] {
+    fn w_row(&self, h: usize) -> &[T] {
         let i = (h & self.half_mask) * self.width;
         &self.w[i..i + self.width]
     }
 
     #[inline(always)]
-    fn w_row_mut(&mut self, h: usize) -> &mut [f64] {
+    fn w_row_mut(&mut self, h: usize) -> &mut [T] {
         let i = (h & self.half_mask) * self.width;
         &mut self.w[i..i + self.width]
     }
 
     #[inline(always)]
-    fn u_slots(&mut self, k: usize) -> &mut [Command; 3] {
+    fn u_slots(&mut self, k: usize) -> &mut [[T; 2]; 3] {
         &mut self.u[k & self.mask]
     }
 }

@@ -28,7 +28,7 @@
 //! so that a blown-up lane's NaNs do not send every step down the scalar
 //! branches, and its observer ignores it from then on.
 
-use super::{jump_schedule, CubicSteps, Grid, PastTargets, Sub, REF_BLOCK};
+use super::{jump_schedule, CubicSteps, Grid, PastTargets, Store, Sub, REF_BLOCK};
 use crate::control::{CommandLimits, ErrorDefinition};
 use crate::error::SimError;
 use crate::fastmath::{sin_cos, sin_cos_sinc_with, Unfused, C1, C2, C3, C4, C5, C6, PIO4, S1, S2, S3, S4, S5, S6, SMALL};
@@ -53,6 +53,7 @@ pub const LANES: usize = 8;
 /// multiplication commute exactly, so `x * a` rounds as `a * x`.
 pub trait Pack:
     Copy
+    + Default
     + Add<Output = Self>
     + ops::Sub<Output = Self>
     + Mul<Output = Self>
@@ -121,7 +122,7 @@ pub fn any(m: Mask) -> bool {
 
 /// [`Pack`] as plain arrays: for any CPU (the compiler vectorises what it
 /// can for the target).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[repr(C, align(32))]
 pub struct Lanes(pub [f64; LANES]);
 
@@ -393,45 +394,9 @@ pub trait PackedObserver {
     fn blew_up(&mut self, lanes: Mask, time: f64);
 }
 
-/// The stored past of the lanes: `super::Store` with lanes for numbers.
-struct Store<V> {
-    width: usize,
-    half_mask: usize,
-    w: Vec<V>,
-    mask: usize,
-    u: Vec<[[V; 2]; 3]>,
-}
-
+/// The stored past of the lanes: `super::Store` with lanes for numbers,
+/// read as `super::View` reads it.
 impl<V: Pack> Store<V> {
-    fn new(width: usize, lag_capacity: usize, w0: &[V]) -> Self {
-        let steps = lag_capacity.max(1).next_power_of_two();
-        let halves = 2 * steps;
-        let zero = V::splat(0.0);
-        let mut w = vec![zero; width * halves];
-        for row in w.chunks_exact_mut(width) {
-            row.copy_from_slice(w0);
-        }
-        Self { width, half_mask: halves - 1, w, mask: steps - 1, u: vec![[[zero; 2]; 3]; steps] }
-    }
-
-    #[inline(always)]
-    fn w_row(&self, h: usize) -> &[V] {
-        let i = (h & self.half_mask) * self.width;
-        &self.w[i..i + self.width]
-    }
-
-    #[inline(always)]
-    fn w_row_mut(&mut self, h: usize) -> &mut [V] {
-        let i = (h & self.half_mask) * self.width;
-        &mut self.w[i..i + self.width]
-    }
-
-    /// Step `k`'s commands.
-    #[inline(always)]
-    fn u_slots(&mut self, k: usize) -> &mut [[V; 2]; 3] {
-        &mut self.u[k & self.mask]
-    }
-
     /// The delayed input `lag` steps back at the RK stage `sub` of step
     /// `piece` (`u_now` for no lag), as `super::View::input` reads it.
     #[inline(always)]

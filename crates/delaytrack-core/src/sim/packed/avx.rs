@@ -50,6 +50,14 @@ avx_op!(Add, add, _mm256_add_pd);
 avx_op!(Sub, sub, _mm256_sub_pd);
 avx_op!(Mul, mul, _mm256_mul_pd);
 
+/// Zeros.
+impl Default for Avx {
+    #[inline(always)]
+    fn default() -> Self {
+        Self::splat(0.0)
+    }
+}
+
 impl ops::Neg for Avx {
     type Output = Self;
     #[inline(always)]
