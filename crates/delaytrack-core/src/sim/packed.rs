@@ -560,15 +560,8 @@ impl<R: Reference> PackedLoop<'_, R> {
             let row =
                 PackedRow { index: i, t, body: [y[0], y[1], y[2]], stages: &y[p..], command: u_i, reference: targets.reference_at(i) };
             let ended = observer.observe(&row);
-            if any(ended) {
-                // Those lanes refilled from one still running.
-                let Some(dead) = bury(&mut alive, ended) else {
-                    return Ok(());
-                };
-                store.copy_lane(dead.0, V::mask(dead.1));
-                for v in y.iter_mut().chain(&mut k1).chain(&mut u_i) {
-                    copy_lane(v, dead.0, V::mask(dead.1));
-                }
+            if any(ended) && !end_lanes(&mut alive, ended, &mut store, y.iter_mut().chain(&mut k1).chain(&mut u_i)) {
+                return Ok(());
             }
             if i == grid.steps {
                 break;
@@ -603,12 +596,9 @@ impl<R: Reference> PackedLoop<'_, R> {
                 let blown: Mask = std::array::from_fn(|l| alive[l] && !finite[l]);
                 if any(blown) {
                     observer.blew_up(blown, t + dt);
-                    let Some(dead) = bury(&mut alive, blown) else {
+                    let numbers = y.iter_mut().chain(&mut y_next).chain(&mut k1).chain(&mut u_i);
+                    if !end_lanes(&mut alive, blown, &mut store, numbers) {
                         return Ok(());
-                    };
-                    store.copy_lane(dead.0, V::mask(dead.1));
-                    for v in y.iter_mut().chain(&mut y_next).chain(&mut k1).chain(&mut u_i) {
-                        copy_lane(v, dead.0, V::mask(dead.1));
                     }
                 }
             }
@@ -649,14 +639,23 @@ impl<R: Reference> PackedLoop<'_, R> {
     }
 }
 
-/// Ends the lanes of `ended` (`alive` updated); returns a lane still
-/// running and every lane that is not, or `None` if none runs on.
-fn bury(alive: &mut Mask, ended: Mask) -> Option<(usize, Mask)> {
+/// Ends the lanes of `ended` (`alive` updated) and refills every lane not
+/// running, in `store` and in `numbers`, with a copy of one still running;
+/// false if none runs on.
+#[inline(always)]
+fn end_lanes<'a, V: Pack + 'a>(alive: &mut Mask, ended: Mask, store: &mut Store<V>, numbers: impl Iterator<Item = &'a mut V>) -> bool {
     for (a, e) in alive.iter_mut().zip(ended) {
         *a &= !e;
     }
-    let donor = alive.iter().position(|&a| a)?;
-    Some((donor, alive.map(|a| !a)))
+    let Some(donor) = alive.iter().position(|&a| a) else {
+        return false;
+    };
+    let dead = V::mask(alive.map(|a| !a));
+    store.copy_lane(donor, dead);
+    for v in numbers {
+        copy_lane(v, donor, dead);
+    }
+    true
 }
 
 /// `out = y + a·k`, lane by lane.
