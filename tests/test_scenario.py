@@ -268,8 +268,8 @@ def test_a_scenario_is_validated_once_and_taken_as_it_is():
 
     s = delaytrack.paper_scenario().with_(duration=1.0)
     assert isinstance(s, _core.Scenario)
-    out = _core.simulate(s)
-    assert out["t"][-1] == 1.0
+    out = _core.simulate(s, ["t"])
+    assert out["table"][-1, 0] == 1.0
     assert _core.Tracker(s, 0.01).stages == 3
     # A document round-trips: the core's normalised document makes the same scenario.
     assert delaytrack.Scenario(s.document()) == s

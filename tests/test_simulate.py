@@ -134,3 +134,87 @@ def test_kinds_without_a_chain_write_no_stage_columns(kind):
     page = (Path(__file__).resolve().parent.parent / "docs" / "numerics.md").read_text(encoding="utf-8")
     note = page.split("## The trajectory CSV", 1)[1].split("\n## ", 1)[0]
     assert f'`"{kind}"`' in " ".join(note.split()), note
+
+
+# --- record=: fields chosen, one buffer; summarize: no rows ------------------------
+
+
+def _variants():
+    base = delaytrack.paper_scenario().with_(duration=3.0, step=0.01)
+    return {
+        "paper": base,
+        "no predictor": base.with_(predictor="none"),
+        "sampled": base.with_(mode="sampled", control_period=0.02),
+    }
+
+
+@pytest.mark.parametrize("name", ["paper", "no predictor", "sampled"])
+def test_a_field_recorded_alone_is_the_full_runs_to_the_bit(name):
+    s = _variants()[name]
+    full = delaytrack.simulate(s)
+    assert full.recorded == delaytrack.FIELDS
+    for record in (["pose"], ["tracking_error", "t"], ("prediction", "stage_states", "reference"), "command"):
+        part = delaytrack.simulate(s, record=record)
+        names = [record] if isinstance(record, str) else list(record)
+        assert part.recorded == tuple(f for f in delaytrack.FIELDS if f in names)
+        for f in names:
+            assert np.array_equal(part.field(f), full.field(f)), (name, f)
+        # Only what was asked for is kept.
+        assert part.data.shape == (len(full.t), sum(part.field(f).reshape(len(full.t), -1).shape[1] for f in names))
+
+
+def test_fields_are_views_of_one_buffer_and_the_csv_table_leads_it(tmp_path):
+    r = delaytrack.simulate(_variants()["paper"])
+    for f in delaytrack.FIELDS:
+        assert np.shares_memory(r.field(f), r.data), f
+    table = r.table()
+    assert np.shares_memory(table, r.data) and table.shape == (len(r.t), len(r.columns()))
+    assert np.array_equal(table, np.column_stack([r.t, r.pose, r.command, r.reference, r.stage_states, r.tracking_error]))
+    # A run without the body still writes its CSV; one without the pose cannot.
+    part = delaytrack.simulate(r.scenario, record=delaytrack.FIELDS[:6])
+    assert part.to_csv(tmp_path / "a.csv").read_text() == r.to_csv(tmp_path / "b.csv").read_text()
+    with pytest.raises(delaytrack.NotRecordedError, match=r"^pose was not recorded: this run recorded t, command"):
+        delaytrack.simulate(r.scenario, record=["t", "command"]).to_csv(tmp_path / "c.csv")
+
+
+def test_record_names_fields_only():
+    s = _variants()["paper"]
+    with pytest.raises(ValueError, match=r"^record: \"x\" is not a field of a run \(the fields: t, pose, command"):
+        delaytrack.simulate(s, record=["pose", "x"])
+    r = delaytrack.simulate(s, record=[])
+    assert r.recorded == () and r.data.shape == (0, 0)
+    with pytest.raises(delaytrack.NotRecordedError, match=r"^t was not recorded: this run recorded nothing"):
+        _ = r.t
+    with pytest.raises(ValueError, match=r"^'x' is not a field"):
+        r.field("x")
+
+
+def test_a_run_recording_nothing_still_reports_divergence():
+    # The scenario of test_divergence_is_a_typed_error.
+    s = delaytrack.paper_scenario().with_(predictor_gains=((45.0, 45.0, 45.0),), duration=60.0)
+    with pytest.raises(delaytrack.SimulationError) as info:
+        delaytrack.simulate(s, record=[])
+    with pytest.raises(delaytrack.SimulationError) as full:
+        delaytrack.simulate(s)
+    assert info.value.time == full.value.time
+
+
+def test_summarize_is_a_batch_of_that_one_run():
+    from delaytrack import _core
+
+    s = _variants()["paper"].with_(duration=20.0)
+    summary = delaytrack.summarize(s, settle_radius=0.05)
+    batch = _core.run_batch(s, {"simulation.step": [s.step]}, settle_radius=0.05)
+    for key, value in vars(summary).items():
+        want = batch[key][0]  # type: ignore[literal-required]
+        if value is None:
+            assert math.isnan(want), key
+        else:
+            assert value == want, key
+    assert summary.end_time == 20.0 and summary.diverged_at is None
+    # The position error the summary reports is the recorded run's.
+    r = delaytrack.simulate(s, record=["t", "pose", "reference"])
+    tail = r.t >= 20.0 - summary.tail
+    assert math.isclose(summary.rms_position_error, float(np.sqrt(np.mean(r.position_error()[tail] ** 2))), rel_tol=1e-9)
+    with pytest.raises(delaytrack.ScenarioError, match=r"^simulation.mode: batches run the continuous loop only"):
+        delaytrack.summarize(_variants()["sampled"])

@@ -27,17 +27,20 @@ from delaytrack.scenario import (
     paper_scenario,
     parse_scenario,
 )
-from delaytrack.simulate import SimulationResult, simulate
+from delaytrack.simulate import FIELDS, NotRecordedError, RunSummary, SimulationResult, simulate, summarize
 from delaytrack.textfile import InputFileError
 
 __all__ = [
+    "FIELDS",
     "Circle",
     "DesignReport",
     "File",
     "InputFileError",
     "Lemniscate",
+    "NotRecordedError",
     "Plant",
     "ReferencePoints",
+    "RunSummary",
     "Samples",
     "Scenario",
     "ScenarioError",
@@ -54,4 +57,5 @@ __all__ = [
     "parse_scenario",
     "simulate",
     "stability_map",
+    "summarize",
 ]

@@ -29,6 +29,7 @@ __all__ = [
     "schema",
     "sections",
     "simulate",
+    "summarize",
     "write_csv",
 ]
 
@@ -96,20 +97,14 @@ def sections() -> list[_SectionSpec]: ...
 def key_table() -> str: ...
 def paper_document() -> dict[str, Any]: ...
 
-class _Trajectory(TypedDict):
-    """``simulate``'s rows: one per step."""
+class _Table(TypedDict):
+    """``simulate``'s recorded fields, one row per step, in one buffer."""
 
     stages: int
-    t: _FloatArray
-    pose: _FloatArray
-    body: _FloatArray
-    command: _FloatArray
-    reference: _FloatArray
-    stage_states: _FloatArray
-    prediction: _FloatArray
-    tracking_error: _FloatArray
+    table: _FloatArray
+    fields: dict[str, tuple[int, int]]
 
-def simulate(scenario: Scenario) -> _Trajectory: ...
+def simulate(scenario: Scenario, record: Sequence[str] | None = None) -> _Table: ...
 def write_csv(path: str | PathLike[str], header: list[str], table: _FloatArray) -> None: ...
 
 class _Theorem1(TypedDict):
@@ -170,6 +165,14 @@ class _BatchSummaries(TypedDict):
 def run_batch(
     config: Scenario,
     overrides: Mapping[str, npt.NDArray[Any] | Sequence[Any]],
+    tolerance: float = 1e-6,
+    final_window: float = 1.0,
+    settle_radius: float = 0.01,
+    blow_up: float = 1e3,
+    tail: float | None = None,
+) -> _BatchSummaries: ...
+def summarize(
+    config: Scenario,
     tolerance: float = 1e-6,
     final_window: float = 1.0,
     settle_radius: float = 0.01,

@@ -58,4 +58,4 @@ pub use scenario::{simulate, PredictorSpec, Scenario};
 pub use schema::{Document, Value};
 pub use stability::{design_bounds, DesignBounds, Theorem1Bound};
 pub use tracker::{PoseSample, Tracker, TrackerConfig, TrackerStats};
-pub use trajectory::Trajectory;
+pub use trajectory::{Field, Table, Trajectory};

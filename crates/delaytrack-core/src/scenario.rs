@@ -20,7 +20,7 @@ use crate::rules::{finite_entries, non_negative, positive, positive_triples, who
 use crate::sampled::SampledRun;
 use crate::sim::{ClosedLoop, Grid};
 use crate::tracker::{Tracker, TrackerConfig};
-use crate::trajectory::{Recorder, Trajectory};
+use crate::trajectory::{Field, Recorder, Table, TableRecorder, Trajectory};
 
 // The scenario's path and predictor kinds live with the paths and the
 // predictors; here too, as the scenario's fields use them.
@@ -598,6 +598,24 @@ impl LoopVisitor for RecordRun<'_> {
     }
 }
 
+struct RecordTable<'a> {
+    scenario: &'a Scenario,
+    grid: Grid,
+    law: &'a TrackingLaw,
+    fields: &'a [Field],
+}
+
+impl LoopVisitor for RecordTable<'_> {
+    type Output = Result<Table, SimError>;
+    fn visit<Pl: Plant, Pr: Predictor, M: Measurement>(self, plant: &Pl, predictor: &Pr, meas: &M, _lag: usize) -> Self::Output {
+        let reference = &self.scenario.reference;
+        let mut recorder = TableRecorder::new(reference, self.law, self.fields, predictor.stages(), self.grid.steps + 1);
+        let law = self.law;
+        ClosedLoop { plant, predictor, reference, law }.run_measured(meas, &self.scenario.initial_pose, self.grid, &mut recorder)?;
+        Ok(recorder.table)
+    }
+}
+
 /// The most steps a run takes: 10⁸ (28 hours at 1 ms; a few minutes of
 /// computing), so that a mistyped step or duration is an error rather than
 /// a run that never ends or an allocation that fails.
@@ -712,12 +730,41 @@ pub fn simulate(scenario: &Scenario) -> Result<Trajectory, SimError> {
 /// [`simulate`] of a scenario already validated into `grid`, `law` and, in
 /// sampled mode, the built `tracker` (cloned here, not built again).
 fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw, tracker: Option<&Tracker>) -> Result<Trajectory, SimError> {
+    check_recorded(scenario, grid, tracker, 18 + 3 * scenario.recorded_stages())?;
+    if let Some(tracker) = tracker {
+        let run = scenario.sampled_run_of(tracker.config().clone())?;
+        return crate::sampled::simulate_sampled_with(&run, tracker.clone());
+    }
+    scenario.with_loop(&grid, RecordRun { scenario, grid, law })?
+}
+
+/// [`simulate_valid`] recording only `fields`, into one [`Table`]. A
+/// continuous run computes only what those fields need; a sampled run is
+/// recorded whole and its fields copied out.
+fn simulate_valid_table(
+    scenario: &Scenario,
+    grid: Grid,
+    law: &TrackingLaw,
+    tracker: Option<&Tracker>,
+    fields: &[Field],
+) -> Result<Table, SimError> {
+    let width = Table::new(fields, scenario.recorded_stages(), 0).width;
+    check_recorded(scenario, grid, tracker, width)?;
+    if let Some(tracker) = tracker {
+        let run = scenario.sampled_run_of(tracker.config().clone())?;
+        return Ok(Table::from_trajectory(&crate::sampled::simulate_sampled_with(&run, tracker.clone())?, fields));
+    }
+    scenario.with_loop(&grid, RecordTable { scenario, grid, law, fields })?
+}
+
+/// Refuses a recording of more than [`MAX_RECORDED_VALUES`] numbers
+/// (`columns` a row) or [`MAX_RECORDED_ROWS`] rows, naming the duration.
+fn check_recorded(scenario: &Scenario, grid: Grid, tracker: Option<&Tracker>, columns: usize) -> Result<(), ConfigError> {
     // A sampled run records a row per tick, the continuous one per step.
     let rows = match tracker {
         Some(t) => (scenario.duration / t.config().period).round() as usize + 1,
         None => grid.steps + 1,
     };
-    let columns = 18 + 3 * scenario.recorded_stages();
     let values = rows as f64 * columns as f64;
     if values > MAX_RECORDED_VALUES {
         return Err(ConfigError::new(
@@ -727,8 +774,7 @@ fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw, tracker: O
                  a recorded run keeps at most {MAX_RECORDED_VALUES:.0e} numbers (use a coarser step, or summarise it: delaytrack sweep)",
                 scenario.duration, scenario.predictor.stages,
             ),
-        )
-        .into());
+        ));
     }
     if grid.steps >= MAX_RECORDED_ROWS {
         return Err(ConfigError::new(
@@ -739,14 +785,9 @@ fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw, tracker: O
                 scenario.step,
                 grid.steps + 1
             ),
-        )
-        .into());
+        ));
     }
-    if let Some(tracker) = tracker {
-        let run = scenario.sampled_run_of(tracker.config().clone())?;
-        return crate::sampled::simulate_sampled_with(&run, tracker.clone());
-    }
-    scenario.with_loop(&grid, RecordRun { scenario, grid, law })?
+    Ok(())
 }
 
 #[cfg(test)]
@@ -808,5 +849,78 @@ mod tests {
             }
             other => panic!("expected a refusal, got {:?}", other.map(|t| t.len())),
         }
+    }
+
+    /// Every variant a table must match its trajectory in: the paper's loop
+    /// (the SIMD lanes), robot-frame errors, a predictor without stages
+    /// (rows before t = h carry no loop reference), noise (the portable
+    /// integrator) and the sampled loop (copied from a trajectory).
+    fn table_variants() -> Vec<(&'static str, Scenario)> {
+        let mut paper = Scenario::paper();
+        paper.duration = 3.0;
+        paper.step = 0.01;
+        let mut robot_frame = paper.clone();
+        robot_frame.error = ErrorDefinition::RobotFrame;
+        let mut none = paper.clone();
+        none.predictor.kind = PredictorKind::None;
+        let mut noisy = paper.clone();
+        noisy.noise = Some(NoiseSpec { position: 0.01, heading: 0.01, seed: 7 });
+        let mut sampled = paper.clone();
+        sampled.deploy = DeploySpec { mode: SimulationMode::Sampled, control_period: Some(0.02), ..DeploySpec::default() };
+        vec![("paper", paper), ("robot frame", robot_frame), ("no predictor", none), ("noisy", noisy), ("sampled", sampled)]
+    }
+
+    #[test]
+    fn a_table_holds_its_fields_of_the_trajectory_to_the_bit() {
+        let subsets: [&[Field]; 4] = [
+            &Field::ALL,
+            &[Field::Time],
+            &[Field::TrackingError, Field::Command],
+            &[Field::Prediction, Field::StageStates, Field::Reference, Field::Reference],
+        ];
+        for (name, s) in table_variants() {
+            let valid = ValidScenario::new(s).unwrap();
+            let tr = valid.simulate().unwrap();
+            for fields in subsets {
+                let table = valid.simulate_table(fields).unwrap();
+                assert_eq!(table, Table::from_trajectory(&tr, fields), "{name}, {fields:?}");
+                assert_eq!(table.rows(), tr.len(), "{name}");
+                // Table order, each field once.
+                let order: Vec<Field> = table.fields.iter().map(|f| f.0).collect();
+                let want: Vec<Field> = Field::ALL.into_iter().filter(|f| fields.contains(f)).collect();
+                assert_eq!(order, want, "{name}");
+                for (f, _) in &table.fields {
+                    let (at, w) = table.columns(*f).unwrap();
+                    let k = tr.len() / 2;
+                    assert_eq!(
+                        &table.data[k * table.width + at..][..w],
+                        Trajectory::row(crate::trajectory::trajectory_field(&tr, *f), w, k)
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_table_of_no_field_runs_and_holds_nothing() {
+        let valid = ValidScenario::new(table_variants().remove(0).1).unwrap();
+        let table = valid.simulate_table(&[]).unwrap();
+        assert_eq!((table.width, table.rows(), table.data.len()), (0, 0, 0));
+    }
+
+    #[test]
+    fn a_table_is_refused_by_its_own_width() {
+        // 5e6 rows of 40 stages: every field is 138 numbers a row (6.9e8,
+        // over the limit of 4e8); the time alone is 5e6 numbers.
+        let mut s = Scenario::paper();
+        s.duration = 5_000.0;
+        s.predictor.stages = 40;
+        s.predictor.gains = vec![[4.0; 3]];
+        let valid = ValidScenario::new(s).unwrap();
+        match valid.simulate_table(&Field::ALL) {
+            Err(SimError::Config(e)) => assert_eq!(e.key, "simulation.duration"),
+            other => panic!("expected a refusal, got {:?}", other.map(|t| t.rows())),
+        }
+        assert!(check_recorded(valid.scenario(), valid.grid(), None, 1).is_ok());
     }
 }

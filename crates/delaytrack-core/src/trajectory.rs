@@ -111,3 +111,198 @@ impl<R: Reference> Observer for Recorder<'_, R> {
         ControlFlow::Continue(())
     }
 }
+
+/// A field of a recorded run: one or more columns of a [`Table`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Field {
+    /// Time, s (1 column).
+    Time,
+    /// World pose `(x, y, θ)`, m, m, rad, θ continuous (3).
+    Pose,
+    /// Command `(v, ω)` computed at t, m/s and rad/s (2).
+    Command,
+    /// The reference at t, `(xd, yd, θd)`, θd in (−π, π] (3).
+    Reference,
+    /// Stage states ŵ1..ŵn (10), body frame (3n).
+    StageStates,
+    /// The tracking error es(t) (34) (3).
+    TrackingError,
+    /// Body-frame state ξr (4) (3).
+    Body,
+    /// The prediction the law used, ξ̂r(t + h) (3).
+    Prediction,
+}
+
+impl Field {
+    /// Every field, in table order: the trajectory CSV's columns
+    /// (docs/numerics.md, "The trajectory CSV") first, so that a table of
+    /// every field starts with the CSV's table.
+    pub const ALL: [Field; 8] = [
+        Field::Time,
+        Field::Pose,
+        Field::Command,
+        Field::Reference,
+        Field::StageStates,
+        Field::TrackingError,
+        Field::Body,
+        Field::Prediction,
+    ];
+
+    /// The field's name, as the Python package spells it (`"t"`, `"pose"`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            Field::Time => "t",
+            Field::Pose => "pose",
+            Field::Command => "command",
+            Field::Reference => "reference",
+            Field::StageStates => "stage_states",
+            Field::TrackingError => "tracking_error",
+            Field::Body => "body",
+            Field::Prediction => "prediction",
+        }
+    }
+
+    /// The field named `name` ([`Field::name`]).
+    pub fn parse(name: &str) -> Option<Field> {
+        Field::ALL.into_iter().find(|f| f.name() == name)
+    }
+
+    /// Its number of columns in a run of `stages` stages.
+    pub fn width(self, stages: usize) -> usize {
+        match self {
+            Field::Time => 1,
+            Field::Command => 2,
+            Field::StageStates => 3 * stages,
+            _ => 3,
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// A run's chosen fields, one row per grid time, in one row-major buffer:
+/// what `delaytrack.simulate(..., record=...)` hands to numpy whole, each
+/// field a view of its columns.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Table {
+    /// Number of chain stages `n` (0 for predictors without stages).
+    pub stages: usize,
+    /// The recorded fields in [`Field::ALL`]'s order, each with its first
+    /// column.
+    pub fields: Vec<(Field, usize)>,
+    /// Numbers in a row (the sum of the fields' widths).
+    pub width: usize,
+    /// `rows × width` numbers, row-major.
+    pub data: Vec<f64>,
+}
+
+impl Table {
+    /// An empty table of `fields` (in any order, repeats ignored) for a run
+    /// of `stages` stages, with room for `rows` rows.
+    pub fn new(fields: &[Field], stages: usize, rows: usize) -> Self {
+        let mut chosen = Vec::new();
+        let mut width = 0;
+        for f in Field::ALL.into_iter().filter(|f| fields.contains(f)) {
+            chosen.push((f, width));
+            width += f.width(stages);
+        }
+        Table { stages, fields: chosen, width, data: Vec::with_capacity(rows * width) }
+    }
+
+    /// Number of rows (0 for a table of no field).
+    pub fn rows(&self) -> usize {
+        self.data.len().checked_div(self.width).unwrap_or(0)
+    }
+
+    /// The first column and width of `field`, if recorded.
+    pub fn columns(&self, field: Field) -> Option<(usize, usize)> {
+        self.fields.iter().find(|(f, _)| *f == field).map(|&(f, at)| (at, f.width(self.stages)))
+    }
+
+    /// The chosen `fields` of a recorded trajectory (a copy).
+    pub fn from_trajectory(tr: &Trajectory, fields: &[Field]) -> Self {
+        let rows = tr.len();
+        let mut table = Table::new(fields, tr.stages, rows);
+        for i in 0..rows {
+            for &(f, _) in &table.fields {
+                let w = f.width(tr.stages);
+                table.data.extend_from_slice(Trajectory::row(trajectory_field(tr, f), w, i));
+            }
+        }
+        table
+    }
+}
+
+/// The `Vec` of a [`Trajectory`] that holds `field`.
+pub(crate) fn trajectory_field(tr: &Trajectory, field: Field) -> &[f64] {
+    match field {
+        Field::Time => &tr.t,
+        Field::Pose => &tr.pose,
+        Field::Command => &tr.command,
+        Field::Reference => &tr.reference,
+        Field::StageStates => &tr.stage_states,
+        Field::TrackingError => &tr.tracking_error,
+        Field::Body => &tr.body,
+        Field::Prediction => &tr.prediction,
+    }
+}
+
+/// An [`Observer`] that fills a [`Table`]: each row written in place, and
+/// only what the chosen fields need computed (the world pose, the
+/// reference, the tracking error).
+pub struct TableRecorder<'a, R> {
+    pub table: Table,
+    /// Each field's first column, by [`Field::index`].
+    at: [Option<usize>; 8],
+    reference: &'a R,
+    law: &'a TrackingLaw,
+}
+
+impl<'a, R: Reference> TableRecorder<'a, R> {
+    /// A recorder of `fields` for a loop driven by `reference` (whose rows
+    /// carry it, [`Sample::reference`], from t = h on), room for `rows` rows.
+    pub fn new(reference: &'a R, law: &'a TrackingLaw, fields: &[Field], stages: usize, rows: usize) -> Self {
+        let table = Table::new(fields, stages, rows);
+        let mut at = [None; 8];
+        for &(f, column) in &table.fields {
+            at[f.index()] = Some(column);
+        }
+        Self { table, at, reference, law }
+    }
+}
+
+impl<R: Reference> Observer for TableRecorder<'_, R> {
+    fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
+        let tb = &mut self.table;
+        let start = tb.data.len();
+        tb.data.resize(start + tb.width, 0.0);
+        let row = &mut tb.data[start..];
+        let mut put = |field: Field, values: &[f64]| {
+            if let Some(at) = self.at[field.index()] {
+                row[at..at + values.len()].copy_from_slice(values);
+            }
+        };
+        put(Field::Time, &[s.t]);
+        put(Field::Body, &s.body);
+        put(Field::Command, &s.command);
+        put(Field::StageStates, &s.predictor_state[..3 * tb.stages]);
+        put(Field::Prediction, &s.prediction);
+        if self.at[Field::Pose.index()].is_some() {
+            put(Field::Pose, &body_to_world(&s.body));
+        }
+        let (want_ref, want_err) = (self.at[Field::Reference.index()].is_some(), self.at[Field::TrackingError.index()].is_some());
+        if want_ref || want_err {
+            let r = match s.reference {
+                Some(r) => *r,
+                None => self.reference.at(s.t),
+            };
+            put(Field::Reference, &[r.x, r.y, r.theta]);
+            if want_err {
+                put(Field::TrackingError, &self.law.errors(&s.body, &r));
+            }
+        }
+        ControlFlow::Continue(())
+    }
+}

@@ -172,6 +172,12 @@ fn run_batch<'py>(
     let summaries = py
         .detach(|| core::batch::run_batch_valid(&scenarios, &options))
         .map_err(|e| scenario_error(py, &e.error.key, &format!("{} (run {}; {})", e.error.problem, e.index, e.name)))?;
+    summary_columns(py, &summaries)
+}
+
+/// Summaries as a dict of arrays, one entry per run (NaN where a value does
+/// not exist); the keys are `run_batch`'s.
+fn summary_columns<'py>(py: Python<'py>, summaries: &[core::RunSummary]) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
     let col = |f: &dyn Fn(&core::RunSummary) -> f64| summaries.iter().map(f).collect::<Vec<f64>>();
     let nan = f64::NAN;
@@ -188,10 +194,32 @@ fn run_batch<'py>(
     Ok(out)
 }
 
+/// Runs the validated `Scenario` `config` once, recording nothing, and
+/// returns its summary in `run_batch`'s dict (arrays of length 1): the
+/// numbers a batch of this one run gives. The GIL is released while it
+/// runs.
+#[pyfunction]
+#[pyo3(signature = (config, tolerance=1e-6, final_window=1.0, settle_radius=0.01, blow_up=1e3, tail=None))]
+fn summarize<'py>(
+    py: Python<'py>,
+    config: PyRef<'py, PyScenario>,
+    tolerance: f64,
+    final_window: f64,
+    settle_radius: f64,
+    blow_up: f64,
+    tail: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let options = core::SummaryOptions { tolerance, final_window, settle_radius, blow_up, tail, ..Default::default() };
+    let valid = &config.inner;
+    let summary = cfg(py, py.detach(|| core::batch::run_one_valid(valid, &options)))?;
+    summary_columns(py, &[summary])
+}
+
 /// Adds this file's functions to the module.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(design_bounds, m)?)?;
     m.add_function(wrap_pyfunction!(map_bounds, m)?)?;
     m.add_function(wrap_pyfunction!(run_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(summarize, m)?)?;
     Ok(())
 }

@@ -12,8 +12,9 @@ mod errors;
 mod scenario;
 mod tracker;
 
+use delaytrack_core as core;
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -21,34 +22,44 @@ use pyo3::types::PyDict;
 use crate::errors::sim_error;
 use crate::scenario::PyScenario;
 
-/// A flat row-major field of width `width > 0` as an (N, width) array.
-fn array2<'py>(py: Python<'py>, data: Vec<f64>, width: usize) -> Bound<'py, PyAny> {
-    let rows = data.len() / width;
-    Array2::from_shape_vec((rows, width), data).expect("trajectory fields are whole rows").into_pyarray(py).into_any()
+/// The fields `record` names (`None`: every field), in any order.
+fn chosen_fields(record: Option<Vec<String>>) -> PyResult<Vec<core::Field>> {
+    let Some(names) = record else { return Ok(core::Field::ALL.to_vec()) };
+    names
+        .iter()
+        .map(|name| {
+            core::Field::parse(name).ok_or_else(|| {
+                let known: Vec<&str> = core::Field::ALL.iter().map(|f| f.name()).collect();
+                PyValueError::new_err(format!("record: {name:?} is not a field of a run (the fields: {})", known.join(", ")))
+            })
+        })
+        .collect()
 }
 
-/// Runs a validated `Scenario` and returns a dict of numpy arrays, one row
-/// per step: `t` (N,), `pose` (N, 3) world (m, m, rad), `body` (N, 3) ξr,
-/// `command` (N, 2) (m/s, rad/s), `reference` (N, 3), `stage_states`
-/// (N, 3n), `prediction` (N, 3), `tracking_error` (N, 3), and `stages`
-/// (int). The GIL is released while the core runs.
+/// Runs a validated `Scenario` and returns its recorded fields in one
+/// buffer: a dict with `table` (N, k) (every recorded number, one row per
+/// step, row-major), `fields` (name → (first column, width), in table
+/// order: `t`, `pose`, `command`, `reference`, `stage_states`,
+/// `tracking_error`, `body`, `prediction`) and `stages` (int). `record`
+/// names the fields to record (`None`: all; an empty list: none, the run
+/// still checked for divergence). The GIL is released while the core runs,
+/// and the buffer goes to numpy as it is (not copied).
 #[pyfunction]
-fn simulate<'py>(py: Python<'py>, scenario: PyRef<'py, PyScenario>) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (scenario, record=None))]
+fn simulate<'py>(py: Python<'py>, scenario: PyRef<'py, PyScenario>, record: Option<Vec<String>>) -> PyResult<Bound<'py, PyDict>> {
+    let fields = chosen_fields(record)?;
     let valid = &scenario.inner;
-    let tr = py.detach(|| valid.simulate()).map_err(|e| sim_error(py, e))?;
-    let rows = tr.len();
+    let table = py.detach(|| valid.simulate_table(&fields)).map_err(|e| sim_error(py, e))?;
     let out = PyDict::new(py);
-    out.set_item("stages", tr.stages)?;
-    out.set_item("t", PyArray1::from_vec(py, tr.t))?;
-    out.set_item("pose", array2(py, tr.pose, 3))?;
-    out.set_item("body", array2(py, tr.body, 3))?;
-    out.set_item("command", array2(py, tr.command, 2))?;
-    out.set_item("reference", array2(py, tr.reference, 3))?;
-    let w = 3 * tr.stages;
-    let stage_states = if w == 0 { Array2::<f64>::zeros((rows, 0)).into_pyarray(py).into_any() } else { array2(py, tr.stage_states, w) };
-    out.set_item("stage_states", stage_states)?;
-    out.set_item("prediction", array2(py, tr.prediction, 3))?;
-    out.set_item("tracking_error", array2(py, tr.tracking_error, 3))?;
+    out.set_item("stages", table.stages)?;
+    let columns = PyDict::new(py);
+    for &(f, at) in &table.fields {
+        columns.set_item(f.name(), (at, f.width(table.stages)))?;
+    }
+    out.set_item("fields", columns)?;
+    let shape = (table.rows(), table.width);
+    let array = Array2::from_shape_vec(shape, table.data).expect("a table holds whole rows");
+    out.set_item("table", array.into_pyarray(py))?;
     Ok(out)
 }
 

@@ -15,7 +15,7 @@ use crate::reference::{Circle, Lemniscate, Samples, WaypointOptions, Waypoints};
 use crate::schema::{Document, Value, MAX_DEPTH};
 use crate::sim::Grid;
 use crate::tracker::Tracker;
-use crate::trajectory::Trajectory;
+use crate::trajectory::{Field, Table, Trajectory};
 use crate::{DeploySpec, PredictorKind, ReferenceSpec};
 
 /// The paper's scenario (§V) as `scenarios/paper.toml` holds it: the one
@@ -338,6 +338,13 @@ impl ValidScenario {
     pub fn simulate(&self) -> Result<Trajectory, SimError> {
         self.feasibility()?;
         super::simulate_valid(&self.scenario, self.grid, &self.law, self.tracker.as_ref())
+    }
+
+    /// [`ValidScenario::simulate`] recording only `fields`, in one
+    /// row-major [`Table`]; the recorded numbers are the same to the bit.
+    pub fn simulate_table(&self, fields: &[Field]) -> Result<Table, SimError> {
+        self.feasibility()?;
+        super::simulate_valid_table(&self.scenario, self.grid, &self.law, self.tracker.as_ref(), fields)
     }
 
     /// The scenario, for the callers that take one by value.
