@@ -89,6 +89,7 @@ bench: install bench-deps
 	$(PY) bench/cli_timing.py
 	$(PY) bench/stability_map.py
 	$(PY) bench/compare_solvers.py
+	$(PY) bench/simulate_cost.py
 	$(PY) bench/batch_throughput.py
 	$(PY) bench/references.py
 	$(PY) bench/growth.py

@@ -35,6 +35,7 @@ docs/work_precision.png.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -134,17 +135,21 @@ class Model:
         return out
 
 
+#: What the bench compares of a core run, and so all it records.
+END_FIELDS = ("body", "stage_states")
+
+
 def core_end(step: float) -> np.ndarray:
     """End state (ξr, ŵ1..ŵn) of the core at RK4 step ``step``."""
-    from delaytrack import _core, load_scenario
+    from delaytrack import load_scenario, simulate
 
     s = load_scenario(ROOT / "scenarios" / "paper.toml").with_(step=step)
-    return end_state(_core.simulate(s))
+    return end_state(simulate(s, record=END_FIELDS))
 
 
-def end_state(out: dict) -> np.ndarray:
-    """The compared end state (ξr, ŵ1..ŵn) of a core run's output dict."""
-    return np.concatenate([out["body"][-1], out["stage_states"][-1]])
+def end_state(result) -> np.ndarray:
+    """The compared end state (ξr, ŵ1..ŵn) of a core run."""
+    return np.concatenate([result.body[-1], result.stage_states[-1]])
 
 
 # --- the solvers --------------------------------------------------------------------
@@ -156,14 +161,17 @@ class CoreSolver:
     label = "RK4 step Δ (s)"
 
     def __init__(self, model: Model) -> None:
-        from delaytrack import _core
+        from delaytrack import simulate
 
-        self.core = _core
-        # The config dicts are built (and validated) once, outside the timed runs.
+        self.simulate = simulate
+        # The scenarios are built (and validated) once, outside the timed runs.
         self.configs = {step: model.scenario.with_(step=step) for step in self.settings}
 
-    def run(self, step: float) -> np.ndarray:
-        return end_state(self.core.simulate(self.configs[step]))
+    def run(self, step: float, record=END_FIELDS) -> np.ndarray:
+        """``delaytrack.simulate``, the public call, keeping what is compared
+        (``record=None``: every field, as a plain ``simulate(s)``)."""
+        result = self.simulate(self.configs[step], record=record)
+        return end_state(result)
 
 
 class IvpSolver:
@@ -387,6 +395,50 @@ def worker(name: str, reference: list[float], repeat: int, budget: float) -> dic
     return out
 
 
+def pair_worker(jit_matched: float, rounds: int, block: int = 5) -> dict:
+    """delaytrack and jitcdde alternately in one process.
+
+    The runs: the core at Δ = h̄ recording only the compared states, the
+    core recording every field, jitcdde at rtol = atol = 1e-6 and jitcdde
+    at its matched setting. Each round runs each of them ``block`` times in
+    a row, in another order each round. The first run of a block follows
+    another solver and is timed apart ("after a switch"): right after
+    jitcdde the core runs about half as fast again, as it does not after
+    its own runs or after 32 MB of memory traffic. The others are the
+    steady figure; the ratios of their medians are the bench's headline,
+    free of the host's drift between processes.
+    """
+    model = Model()
+    core, jit = CoreSolver(model), JitcddeSolver(model)
+    step = model.hbar
+    runs = {
+        "core_end_state": lambda: core.run(step),
+        "core_every_field": lambda: core.run(step, record=None),
+        "jitcdde_1e-6": lambda: jit.run(TARGET),
+        "jitcdde_matched": lambda: jit.run(jit_matched),
+    }
+    for run in runs.values():  # warm-up
+        run()
+    steady: dict[str, list[float]] = {name: [] for name in runs}
+    switch: dict[str, list[float]] = {name: [] for name in runs}
+    orders = list(itertools.permutations(runs))
+    for r in range(rounds):
+        for name in orders[r % len(orders)]:
+            for k in range(block):
+                t0 = time.perf_counter()
+                runs[name]()
+                (switch if k == 0 else steady)[name].append(time.perf_counter() - t0)
+    return {
+        "step": step,
+        "rounds": rounds,
+        "block": block,
+        "jitcdde_matched": jit_matched,
+        "median_s": {k: statistics.median(v) for k, v in steady.items()},
+        "min_s": {k: min(v) for k, v in steady.items()},
+        "after_switch_median_s": {k: statistics.median(v) for k, v in switch.items()},
+    }
+
+
 # --- the driver ---------------------------------------------------------------------
 
 
@@ -419,7 +471,12 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=150.0, help="seconds per solver (ddeint is cut to fit)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--reference", help=argparse.SUPPRESS)
+    ap.add_argument("--rounds", type=int, default=24, help="alternating rounds of the same-process comparison")
+    ap.add_argument("--jit-matched", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.worker == "pair":
+        print(json.dumps(pair_worker(args.jit_matched, args.rounds)))
+        return
     if args.worker:
         print(json.dumps(worker(args.worker, json.loads(args.reference), args.repeat, args.budget)))
         return
@@ -459,6 +516,20 @@ def main() -> None:
         results[name] = json.loads(proc.stdout.strip().splitlines()[-1])
 
     core, jit = results["delaytrack"], results["jitcdde"]
+    proc = subprocess.run(
+        [sys.executable, __file__, "--worker", "pair", "--jit-matched", repr(jit["matched"]), "--rounds", str(args.rounds)],
+        capture_output=True,
+        text=True,
+        preexec_fn=lambda: os.sched_setaffinity(0, {cpu}),
+    )
+    if proc.returncode:
+        sys.stderr.write(proc.stderr[-4000:])
+        raise SystemExit("same-process worker failed")
+    pair = json.loads(proc.stdout.strip().splitlines()[-1])
+    pm = pair["median_s"]
+    pair["ratios"] = {
+        f"{j} / {c}": pm[j] / pm[c] for j in ("jitcdde_1e-6", "jitcdde_matched") for c in ("core_end_state", "core_every_field")
+    }
     summary = {
         "delaytrack_s": core["median_s"],
         "jitcdde_s": jit["median_s"],
@@ -472,6 +543,7 @@ def main() -> None:
         "independent_check_solve_ivp_error": min(x["error"] for x in results["solve_ivp"]["ladder"]),
         "ddeint_matched": results["ddeint"]["matched"] is not None,
         "repeat": args.repeat,
+        "same_process": pair,
         "machine": f"{os.cpu_count()} CPUs, {os.uname().machine}; every solver pinned to CPU {cpu}",
         "solvers": results,
     }
@@ -513,6 +585,26 @@ def main() -> None:
         f" {jit['at_target_tolerance']['median_s'] * 1e3:.2f} ms, median of {len(jit['at_target_tolerance']['times'])}):"
         f" **{summary['speedup_vs_jitcdde_at_1e-6']:.0f}×**.",
         "",
+        f"In one process, alternately ({pair['rounds']} rounds of {pair['block']} runs of each, in every order;"
+        f" Δ = h̄ = {pair['step']:g} s). A block's first run, after the other solver, is timed apart:",
+        "",
+        "| run | median | fastest | median after a switch | jitcdde 1e-6 over it | jitcdde matched over it |",
+        "|---|---|---|---|---|---|",
+    ]
+    labels = {
+        "core_end_state": "delaytrack.simulate, record = the 12 compared states",
+        "core_every_field": "delaytrack.simulate, every field",
+        "jitcdde_1e-6": "jitcdde, rtol = atol = 1e-6",
+        "jitcdde_matched": f"jitcdde, rtol = atol = {pair['jitcdde_matched']:g}",
+    }
+    for name, label in labels.items():
+        ratios = f"{pm['jitcdde_1e-6'] / pm[name]:.0f}× | {pm['jitcdde_matched'] / pm[name]:.0f}×" if name.startswith("core") else "|"
+        lines.append(
+            f"| {label} | {pm[name] * 1e3:.3f} ms | {pair['min_s'][name] * 1e3:.3f} ms | "
+            f"{pair['after_switch_median_s'][name] * 1e3:.3f} ms | {ratios} |"
+        )
+    lines += [
+        "",
         "Work-precision (every setting run once): ![work-precision](work_precision.png)",
         "",
         "| solver | setting | error | time (s) |",
@@ -524,7 +616,7 @@ def main() -> None:
         if "cut_at" in r:
             lines.append(f"| {name} | finer settings skipped to keep the bench in its time budget | | |")
     (RESULTS / "solvers.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines[: 8 + len(results) + 5]))
+    print("\n".join(lines[: lines.index("Work-precision (every setting run once): ![work-precision](work_precision.png)")]))
 
 
 if __name__ == "__main__":

@@ -276,6 +276,9 @@ impl<'a, R: Reference> TableRecorder<'a, R> {
 impl<R: Reference> Observer for TableRecorder<'_, R> {
     fn observe(&mut self, s: &Sample<'_>) -> ControlFlow<()> {
         let tb = &mut self.table;
+        if tb.width == 0 {
+            return ControlFlow::Continue(());
+        }
         let start = tb.data.len();
         tb.data.resize(start + tb.width, 0.0);
         let row = &mut tb.data[start..];
