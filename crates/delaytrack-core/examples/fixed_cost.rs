@@ -1,8 +1,9 @@
 //! Where a short run's time goes: the paper's scenario at Δ = h̄ = 0.04 s
-//! (1,500 steps), recorded (`ValidScenario::simulate`), through
-//! `ValidScenario::simulate_table` with nothing recorded (what a run costs
-//! before its rows: building the loop, the reference, the checks), and the
-//! loop alone with an observer that keeps only the last row.
+//! (1,500 steps): recorded (`ValidScenario::simulate`, a `Vec` a field),
+//! every field in one table (`ValidScenario::simulate_table`, what
+//! `delaytrack.simulate` returns), nothing recorded (the same with no
+//! field), and the loop alone with an observer that keeps only the last
+//! row.
 //! `fixed_cost [RUNS]` prints the fastest and median of each, alternately in
 //! one process.
 mod common;
@@ -10,7 +11,7 @@ use common::Last;
 
 use delaytrack_core::plant::KinematicUnicycle;
 use delaytrack_core::sim::ClosedLoop;
-use delaytrack_core::{Scenario, SubpredictorChain, ValidScenario};
+use delaytrack_core::{Field, Scenario, SubpredictorChain, ValidScenario};
 
 fn main() {
     let runs: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(2000);
@@ -21,13 +22,16 @@ fn main() {
     let n = s.predictor.stages;
     let chain = SubpredictorChain::new(s.stage_gains().expect("gains"), s.predictor.initial, grid.horizon_steps / n).expect("chain");
     let cl = ClosedLoop { plant: &KinematicUnicycle, predictor: &chain, reference: &s.reference, law: &law };
-    let (mut recorded, mut unrecorded, mut bare) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut recorded, mut table, mut unrecorded, mut bare) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut last = Last(0.0);
     let mut rows = 0;
     for _ in 0..runs {
         let t0 = std::time::Instant::now();
         rows += valid.simulate().expect("runs").len();
         recorded.push(t0.elapsed().as_secs_f64());
+        let t0 = std::time::Instant::now();
+        rows += valid.simulate_table(&Field::ALL).expect("runs").rows();
+        table.push(t0.elapsed().as_secs_f64());
         let t0 = std::time::Instant::now();
         rows += valid.simulate_table(&[]).expect("runs").rows();
         unrecorded.push(t0.elapsed().as_secs_f64());
@@ -36,7 +40,12 @@ fn main() {
         bare.push(t0.elapsed().as_secs_f64());
     }
     println!("{} steps, {rows} rows", grid.steps);
-    for (name, times) in [("recorded", &mut recorded), ("nothing recorded", &mut unrecorded), ("loop alone", &mut bare)] {
+    for (name, times) in [
+        ("recorded", &mut recorded),
+        ("every field, one table", &mut table),
+        ("nothing recorded", &mut unrecorded),
+        ("loop alone", &mut bare),
+    ] {
         times.sort_by(f64::total_cmp);
         println!("{name}: fastest {:.1} µs, median {:.1} µs", times[0] * 1e6, times[runs / 2] * 1e6);
     }

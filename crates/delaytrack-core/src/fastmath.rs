@@ -135,7 +135,7 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
         return (k_sin_sinc(x).0, k_cos(x, 0.0));
     }
     if a.is_nan() || a >= MEDIUM {
-        return x.sin_cos();
+        return libm_sin_cos(x);
     }
     let (n, y0, y1) = rem_pio2(x);
     let (s, c) = (k_sin(y0, y1), k_cos(y0, y1));
@@ -145,6 +145,17 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
         2 => (-s, -c),
         _ => (-c, s),
     }
+}
+
+/// The C library's `(sin x, cos x)`, for [`sin_cos`]'s far and non-finite
+/// arguments. Out of line on purpose: inlined, the compiler may compute it
+/// ahead of the branch that needs it (the library's sine and cosine have no
+/// side effects), a call on every evaluation; it once did so in a recorder
+/// of the loop's rows, at 120 instructions a row.
+#[cold]
+#[inline(never)]
+fn libm_sin_cos(x: f64) -> (f64, f64) {
+    x.sin_cos()
 }
 
 /// `(sin x, cos x, sin(x)/x)` with `sinc(0) = 1`, for the tracking law

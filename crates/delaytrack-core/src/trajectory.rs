@@ -256,6 +256,8 @@ pub struct TableRecorder<'a, R> {
     pub table: Table,
     /// Each field's first column, by [`Field::index`].
     at: [Option<usize>; 8],
+    /// Whether every field is recorded.
+    every_field: bool,
     reference: &'a R,
     law: &'a TrackingLaw,
 }
@@ -269,7 +271,8 @@ impl<'a, R: Reference> TableRecorder<'a, R> {
         for &(f, column) in &table.fields {
             at[f.index()] = Some(column);
         }
-        Self { table, at, reference, law }
+        let every_field = table.fields.len() == Field::ALL.len();
+        Self { table, at, every_field, reference, law }
     }
 }
 
@@ -279,12 +282,36 @@ impl<R: Reference> Observer for TableRecorder<'_, R> {
         if tb.width == 0 {
             return ControlFlow::Continue(());
         }
+        if self.every_field {
+            // The default, in table order, each field appended whole.
+            let r = match s.reference {
+                Some(r) => *r,
+                None => self.reference.at(s.t),
+            };
+            let d = &mut tb.data;
+            d.push(s.t);
+            d.extend_from_slice(&body_to_world(&s.body));
+            d.extend_from_slice(&s.command);
+            d.extend_from_slice(&[r.x, r.y, r.theta]);
+            // Three at a time: fixed-size copies, not a call to memmove per row.
+            for stage in s.predictor_state[..3 * tb.stages].chunks_exact(3) {
+                d.extend_from_slice(&[stage[0], stage[1], stage[2]]);
+            }
+            d.extend_from_slice(&self.law.errors(&s.body, &r));
+            d.extend_from_slice(&s.body);
+            d.extend_from_slice(&s.prediction);
+            return ControlFlow::Continue(());
+        }
         let start = tb.data.len();
-        tb.data.resize(start + tb.width, 0.0);
-        let row = &mut tb.data[start..];
+        tb.data.reserve(tb.width);
+        // The row is written in place, not zeroed first: every column is
+        // written below (the recorded fields tile the row, `Table::new`).
+        let row = &mut tb.data.spare_capacity_mut()[..tb.width];
         let mut put = |field: Field, values: &[f64]| {
             if let Some(at) = self.at[field.index()] {
-                row[at..at + values.len()].copy_from_slice(values);
+                for (slot, &v) in row[at..at + values.len()].iter_mut().zip(values) {
+                    slot.write(v);
+                }
             }
         };
         put(Field::Time, &[s.t]);
@@ -306,6 +333,10 @@ impl<R: Reference> Observer for TableRecorder<'_, R> {
                 put(Field::TrackingError, &self.law.errors(&s.body, &r));
             }
         }
+        // SAFETY: the `width` slots past the length were reserved above and
+        // each written once: every recorded field is put, at its own
+        // columns, and the fields' columns cover the row (`Table::new`).
+        unsafe { tb.data.set_len(start + tb.width) };
         ControlFlow::Continue(())
     }
 }
