@@ -181,6 +181,11 @@ def test_record_names_fields_only():
     s = _variants()["paper"]
     with pytest.raises(ValueError, match=r"^record: \"x\" is not a field of a run \(the fields: t, pose, command"):
         delaytrack.simulate(s, record=["pose", "x"])
+    with pytest.raises(TypeError, match=r"^record: 1 is not a field's name \(the fields: t, pose"):
+        delaytrack.simulate(s, record=["pose", 1])
+    # Any iterable of names, in any order, repeats ignored.
+    assert delaytrack.simulate(s, record=np.array(["pose", "t", "pose"])).recorded == ("t", "pose")
+    assert delaytrack.simulate(s, record=(f for f in ["command"])).recorded == ("command",)
     r = delaytrack.simulate(s, record=[])
     assert r.recorded == () and r.data.shape == (0, 0)
     with pytest.raises(delaytrack.NotRecordedError, match=r"^t was not recorded: this run recorded nothing"):

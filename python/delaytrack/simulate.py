@@ -213,6 +213,8 @@ def simulate(scenario: Scenario | str | Path, record: Iterable[str] | None = Non
         The closed loop diverged (``.time`` says when).
     ValueError
         ``record`` names something that is not a field.
+    TypeError
+        ``record`` holds something that is not a name.
 
     Warns
     -----
@@ -224,6 +226,9 @@ def simulate(scenario: Scenario | str | Path, record: Iterable[str] | None = Non
     for line in scenario.feasibility():
         warnings.warn(line, FeasibilityWarning, stacklevel=2)
     names = None if record is None else [record] if isinstance(record, str) else list(record)
+    for name in names or ():
+        if not isinstance(name, str):
+            raise TypeError(f"record: {name!r} is not a field's name (the fields: {', '.join(FIELDS)})")
     out = _core.simulate(scenario, names)
     return SimulationResult(scenario=scenario, data=out["table"], fields=out["fields"], stages=out["stages"])
 
