@@ -403,8 +403,7 @@ def pair_worker(jit_matched: float, rounds: int, block: int = 5) -> dict:
     at its matched setting. Each round runs each of them ``block`` times in
     a row, in another order each round. The first run of a block follows
     another solver and is timed apart ("after a switch"): right after
-    jitcdde the core runs about half as fast again, as it does not after
-    its own runs or after 32 MB of memory traffic. The others are the
+    jitcdde a core run is slower than in its own block. The others are the
     steady figure; the ratios of their medians are the bench's headline,
     free of the host's drift between processes.
     """

@@ -18,7 +18,7 @@ use crate::plant::{KinematicUnicycle, Plant, PlantSpec, RobotPlant};
 use crate::predictor::{FixedChain, InitialPrediction, NoPredictor, Predictor, SubpredictorChain};
 use crate::rules::{finite_entries, non_negative, positive, positive_triples, whole_steps};
 use crate::sampled::SampledRun;
-use crate::sim::{ClosedLoop, Grid};
+use crate::sim::{ClosedLoop, Grid, Observer};
 use crate::tracker::{Tracker, TrackerConfig};
 use crate::trajectory::{Field, Recorder, Table, TableRecorder, Trajectory};
 
@@ -581,38 +581,24 @@ pub trait LoopVisitor {
         -> Self::Output;
 }
 
-struct RecordRun<'a> {
+/// Runs a built loop into the observer `start` makes for the predictor's
+/// stage count and the number of rows, and returns `finish` of it: a
+/// recorded run, whatever it records into.
+struct Record<'a, S, F> {
     scenario: &'a Scenario,
     grid: Grid,
     law: &'a TrackingLaw,
+    start: S,
+    finish: F,
 }
 
-impl LoopVisitor for RecordRun<'_> {
-    type Output = Result<Trajectory, SimError>;
+impl<O: Observer, T, S: FnOnce(usize, usize) -> O, F: FnOnce(O) -> T> LoopVisitor for Record<'_, S, F> {
+    type Output = Result<T, SimError>;
     fn visit<Pl: Plant, Pr: Predictor, M: Measurement>(self, plant: &Pl, predictor: &Pr, meas: &M, _lag: usize) -> Self::Output {
-        let reference = &self.scenario.reference;
-        let mut recorder = Recorder::for_loop_reference(reference, self.law, predictor.stages(), self.grid.steps + 1);
-        let law = self.law;
-        ClosedLoop { plant, predictor, reference, law }.run_measured(meas, &self.scenario.initial_pose, self.grid, &mut recorder)?;
-        Ok(recorder.trajectory)
-    }
-}
-
-struct RecordTable<'a> {
-    scenario: &'a Scenario,
-    grid: Grid,
-    law: &'a TrackingLaw,
-    fields: &'a [Field],
-}
-
-impl LoopVisitor for RecordTable<'_> {
-    type Output = Result<Table, SimError>;
-    fn visit<Pl: Plant, Pr: Predictor, M: Measurement>(self, plant: &Pl, predictor: &Pr, meas: &M, _lag: usize) -> Self::Output {
-        let reference = &self.scenario.reference;
-        let mut recorder = TableRecorder::new(reference, self.law, self.fields, predictor.stages(), self.grid.steps + 1);
-        let law = self.law;
-        ClosedLoop { plant, predictor, reference, law }.run_measured(meas, &self.scenario.initial_pose, self.grid, &mut recorder)?;
-        Ok(recorder.table)
+        let mut observer = (self.start)(predictor.stages(), self.grid.steps + 1);
+        let (reference, law) = (&self.scenario.reference, self.law);
+        ClosedLoop { plant, predictor, reference, law }.run_measured(meas, &self.scenario.initial_pose, self.grid, &mut observer)?;
+        Ok((self.finish)(observer))
     }
 }
 
@@ -735,7 +721,8 @@ fn simulate_valid(scenario: &Scenario, grid: Grid, law: &TrackingLaw, tracker: O
         let run = scenario.sampled_run_of(tracker.config().clone())?;
         return crate::sampled::simulate_sampled_with(&run, tracker.clone());
     }
-    scenario.with_loop(&grid, RecordRun { scenario, grid, law })?
+    let start = |stages, rows| Recorder::for_loop_reference(&scenario.reference, law, stages, rows);
+    scenario.with_loop(&grid, Record { scenario, grid, law, start, finish: |r: Recorder<'_, _>| r.trajectory })?
 }
 
 /// [`simulate_valid`] recording only `fields`, into one [`Table`]. A
@@ -754,7 +741,8 @@ fn simulate_valid_table(
         let run = scenario.sampled_run_of(tracker.config().clone())?;
         return Ok(Table::from_trajectory(&crate::sampled::simulate_sampled_with(&run, tracker.clone())?, fields));
     }
-    scenario.with_loop(&grid, RecordTable { scenario, grid, law, fields })?
+    let start = |stages, rows| TableRecorder::new(&scenario.reference, law, fields, stages, rows);
+    scenario.with_loop(&grid, Record { scenario, grid, law, start, finish: |r: TableRecorder<'_, _>| r.table })?
 }
 
 /// Refuses a recording of more than [`MAX_RECORDED_VALUES`] numbers
