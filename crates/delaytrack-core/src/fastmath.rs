@@ -63,11 +63,11 @@ fn k_cos(x: f64, y: f64) -> f64 {
     w + (((1.0 - w) - hz) + (z * r - x * y))
 }
 
-const TOINT: f64 = 1.5 / f64::EPSILON;
-const INVPIO2: f64 = 6.366_197_723_675_813_824_33e-01;
+pub(crate) const TOINT: f64 = 1.5 / f64::EPSILON;
+pub(crate) const INVPIO2: f64 = 6.366_197_723_675_813_824_33e-01;
 pub(crate) const PIO4: f64 = 0.785_398_163_397_448_3;
-const PIO2_1: f64 = 1.570_796_326_734_125_614_17e+00; // first 33 bits of π/2
-const PIO2_1T: f64 = 6.077_100_506_506_192_249_32e-11; // π/2 − PIO2_1
+pub(crate) const PIO2_1: f64 = 1.570_796_326_734_125_614_17e+00; // first 33 bits of π/2
+pub(crate) const PIO2_1T: f64 = 6.077_100_506_506_192_249_32e-11; // π/2 − PIO2_1
 const PIO2_2: f64 = 6.077_100_506_303_965_976_60e-11; // next 33 bits
 const PIO2_2T: f64 = 2.022_266_248_795_950_631_54e-21;
 const PIO2_3: f64 = 2.022_266_248_711_166_455_80e-21; // next 33 bits
@@ -119,10 +119,10 @@ fn rem_pio2(x: f64) -> (i32, f64, f64) {
 
 /// Below this `|x|`, `sin x` rounds to `x` and `cos x` (and `sin(x)/x`) to 1:
 /// `x²/2 < 2⁻⁵⁴`, half an ulp below 1.
-const TINY: f64 = 1e-8;
+pub(crate) const TINY: f64 = 1e-8;
 
 /// Below this `|x|` the medium reduction applies (2²⁰·π/2).
-const MEDIUM: f64 = 1_647_099.0;
+pub(crate) const MEDIUM: f64 = 1_647_099.0;
 
 /// `(sin x, cos x)`, within 1 ulp of the correctly rounded values.
 #[inline(always)]

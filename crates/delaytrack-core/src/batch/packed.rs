@@ -35,12 +35,6 @@ struct Structure<'a> {
     reference: &'a ReferenceSpec,
 }
 
-/// The fewest stages the lanes take: a chain of one stage runs as fast alone
-/// (the SIMD lanes within one run) as packed (the stability map, one stage,
-/// alternating: 1.78–1.81 s alone against 1.81–1.84 s packed eight at a
-/// time, `bench/stability_map.py`), and alone it is the run `run_one` makes.
-const MIN_STAGES: usize = 2;
-
 /// The fewest runs a group is run for: a group costs about what three runs
 /// alone cost (the paper's loop at 1 ms, one thread: 22.4 ms a group of
 /// eight, 7.2 ms a run alone; `examples/batch_paper.rs` and
@@ -52,11 +46,8 @@ const MIN_GROUP: usize = 4;
 fn structure(s: &ValidScenario) -> Option<Structure<'_>> {
     let sc = s.scenario();
     let grid = s.grid();
-    let packable = sc.noise.is_none()
-        && sc.deploy.plant.is_ideal()
-        && sc.predictor.kind == PredictorKind::Subpredictor
-        && sc.predictor.stages >= MIN_STAGES
-        && grid.delay_steps > 0;
+    let packable =
+        sc.noise.is_none() && sc.deploy.plant.is_ideal() && sc.predictor.kind == PredictorKind::Subpredictor && grid.delay_steps > 0;
     packable.then(|| Structure {
         grid,
         stages: sc.predictor.stages,
@@ -488,6 +479,30 @@ mod tests {
         s
     }
 
+    /// A run of the stability map: one stage, h = h̄ = 0.3 s, 5 ms steps.
+    fn map_run(lambda: f64) -> Scenario {
+        let mut s = Scenario::paper();
+        s.predictor.stages = 1;
+        s.predictor.gains = vec![[lambda; 3]];
+        s.delay = 0.3;
+        s.duration = 20.0;
+        s.step = 0.005;
+        s
+    }
+
+    #[test]
+    fn map_runs_of_one_stage_that_converge_turn_away_and_blow_up() {
+        // Runs that blow up first turn away from the path, their heading
+        // errors past π/4 and their headings many turns round: the lanes'
+        // reduction by π/2 and general wrap, against the scalar functions.
+        let lanes: Vec<Scenario> = [1.0, 2.5, 6.0, 9.0, 1.5, 12.0, 4.0, 20.0].map(map_run).to_vec();
+        for options in [SummaryOptions::default(), SummaryOptions { stop_on_blow_up: false, ..SummaryOptions::default() }] {
+            let sums = check_group(&lanes, &options);
+            assert!(sums[0].converged && sums[4].converged, "{sums:?}");
+            assert!(sums[3].diverged_at.is_some() && sums[7].diverged_at.is_some(), "{sums:?}");
+        }
+    }
+
     #[test]
     fn lanes_that_blow_up_end_alone_and_the_others_run_on() {
         let lanes: Vec<Scenario> = [2.0, 9.0, 4.0, 14.0].map(two_stages).to_vec();
@@ -521,19 +536,23 @@ mod tests {
         none.predictor.kind = PredictorKind::None;
         let mut lone = paper_lane(2);
         lone.step = 0.005;
-        // One stage runs alone, however many share it (MIN_STAGES).
-        let mut one = paper_lane(3);
-        (one.predictor.stages, one.predictor.gains) = (1, vec![[4.0; 3]]);
-        runs.extend([noisy, none, lone, one.clone(), one]);
+        runs.extend([noisy, none, lone]);
+        // One stage packs too (the stability map's runs).
+        runs.extend([2.0, 3.0, 4.0, 5.0].map(|g| {
+            let mut one = paper_lane(3);
+            (one.predictor.stages, one.predictor.gains) = (1, vec![[g; 3]]);
+            one
+        }));
         let valid: Vec<ValidScenario> = runs.iter().cloned().map(valid).collect();
         let p = plan(&valid);
         // Two structures of six runs each, in groups of up to LANES (a
         // group short of MIN_GROUP alone).
         let six: Vec<usize> = (0..6).step_by(LANES).map(|k| (6 - k).min(LANES)).filter(|&g| g >= MIN_GROUP).collect();
-        assert_eq!(p.packed.iter().map(Vec::len).collect::<Vec<_>>(), [six.clone(), six.clone()].concat());
+        assert_eq!(p.packed.iter().map(Vec::len).collect::<Vec<_>>(), [six.clone(), six.clone(), vec![4]].concat());
+        assert_eq!(p.packed.last().unwrap(), &[15, 16, 17, 18]);
         let mut alone = p.alone.clone();
         alone.sort_unstable();
-        assert!(alone.ends_with(&[12, 13, 14, 15, 16]) && alone.len() == 5 + 12 - 2 * six.iter().sum::<usize>());
+        assert!(alone.ends_with(&[12, 13, 14]) && alone.len() == 3 + 12 - 2 * six.iter().sum::<usize>());
         let opts = SummaryOptions::default();
         let batch = run_batch(&runs, &opts).unwrap();
         for (i, (s, b)) in valid.iter().zip(&batch).enumerate() {

@@ -31,14 +31,16 @@
 use super::{jump_schedule, CubicSteps, Grid, PastTargets, Store, Sub, REF_BLOCK};
 use crate::control::{CommandLimits, ErrorDefinition};
 use crate::error::SimError;
-use crate::fastmath::{sin_cos, sin_cos_sinc_with, Unfused, C1, C2, C3, C4, C5, C6, PIO4, S1, S2, S3, S4, S5, S6, SMALL};
-use crate::model::wrap_angle;
+use crate::fastmath::{
+    sin_cos, sin_cos_sinc_with, Unfused, C1, C2, C3, C4, C5, C6, INVPIO2, MEDIUM, PIO2_1, PIO2_1T, PIO4, S1, S2, S3, S4, S5, S6, SMALL,
+    TINY, TOINT,
+};
 use crate::reference::{RefPoint, Reference};
 
 #[cfg(target_arch = "x86_64")]
 mod avx;
 
-use std::ops::{self, Add, Mul, Neg};
+use std::ops::{self, Add, Div, Mul, Neg};
 
 /// Runs per group: two AVX registers of four doubles.
 pub const LANES: usize = 8;
@@ -57,6 +59,7 @@ pub trait Pack:
     + Add<Output = Self>
     + ops::Sub<Output = Self>
     + Mul<Output = Self>
+    + Div<Output = Self>
     + Neg<Output = Self>
     + Add<f64, Output = Self>
     + ops::Sub<f64, Output = Self>
@@ -70,6 +73,8 @@ pub trait Pack:
     fn to_array(self) -> [f64; LANES];
     /// `|x|` (the sign bit cleared, as `f64::abs`).
     fn abs(self) -> Self;
+    /// `⌊x⌋`, as `f64::floor`.
+    fn floor(self) -> Self;
     /// `self < b`, false where either is NaN.
     fn lt(self, b: Self) -> Self::Mask;
     /// `self ≤ b`, false where either is NaN.
@@ -82,13 +87,6 @@ pub trait Pack:
     fn any(m: Self::Mask) -> bool;
     fn flags(m: Self::Mask) -> Mask;
     fn mask(f: Mask) -> Self::Mask;
-
-    /// `f` of each lane, computed lane by lane (for the rare lanes off the
-    /// common branch).
-    #[inline(always)]
-    fn map(self, f: impl Fn(f64) -> f64) -> Self {
-        Self::from_array(self.to_array().map(f))
-    }
 
     /// Lane `l`'s number.
     #[inline(always)]
@@ -167,6 +165,7 @@ macro_rules! lanes_op {
 lanes_op!(Add, add, +);
 lanes_op!(Sub, sub, -);
 lanes_op!(Mul, mul, *);
+lanes_op!(Div, div, /);
 
 impl Neg for Lanes {
     type Output = Self;
@@ -193,6 +192,10 @@ impl Pack for Lanes {
     #[inline(always)]
     fn abs(self) -> Self {
         Self(self.0.map(f64::abs))
+    }
+    #[inline(always)]
+    fn floor(self) -> Self {
+        Self(self.0.map(f64::floor))
     }
     #[inline(always)]
     fn lt(self, b: Self) -> Mask {
@@ -234,8 +237,8 @@ impl Pack for Lanes {
 
 /// `wrap_angle` of each lane, as its branches give it: the angle itself for
 /// `|a| < 3`, one turn off for `π < |a| < 3π` (a continuous heading against
-/// a wrapped one that has crossed ±π: common), and for a lane in neither
-/// (rare) the function itself, lane by lane.
+/// a wrapped one that has crossed ±π: common), and otherwise (a heading that
+/// has spun many turns, in a run that is blowing up) its general formula.
 #[inline(always)]
 pub fn wrap_lanes<V: Pack>(a: V) -> V {
     use std::f64::consts::{PI, TAU};
@@ -246,33 +249,124 @@ pub fn wrap_lanes<V: Pack>(a: V) -> V {
     let above = V::and(V::splat(PI).lt(a), a.lt(V::splat(3.0 * PI)));
     let below = V::and(a.lt(V::splat(-PI)), V::splat(-3.0 * PI).lt(a));
     let rest = V::and(V::and(V::not(near), V::not(above)), V::not(below));
+    let wrapped = a.pick(above, a - TAU).pick(below, a + TAU);
     if V::any(rest) {
-        return a.map(wrap_angle);
+        return wrapped.pick(rest, wrap_general(a));
     }
-    a.pick(above, a - TAU).pick(below, a + TAU)
+    wrapped
+}
+
+/// `wrap_angle`'s general formula, `a − 2π ⌊(a + π)/2π⌋` into `(−π, π]`,
+/// lane by lane, operation for operation (NaN and ±∞ give NaN, as there).
+#[inline(always)]
+fn wrap_general<V: Pack>(a: V) -> V {
+    use std::f64::consts::{PI, TAU};
+    let r = a - ((a + PI) / V::splat(TAU)).floor() * TAU;
+    r.pick(r.le(V::splat(-PI)), r + TAU).pick(V::splat(PI).lt(r), r - TAU)
 }
 
 /// `(sin x, cos x, sin(x)/x)` of each lane, as the law's
-/// `sin_cos_sinc_with::<Unfused>` gives them: its short series for all
-/// lanes when every `|x| < 1/16`, else that function lane by lane.
+/// `sin_cos_sinc_with::<Unfused>` gives them: its short series for
+/// `|x| < 1/16`, fdlibm's kernels up to π/4, and beyond, `sin_cos`'s
+/// reduction by π/2 ([`reduced`]); a lane that reduction does not take
+/// (rare) sends every lane through the function itself, lane by lane.
 #[inline(always)]
 pub fn sin_cos_sinc_lanes<V: Pack>(x: V) -> (V, V, V) {
     let a = x.abs();
     let short = a.lt(V::splat(SMALL));
-    if V::any(V::not(short)) {
-        // Off the series but within π/4: fdlibm's kernels, as
-        // `sin_cos_sinc_with` takes them there (a large tracking error,
-        // early in a run); beyond, the function lane by lane.
-        let kernel = a.le(V::splat(PIO4));
-        if V::any(V::and(V::not(short), V::not(kernel))) {
+    if !V::any(V::not(short)) {
+        return series(x);
+    }
+    // Off the series but within π/4: a large tracking error, early in a
+    // run; beyond: a run turning away, or blowing up.
+    let (ss, cs, qs) = series(x);
+    let (sk, ck, qk) = kernels(x);
+    let long = V::not(short);
+    let (mut s, mut c, mut q) = (ss.pick(long, sk), cs.pick(long, ck), qs.pick(long, qk));
+    let far = V::not(a.le(V::splat(PIO4)));
+    if V::any(far) {
+        let Some((sr, cr)) = reduced(x, far) else {
             let (s, c, q) = sin_cos_sinc_apart(x.to_array());
             return (V::from_array(s), V::from_array(c), V::from_array(q));
-        }
-        let (ss, cs, qs) = series(x);
-        let (sk, ck, qk) = kernels(x);
-        return (ss.pick(V::not(short), sk), cs.pick(V::not(short), ck), qs.pick(V::not(short), qk));
+        };
+        (s, c, q) = (s.pick(far, sr), c.pick(far, cr), q.pick(far, sr / x));
     }
-    series(x)
+    (s, c, q)
+}
+
+/// `sin_cos(x)` of each lane (`fastmath::sin_cos`, bit for bit): the
+/// kernels up to π/4 (`x` and 1 below [`TINY`]), the reduction by π/2
+/// beyond, and every lane through the function itself where a lane needs
+/// what the reduction here does not take.
+#[inline(always)]
+pub fn sin_cos_lanes<V: Pack>(x: V) -> (V, V) {
+    let a = x.abs();
+    let (sk, ck, _) = kernels(x);
+    let tiny = a.lt(V::splat(TINY));
+    let (mut s, mut c) = (sk.pick(tiny, x), ck.pick(tiny, V::splat(1.0)));
+    let far = V::not(a.le(V::splat(PIO4)));
+    if V::any(far) {
+        let Some((sr, cr)) = reduced(x, far) else {
+            let (s, c) = sin_cos_apart(x.to_array());
+            return (V::from_array(s), V::from_array(c));
+        };
+        (s, c) = (s.pick(far, sr), c.pick(far, cr));
+    }
+    (s, c)
+}
+
+/// `sin_cos(x)` for the lanes of `far` (`|x| > π/4`) by its medium
+/// reduction `x = n·π/2 + (y0 + y1)` and the kernels of `y0 + y1`, operation
+/// for operation; `None` when a lane of `far` needs more than its first
+/// step takes: `|x|` beyond the medium range or NaN, a nearest `n` off by
+/// one (only under directed rounding), or `y0` small against `x` (`x` near
+/// a multiple of π/2, where `sin_cos` takes 33 more bits of π/2).
+#[inline(always)]
+fn reduced<V: Pack>(x: V, far: V::Mask) -> Option<(V, V)> {
+    let a = x.abs();
+    let f = x * INVPIO2 + TOINT - TOINT;
+    let r = x - f * PIO2_1;
+    let w = f * PIO2_1T;
+    let y0 = r - w;
+    let y1 = (r - y0) - w;
+    // `sin_cos` refines when y0's exponent is more than 16 below x's, which
+    // implies |y0| < 2⁻¹⁶|x| (exact: a power of two): a lane past that
+    // bound takes the first step alone, as there.
+    let b = y0.abs();
+    let first_step = V::and(V::and(a.lt(V::splat(MEDIUM)), b.le(V::splat(PIO4))), (a * (1.0 / 65_536.0)).le(b));
+    if V::any(V::and(far, V::not(first_step))) {
+        return None;
+    }
+    let (s, c) = (k_sin_lanes(y0, y1), k_cos_lanes(y0, y1));
+    // n mod 4 from `g = n − 4·round(n/4)` in {−2, …, 2}, all exact.
+    let g = f - (f * 0.25 + TOINT - TOINT) * 4.0;
+    let q1 = V::and(V::splat(0.5).lt(g), g.lt(V::splat(1.5)));
+    let q2 = V::splat(1.5).lt(g.abs());
+    let q3 = V::and(V::splat(-1.5).lt(g), g.lt(V::splat(-0.5)));
+    let sin = s.pick(q1, c).pick(q2, -s).pick(q3, -c);
+    let cos = c.pick(q1, -s).pick(q2, -c).pick(q3, s);
+    Some((sin, cos))
+}
+
+/// fdlibm's `k_sin(x, y)`, `sin(x + y)` for `|x + y| ≤ π/4`, lane by lane.
+#[inline(always)]
+fn k_sin_lanes<V: Pack>(x: V, y: V) -> V {
+    let z = x * x;
+    let w = z * z;
+    let r = z * (z * S4 + S3) + S2 + z * w * (z * S6 + S5);
+    let v = z * x;
+    x - ((z * (y * 0.5 - v * r) - y) - v * S1)
+}
+
+/// fdlibm's `k_cos(x, y)`, `cos(x + y)` for `|x + y| ≤ π/4`, lane by lane.
+#[inline(always)]
+fn k_cos_lanes<V: Pack>(x: V, y: V) -> V {
+    let z = x * x;
+    let w = z * z;
+    let r = z * (z * (z * C3 + C2) + C1) + w * w * (z * (z * C6 + C5) + C4);
+    let hz = z * 0.5;
+    let w = V::splat(1.0) - hz;
+    w + (((V::splat(1.0) - w) - hz) + (z * r - x * y))
 }
 
 /// `sin_cos_sinc_with`'s short series (`|x| < 1/16`), lane by lane.
@@ -303,8 +397,19 @@ fn kernels<V: Pack>(x: V) -> (V, V, V) {
     (sin, cos, sinc)
 }
 
-/// The lane-by-lane path of [`sin_cos_sinc_lanes`] (out of line: a lane off
-/// the series is rare once a run has settled).
+/// [`sin_cos_lanes`] lane by lane, for lanes its reduction does not take
+/// (out of line: rare).
+#[cold]
+#[inline(never)]
+fn sin_cos_apart(x: [f64; LANES]) -> ([f64; LANES], [f64; LANES]) {
+    let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        (s[l], c[l]) = sin_cos(x[l]);
+    }
+    (s, c)
+}
+
+/// [`sin_cos_sinc_lanes`] lane by lane, for lanes its reduction does not take.
 #[cold]
 #[inline(never)]
 fn sin_cos_sinc_apart(x: [f64; LANES]) -> ([f64; LANES], [f64; LANES], [f64; LANES]) {
@@ -349,15 +454,11 @@ impl PackedLaw {
 }
 
 /// The virtual robot's position in each lane's robot frame (the
-/// robot-frame errors' `(xrd, yrd)`), lane by lane.
+/// robot-frame errors' `(xrd, yrd)`), through [`sin_cos_lanes`].
 #[inline(always)]
 fn robot_frame<V: Pack>(theta: V, r: &RefPoint) -> (V, V) {
-    let (mut x, mut y) = ([0.0; LANES], [0.0; LANES]);
-    for (l, th) in theta.to_array().into_iter().enumerate() {
-        let (s, c) = sin_cos(th);
-        (x[l], y[l]) = (c * r.x + s * r.y, -s * r.x + c * r.y);
-    }
-    (V::from_array(x), V::from_array(y))
+    let (s, c) = sin_cos_lanes(theta);
+    (c * r.x + s * r.y, -s * r.x + c * r.y)
 }
 
 /// The chain (10)–(12) of each lane: `gains[j]` stage j's `(λ1, λ2, λ3)`,
@@ -681,6 +782,7 @@ fn mid_lanes<V: Pack>(a: V, b: V, c: V, d: V) -> V {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::wrap_angle;
 
     /// Lanes of `xs` (cycled) in both kinds of [`Pack`] this CPU runs.
     fn check_lanes(xs: &[f64], f: &dyn Fn(f64) -> [f64; 3], g: &dyn Fn([f64; LANES]) -> [[f64; LANES]; 3]) {
@@ -698,15 +800,29 @@ mod tests {
 
     #[test]
     fn lanes_give_the_scalar_functions_bit_for_bit() {
+        use std::f64::consts::{FRAC_PI_2, PI};
         // Dense over the series, the kernels and beyond, their edges, and
         // lanes that mix them.
         let mut xs: Vec<f64> = (-4000..=4000).map(|k| k as f64 * 1e-3 * 2.5).collect();
-        for e in [SMALL, PIO4, 3.0, std::f64::consts::PI, 3.0 * std::f64::consts::PI, 0.0, 1e-9] {
+        for e in [SMALL, PIO4, 3.0, PI, 3.0 * PI, 0.0, 1e-9, TINY, MEDIUM] {
             for x in [e, -e, f64::from_bits(e.to_bits() + 1), f64::from_bits(e.to_bits().saturating_sub(1))] {
                 xs.push(x);
             }
         }
-        xs.extend([f64::NAN, f64::INFINITY, -20.0, 1e6]);
+        // Next to multiples of π/2, where the reduction refines (and, for
+        // the nearest doubles, where it does not), and headings many turns
+        // round (a run blowing up).
+        for k in [1.0, 2.0, 3.0, 4.0, 7.0, 64.0, 1e5] {
+            let x = k * FRAC_PI_2;
+            for d in [0.0, 1e-12, -1e-12, 1e-5, -1e-5, 1e-3] {
+                xs.extend([x + d, -(x + d)]);
+            }
+            xs.extend([f64::from_bits(x.to_bits() + 1), f64::from_bits(x.to_bits() - 1)]);
+        }
+        xs.extend([f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -20.0, 1e6, 123.456, -9876.5, 1e10, -1e300]);
+        // The same numbers again, shuffled, so that lanes mix branches.
+        let shuffled: Vec<f64> = (0..xs.len()).map(|k| xs[(k * 7919) % xs.len()]).collect();
+        xs.extend(shuffled);
         let scalar = |x: f64| {
             let (s, c, q) = sin_cos_sinc_with::<Unfused>(x);
             [s, c, q]
@@ -716,13 +832,22 @@ mod tests {
             [s.0, c.0, q.0]
         };
         check_lanes(&xs, &scalar, &lanes);
+        let sin_cos_scalar = |x: f64| {
+            let (s, c) = sin_cos(x);
+            [s, c, 0.0]
+        };
+        let sin_cos_of_lanes = |x: [f64; LANES]| {
+            let (s, c) = sin_cos_lanes(Lanes(x));
+            [s.0, c.0, [0.0; LANES]]
+        };
+        check_lanes(&xs, &sin_cos_scalar, &sin_cos_of_lanes);
         let wrap = |x: f64| [wrap_angle(x), 0.0, 0.0];
         let wraps = |x: [f64; LANES]| [wrap_lanes(Lanes(x)).0, [0.0; LANES], [0.0; LANES]];
         check_lanes(&xs, &wrap, &wraps);
         #[cfg(target_arch = "x86_64")]
         if crate::cpu::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA.
-            unsafe { avx::check(&xs, &scalar, &wrap, check_lanes) };
+            unsafe { avx::check(&xs, &scalar, &sin_cos_scalar, &wrap, check_lanes) };
         }
     }
 }

@@ -49,6 +49,7 @@ macro_rules! avx_op {
 avx_op!(Add, add, _mm256_add_pd);
 avx_op!(Sub, sub, _mm256_sub_pd);
 avx_op!(Mul, mul, _mm256_mul_pd);
+avx_op!(Div, div, _mm256_div_pd);
 
 /// Zeros.
 impl Default for Avx {
@@ -100,6 +101,14 @@ impl Pack for Avx {
     fn abs(self) -> Self {
         // SAFETY: see the module's documentation.
         Self(each(|r| unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0[r]) }))
+    }
+
+    #[inline(always)]
+    fn floor(self) -> Self {
+        // Rounded toward −∞, exceptions suppressed: IEEE `floor`, NaN and ±∞
+        // kept, as `f64::floor`.
+        // SAFETY: see the module's documentation.
+        Self(each(|r| unsafe { _mm256_round_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(self.0[r]) }))
     }
 
     #[inline(always)]
@@ -168,18 +177,30 @@ type Scalar<'a> = &'a dyn Fn(f64) -> [f64; 3];
 type OfLanes<'a> = &'a dyn Fn([f64; LANES]) -> [[f64; LANES]; 3];
 
 /// The test of `sim::packed` run in AVX registers: `check(xs, f, g)` with
-/// `g` the lane functions on [`Avx`].
+/// `g` the lane functions on [`Avx`] (`sin_cos_sinc_lanes`, `sin_cos_lanes`,
+/// `wrap_lanes`).
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[cfg(test)]
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn check(xs: &[f64], sin_cos_sinc: Scalar<'_>, wrap: Scalar<'_>, check: fn(&[f64], Scalar<'_>, OfLanes<'_>)) {
+pub(super) unsafe fn check(
+    xs: &[f64],
+    sin_cos_sinc: Scalar<'_>,
+    sin_cos: Scalar<'_>,
+    wrap: Scalar<'_>,
+    check: fn(&[f64], Scalar<'_>, OfLanes<'_>),
+) {
     let lanes = |x: [f64; LANES]| {
         let (s, c, q) = super::sin_cos_sinc_lanes(Avx::from_array(x));
         [s.to_array(), c.to_array(), q.to_array()]
     };
     check(xs, sin_cos_sinc, &lanes);
+    let sin_cos_of_lanes = |x: [f64; LANES]| {
+        let (s, c) = super::sin_cos_lanes(Avx::from_array(x));
+        [s.to_array(), c.to_array(), [0.0; LANES]]
+    };
+    check(xs, sin_cos, &sin_cos_of_lanes);
     let wraps = |x: [f64; LANES]| [super::wrap_lanes(Avx::from_array(x)).to_array(), [0.0; LANES], [0.0; LANES]];
     check(xs, wrap, &wraps);
 }
