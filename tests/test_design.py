@@ -336,3 +336,25 @@ def test_stability_map_command_stages_mode(tmp_path, capsys):
     data = np.genfromtxt(tmp_path / "stability_map.csv", delimiter=",", names=True)
     np.testing.assert_array_equal(data["stages"], [1, 2, 3, 4])
     np.testing.assert_array_equal(data["converged"], [0, 0, 0, 1])
+
+
+def test_a_map_packs_its_runs_and_each_cell_is_its_own_run():
+    # Eight λ a delay: the runs of one h̄ share a structure and run packed,
+    # side by side in SIMD lanes; each cell is still the run of its (λ, h̄),
+    # as the single run's summary gives it (the packed loop and a single
+    # run round differently: 1e-12).
+    lam, hbars = [1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0], [0.05, 0.15, 0.3]
+    m = delaytrack.stability_map(lam, hbars, duration=8.0)
+    assert m.converged.any() and not m.converged.all()
+    base = delaytrack.paper_scenario()
+    for i, g in enumerate(lam):
+        for j, hb in enumerate(hbars):
+            alone = delaytrack.summarize(
+                base.with_(stages=1, predictor_gains=[[g, g, g]], delay=hb, step=0.005, duration=8.0), tolerance=m.tolerance
+            )
+            assert m.converged[i, j] == alone.converged, (g, hb)
+            if alone.diverged_at is None:
+                assert np.isnan(m.diverged_at[i, j]), (g, hb)
+                assert m.final_prediction_error[i, j] == pytest.approx(alone.final_prediction_error, rel=1e-9, abs=1e-12)
+            else:
+                assert abs(m.diverged_at[i, j] - alone.diverged_at) <= 2 * 0.005, (g, hb)

@@ -688,13 +688,20 @@ def stability_map(
         step_grid = _stage_step(hbar, step)
         axis, n_fixed = "stages", None
     L, H = hbar.shape
-    gains = np.repeat(lam, H)[:, None] * np.ones((1, 3))
+
+    def column_major(a: np.ndarray) -> np.ndarray:
+        # The runs go h̄ (or n) first: the runs of one delay, which share a
+        # structure, then sit side by side in every chunk, and the core packs
+        # them eight to a group of SIMD lanes (docs/performance.md).
+        return np.ascontiguousarray(a.T).ravel()
+
+    gains = np.tile(lam, H)[:, None] * np.ones((1, 3))
     overrides = {
-        "delay.input": (hbar * n_grid).ravel(),
-        "predictor.stages": n_grid.ravel().astype(np.int64),
+        "delay.input": column_major(hbar * n_grid),
+        "predictor.stages": column_major(n_grid).astype(np.int64),
         "predictor.gains": gains,
-        "simulation.step": step_grid.ravel(),
-        "simulation.duration": _whole_duration(duration, step_grid.ravel()),
+        "simulation.step": column_major(step_grid),
+        "simulation.duration": _whole_duration(duration, column_major(step_grid)),
     }
     if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
         raise scenario_error("chunks", f"must be an integer >= 1, not {chunks!r}")
@@ -711,7 +718,7 @@ def stability_map(
         if report:
             report(int(b), total)
     wall = time.perf_counter() - start
-    joined = {f: np.concatenate([p[f] for p in parts]).reshape(L, H) for f in _SUMMARY_FIELDS}
+    joined = {f: np.concatenate([p[f] for p in parts]).reshape(H, L).T.copy() for f in _SUMMARY_FIELDS}
     mb = _core.map_bounds(np.ascontiguousarray(np.repeat(lam[:, None], 3, axis=1)), bounds_cfg)
     bounds = {"corollary1": mb["corollary1"], "theorem1": mb["theorem1"], "scalar": mb["scalar"], "frozen_omega": mb["frozen_omega"]}
     omega_max = float(mb["omega_max"])
