@@ -4,9 +4,12 @@
 × h̄ = 5..500 ms (100 multiples of the 5 ms step), one stage (h = h̄), the
 paper's scenario otherwise, 20 s per run: 10,000 closed-loop runs on the
 core's batch runner (rayon, GIL released). Prints the wall time of the
-simulations (median of ``--repeat``; the goal is under 10 s on 2 cores), the
-time of the whole call (bounds included), and what the map says about the
-bounds. Writes ``bench/results/stability_map.json``; ``--figure PATH`` also
+simulations (median of ``--repeat``), the time of the whole call (bounds
+included), and what the map says about the bounds. Each repeat also runs the
+same 10,000 runs λ first, in the map's 50 chunks: the order before the map
+went delay first, in which no chunk holds enough runs of one h̄ to pack them
+into SIMD lanes, so every run runs alone. The two alternate in this process
+and the bench prints the ratio. Writes ``bench/results/stability_map.json``; ``--figure PATH`` also
 draws the map (the README's ``docs/stability_map.png``).
 
     .venv/bin/python bench/stability_map.py [--repeat N] [--figure PATH]
@@ -24,6 +27,8 @@ from pathlib import Path
 import numpy as np
 
 import delaytrack
+from delaytrack import _core
+from delaytrack.design import _whole_duration
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -37,12 +42,33 @@ def _steal_seconds() -> float | None:
         return None
 
 
+def _lambda_first_seconds(m: delaytrack.StabilityMap, chunks: int = 50) -> tuple[float, int]:
+    """Wall time of the map's runs λ first in ``chunks`` chunks (every run
+    alone), and how many converged."""
+    L, H = m.hbar.shape
+    step = np.full(L * H, m.step)
+    cols = {
+        "delay.input": np.ascontiguousarray(m.hbar.ravel()),
+        "predictor.stages": np.ones(L * H, dtype=np.int64),
+        "predictor.gains": np.repeat(m.lambdas, H)[:, None] * np.ones((1, 3)),
+        "simulation.step": step,
+        "simulation.duration": _whole_duration(m.duration, step),
+    }
+    edges = np.linspace(0, L * H, chunks + 1).astype(int)
+    converged = 0
+    t0 = time.perf_counter()
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        part = _core.run_batch(m.base, {k: np.ascontiguousarray(v[a:b]) for k, v in cols.items()}, tolerance=m.tolerance)
+        converged += int(np.sum(part["converged"]))
+    return time.perf_counter() - t0, converged
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--figure", type=Path, help="also write the map's PNG here")
     args = ap.parse_args()
-    sims, calls, cpus, steals = [], [], [], []
+    sims, calls, cpus, steals, alones = [], [], [], [], []
     m = None
     for _ in range(args.repeat):
         s0, c0 = _steal_seconds(), time.process_time()
@@ -53,6 +79,9 @@ def main() -> None:
         s1 = _steal_seconds()
         steals.append(None if s0 is None or s1 is None else s1 - s0)
         sims.append(m.wall_time)
+        alone_s, alone_converged = _lambda_first_seconds(m)
+        alones.append(alone_s)
+        assert alone_converged == int(m.converged.sum()), "the runs alone classify as the map"
     assert m is not None
     emp = m.empirical_boundary()
     inside = np.isfinite(emp) & (emp < m.values[-1])
@@ -66,6 +95,8 @@ def main() -> None:
         "cpus": os.cpu_count(),
         "simulation_median_s": statistics.median(sims),
         "simulation_min_s": min(sims),
+        "every_run_alone_median_s": statistics.median(alones),
+        "alone_over_packed_median": statistics.median(a / p for a, p in zip(alones, sims, strict=True)),
         "call_median_s": statistics.median(calls),
         "process_cpu_median_s": statistics.median(cpus),
         "stolen_cpu_s": steals,
@@ -90,6 +121,10 @@ def main() -> None:
         f"{m.step * 1e3:g} ms on {res['cpus']} CPUs: simulations {res['simulation_median_s']:.2f} s "
         f"(median of {args.repeat}; {', '.join(f'{s:.2f}' for s in sims)}), whole call {res['call_median_s']:.2f} s, "
         f"process CPU {res['process_cpu_median_s']:.2f} s"
+    )
+    print(
+        f"  the same runs alone (lambda first, as before): {res['every_run_alone_median_s']:.2f} s (median; "
+        f"{', '.join(f'{s:.2f}' for s in alones)}): {res['alone_over_packed_median']:.2f} x the packed map's time"
     )
     if all(s is not None for s in steals):
         print(f"  CPU time taken by the hypervisor during each call (steal): {', '.join(f'{s:.2f}' for s in steals)} s")
