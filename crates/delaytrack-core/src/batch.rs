@@ -13,7 +13,7 @@
 //! each the paper's loop measured exactly) run eight at a time, one run per
 //! SIMD lane (`packed`): each such run's summary is its run through the
 //! portable integrator bit for bit. A run left over (a group of fewer than
-//! four), a one-stage chain and every other loop run alone, through the
+//! four) and every other loop run alone, through the
 //! same integrator as [`run_one`] (the SIMD lanes within one run where the
 //! CPU has them); the two agree to rounding (tested: 1e-12).
 //!
