@@ -696,12 +696,13 @@ def stability_map(
         return np.ascontiguousarray(a.T).ravel()
 
     gains = np.tile(lam, H)[:, None] * np.ones((1, 3))
+    steps = column_major(step_grid)
     overrides = {
         "delay.input": column_major(hbar * n_grid),
         "predictor.stages": column_major(n_grid).astype(np.int64),
         "predictor.gains": gains,
-        "simulation.step": column_major(step_grid),
-        "simulation.duration": _whole_duration(duration, column_major(step_grid)),
+        "simulation.step": steps,
+        "simulation.duration": _whole_duration(duration, steps),
     }
     if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
         raise scenario_error("chunks", f"must be an integer >= 1, not {chunks!r}")
