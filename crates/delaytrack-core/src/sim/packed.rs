@@ -88,6 +88,18 @@ pub trait Pack:
     fn flags(m: Self::Mask) -> Mask;
     fn mask(f: Mask) -> Self::Mask;
 
+    // The lane functions' branches off their common path, each compiled
+    // once, out of line, for the CPU this kind runs on. Inlined into each
+    // of the loop's law evaluations (seven, in each kind of lane) they
+    // multiplied the loop's code, and its compile time, for branches that
+    // a run that tracks seldom takes.
+    /// `sin_cos_sinc_lanes` off its short series, out of line.
+    fn sin_cos_sinc_long_apart(x: Self) -> (Self, Self, Self);
+    /// `sin_cos_lanes` with a lane past π/4, out of line.
+    fn sin_cos_far_apart(x: Self) -> (Self, Self);
+    /// `wrap_lanes` with a lane at `|a| ≥ 3`, out of line.
+    fn wrap_far_apart(a: Self) -> Self;
+
     /// Lane `l`'s number.
     #[inline(always)]
     fn lane(self, l: usize) -> f64 {
@@ -233,6 +245,18 @@ impl Pack for Lanes {
     fn mask(f: Mask) -> Mask {
         f
     }
+    #[inline(never)]
+    fn sin_cos_sinc_long_apart(x: Self) -> (Self, Self, Self) {
+        sin_cos_sinc_long(x)
+    }
+    #[inline(never)]
+    fn sin_cos_far_apart(x: Self) -> (Self, Self) {
+        sin_cos_far(x)
+    }
+    #[inline(never)]
+    fn wrap_far_apart(a: Self) -> Self {
+        wrap_far(a)
+    }
 }
 
 /// `wrap_angle` of each lane, as its branches give it: the angle itself for
@@ -241,11 +265,17 @@ impl Pack for Lanes {
 /// has spun many turns, in a run that is blowing up) its general formula.
 #[inline(always)]
 pub fn wrap_lanes<V: Pack>(a: V) -> V {
-    use std::f64::consts::{PI, TAU};
-    let near = a.abs().lt(V::splat(3.0));
-    if !V::any(V::not(near)) {
+    if !V::any(V::not(a.abs().lt(V::splat(3.0)))) {
         return a;
     }
+    V::wrap_far_apart(a)
+}
+
+/// [`wrap_lanes`] where a lane has `|a| ≥ 3` (out of line: [`Pack`]).
+#[inline(always)]
+fn wrap_far<V: Pack>(a: V) -> V {
+    use std::f64::consts::{PI, TAU};
+    let near = a.abs().lt(V::splat(3.0));
     let above = V::and(V::splat(PI).lt(a), a.lt(V::splat(3.0 * PI)));
     let below = V::and(a.lt(V::splat(-PI)), V::splat(-3.0 * PI).lt(a));
     let rest = V::and(V::and(V::not(near), V::not(above)), V::not(below));
@@ -272,11 +302,18 @@ fn wrap_general<V: Pack>(a: V) -> V {
 /// (rare) sends every lane through the function itself, lane by lane.
 #[inline(always)]
 pub fn sin_cos_sinc_lanes<V: Pack>(x: V) -> (V, V, V) {
-    let a = x.abs();
-    let short = a.lt(V::splat(SMALL));
-    if !V::any(V::not(short)) {
+    if !V::any(V::not(x.abs().lt(V::splat(SMALL)))) {
         return series(x);
     }
+    V::sin_cos_sinc_long_apart(x)
+}
+
+/// [`sin_cos_sinc_lanes`] where a lane is off the short series (out of
+/// line: [`Pack`]).
+#[inline(always)]
+fn sin_cos_sinc_long<V: Pack>(x: V) -> (V, V, V) {
+    let a = x.abs();
+    let short = a.lt(V::splat(SMALL));
     // Off the series but within π/4: a large tracking error, early in a
     // run; beyond: a run turning away, or blowing up.
     let (ss, cs, qs) = series(x);
@@ -300,19 +337,30 @@ pub fn sin_cos_sinc_lanes<V: Pack>(x: V) -> (V, V, V) {
 /// what the reduction here does not take.
 #[inline(always)]
 pub fn sin_cos_lanes<V: Pack>(x: V) -> (V, V) {
-    let a = x.abs();
-    let (sk, ck, _) = kernels(x);
-    let tiny = a.lt(V::splat(TINY));
-    let (mut s, mut c) = (sk.pick(tiny, x), ck.pick(tiny, V::splat(1.0)));
-    let far = V::not(a.le(V::splat(PIO4)));
-    if V::any(far) {
-        let Some((sr, cr)) = reduced(x, far) else {
-            let (s, c) = sin_cos_apart(x.to_array());
-            return (V::from_array(s), V::from_array(c));
-        };
-        (s, c) = (s.pick(far, sr), c.pick(far, cr));
+    if V::any(V::not(x.abs().le(V::splat(PIO4)))) {
+        return V::sin_cos_far_apart(x);
     }
-    (s, c)
+    within_pio4(x)
+}
+
+/// `sin_cos(x)` of lanes within π/4: the kernels, `x` and 1 below [`TINY`].
+#[inline(always)]
+fn within_pio4<V: Pack>(x: V) -> (V, V) {
+    let (s, c, _) = kernels(x);
+    let tiny = x.abs().lt(V::splat(TINY));
+    (s.pick(tiny, x), c.pick(tiny, V::splat(1.0)))
+}
+
+/// [`sin_cos_lanes`] where a lane is past π/4 (out of line: [`Pack`]).
+#[inline(always)]
+fn sin_cos_far<V: Pack>(x: V) -> (V, V) {
+    let far = V::not(x.abs().le(V::splat(PIO4)));
+    let (s, c) = within_pio4(x);
+    let Some((sr, cr)) = reduced(x, far) else {
+        let (s, c) = sin_cos_apart(x.to_array());
+        return (V::from_array(s), V::from_array(c));
+    };
+    (s.pick(far, sr), c.pick(far, cr))
 }
 
 /// `sin_cos(x)` for the lanes of `far` (`|x| > π/4`) by its medium

@@ -166,6 +166,54 @@ impl Pack for Avx {
         // readable i64s of `a`.
         each(|r| unsafe { _mm256_castsi256_pd(_mm256_loadu_si256(a.as_ptr().add(4 * r).cast())) })
     }
+
+    #[inline(always)]
+    fn sin_cos_sinc_long_apart(x: Self) -> (Self, Self, Self) {
+        // SAFETY: see the module's documentation.
+        unsafe { sin_cos_sinc_long(x) }
+    }
+
+    #[inline(always)]
+    fn sin_cos_far_apart(x: Self) -> (Self, Self) {
+        // SAFETY: see the module's documentation.
+        unsafe { sin_cos_far(x) }
+    }
+
+    #[inline(always)]
+    fn wrap_far_apart(a: Self) -> Self {
+        // SAFETY: see the module's documentation.
+        unsafe { wrap_far(a) }
+    }
+}
+
+/// `super::sin_cos_sinc_long` compiled once for AVX2, out of line.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+#[inline(never)]
+unsafe fn sin_cos_sinc_long(x: Avx) -> (Avx, Avx, Avx) {
+    super::sin_cos_sinc_long(x)
+}
+
+/// `super::sin_cos_far` compiled once for AVX2, out of line.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+#[inline(never)]
+unsafe fn sin_cos_far(x: Avx) -> (Avx, Avx) {
+    super::sin_cos_far(x)
+}
+
+/// `super::wrap_far` compiled once for AVX2, out of line.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+#[inline(never)]
+unsafe fn wrap_far(a: Avx) -> Avx {
+    super::wrap_far(a)
 }
 
 /// A scalar function of the test, three outputs.
