@@ -99,25 +99,53 @@ def batch(step: float, runs: int, repeat: int) -> dict:
 def noisy_seeds(runs: int, repeat: int) -> dict:
     """Paper-length runs at 1 ms under motion-capture noise (σ = 1 mm,
     5 mrad), one seed per run, as a seed sweep runs them: one batch with a
-    ``noise.seed`` column."""
+    ``noise.seed`` column (its runs packed eight to a SIMD group), and
+    alternately the same runs alone, one batch of one run each on as many
+    threads as CPUs (what the batch did before noisy runs packed). Each
+    packed row is checked against its run alone, field for field."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from delaytrack import _core, load_scenario
     from delaytrack.scenario import Noise
 
     s = load_scenario(ROOT / "scenarios" / "paper.toml").with_(noise=Noise(position=1e-3, heading=5e-3, seed=0))
-    cols = {"noise.seed": np.arange(runs, dtype=np.int64)}
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        _core.run_batch(s, cols)
-        times.append(time.perf_counter() - t0)
-    med = statistics.median(times)
-    return {"step_s": 0.001, "runs": runs, "times_s": times, "median_s": med, "runs_per_s": runs / med}
+    seeds = np.arange(runs, dtype=np.int64)
+
+    def alone(seed: np.int64) -> dict:
+        return _core.run_batch(s, {"noise.seed": np.array([seed])})
+
+    times, alone_times = [], []
+    with ThreadPoolExecutor(os.cpu_count()) as pool:
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            out = _core.run_batch(s, {"noise.seed": seeds})
+            times.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            rows = list(pool.map(alone, seeds))
+            alone_times.append(time.perf_counter() - t0)
+    for k, row in enumerate(rows):
+        for key, col in row.items():
+            a, b = np.asarray(out[key])[k], np.asarray(col)[0]
+            if not (a == b or (a != a and b != b)):
+                raise SystemExit(f"seed {k}: {key} {a!r} packed, {b!r} alone")
+    med, med_alone = statistics.median(times), statistics.median(alone_times)
+    return {
+        "step_s": 0.001,
+        "runs": runs,
+        "times_s": times,
+        "median_s": med,
+        "runs_per_s": runs / med,
+        "alone_times_s": alone_times,
+        "alone_runs_per_s": runs / med_alone,
+        "packed_over_alone": med_alone / med,
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=2000, help="runs per batch at Δ = 0.04 s (a tenth of it at 1 ms)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=200, help="runs of the noisy seed sweep")
     ap.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.single:  # child: one thread, one run per batch, many batches
@@ -127,7 +155,7 @@ def main() -> None:
     coarse = batch(0.04, args.runs, args.repeat)
     # A tenth: enough groups of packed runs to keep every CPU busy.
     fine = batch(0.001, max(2, args.runs // 10), args.repeat)
-    noisy = noisy_seeds(max(2, args.runs // 40), args.repeat)
+    noisy = noisy_seeds(args.seeds, args.repeat)
     env = dict(os.environ, RAYON_NUM_THREADS="1")
     child = subprocess.run([sys.executable, __file__, "--single"], env=env, capture_output=True, text=True, check=True)
     single = json.loads(child.stdout)
@@ -160,7 +188,8 @@ def main() -> None:
         )
     print(
         f"Δ = 1 ms under mocap noise, one seed per run (one batch): {noisy['runs']} runs in "
-        f"{noisy['median_s']:.3f} s = {noisy['runs_per_s']:.0f} runs/s (target {TARGETS['noisy_step_0p001']})"
+        f"{noisy['median_s']:.3f} s = {noisy['runs_per_s']:.0f} runs/s (target {TARGETS['noisy_step_0p001']}); "
+        f"the same runs alone {noisy['alone_runs_per_s']:.0f} runs/s: packed {noisy['packed_over_alone']:.2f}x"
     )
     line = f"one run, one thread, Δ = 1 ms: {single['median_s'] * 1e3:.1f} ms = {ns_per_step:.0f} ns/step"
     if floor_ns:

@@ -64,14 +64,14 @@ impl PartialEq for PoseNoise {
 
 /// One step's noise, in the form [`PoseNoise::measure`] applies it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct StepNoise {
+pub(crate) struct StepNoise {
     /// World-frame position offset, m.
-    dx: f64,
-    dy: f64,
+    pub dx: f64,
+    pub dy: f64,
     /// Heading offset, rad, with its cosine and sine.
-    dth: f64,
-    cos_dth: f64,
-    sin_dth: f64,
+    pub dth: f64,
+    pub cos_dth: f64,
+    pub sin_dth: f64,
 }
 
 impl PoseNoise {
@@ -92,7 +92,8 @@ impl PoseNoise {
 }
 
 impl PoseNoise {
-    fn step_noise(&self, step: usize) -> StepNoise {
+    /// Step `step`'s noise, as [`PoseNoise::measure`] applies it.
+    pub(crate) fn step_noise(&self, step: usize) -> StepNoise {
         let slot = &self.last[step & 1];
         if let Some((k, n)) = slot.get() {
             if k == step {

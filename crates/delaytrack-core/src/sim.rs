@@ -528,6 +528,11 @@ impl CubicSteps {
     /// For a loop measured by `M`, with `jumps` from [`jump_schedule`] and
     /// the predictor's largest lag `max_lag` (steps).
     fn new<M: Measurement>(jumps: &[usize], max_lag: usize) -> Self {
+        Self::with_stepwise(jumps, max_lag, M::STEPWISE)
+    }
+
+    /// [`CubicSteps::new`] for a measurement that is stepwise or not.
+    fn with_stepwise(jumps: &[usize], max_lag: usize, stepwise: bool) -> Self {
         let kinks = jumps.iter().copied().filter(|&k| k != usize::MAX).chain(std::iter::once(max_lag)).filter(|&k| k > 0);
         let mut refused: Vec<usize> = kinks
             .flat_map(|k| [k, k.saturating_add(1), k.saturating_mul(2), k.saturating_mul(2).saturating_add(1)])
@@ -535,7 +540,7 @@ impl CubicSteps {
             .collect();
         refused.sort_unstable();
         refused.dedup();
-        Self { next_at: refused[0], refused, next: 0, stepwise: M::STEPWISE }
+        Self { next_at: refused[0], refused, next: 0, stepwise }
     }
 
     /// Whether step `i` interpolates its midpoint command; asked once per

@@ -4,24 +4,27 @@
 //!
 //! Runs share a structure when they share the time grid (step, length,
 //! plant delay, horizon), the number of chain stages, the error definition,
-//! the command limits and the reference, and each is the paper's loop: the
-//! ideal unicycle, measured exactly, with the sub-predictor chain and a
-//! plant delay of at least one step. Their gains, initial poses and initial
-//! predictions are each lane's own. Every lane is its run through the
-//! portable integrator bit for bit, and so is its summary ([`Tally`] per
-//! lane, formed with the single run's operations).
+//! the command limits, the reference and whether they are measured with
+//! noise, and each is the paper's loop: the ideal unicycle with the
+//! sub-predictor chain and a plant delay of at least one step. Their gains,
+//! initial poses, initial predictions and noise (σs and seed) are each
+//! lane's own. Every lane is its run through the portable integrator bit
+//! for bit, and so is its summary ([`Tally`] per lane, formed with the
+//! single run's operations).
 
 use std::collections::HashMap;
 
 use super::{RunSummary, Schedule, SummaryOptions, Tally};
 use crate::control::{CommandLimits, ErrorDefinition};
 use crate::error::{ConfigError, SimError};
+use crate::measurement::{Exact, Measurement, PoseNoise};
 use crate::model::world_to_body;
 use crate::predictor::{Predictor, PredictorKind, SubpredictorChain};
 use crate::reference::{RefPoint, Reference, ReferenceSpec};
 use crate::scenario::ValidScenario;
 use crate::sim::packed::{
-    any, sin_cos_sinc_lanes, wrap_lanes, Lanes, Mask, Pack, PackedChain, PackedLaw, PackedLoop, PackedObserver, PackedRow, LANES,
+    any, sin_cos_sinc_lanes, wrap_lanes, Lanes, Mask, NoisyLanes, Pack, PackedChain, PackedLaw, PackedLoop, PackedMeasurement,
+    PackedObserver, PackedRow, LANES,
 };
 use crate::sim::Grid;
 
@@ -33,6 +36,8 @@ struct Structure<'a> {
     error: ErrorDefinition,
     limits: CommandLimits,
     reference: &'a ReferenceSpec,
+    /// Measured with noise (each run its own), or exactly.
+    noisy: bool,
 }
 
 /// The fewest runs a group is run for: a group costs about what three runs
@@ -46,14 +51,14 @@ const MIN_GROUP: usize = 4;
 fn structure(s: &ValidScenario) -> Option<Structure<'_>> {
     let sc = s.scenario();
     let grid = s.grid();
-    let packable =
-        sc.noise.is_none() && sc.deploy.plant.is_ideal() && sc.predictor.kind == PredictorKind::Subpredictor && grid.delay_steps > 0;
+    let packable = sc.deploy.plant.is_ideal() && sc.predictor.kind == PredictorKind::Subpredictor && grid.delay_steps > 0;
     packable.then(|| Structure {
         grid,
         stages: sc.predictor.stages,
         error: s.law().error,
         limits: s.law().limits,
         reference: &sc.reference,
+        noisy: sc.noise.is_some(),
     })
 }
 
@@ -75,7 +80,7 @@ const GROUPS_SEARCHED: usize = 8;
 pub(super) fn plan(scenarios: &[ValidScenario]) -> Plan {
     // Structures by the numbers that hash (the reference compared apart),
     // each with its groups' runs.
-    type Key = (u64, usize, usize, usize, usize, u8, u64, u64);
+    type Key = (u64, usize, usize, usize, usize, u8, u64, u64, bool);
     type Bucket<'a> = Vec<(Structure<'a>, Vec<usize>)>;
     let mut buckets: HashMap<Key, Bucket<'_>> = HashMap::new();
     let mut order: Vec<Key> = Vec::new();
@@ -95,6 +100,7 @@ pub(super) fn plan(scenarios: &[ValidScenario]) -> Plan {
             st.error as u8,
             st.limits.linear.to_bits(),
             st.limits.angular.to_bits(),
+            st.noisy,
         );
         let bucket = buckets.entry(key).or_insert_with(|| {
             order.push(key);
@@ -134,9 +140,11 @@ fn run_group_on(group: &[&ValidScenario], options: &SummaryOptions, any_cpu: boo
     let grid = first.grid();
     let n = first.scenario().predictor.stages;
     let m = grid.horizon_steps / n;
-    // Each lane's gains and starting state, as the portable integrator
-    // forms them: ξr(0) from the pose (4), each stage from the chain's
-    // initial prediction of the (exact) measurement.
+    // Each lane's gains, noise and starting state, as the portable
+    // integrator forms them: ξr(0) from the pose (4), each stage from the
+    // chain's initial prediction of the measurement at step 0.
+    let noisy = first.scenario().noise.is_some();
+    let mut noise = Vec::with_capacity(if noisy { LANES } else { 0 });
     let mut chain_gains = vec![[Lanes::splat(0.0); 3]; n];
     let mut law_gains = [Lanes::splat(0.0); 3];
     let mut initial = vec![Lanes::splat(0.0); 3 + 3 * n];
@@ -154,8 +162,17 @@ fn run_group_on(group: &[&ValidScenario], options: &SummaryOptions, any_cpu: boo
         }
         let chain = SubpredictorChain::new(gains, sc.predictor.initial, m)?;
         let body = world_to_body(&sc.initial_pose);
+        let measured = match sc.noise {
+            Some(spec) => {
+                let lane_noise = PoseNoise::new(spec.position, spec.heading, spec.seed)?;
+                let measured = lane_noise.measure(0, &body);
+                noise.push(lane_noise);
+                measured
+            }
+            None => body,
+        };
         let mut stages = vec![0.0; 3 * n];
-        chain.initial_state(&body, &mut stages);
+        chain.initial_state(&measured, &mut stages);
         for (k, v) in body.iter().chain(&stages).enumerate() {
             initial[k].0[l] = *v;
         }
@@ -165,13 +182,33 @@ fn run_group_on(group: &[&ValidScenario], options: &SummaryOptions, any_cpu: boo
     let reference = &first.scenario().reference;
     let mut obs = PackedSummary::new(reference, Schedule::new(reference, grid, n, m, *options), n);
     let packed = PackedLoop { law: &law, chain: &chain, reference };
-    let ran = if any_cpu { packed.run_any_cpu(&initial, grid, &mut obs) } else { packed.run(&initial, grid, &mut obs) };
+    let ran = if noisy {
+        run_measured(&packed, &mut NoisyLanes::new(noise), &initial, grid, &mut obs, any_cpu)
+    } else {
+        run_measured(&packed, &mut Exact, &initial, grid, &mut obs, any_cpu)
+    };
     match ran {
         Ok(()) => {}
         Err(SimError::Config(c)) => return Err(c),
         Err(SimError::Diverged { .. }) => unreachable!("the packed loop reports a blow-up to its observer"),
     }
     Ok((0..group.len()).map(|l| obs.done[l].unwrap_or_else(|| obs.tally(l).summary(&obs.schedule, true))).collect())
+}
+
+/// The packed loop measured by `meas`, in plain arrays when `any_cpu`.
+fn run_measured<Me: PackedMeasurement>(
+    packed: &PackedLoop<'_, ReferenceSpec>,
+    meas: &mut Me,
+    initial: &[Lanes],
+    grid: Grid,
+    obs: &mut PackedSummary<'_>,
+    any_cpu: bool,
+) -> Result<(), SimError> {
+    if any_cpu {
+        packed.run_any_cpu(meas, initial, grid, obs)
+    } else {
+        packed.run(meas, initial, grid, obs)
+    }
 }
 
 /// [`super::SummaryObserver`] of every lane: the same running maxima and
@@ -521,6 +558,33 @@ mod tests {
         check_group(&[9.0, 14.0, 12.0, 10.0].map(two_stages), &on);
     }
 
+    /// `s` measured with motion-capture noise of seed `seed`.
+    fn noisy(mut s: Scenario, seed: u64) -> Scenario {
+        let position = 1e-3 * (1 + seed % 2) as f64;
+        s.noise = Some(crate::scenario::NoiseSpec { position, heading: 5e-3, seed });
+        s
+    }
+
+    #[test]
+    fn noisy_lanes_are_their_portable_runs_bit_for_bit() {
+        // Each lane its own seed (and σ): the draws, the measurement in the
+        // lanes and every step's one-sided end, against the portable run.
+        let lanes: Vec<Scenario> = (0..8).map(|k| noisy(paper_lane(k % 4), k as u64)).collect();
+        let sums = check_group(&lanes, &SummaryOptions::default());
+        let exact = check_group(&(0..4).map(paper_lane).collect::<Vec<_>>(), &SummaryOptions::default());
+        for k in 0..4 {
+            // Noise moves a run, and two seeds move it differently.
+            assert!(sums[k].rms_position_error != exact[k].rms_position_error, "{k}");
+            assert!(sums[k].rms_position_error != sums[k + 4].rms_position_error, "{k}");
+        }
+        // Lanes that blow up are refilled with a running lane's copy and
+        // its noise; the others run on.
+        let lanes: Vec<Scenario> = [2.0, 9.0, 4.0, 14.0, 1.0].map(two_stages).into_iter().zip(10..).map(|(s, k)| noisy(s, k)).collect();
+        let sums = check_group(&lanes, &SummaryOptions::default());
+        assert!(sums[1].diverged_at.is_some() && sums[3].diverged_at.is_some() && sums[0].diverged_at.is_none(), "{sums:?}");
+        check_group(&lanes, &SummaryOptions { stop_on_blow_up: false, ..SummaryOptions::default() });
+    }
+
     #[test]
     fn a_batch_packs_runs_of_one_structure_and_runs_the_rest_alone() {
         let mut runs: Vec<Scenario> = Vec::new();
@@ -528,8 +592,9 @@ mod tests {
             runs.push(paper_lane(k % 4));
             runs.push(two_stages(1.0 + 2.0 * k as f64));
         }
-        // Runs that cannot be packed: noise, no predictor, a structure of
-        // its own.
+        // Runs that run alone: a noisy one (a structure of its own: too few
+        // to pack), one without a predictor (never packed), one of another
+        // step.
         let mut noisy = paper_lane(0);
         noisy.noise = Some(crate::scenario::NoiseSpec { position: 1e-3, heading: 5e-3, seed: 7 });
         let mut none = paper_lane(1);

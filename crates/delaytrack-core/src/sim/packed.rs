@@ -39,6 +39,9 @@ use crate::reference::{RefPoint, Reference};
 
 #[cfg(target_arch = "x86_64")]
 mod avx;
+mod measured;
+
+pub use measured::{NoisyLanes, PackedMeasurement};
 
 use std::ops::{self, Add, Div, Mul, Neg};
 
@@ -593,8 +596,15 @@ impl<R: Reference> PackedLoop<'_, R> {
     /// Runs every lane from its state `initial` (`[ξr | ŵ1 … ŵn]`, the
     /// portable integrator's starting state) over `grid` (a plant delay of
     /// at least one step, the chain spanning the horizon), handing every
-    /// row to `observer`, until every lane's run has ended.
-    pub fn run<O: PackedObserver>(&self, initial: &[Lanes], grid: Grid, observer: &mut O) -> Result<(), SimError> {
+    /// row to `observer`, until every lane's run has ended; the chain reads
+    /// each lane's pose through `meas`.
+    pub fn run<Me: PackedMeasurement, O: PackedObserver>(
+        &self,
+        meas: &mut Me,
+        initial: &[Lanes],
+        grid: Grid,
+        observer: &mut O,
+    ) -> Result<(), SimError> {
         let n = self.chain.gains.len();
         assert!(n > 0 && grid.delay_steps > 0 && initial.len() == 3 + 3 * n, "the packed loop's preconditions");
         assert_eq!(n * self.chain.steps_per_stage, grid.horizon_steps, "the chain spans the horizon");
@@ -602,16 +612,22 @@ impl<R: Reference> PackedLoop<'_, R> {
         #[cfg(target_arch = "x86_64")]
         if crate::cpu::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { self.run_avx2(initial, grid, observer) };
+            return unsafe { self.run_avx2(meas, initial, grid, observer) };
         }
-        self.run_in::<Lanes, O>(initial, grid, observer)
+        self.run_in::<Lanes, Me, O>(meas, initial, grid, observer)
     }
 
     /// [`PackedLoop::run`] in plain arrays whatever the CPU: what the AVX
     /// registers are tested against.
-    pub fn run_any_cpu<O: PackedObserver>(&self, initial: &[Lanes], grid: Grid, observer: &mut O) -> Result<(), SimError> {
+    pub fn run_any_cpu<Me: PackedMeasurement, O: PackedObserver>(
+        &self,
+        meas: &mut Me,
+        initial: &[Lanes],
+        grid: Grid,
+        observer: &mut O,
+    ) -> Result<(), SimError> {
         crate::rules::positive("grid.step", grid.step)?;
-        self.run_in::<Lanes, O>(initial, grid, observer)
+        self.run_in::<Lanes, Me, O>(meas, initial, grid, observer)
     }
 
     /// [`PackedLoop::run_in`] in AVX registers, compiled for AVX2 (no
@@ -621,16 +637,23 @@ impl<R: Reference> PackedLoop<'_, R> {
     /// The CPU must have AVX2 and FMA.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn run_avx2<O: PackedObserver>(&self, initial: &[Lanes], grid: Grid, observer: &mut O) -> Result<(), SimError> {
-        self.run_in::<avx::Avx, O>(initial, grid, observer)
+    unsafe fn run_avx2<Me: PackedMeasurement, O: PackedObserver>(
+        &self,
+        meas: &mut Me,
+        initial: &[Lanes],
+        grid: Grid,
+        observer: &mut O,
+    ) -> Result<(), SimError> {
+        self.run_in::<avx::Avx, Me, O>(meas, initial, grid, observer)
     }
 
     /// The right-hand side of every lane at one RK stage of step `piece`;
     /// returns the command computed from the stage's state.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn rates<V: Pack>(
+    fn rates<V: Pack, Me: PackedMeasurement>(
         &self,
+        meas: &Me,
         gains: &Gains<V>,
         store: &Store<V>,
         delay: usize,
@@ -651,9 +674,10 @@ impl<R: Reference> PackedLoop<'_, R> {
         out[1] = -u[1] * x[0];
         out[2] = u[1];
         // The chain (10)–(12): stage j reads u(t − (n − 1 − j) h̄), its own
-        // state h̄ ago and the stage before it now (ξr for the first).
+        // state h̄ ago and the stage before it now (the measured ξr for the
+        // first).
         let delayed = store.state(piece, sub, m);
-        let mut prev = x;
+        let mut prev = meas.measure(piece, x);
         for (j, l) in gains.chain.iter().enumerate() {
             let u = store.input(piece, sub, (n - 1 - j) * m, u_now);
             let (w, wd) = (&y[3 + 3 * j..6 + 3 * j], &delayed[3 * j..3 * j + 3]);
@@ -669,7 +693,13 @@ impl<R: Reference> PackedLoop<'_, R> {
     /// The loop of [`super::ClosedLoop`]'s portable integrator, every number
     /// a lane of each run.
     #[inline(always)]
-    fn run_in<V: Pack, O: PackedObserver>(&self, initial: &[Lanes], grid: Grid, observer: &mut O) -> Result<(), SimError> {
+    fn run_in<V: Pack, Me: PackedMeasurement, O: PackedObserver>(
+        &self,
+        meas: &mut Me,
+        initial: &[Lanes],
+        grid: Grid,
+        observer: &mut O,
+    ) -> Result<(), SimError> {
         let n = self.chain.gains.len();
         let m = self.chain.steps_per_stage;
         let (p, q) = (3, 3 * n);
@@ -687,7 +717,7 @@ impl<R: Reference> PackedLoop<'_, R> {
         let max_lag = m * (n - 1).max(1);
         let jumps = jump_schedule((1..n).map(|k| k * m).collect(), delay);
         let mut next_jump = 0;
-        let mut cubic = CubicSteps::new::<crate::measurement::Exact>(&jumps, max_lag);
+        let mut cubic = CubicSteps::with_stepwise(&jumps, max_lag, Me::STEPWISE);
 
         let zero = V::splat(0.0);
         let [mut y, mut y_next, mut k1, mut k1_next, mut k2, mut k3, mut k4, mut d1, mut tmp] =
@@ -702,14 +732,15 @@ impl<R: Reference> PackedLoop<'_, R> {
         let mut targets = PastTargets::new(refs[0], ahead);
 
         let mut alive = [true; LANES];
-        let mut u_i = self.rates(&gains, &store, delay, 0, Sub::Start, &y, &refs[0], &mut k1);
+        meas.draw(0);
+        let mut u_i = self.rates(meas, &gains, &store, delay, 0, Sub::Start, &y, &refs[0], &mut k1);
         store.u_slots(0)[0] = u_i;
         for i in 0..=grid.steps {
             let t = i as f64 * dt;
             let row =
                 PackedRow { index: i, t, body: [y[0], y[1], y[2]], stages: &y[p..], command: u_i, reference: targets.reference_at(i) };
             let ended = observer.observe(&row);
-            if any(ended) && !end_lanes(&mut alive, ended, &mut store, y.iter_mut().chain(&mut k1).chain(&mut u_i)) {
+            if any(ended) && !end_lanes(&mut alive, ended, &mut store, meas, y.iter_mut().chain(&mut k1).chain(&mut u_i)) {
                 return Ok(());
             }
             if i == grid.steps {
@@ -722,11 +753,11 @@ impl<R: Reference> PackedLoop<'_, R> {
             }
             let (r_mid, r_end) = (refs[2 * s + 1], refs[2 * s + 2]);
             axpy(&mut tmp, &y, half_dt, &k1);
-            self.rates(&gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k2);
+            self.rates(meas, &gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k2);
             axpy(&mut tmp, &y, half_dt, &k2);
-            self.rates(&gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k3);
+            self.rates(meas, &gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k3);
             axpy(&mut tmp, &y, dt, &k3);
-            self.rates(&gains, &store, delay, i, Sub::End, &tmp, &r_end, &mut k4);
+            self.rates(meas, &gains, &store, delay, i, Sub::End, &tmp, &r_end, &mut k4);
             // The new state, its stages also the next grid row of the past;
             // a lane is finite while |x| < ∞ for all its numbers.
             let inf = V::splat(f64::INFINITY);
@@ -746,7 +777,7 @@ impl<R: Reference> PackedLoop<'_, R> {
                 if any(blown) {
                     observer.blew_up(blown, t + dt);
                     let numbers = y.iter_mut().chain(&mut y_next).chain(&mut k1).chain(&mut u_i);
-                    if !end_lanes(&mut alive, blown, &mut store, numbers) {
+                    if !end_lanes(&mut alive, blown, &mut store, meas, numbers) {
                         return Ok(());
                     }
                 }
@@ -754,14 +785,16 @@ impl<R: Reference> PackedLoop<'_, R> {
 
             // The next step's first slope and command; the end slope and
             // the command's left limit, one-sided where a delayed input
-            // jumps; the Hermite midpoint of the stages and the command
-            // there.
-            let u_next = self.rates(&gains, &store, delay, i + 1, Sub::Start, &y_next, &r_end, &mut k1_next);
+            // jumps or the measurement does; the Hermite midpoint of the
+            // stages and the command there.
+            meas.draw(i + 1);
+            let u_next = self.rates(meas, &gains, &store, delay, i + 1, Sub::Start, &y_next, &r_end, &mut k1_next);
             store.u_slots(i + 1)[0] = u_next;
             let jump = jumps[next_jump] == i + 1;
             next_jump += jump as usize;
-            let u_end = if jump { self.rates(&gains, &store, delay, i, Sub::End, &y_next, &r_end, &mut d1) } else { u_next };
-            let end_slope: &[V] = if jump { &d1 } else { &k1_next };
+            let one_sided = jump || Me::STEPWISE;
+            let u_end = if one_sided { self.rates(meas, &gains, &store, delay, i, Sub::End, &y_next, &r_end, &mut d1) } else { u_next };
+            let end_slope: &[V] = if one_sided { &d1 } else { &k1_next };
             store.u_slots(i)[2] = u_end;
             let row = store.w_row_mut(2 * i + 1);
             for k in 0..q {
@@ -789,17 +822,25 @@ impl<R: Reference> PackedLoop<'_, R> {
 }
 
 /// Ends the lanes of `ended` (`alive` updated) and refills every lane not
-/// running, in `store` and in `numbers`, with a copy of one still running;
-/// false if none runs on.
+/// running, in `store`, in `meas` and in `numbers`, with a copy of one
+/// still running; false if none runs on.
 #[inline(always)]
-fn end_lanes<'a, V: Pack + 'a>(alive: &mut Mask, ended: Mask, store: &mut Store<V>, numbers: impl Iterator<Item = &'a mut V>) -> bool {
+fn end_lanes<'a, V: Pack + 'a>(
+    alive: &mut Mask,
+    ended: Mask,
+    store: &mut Store<V>,
+    meas: &mut impl PackedMeasurement,
+    numbers: impl Iterator<Item = &'a mut V>,
+) -> bool {
     for (a, e) in alive.iter_mut().zip(ended) {
         *a &= !e;
     }
     let Some(donor) = alive.iter().position(|&a| a) else {
         return false;
     };
-    let dead = V::mask(alive.map(|a| !a));
+    let dead = alive.map(|a| !a);
+    meas.copy_lane(donor, dead);
+    let dead = V::mask(dead);
     store.copy_lane(donor, dead);
     for v in numbers {
         copy_lane(v, donor, dead);
