@@ -64,14 +64,14 @@ impl PartialEq for PoseNoise {
 
 /// One step's noise, in the form [`PoseNoise::measure`] applies it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct StepNoise {
+struct StepNoise {
     /// World-frame position offset, m.
-    pub dx: f64,
-    pub dy: f64,
+    dx: f64,
+    dy: f64,
     /// Heading offset, rad, with its cosine and sine.
-    pub dth: f64,
-    pub cos_dth: f64,
-    pub sin_dth: f64,
+    dth: f64,
+    cos_dth: f64,
+    sin_dth: f64,
 }
 
 impl PoseNoise {
@@ -84,16 +84,54 @@ impl PoseNoise {
 
     /// The three standard normal draws of step `step`.
     pub fn draws(&self, step: usize) -> [f64; 3] {
-        let base = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (step as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
-        let (a, b) = normal_pair(splitmix64(base), splitmix64(base ^ 0x5851_F42D_4C95_7F2D));
-        let (c, _) = normal_pair(splitmix64(base ^ 0x1405_7B7E_F767_814F), splitmix64(base ^ 0x2545_F491_4F6C_DD1D));
+        let base = self.seed.wrapping_mul(SEED_MIX) ^ (step as u64).wrapping_mul(STEP_MIX);
+        let (a, b) = normal_pair(splitmix64(base), splitmix64(base ^ WORDS[1]));
+        let (c, _) = normal_pair(splitmix64(base ^ WORDS[2]), splitmix64(base ^ WORDS[3]));
         [a, b, c]
+    }
+
+    /// The seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// σ of x and y (m) and of θ (rad).
+    pub fn sigmas(&self) -> (f64, f64) {
+        (self.position, self.heading)
     }
 }
 
+/// The multipliers of the seed and the step in a step's base word, and
+/// the words each of its four hashes is keyed with.
+const SEED_MIX: u64 = 0x9E37_79B9_7F4A_7C15;
+const STEP_MIX: u64 = 0xD1B5_4A32_D192_ED03;
+const WORDS: [u64; 4] = [0, 0x5851_F42D_4C95_7F2D, 0x1405_7B7E_F767_814F, 0x2545_F491_4F6C_DD1D];
+
+/// [`PoseNoise::draws`] of step `step` for each of `L` seeds, number for
+/// number, written array by array: the hashing, the uniforms and the square
+/// roots vectorise, and the logarithms, sines and cosines are libm's, one
+/// lane at a time, as there.
+#[inline(always)]
+pub fn draws_each<const L: usize>(seeds: &[u64; L], step: usize) -> [[f64; L]; 3] {
+    let step_word = (step as u64).wrapping_mul(STEP_MIX);
+    let base: [u64; L] = seeds.map(|s| s.wrapping_mul(SEED_MIX) ^ step_word);
+    let word = |k: usize| base.map(|b| splitmix64(b ^ WORDS[k]));
+    let (u1a, u2a) = (word(0).map(unit_open_low), word(1).map(unit));
+    let (u1b, u2b) = (word(2).map(unit_open_low), word(3).map(unit));
+    // Box–Muller, as `normal_pair`: r = √(−2 ln u1), then r cos and r sin.
+    let radius = |u1: [f64; L]| u1.map(f64::ln).map(|l| (-2.0 * l).sqrt());
+    let (ra, rb) = (radius(u1a), radius(u1b));
+    let (mut a, mut b, mut c) = ([0.0; L], [0.0; L], [0.0; L]);
+    for l in 0..L {
+        let (s, co) = (std::f64::consts::TAU * u2a[l]).sin_cos();
+        (a[l], b[l]) = (ra[l] * co, ra[l] * s);
+        c[l] = rb[l] * (std::f64::consts::TAU * u2b[l]).cos();
+    }
+    [a, b, c]
+}
+
 impl PoseNoise {
-    /// Step `step`'s noise, as [`PoseNoise::measure`] applies it.
-    pub(crate) fn step_noise(&self, step: usize) -> StepNoise {
+    fn step_noise(&self, step: usize) -> StepNoise {
         let slot = &self.last[step & 1];
         if let Some((k, n)) = slot.get() {
             if k == step {
@@ -136,6 +174,7 @@ pub fn uniform(seed: u64, stream: u64, index: u64) -> f64 {
 }
 
 /// SplitMix64's output function (Steele, Lea, Flood 2014).
+#[inline(always)]
 fn splitmix64(x: u64) -> u64 {
     let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -143,11 +182,21 @@ fn splitmix64(x: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// A uniform in (0, 1] from a word's 53 high bits: never 0 (ln 0 is −∞).
+#[inline(always)]
+fn unit_open_low(a: u64) -> f64 {
+    ((a >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// A uniform in [0, 1) from a word's 53 high bits.
+#[inline(always)]
+fn unit(b: u64) -> f64 {
+    (b >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
 /// Two standard normals from two 64-bit words (Box–Muller).
 fn normal_pair(a: u64, b: u64) -> (f64, f64) {
-    // Uniforms in (0, 1]: 53 random bits, never 0 (ln 0 is −∞).
-    let u1 = ((a >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64);
-    let u2 = (b >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    let (u1, u2) = (unit_open_low(a), unit(b));
     let r = (-2.0 * u1.ln()).sqrt();
     let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
     (r * c, r * s)
@@ -175,6 +224,21 @@ mod tests {
             // Standard errors: mean 1/√n ≈ 0.0022, variance √(2/n) ≈ 0.0032.
             assert!(mean.abs() < 0.01, "component {c}: mean {mean}");
             assert!((var - 1.0).abs() < 0.015, "component {c}: variance {var}");
+        }
+    }
+
+    #[test]
+    fn draws_of_seeds_side_by_side_are_each_seeds_draws() {
+        let seeds: [u64; 8] = [0, 1, 7, 42, u64::MAX, 1 << 63, 0x9E37_79B9_7F4A_7C15, 123_456_789];
+        let noise = seeds.map(|s| PoseNoise::new(1e-3, 5e-3, s).unwrap());
+        for step in (0..2000).chain([1 << 20, usize::MAX]) {
+            let each = draws_each(&seeds, step);
+            for (l, n) in noise.iter().enumerate() {
+                let d = n.draws(step);
+                for c in 0..3 {
+                    assert_eq!(each[c][l].to_bits(), d[c].to_bits(), "seed {} step {step} draw {c}", seeds[l]);
+                }
+            }
         }
     }
 

@@ -183,7 +183,7 @@ fn run_group_on(group: &[&ValidScenario], options: &SummaryOptions, any_cpu: boo
     let mut obs = PackedSummary::new(reference, Schedule::new(reference, grid, n, m, *options), n);
     let packed = PackedLoop { law: &law, chain: &chain, reference };
     let ran = if noisy {
-        run_measured(&packed, &mut NoisyLanes::new(noise), &initial, grid, &mut obs, any_cpu)
+        run_measured(&packed, &mut NoisyLanes::new(&noise), &initial, grid, &mut obs, any_cpu)
     } else {
         run_measured(&packed, &mut Exact, &initial, grid, &mut obs, any_cpu)
     };

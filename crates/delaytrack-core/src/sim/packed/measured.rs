@@ -5,13 +5,14 @@
 //! the portable integrator bit for bit, as an exact one is.
 //!
 //! The noise is drawn once per step and held over it (the measurement jumps
-//! at every grid point: [`PackedMeasurement::STEPWISE`]). Each lane's draws
-//! are scalar, one set a step, from its own generator; what the loop
-//! evaluates several times a step (the rotation by the measured heading) is
-//! in the lanes.
+//! at every grid point: [`PackedMeasurement::STEPWISE`]). Every lane draws
+//! from its own seed, the lanes side by side (`measurement::draws_each`:
+//! the hashing and the arithmetic in vectors, libm's logarithms and sines
+//! lane by lane), and what the loop evaluates several times a step (the
+//! rotation by the measured heading) is in the lanes too.
 
 use super::{sin_cos_lanes, Lanes, Mask, Pack, LANES};
-use crate::measurement::{Exact, PoseNoise};
+use crate::measurement::{draws_each, Exact, PoseNoise};
 
 /// The measurement of each lane's true body-frame state, as the packed
 /// loop asks for it.
@@ -58,32 +59,43 @@ struct StepLanes {
     sin_dth: Lanes,
 }
 
-/// Each lane's [`PoseNoise`] (its own σs and seed) and the draws of the
+/// Each lane's [`PoseNoise`] (its own σs and seed) and the noise of the
 /// last two steps, step `k`'s in slot `k mod 2`.
 #[derive(Debug, Clone)]
 pub struct NoisyLanes {
-    noise: Vec<PoseNoise>,
+    seeds: [u64; LANES],
+    /// σ of x and y (m) and of θ (rad).
+    position: Lanes,
+    heading: Lanes,
     slots: [StepLanes; 2],
 }
 
 impl NoisyLanes {
     /// Lane `l` measured through `noise[l]`, one for each of [`LANES`].
-    pub fn new(noise: Vec<PoseNoise>) -> Self {
+    pub fn new(noise: &[PoseNoise]) -> Self {
         assert_eq!(noise.len(), LANES, "a noise model for every lane");
-        Self { noise, slots: [StepLanes::default(); 2] }
+        let sigma = |l: usize| noise[l].sigmas();
+        Self {
+            seeds: std::array::from_fn(|l| noise[l].seed()),
+            position: Lanes(std::array::from_fn(|l| sigma(l).0)),
+            heading: Lanes(std::array::from_fn(|l| sigma(l).1)),
+            slots: [StepLanes::default(); 2],
+        }
     }
 }
 
 impl PackedMeasurement for NoisyLanes {
     const STEPWISE: bool = true;
 
+    /// `PoseNoise::step_noise` of each lane: σ times its draws, and the
+    /// heading offset's sine and cosine (`fastmath::sin_cos`, in lanes).
+    /// Inlined, so that it is compiled for the loop's CPU.
+    #[inline(always)]
     fn draw(&mut self, step: usize) {
+        let [a, b, c] = draws_each(&self.seeds, step);
         let slot = &mut self.slots[step & 1];
-        for (l, noise) in self.noise.iter().enumerate() {
-            let n = noise.step_noise(step);
-            (slot.dx.0[l], slot.dy.0[l], slot.dth.0[l]) = (n.dx, n.dy, n.dth);
-            (slot.cos_dth.0[l], slot.sin_dth.0[l]) = (n.cos_dth, n.sin_dth);
-        }
+        (slot.dx, slot.dy, slot.dth) = (self.position * Lanes(a), self.position * Lanes(b), self.heading * Lanes(c));
+        (slot.sin_dth, slot.cos_dth) = sin_cos_lanes(slot.dth);
     }
 
     /// [`PoseNoise::measure`] of each lane: with θ' = θ + dθ,
@@ -101,12 +113,11 @@ impl PackedMeasurement for NoisyLanes {
 
     fn copy_lane(&mut self, from: usize, to: Mask) {
         for l in (0..LANES).filter(|&l| to[l]) {
-            self.noise[l] = self.noise[from].clone();
+            self.seeds[l] = self.seeds[from];
         }
-        for slot in &mut self.slots {
-            for v in [&mut slot.dx, &mut slot.dy, &mut slot.dth, &mut slot.cos_dth, &mut slot.sin_dth] {
-                *v = v.pick(to, Lanes::splat(v.0[from]));
-            }
+        let noise = self.slots.iter_mut().flat_map(|s| [&mut s.dx, &mut s.dy, &mut s.dth, &mut s.cos_dth, &mut s.sin_dth]);
+        for v in noise.chain([&mut self.position, &mut self.heading]) {
+            *v = v.pick(to, Lanes::splat(v.0[from]));
         }
     }
 }
