@@ -101,17 +101,19 @@ def test_random_sample_is_seeded(tmp_path):
 
 def test_noise_overrides_in_one_batch_equal_runs_with_the_noise_set():
     # noise.seed / position / heading are per-run columns of one batch; each
-    # row equals a run of the scenario with that noise written into it.
+    # row equals a run of the scenario with that noise written into it (the
+    # batch packs its eight runs into one SIMD group; a run alone does not).
     from delaytrack.scenario import Noise, paper_scenario
 
     base = paper_scenario().with_(step=0.01, duration=5.0)
-    seeds = np.array([3, 17, 3, 900], dtype=np.int64)
-    position = np.array([1e-3, 1e-3, 2e-3, 1e-3])
-    batch = _core.run_batch(base, {"noise.seed": seeds, "noise.position": position})
+    seeds = np.array([3, 17, 3, 900, 0, 2**63 - 1, 5, 6], dtype=np.int64)
+    position = np.array([1e-3, 1e-3, 2e-3, 1e-3, 0.0, 1e-3, 5e-2, 1e-3])
+    heading = np.array([0.0, 5e-3, 5e-3, 5e-3, 0.0, 5e-3, 5e-3, 2.0])
+    batch = _core.run_batch(base, {"noise.seed": seeds, "noise.position": position, "noise.heading": heading})
     for i in range(len(seeds)):
-        one = base.with_(noise=Noise(position=float(position[i]), heading=0.0, seed=int(seeds[i])))
+        one = base.with_(noise=Noise(position=float(position[i]), heading=float(heading[i]), seed=int(seeds[i])))
         alone = _core.run_batch(one, {})
-        for m in ("rms_position_error", "peak_angular_speed", "final_prediction_error"):
+        for m in ("rms_position_error", "peak_angular_speed", "final_prediction_error", "end_time", "converged"):
             assert batch[m][i] == alone[m][0], (i, m)
     assert batch["rms_position_error"][0] != batch["rms_position_error"][1]  # the seed matters
     with pytest.raises(ScenarioError, match="noise.seed"):

@@ -583,6 +583,18 @@ mod tests {
         let sums = check_group(&lanes, &SummaryOptions::default());
         assert!(sums[1].diverged_at.is_some() && sums[3].diverged_at.is_some() && sums[0].diverged_at.is_none(), "{sums:?}");
         check_group(&lanes, &SummaryOptions { stop_on_blow_up: false, ..SummaryOptions::default() });
+        // Robot-frame errors and saturation, and heading noise of up to a
+        // radian (offsets past π/4: the lanes' reduction in the draws).
+        let lanes: Vec<Scenario> = (0..8)
+            .map(|k| {
+                let mut s = noisy(paper_lane(k % 4), 20 + k as u64);
+                s.error = ErrorDefinition::RobotFrame;
+                s.max_linear_speed = Some(0.3);
+                s.noise.as_mut().unwrap().heading = 0.25 * (k % 5) as f64;
+                s
+            })
+            .collect();
+        check_group(&lanes, &SummaryOptions::default());
     }
 
     #[test]
