@@ -91,6 +91,7 @@ bench: install bench-deps
 	$(PY) bench/compare_solvers.py
 	$(PY) bench/simulate_cost.py
 	$(PY) bench/batch_throughput.py
+	$(PY) bench/sweep_order.py
 	$(PY) bench/references.py
 	$(PY) bench/growth.py
 	$(PY) bench/node_latency.py

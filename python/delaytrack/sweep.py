@@ -43,6 +43,10 @@ draw integers. A value that is a triple (``controller.gains``,
 ``predictor.gains`` — one triple for all stages —, ``robot.initial_pose``)
 becomes three columns ``KEY_1``, ``KEY_2``, ``KEY_3``.
 
+Runs of one structure in a chunk (step, delay, stages, …) run eight to a
+SIMD group, so in ``grid`` mode, where the last parameter varies fastest,
+list the parameters that change the structure first.
+
 Every run must be a valid scenario, whose ``simulation.step`` divides its
 ``h/n`` (and ``delay.actual`` and the duration) into whole steps. A delay
 drawn uniformly from ``{low, high}`` essentially never does (the spec is
