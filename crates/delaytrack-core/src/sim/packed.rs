@@ -614,7 +614,7 @@ impl<R: Reference> PackedLoop<'_, R> {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             return unsafe { self.run_avx2(meas, initial, grid, observer) };
         }
-        self.run_in::<Lanes, Me, O>(meas, initial, grid, observer)
+        self.run_in::<Lanes, Me, O, 0>(meas, initial, grid, observer)
     }
 
     /// [`PackedLoop::run`] in plain arrays whatever the CPU: what the AVX
@@ -627,7 +627,7 @@ impl<R: Reference> PackedLoop<'_, R> {
         observer: &mut O,
     ) -> Result<(), SimError> {
         crate::rules::positive("grid.step", grid.step)?;
-        self.run_in::<Lanes, Me, O>(meas, initial, grid, observer)
+        self.run_in::<Lanes, Me, O, 0>(meas, initial, grid, observer)
     }
 
     /// [`PackedLoop::run_in`] in AVX registers, compiled for AVX2 (no
@@ -644,14 +644,36 @@ impl<R: Reference> PackedLoop<'_, R> {
         grid: Grid,
         observer: &mut O,
     ) -> Result<(), SimError> {
-        self.run_in::<avx::Avx, Me, O>(meas, initial, grid, observer)
+        self.run_staged::<avx::Avx, Me, O>(meas, initial, grid, observer)
+    }
+
+    /// [`PackedLoop::run_in`] with the chain's length fixed when compiled
+    /// for the common chains measured exactly (one stage: the stability
+    /// map's; three: the paper's), so that the loops over the state unroll
+    /// and their bounds checks go (one thread, the paper's runs at 1 ms:
+    /// 1.28× the runs/s); any length otherwise. Only in AVX registers and
+    /// only these two: each fixed length is another whole copy of the loop
+    /// to compile.
+    #[inline(always)]
+    fn run_staged<V: Pack, Me: PackedMeasurement, O: PackedObserver>(
+        &self,
+        meas: &mut Me,
+        initial: &[Lanes],
+        grid: Grid,
+        observer: &mut O,
+    ) -> Result<(), SimError> {
+        match (Me::STEPWISE, self.chain.gains.len()) {
+            (false, 1) => self.run_in::<V, Me, O, 1>(meas, initial, grid, observer),
+            (false, 3) => self.run_in::<V, Me, O, 3>(meas, initial, grid, observer),
+            _ => self.run_in::<V, Me, O, 0>(meas, initial, grid, observer),
+        }
     }
 
     /// The right-hand side of every lane at one RK stage of step `piece`;
     /// returns the command computed from the stage's state.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn rates<V: Pack, Me: PackedMeasurement>(
+    fn rates<V: Pack, Me: PackedMeasurement, const N: usize>(
         &self,
         meas: &Me,
         gains: &Gains<V>,
@@ -663,7 +685,8 @@ impl<R: Reference> PackedLoop<'_, R> {
         r: &RefPoint,
         out: &mut [V],
     ) -> [V; 2] {
-        let n = gains.chain.len();
+        let n = stages::<N>(gains.chain.len());
+        let (y, out, chain) = (&y[..3 + 3 * n], &mut out[..3 + 3 * n], &gains.chain[..n]);
         let m = self.chain.steps_per_stage;
         let last = 3 * n;
         let u_now = self.law.command(&gains.law, &[y[last], y[last + 1], y[last + 2]], r);
@@ -676,9 +699,9 @@ impl<R: Reference> PackedLoop<'_, R> {
         // The chain (10)–(12): stage j reads u(t − (n − 1 − j) h̄), its own
         // state h̄ ago and the stage before it now (the measured ξr for the
         // first).
-        let delayed = store.state(piece, sub, m);
+        let delayed = &store.state(piece, sub, m)[..3 * n];
         let mut prev = meas.measure(piece, x);
-        for (j, l) in gains.chain.iter().enumerate() {
+        for (j, l) in chain.iter().enumerate() {
             let u = store.input(piece, sub, (n - 1 - j) * m, u_now);
             let (w, wd) = (&y[3 + 3 * j..6 + 3 * j], &delayed[3 * j..3 * j + 3]);
             let o = &mut out[3 + 3 * j..6 + 3 * j];
@@ -693,14 +716,14 @@ impl<R: Reference> PackedLoop<'_, R> {
     /// The loop of [`super::ClosedLoop`]'s portable integrator, every number
     /// a lane of each run.
     #[inline(always)]
-    fn run_in<V: Pack, Me: PackedMeasurement, O: PackedObserver>(
+    fn run_in<V: Pack, Me: PackedMeasurement, O: PackedObserver, const N: usize>(
         &self,
         meas: &mut Me,
         initial: &[Lanes],
         grid: Grid,
         observer: &mut O,
     ) -> Result<(), SimError> {
-        let n = self.chain.gains.len();
+        let n = stages::<N>(self.chain.gains.len());
         let m = self.chain.steps_per_stage;
         let (p, q) = (3, 3 * n);
         let d = p + q;
@@ -733,7 +756,7 @@ impl<R: Reference> PackedLoop<'_, R> {
 
         let mut alive = [true; LANES];
         meas.draw(0);
-        let mut u_i = self.rates(meas, &gains, &store, delay, 0, Sub::Start, &y, &refs[0], &mut k1);
+        let mut u_i = self.rates::<V, Me, N>(meas, &gains, &store, delay, 0, Sub::Start, &y, &refs[0], &mut k1);
         store.u_slots(0)[0] = u_i;
         for i in 0..=grid.steps {
             let t = i as f64 * dt;
@@ -752,25 +775,29 @@ impl<R: Reference> PackedLoop<'_, R> {
                 self.reference.sample(t + horizon, half_dt, &mut refs);
             }
             let (r_mid, r_end) = (refs[2 * s + 1], refs[2 * s + 2]);
-            axpy(&mut tmp, &y, half_dt, &k1);
-            self.rates(meas, &gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k2);
-            axpy(&mut tmp, &y, half_dt, &k2);
-            self.rates(meas, &gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k3);
-            axpy(&mut tmp, &y, dt, &k3);
-            self.rates(meas, &gains, &store, delay, i, Sub::End, &tmp, &r_end, &mut k4);
+            axpy(&mut tmp[..d], &y[..d], half_dt, &k1[..d]);
+            self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k2);
+            axpy(&mut tmp[..d], &y[..d], half_dt, &k2[..d]);
+            self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k3);
+            axpy(&mut tmp[..d], &y[..d], dt, &k3[..d]);
+            self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::End, &tmp, &r_end, &mut k4);
             // The new state, its stages also the next grid row of the past;
             // a lane is finite while |x| < ∞ for all its numbers.
-            let inf = V::splat(f64::INFINITY);
-            let mut finite = V::mask([true; LANES]);
-            let row = store.w_row_mut(2 * i + 2);
-            for k in 0..d {
-                let next = y[k] + (k1[k] + (k2[k] + k3[k]) * 2.0 + k4[k]) * sixth_dt;
-                finite = V::and(finite, next.abs().lt(inf));
-                y_next[k] = next;
-                if k >= p {
-                    row[k - p] = next;
+            let finite = {
+                let inf = V::splat(f64::INFINITY);
+                let mut finite = V::mask([true; LANES]);
+                let row = &mut store.w_row_mut(2 * i + 2)[..q];
+                let (y, k1, k2, k3, k4, y_next) = (&y[..d], &k1[..d], &k2[..d], &k3[..d], &k4[..d], &mut y_next[..d]);
+                for k in 0..d {
+                    let next = y[k] + (k1[k] + (k2[k] + k3[k]) * 2.0 + k4[k]) * sixth_dt;
+                    finite = V::and(finite, next.abs().lt(inf));
+                    y_next[k] = next;
+                    if k >= p {
+                        row[k - p] = next;
+                    }
                 }
-            }
+                finite
+            };
             if V::any(V::not(finite)) {
                 let finite = V::flags(finite);
                 let blown: Mask = std::array::from_fn(|l| alive[l] && !finite[l]);
@@ -788,17 +815,21 @@ impl<R: Reference> PackedLoop<'_, R> {
             // jumps or the measurement does; the Hermite midpoint of the
             // stages and the command there.
             meas.draw(i + 1);
-            let u_next = self.rates(meas, &gains, &store, delay, i + 1, Sub::Start, &y_next, &r_end, &mut k1_next);
+            let u_next = self.rates::<V, Me, N>(meas, &gains, &store, delay, i + 1, Sub::Start, &y_next, &r_end, &mut k1_next);
             store.u_slots(i + 1)[0] = u_next;
             let jump = jumps[next_jump] == i + 1;
             next_jump += jump as usize;
             let one_sided = jump || Me::STEPWISE;
-            let u_end = if one_sided { self.rates(meas, &gains, &store, delay, i, Sub::End, &y_next, &r_end, &mut d1) } else { u_next };
-            let end_slope: &[V] = if one_sided { &d1 } else { &k1_next };
+            let u_end =
+                if one_sided { self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::End, &y_next, &r_end, &mut d1) } else { u_next };
+            let end_slope: &[V] = if one_sided { &d1[..d] } else { &k1_next[..d] };
             store.u_slots(i)[2] = u_end;
-            let row = store.w_row_mut(2 * i + 1);
-            for k in 0..q {
-                row[k] = hermite_lanes(y[p + k], k1[p + k], y_next[p + k], end_slope[p + k], dt);
+            {
+                let row = &mut store.w_row_mut(2 * i + 1)[..q];
+                let (y, k1, y_next) = (&y[..d], &k1[..d], &y_next[..d]);
+                for k in 0..q {
+                    row[k] = hermite_lanes(y[p + k], k1[p + k], y_next[p + k], end_slope[p + k], dt);
+                }
             }
             let u_mid = if cubic.interpolates(i) {
                 let u = |k: usize| store.u[k & store.mask][0];
@@ -818,6 +849,18 @@ impl<R: Reference> PackedLoop<'_, R> {
             u_i = u_next;
         }
         Ok(())
+    }
+}
+
+/// The chain's length: `N`, or where `N` is 0, `any` (its length at run
+/// time).
+#[inline(always)]
+fn stages<const N: usize>(any: usize) -> usize {
+    if N > 0 {
+        debug_assert_eq!(N, any, "the chain's length");
+        N
+    } else {
+        any
     }
 }
 
