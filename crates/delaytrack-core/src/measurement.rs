@@ -84,10 +84,7 @@ impl PoseNoise {
 
     /// The three standard normal draws of step `step`.
     pub fn draws(&self, step: usize) -> [f64; 3] {
-        let base = self.seed.wrapping_mul(SEED_MIX) ^ (step as u64).wrapping_mul(STEP_MIX);
-        let (a, b) = normal_pair(splitmix64(base), splitmix64(base ^ WORDS[1]));
-        let (c, _) = normal_pair(splitmix64(base ^ WORDS[2]), splitmix64(base ^ WORDS[3]));
-        [a, b, c]
+        draws_each(&[self.seed], step).map(|d| d[0])
     }
 
     /// The seed.
@@ -107,10 +104,12 @@ const SEED_MIX: u64 = 0x9E37_79B9_7F4A_7C15;
 const STEP_MIX: u64 = 0xD1B5_4A32_D192_ED03;
 const WORDS: [u64; 4] = [0, 0x5851_F42D_4C95_7F2D, 0x1405_7B7E_F767_814F, 0x2545_F491_4F6C_DD1D];
 
-/// [`PoseNoise::draws`] of step `step` for each of `L` seeds, number for
-/// number, written array by array: the hashing, the uniforms and the square
-/// roots vectorise, and the logarithms, sines and cosines are libm's, one
-/// lane at a time, as there.
+/// The three standard normal draws of step `step` for each of `L` seeds
+/// ([`PoseNoise::draws`] is one seed's): four SplitMix64 words of the seed
+/// and the step, two Box–Muller pairs, the last normal unused. Written
+/// array by array, so that the hashing, the uniforms and the square roots
+/// vectorise for several seeds; the logarithms, sines and cosines are
+/// libm's, one seed at a time.
 #[inline(always)]
 pub fn draws_each<const L: usize>(seeds: &[u64; L], step: usize) -> [[f64; L]; 3] {
     let step_word = (step as u64).wrapping_mul(STEP_MIX);
@@ -118,7 +117,7 @@ pub fn draws_each<const L: usize>(seeds: &[u64; L], step: usize) -> [[f64; L]; 3
     let word = |k: usize| base.map(|b| splitmix64(b ^ WORDS[k]));
     let (u1a, u2a) = (word(0).map(unit_open_low), word(1).map(unit));
     let (u1b, u2b) = (word(2).map(unit_open_low), word(3).map(unit));
-    // Box–Muller, as `normal_pair`: r = √(−2 ln u1), then r cos and r sin.
+    // Box–Muller: r = √(−2 ln u1), then r cos(2π u2) and r sin(2π u2).
     let radius = |u1: [f64; L]| u1.map(f64::ln).map(|l| (-2.0 * l).sqrt());
     let (ra, rb) = (radius(u1a), radius(u1b));
     let (mut a, mut b, mut c) = ([0.0; L], [0.0; L], [0.0; L]);
@@ -194,14 +193,6 @@ fn unit(b: u64) -> f64 {
     (b >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
-/// Two standard normals from two 64-bit words (Box–Muller).
-fn normal_pair(a: u64, b: u64) -> (f64, f64) {
-    let (u1, u2) = (unit_open_low(a), unit(b));
-    let r = (-2.0 * u1.ln()).sqrt();
-    let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-    (r * c, r * s)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -224,6 +215,22 @@ mod tests {
             // Standard errors: mean 1/√n ≈ 0.0022, variance √(2/n) ≈ 0.0032.
             assert!(mean.abs() < 0.01, "component {c}: mean {mean}");
             assert!((var - 1.0).abs() < 0.015, "component {c}: variance {var}");
+        }
+    }
+
+    #[test]
+    fn draws_are_the_generators_to_the_bit() {
+        // From an independent implementation of the generator in Python
+        // (integers for SplitMix64, `math.log`, `sqrt`, `cos`, `sin`: the
+        // same C library), as bit patterns.
+        let pinned: [(u64, usize, [u64; 3]); 3] = [
+            (0, 0, [0xbfb10f07e59e2807, 0xbfdf98633a9ea413, 0x3f853e5d7cf3da4e]),
+            (7, 123, [0xbfec30ba83c773c9, 0x3fe582bb4df095c4, 0xbfec3299d3779af2]),
+            (u64::MAX, 1 << 20, [0x3ff0fbb8699073c6, 0xbff81e596f80521b, 0x3f9a6c47b1c83977]),
+        ];
+        for (seed, step, bits) in pinned {
+            let d = PoseNoise::new(1e-3, 5e-3, seed).unwrap().draws(step);
+            assert_eq!(d.map(f64::to_bits), bits, "seed {seed} step {step}: {d:?}");
         }
     }
 
