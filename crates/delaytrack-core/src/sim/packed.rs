@@ -565,7 +565,10 @@ impl<V: Pack> Store<V> {
         self.w_row(piece.wrapping_sub(lag).wrapping_mul(2).wrapping_add(sub as usize))
     }
 
-    /// Every stored number of lane `from` copied into the lanes of `to`.
+    /// Every stored number of lane `from` copied into the lanes of `to`
+    /// (inlined, so that in AVX registers it compiles with the loop's CPU
+    /// features: out of line, each lane operation was a call).
+    #[inline(always)]
     fn copy_lane(&mut self, from: usize, to: V::Mask) {
         for v in self.w.iter_mut().chain(self.u.iter_mut().flatten().flatten()) {
             copy_lane(v, from, to);
