@@ -290,9 +290,10 @@ fn golden_max<F: FnMut(f64) -> f64>(mut f: F, mut a: f64, mut b: f64, iters: usi
 /// Search: `α` on a log grid over `λj·[10⁻², 10³]` (41 points), refined by
 /// golden-section in `ln α` between the best point's neighbours; for each
 /// `α`, `β = η/(2α)(1 + s)` by golden-section in `ln s ∈ [ln 10⁻¹⁰, ln 10⁴]`
-/// (the constraint `2αβ > η` is `s > 0`), and for each `β`, `ε ∈ (0, η)` by
-/// golden-section. The result is at most the supremum, which (module docs)
-/// is Corollary 1's `1/(λj e)`.
+/// (the constraint `2αβ > η` is `s > 0`), and `ε = η/2`, where
+/// `√(ε(η − ε))` and with it the first term of (24) is largest. The
+/// result is at most the supremum, which (module docs) is Corollary 1's
+/// `1/(λj e)`.
 ///
 /// **Why `P(t0) = 0`.** Lemma 2 only asks for *a* symmetric solution of (18).
 /// The stationary one, `P ≡ −η/(2α) I`, gives `p̄ = β − η/(2α)`, which
@@ -316,17 +317,12 @@ pub fn theorem1_hbar_max<W: Fn(f64) -> f64>(gains: &StageGains, omega: &W, horiz
     let heading = heading_hbar_max(gains);
     let eta = 1.0;
     let evaluations = std::cell::Cell::new(0usize);
-    // ε ∈ (0, η) for one (α, β, p̄): (ε, first term).
+    // ε ∈ (0, η) for one (α, β, p̄): (ε, first term). ε enters (24) only
+    // through √(ε(η − ε)), largest at ε = η/2, whatever α, β and p̄.
     let best_eps = |alpha: f64, beta: f64, p_bar: f64| {
-        golden_max(
-            |eps| {
-                evaluations.set(evaluations.get() + 1);
-                theorem1_first_term(alpha, beta, eps, eta, lam, p_bar).unwrap_or(f64::NEG_INFINITY)
-            },
-            0.0,
-            eta,
-            GOLDEN_ITERS,
-        )
+        evaluations.set(evaluations.get() + 1);
+        let eps = 0.5 * eta;
+        (eps, theorem1_first_term(alpha, beta, eps, eta, lam, p_bar).unwrap_or(f64::NEG_INFINITY))
     };
     // For one α: (best first term, β, ε, p̄), P integrated once.
     // The α grid below starts at λ/100, where (18) takes the most steps
