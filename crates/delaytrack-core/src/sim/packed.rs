@@ -651,12 +651,13 @@ impl<R: Reference> PackedLoop<'_, R> {
     }
 
     /// [`PackedLoop::run_in`] with the chain's length fixed when compiled
-    /// for the common chains measured exactly (one stage: the stability
-    /// map's; three: the paper's), so that the loops over the state unroll
-    /// and their bounds checks go (one thread, the paper's runs at 1 ms:
-    /// 1.28× the runs/s); any length otherwise. Only in AVX registers and
-    /// only these two: each fixed length is another whole copy of the loop
-    /// to compile.
+    /// for the common chains (one stage measured exactly: the stability
+    /// map's; three, measured exactly or with noise: the paper's and its
+    /// seed sweeps), so that the loops over the state unroll and their
+    /// bounds checks go (one thread, the paper's runs at 1 ms: 1.28× the
+    /// runs/s; its noisy runs on two threads: 1.05–1.10×); any length
+    /// otherwise. Only in AVX registers and only these three: each fixed
+    /// length is another whole copy of the loop to compile.
     #[inline(always)]
     fn run_staged<V: Pack, Me: PackedMeasurement, O: PackedObserver>(
         &self,
@@ -667,7 +668,7 @@ impl<R: Reference> PackedLoop<'_, R> {
     ) -> Result<(), SimError> {
         match (Me::STEPWISE, self.chain.gains.len()) {
             (false, 1) => self.run_in::<V, Me, O, 1>(meas, initial, grid, observer),
-            (false, 3) => self.run_in::<V, Me, O, 3>(meas, initial, grid, observer),
+            (_, 3) => self.run_in::<V, Me, O, 3>(meas, initial, grid, observer),
             _ => self.run_in::<V, Me, O, 0>(meas, initial, grid, observer),
         }
     }
