@@ -6,10 +6,12 @@ paper's scenario otherwise, 20 s per run: 10,000 closed-loop runs on the
 core's batch runner (rayon, GIL released). Prints the wall time of the
 simulations (median of ``--repeat``), the time of the whole call (bounds
 included), and what the map says about the bounds. Each repeat also runs the
-same 10,000 runs λ first, in the map's 50 chunks: the order before the map
+same 10,000 runs λ first, in 50 chunks: the order before the map
 went delay first, in which no chunk holds enough runs of one h̄ to pack them
 into SIMD lanes, so every run runs alone. The two alternate in this process
-and the bench prints the ratio. Writes ``bench/results/stability_map.json``; ``--figure PATH`` also
+and the bench prints the ratio. It also runs the map in 50 chunks, its
+default before it took one per ``MAP_CHUNK_RUNS`` runs (ten), and prints
+that ratio too. Writes ``bench/results/stability_map.json``; ``--figure PATH`` also
 draws the map (the README's ``docs/stability_map.png``).
 
     .venv/bin/python bench/stability_map.py [--repeat N] [--figure PATH]
@@ -68,7 +70,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--figure", type=Path, help="also write the map's PNG here")
     args = ap.parse_args()
-    sims, calls, cpus, steals, alones = [], [], [], [], []
+    sims, calls, cpus, steals, alones, fifties = [], [], [], [], [], []
     m = None
     for _ in range(args.repeat):
         s0, c0 = _steal_seconds(), time.process_time()
@@ -79,6 +81,9 @@ def main() -> None:
         s1 = _steal_seconds()
         steals.append(None if s0 is None or s1 is None else s1 - s0)
         sims.append(m.wall_time)
+        fifty = delaytrack.stability_map(chunks=50)
+        assert np.array_equal(fifty.converged, m.converged), "the chunks do not change a run"
+        fifties.append(fifty.wall_time)
         alone_s, alone_converged = _lambda_first_seconds(m)
         alones.append(alone_s)
         assert alone_converged == int(m.converged.sum()), "the runs alone classify as the map"
@@ -97,6 +102,8 @@ def main() -> None:
         "simulation_min_s": min(sims),
         "every_run_alone_median_s": statistics.median(alones),
         "alone_over_packed_median": statistics.median(a / p for a, p in zip(alones, sims, strict=True)),
+        "fifty_chunks_median_s": statistics.median(fifties),
+        "fifty_chunks_over_default_median": statistics.median(f / p for f, p in zip(fifties, sims, strict=True)),
         "call_median_s": statistics.median(calls),
         "process_cpu_median_s": statistics.median(cpus),
         "stolen_cpu_s": steals,
@@ -125,6 +132,10 @@ def main() -> None:
     print(
         f"  the same runs alone (lambda first, as before): {res['every_run_alone_median_s']:.2f} s (median; "
         f"{', '.join(f'{s:.2f}' for s in alones)}): {res['alone_over_packed_median']:.2f} x the packed map's time"
+    )
+    print(
+        f"  the map in 50 chunks (the default before): {res['fifty_chunks_median_s']:.2f} s (median; "
+        f"{', '.join(f'{s:.2f}' for s in fifties)}): {res['fifty_chunks_over_default_median']:.2f} x the default's time"
     )
     if all(s is not None for s in steals):
         print(f"  CPU time taken by the hypervisor during each call (steal): {', '.join(f'{s:.2f}' for s in steals)} s")

@@ -63,6 +63,8 @@ DEFAULT_STEP = 0.005
 """RK4 step of the simulated runs, s (every h̄ of a map is a multiple of it)."""
 DEFAULT_TOLERANCE = 1e-6
 """A run has converged when its prediction error stays below this over its final second."""
+MAP_CHUNK_RUNS = 1000
+"""Runs per chunk of :func:`stability_map` by default: the default 100 × 100 map in ten chunks."""
 
 
 # --- argument checks -----------------------------------------------------------
@@ -617,7 +619,7 @@ def stability_map(
     step: float = DEFAULT_STEP,
     tolerance: float = DEFAULT_TOLERANCE,
     progress: Progress | bool | None = None,
-    chunks: int = 50,
+    chunks: int | None = None,
 ) -> StabilityMap:
     """Simulates the closed loop over a grid and classifies every run.
 
@@ -644,9 +646,14 @@ def stability_map(
     progress : callable(done, total) or bool, optional
         Called after each chunk; ``True`` draws a bar on stderr
         (:func:`delaytrack.progress.bar`).
-    chunks : int
-        The grid runs in this many chunks (the GIL-free core runs each chunk
-        on all cores; progress is reported between them).
+    chunks : int, optional
+        The grid runs in this many chunks (default: one per
+        :data:`MAP_CHUNK_RUNS` runs, at least one). The GIL-free core runs
+        each chunk on all cores; progress is reported, and Ctrl-C seen,
+        between them. A chunk ends with its slowest group of runs while the
+        other cores wait, so fewer, larger chunks finish sooner (the default
+        map: 50 chunks took 1.15× the time of 10,
+        ``bench/stability_map.py``).
 
     Returns
     -------
@@ -704,10 +711,12 @@ def stability_map(
         "simulation.step": steps,
         "simulation.duration": _whole_duration(duration, steps),
     }
+    total = L * H
+    if chunks is None:
+        chunks = max(1, round(total / MAP_CHUNK_RUNS))
     if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
         raise scenario_error("chunks", f"must be an integer >= 1, not {chunks!r}")
     report: Progress | None = bar("stability map") if progress is True else (progress or None)
-    total = L * H
     parts: list[_BatchSummaries] = []
     bounds_cfg = base
     start = time.perf_counter()
@@ -745,6 +754,7 @@ __all__ = [
     "DEFAULT_DURATION",
     "DEFAULT_STEP",
     "DEFAULT_TOLERANCE",
+    "MAP_CHUNK_RUNS",
     "DesignReport",
     "ScenarioError",
     "StabilityMap",

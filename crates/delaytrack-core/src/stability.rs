@@ -291,9 +291,11 @@ fn golden_max<F: FnMut(f64) -> f64>(mut f: F, mut a: f64, mut b: f64, iters: usi
 /// golden-section in `ln α` between the best point's neighbours; for each
 /// `α`, `β = η/(2α)(1 + s)` by golden-section in `ln s ∈ [ln 10⁻¹⁰, ln 10⁴]`
 /// (the constraint `2αβ > η` is `s > 0`), and `ε = η/2`, where
-/// `√(ε(η − ε))` and with it the first term of (24) is largest. The
-/// result is at most the supremum, which (module docs) is Corollary 1's
-/// `1/(λj e)`.
+/// `√(ε(η − ε))` and with it the first term of (24) is largest. The search
+/// takes `p̄ = β`, exact along `P` from `P(t0) = 0` (module docs); the bound
+/// at its best point takes `p̄` from (18) integrated for `omega` (the same
+/// number, tested). The result is at most the supremum, which (module
+/// docs) is Corollary 1's `1/(λj e)`.
 ///
 /// **Why `P(t0) = 0`.** Lemma 2 only asks for *a* symmetric solution of (18).
 /// The stationary one, `P ≡ −η/(2α) I`, gives `p̄ = β − η/(2α)`, which
@@ -324,21 +326,16 @@ pub fn theorem1_hbar_max<W: Fn(f64) -> f64>(gains: &StageGains, omega: &W, horiz
         let eps = 0.5 * eta;
         (eps, theorem1_first_term(alpha, beta, eps, eta, lam, p_bar).unwrap_or(f64::NEG_INFINITY))
     };
-    // For one α: (best first term, β, ε, p̄), P integrated once.
-    // The α grid below starts at λ/100, where (18) takes the most steps
-    // (their number falls as α grows): one check for the whole search.
-    lemma2_grid(lam * 1e-2 * (1.0 - 1e-9), horizon)?;
-    let at_alpha = |alpha: f64| -> (f64, f64, f64, f64) {
-        let Ok(ext) = lemma2_extremes(omega, 0.0, alpha, eta, [0.0; 3], horizon) else {
-            // Not reached: every α searched is at least the one checked.
-            return (f64::NEG_INFINITY, f64::NAN, f64::NAN, f64::NAN);
-        };
+    // For one α: (best first term, β, ε), with p̄ = β. Along P from
+    // P(t0) = 0, P = z1 I with −η/(2α) < z1 ≤ 0 for any ω (module docs), so
+    // ‖P + βI‖ peaks at t0 at exactly β: the search needs no integration of
+    // (18), and its best point is then evaluated with P integrated.
+    let at_alpha = |alpha: f64| -> (f64, f64, f64) {
         let beta_of = |ls: f64| eta / (2.0 * alpha) * (1.0 + ls.exp());
-        let (ls, _) = golden_max(|ls| best_eps(alpha, beta_of(ls), ext.p_bar(beta_of(ls))).1, (1e-10f64).ln(), (1e4f64).ln(), GOLDEN_ITERS);
+        let (ls, _) = golden_max(|ls| best_eps(alpha, beta_of(ls), beta_of(ls)).1, (1e-10f64).ln(), (1e4f64).ln(), GOLDEN_ITERS);
         let beta = beta_of(ls);
-        let p_bar = ext.p_bar(beta);
-        let (eps, v) = best_eps(alpha, beta, p_bar);
-        (v, beta, eps, p_bar)
+        let (eps, v) = best_eps(alpha, beta, beta);
+        (v, beta, eps)
     };
     let grid: Vec<f64> = (0..41).map(|i| lam.ln() + (-2.0 + 5.0 * i as f64 / 40.0) * std::f64::consts::LN_10).collect();
     let values: Vec<f64> = grid.iter().map(|&la| at_alpha(la.exp()).0).collect();
@@ -349,7 +346,10 @@ pub fn theorem1_hbar_max<W: Fn(f64) -> f64>(gains: &StageGains, omega: &W, horiz
     let (la, _) = golden_max(|la| at_alpha(la.exp()).0, lo, hi, 25);
     let la = if at_alpha(la.exp()).0 >= values[k] { la } else { grid[k] };
     let alpha = la.exp();
-    let (first, beta, epsilon, p_bar) = at_alpha(alpha);
+    let (_, beta, _) = at_alpha(alpha);
+    // The bound at the best (α, β), p̄ from (18) integrated for ω(t).
+    let p_bar = lemma2_extremes(omega, 0.0, alpha, eta, [0.0; 3], horizon)?.p_bar(beta);
+    let (epsilon, first) = best_eps(alpha, beta, p_bar);
     Ok(Theorem1Bound {
         hbar_max: first.min(heading).max(0.0),
         first_term: first,
@@ -531,8 +531,8 @@ mod tests {
         for (alpha, horizon) in [(0.0, 1.0), (-1.0, 1.0), (f64::NAN, 1.0), (1.0, f64::INFINITY), (1.0, 0.0)] {
             assert!(lemma2_extremes(&lemniscate_omega, 0.0, alpha, 1.0, [0.0; 3], horizon).is_err(), "α = {alpha}, horizon = {horizon}");
         }
-        // λ = 1e-6: the α grid reaches 1e-8, where 1e9 s would take 2e10
-        // steps of 50 ms; refused (at once) rather than run for hours.
+        // λ = 1e-6 over 1e9 s: (18) at the best α, about λe, is 1.5e8
+        // steps of 50 ms; refused rather than run for minutes.
         let tiny = [1e-6; 3];
         let e = theorem1_hbar_max(&tiny, &lemniscate_omega, 1e9).unwrap_err();
         assert_eq!(e.key, "horizon");
@@ -589,7 +589,8 @@ mod tests {
             // Found where the analysis puts it: α = λe, ε = η/2, β → η/(2α).
             assert!((t1.alpha / (lam * E) - 1.0).abs() < 0.05, "α = {}", t1.alpha);
             assert!((t1.epsilon - 0.5).abs() < 1e-3 && 2.0 * t1.alpha * t1.beta > 1.0);
-            assert!((t1.p_bar - t1.beta).abs() < 1e-12 * t1.beta);
+            // p̄ from (18) integrated is β exactly, as the search takes it.
+            assert_eq!(t1.p_bar, t1.beta);
         }
         // In parallel, the same numbers in the same order.
         let gains: Vec<StageGains> = [0.6, 4.0, 25.0].iter().map(|&l| [l; 3]).collect();
