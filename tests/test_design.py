@@ -162,6 +162,12 @@ def test_batch_refuses_a_bad_scenario_naming_the_key():
             },
         )
     assert info.value.key == "simulation.step" and "run 1" in str(info.value)
+    # The runs are built in parallel; the error is still the first bad run's.
+    steps = np.full(600, 0.005)
+    steps[[401, 17, 233]] = -1.0
+    with pytest.raises(delaytrack.ScenarioError) as info:
+        _core.run_batch(delaytrack.paper_scenario(), {"simulation.step": steps})
+    assert info.value.key == "simulation.step" and "(run 17)" in str(info.value)
     with pytest.raises(delaytrack.ScenarioError):
         _core.run_batch(delaytrack.paper_scenario(), {"name": np.array([1.0])})
 

@@ -652,7 +652,7 @@ def stability_map(
         each chunk on all cores; progress is reported, and Ctrl-C seen,
         between them. A chunk ends with its slowest group of runs while the
         other cores wait, so fewer, larger chunks finish sooner (the default
-        map: 50 chunks took 1.15× the time of 10,
+        map in 50 chunks took 0.97–1.11× its time in 10,
         ``bench/stability_map.py``).
 
     Returns

@@ -219,6 +219,16 @@ impl KeySpec {
         self.key.split_once('.').map_or("", |(s, _)| s)
     }
 
+    /// Whether the key is in `section` (`""`: a top-level key), as
+    /// `section() == section` without searching the key for its dot (a
+    /// scenario's build asks it of every key).
+    pub fn is_in(&self, section: &str) -> bool {
+        if section.is_empty() {
+            return !self.key.contains('.');
+        }
+        self.key.len() > section.len() && self.key.as_bytes()[section.len()] == b'.' && self.key.starts_with(section)
+    }
+
     /// The key within its section.
     pub fn name(&self) -> &'static str {
         self.key.split_once('.').map_or(self.key, |(_, n)| n)
@@ -918,11 +928,15 @@ pub const KEYS: &[KeySpec] = &[
 
 /// The spec of a dotted key.
 pub fn key_spec(key: &str) -> Option<&'static KeySpec> {
-    KEYS.iter().find(|k| k.key == key)
+    key_index(key).map(|i| &KEYS[i])
 }
 
+/// Where `key` is in [`KEYS`], by a table built once: building a
+/// scenario looks up most keys, and a sweep builds thousands.
 fn key_index(key: &str) -> Option<usize> {
-    KEYS.iter().position(|k| k.key == key)
+    static INDEX: std::sync::LazyLock<std::collections::HashMap<&'static str, usize>> =
+        std::sync::LazyLock::new(|| KEYS.iter().enumerate().map(|(i, k)| (k.key, i)).collect());
+    INDEX.get(key).copied()
 }
 
 /// Whether `spec` belongs to the document's choices (see [`KeySpec::only`]).
@@ -1021,7 +1035,7 @@ impl Document {
         let section = KEYS[i].section();
         if value.is_some() && SECTIONS.iter().any(|s| s.name == section && s.off_when_absent) {
             for (j, spec) in KEYS.iter().enumerate() {
-                if spec.section() == section && self.values[j].is_none() {
+                if spec.is_in(section) && self.values[j].is_none() {
                     self.values[j] = spec.default.value();
                 }
             }
@@ -1038,7 +1052,7 @@ impl Document {
 
     /// Whether `section`'s keys are there (`[noise]` is off when absent).
     pub fn has_section(&self, section: &str) -> bool {
-        KEYS.iter().zip(&self.values).any(|(k, v)| k.section() == section && v.is_some())
+        KEYS.iter().zip(&self.values).any(|(k, v)| k.is_in(section) && v.is_some())
     }
 
     /// The document as a tree again: sections in file order, absent keys
@@ -1206,11 +1220,17 @@ mod tests {
         for (i, spec) in KEYS.iter().enumerate() {
             assert!(spec.section().is_empty() || SECTIONS.iter().any(|s| s.name == spec.section()), "{}", spec.key);
             assert!(!KEYS[..i].iter().any(|k| k.key == spec.key), "{} twice", spec.key);
+            assert_eq!(key_index(spec.key), Some(i), "{}", spec.key);
+            for section in SECTIONS.iter().map(|s| s.name).chain(["", "predicto", "predictor.gains"]) {
+                assert_eq!(spec.is_in(section), spec.section() == section, "{} in {section:?}", spec.key);
+            }
             // A key of a section held as one object has no field of its
             // own; every other key has one.
             let object = SECTIONS.iter().any(|s| s.name == spec.section() && !s.field.is_empty());
             assert_eq!(spec.field.is_empty(), object, "{}", spec.key);
         }
+        assert_eq!(key_index("predictor"), None);
+        assert_eq!(key_index("predictor.gain"), None);
     }
 
     #[test]

@@ -162,12 +162,8 @@ fn run_batch<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let rows = override_rows(overrides)?;
     let base = &config.inner;
-    let mut scenarios = Vec::with_capacity(rows.len());
-    for (i, row) in rows.iter().enumerate() {
-        let run = if row.is_empty() { Ok(base.clone()) } else { base.with_values(row) };
-        let run = run.map_err(|e| scenario_error(py, &e.key, &format!("{} (run {i})", e.problem)))?;
-        scenarios.push(run);
-    }
+    let scenarios =
+        py.detach(|| base.with_values_each(&rows)).map_err(|(i, e)| scenario_error(py, &e.key, &format!("{} (run {i})", e.problem)))?;
     let options = core::SummaryOptions { tolerance, final_window, settle_radius, blow_up, tail, ..Default::default() };
     let summaries = py
         .detach(|| core::batch::run_batch_valid(&scenarios, &options))

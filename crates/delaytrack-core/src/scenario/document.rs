@@ -296,6 +296,17 @@ impl ValidScenario {
         Self::built(document, reference, feasibility)
     }
 
+    /// [`ValidScenario::with_values`] of every row, on rayon's pool (a sweep
+    /// builds thousands of runs; validated one by one they took a tenth of a
+    /// short map's time on one core). The runs in the rows' order, or the
+    /// first row, by index, that fails and why.
+    pub fn with_values_each(&self, rows: &[Vec<(&str, Value)>]) -> Result<Vec<Self>, (usize, ConfigError)> {
+        use rayon::prelude::*;
+        let runs: Vec<Result<Self, ConfigError>> =
+            rows.par_iter().map(|row| if row.is_empty() { Ok(self.clone()) } else { self.with_values(row) }).collect();
+        runs.into_iter().enumerate().map(|(i, run)| run.map_err(|e| (i, e))).collect()
+    }
+
     /// A copy with section `name` replaced by `table` (the keys of a whole
     /// `[reference]`, say), validated again.
     pub fn with_section(&self, name: &str, table: &Value) -> Result<Self, ConfigError> {
