@@ -9,6 +9,10 @@ released, each run summarised, no trajectory kept), at two RK4 steps:
   accuracy (1e-6) for the solver comparison;
 * Δ = 1 ms, the scenario file's own step (end-state error ~1e-14).
 
+Each batch runs once untimed before its timed repeats: the first batch in
+a process ran up to 1.9× slower (the thread pool's start, the first touch
+of memory), a cost a sweep of many batches pays once.
+
 Also times one run on one thread (``RAYON_NUM_THREADS=1`` in a child
 process) for the time per step, against a floor from counting the
 floating-point operations a step cannot do without (paper scenario, n = 3,
@@ -79,6 +83,9 @@ def batch(step: float, runs: int, repeat: int) -> dict:
     pose = np.asarray(s.initial_pose) + rng.uniform(-0.05, 0.05, size=(runs, 3))
     cols = {"simulation.step": np.full(runs, step), "robot.initial_pose": np.ascontiguousarray(pose)}
     config = s
+    # One batch untimed first: the thread pool's start and the first touch
+    # of the memory go to it, as a sweep of many batches pays them once.
+    _core.run_batch(config, cols)
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
