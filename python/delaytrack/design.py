@@ -651,9 +651,9 @@ def stability_map(
         :data:`MAP_CHUNK_RUNS` runs, at least one). The GIL-free core runs
         each chunk on all cores; progress is reported, and Ctrl-C seen,
         between them. A chunk ends with its slowest group of runs while the
-        other cores wait, so fewer, larger chunks finish sooner (the default
-        map in 50 chunks took 0.97–1.11× its time in 10,
-        ``bench/stability_map.py``).
+        other cores wait, so each chunk costs up to a group's time (the
+        default map in 50 chunks took 0.97–1.11× its time in ten, within
+        the host's noise: ``bench/stability_map.py``).
 
     Returns
     -------
