@@ -319,19 +319,47 @@ fn sin_cos_sinc_long<V: Pack>(x: V) -> (V, V, V) {
     let short = a.lt(V::splat(SMALL));
     // Off the series but within π/4: a large tracking error, early in a
     // run; beyond: a run turning away, or blowing up.
-    let (ss, cs, qs) = series(x);
-    let (sk, ck, qk) = kernels(x);
-    let long = V::not(short);
-    let (mut s, mut c, mut q) = (ss.pick(long, sk), cs.pick(long, ck), qs.pick(long, qk));
     let far = V::not(a.le(V::splat(PIO4)));
-    if V::any(far) {
-        let Some((sr, cr)) = reduced(x, far) else {
-            let (s, c, q) = sin_cos_sinc_apart(x.to_array());
-            return (V::from_array(s), V::from_array(c), V::from_array(q));
-        };
-        (s, c, q) = (s.pick(far, sr), c.pick(far, cr), q.pick(far, sr / x));
+    let (s, c, q) = if !V::any(far) {
+        kernels(x)
+    } else if let Some(t) = reduced_sinc(x, far) {
+        t
+    } else {
+        let (s, c, q) = sin_cos_sinc_apart(x.to_array());
+        return (V::from_array(s), V::from_array(c), V::from_array(q));
+    };
+    let (ss, cs, qs) = series(x);
+    (s.pick(short, ss), c.pick(short, cs), q.pick(short, qs))
+}
+
+/// [`sin_cos_sinc_lanes`] off the short series with a lane past π/4: every
+/// lane through one reduction by π/2 and one set of kernels. A lane within
+/// π/4 reduces to `n = 0`, `y0 = x`, `y1 = 0`, where `k_cos(y0, y1)` is
+/// `kernels`' cosine operation for operation and `k_sin`'s polynomial is
+/// `kernels`' too, from which its sine and sinc are formed as there; a lane
+/// beyond takes `sin_cos`'s reduced sine and cosine, and their sine over
+/// `x`. `None` where [`reduced`] would be (and where a lane within π/4
+/// would not reduce to `n = 0`).
+#[inline(always)]
+fn reduced_sinc<V: Pack>(x: V, far: V::Mask) -> Option<(V, V, V)> {
+    let (f, y0, y1, first_step) = reduction(x);
+    let whole_turn = f.abs().lt(V::splat(0.5));
+    if V::any(V::and(far, V::not(first_step))) || V::any(V::and(V::not(far), V::not(whole_turn))) {
+        return None;
     }
-    (s, c, q)
+    let z = y0 * y0;
+    let w = z * z;
+    let r = z * (z * S4 + S3) + S2 + z * w * (z * S6 + S5);
+    // Within π/4, `kernels`' sine and sinc (y0 = x).
+    let qn = z * r + S1;
+    let (sin_near, sinc_near) = (y0 + z * y0 * qn, z * qn + 1.0);
+    // Beyond, fdlibm's `k_sin(y0, y1)` (`k_sin_lanes`, its polynomial shared).
+    let v = z * y0;
+    let s = y0 - ((z * (y1 * 0.5 - v * r) - y1) - v * S1);
+    let c = k_cos_lanes(y0, y1);
+    let (sin, cos) = quadrant(f, s, c);
+    let near = V::not(far);
+    Some((sin.pick(near, sin_near), cos, (sin / x).pick(near, sinc_near)))
 }
 
 /// `sin_cos(x)` of each lane (`fastmath::sin_cos`, bit for bit): the
@@ -374,29 +402,42 @@ fn sin_cos_far<V: Pack>(x: V) -> (V, V) {
 /// a multiple of π/2, where `sin_cos` takes 33 more bits of π/2).
 #[inline(always)]
 fn reduced<V: Pack>(x: V, far: V::Mask) -> Option<(V, V)> {
+    let (f, y0, y1, first_step) = reduction(x);
+    if V::any(V::and(far, V::not(first_step))) {
+        return None;
+    }
+    Some(quadrant(f, k_sin_lanes(y0, y1), k_cos_lanes(y0, y1)))
+}
+
+/// `sin_cos`'s medium reduction `x = n·π/2 + (y0 + y1)`: `(n, y0, y1)`, and
+/// the lanes its first step takes. `sin_cos` refines when y0's exponent is
+/// more than 16 below x's, which implies |y0| < 2⁻¹⁶|x| (exact: a power of
+/// two): a lane past that bound takes the first step alone, as there.
+#[inline(always)]
+fn reduction<V: Pack>(x: V) -> (V, V, V, V::Mask) {
     let a = x.abs();
     let f = x * INVPIO2 + TOINT - TOINT;
     let r = x - f * PIO2_1;
     let w = f * PIO2_1T;
     let y0 = r - w;
     let y1 = (r - y0) - w;
-    // `sin_cos` refines when y0's exponent is more than 16 below x's, which
-    // implies |y0| < 2⁻¹⁶|x| (exact: a power of two): a lane past that
-    // bound takes the first step alone, as there.
     let b = y0.abs();
     let first_step = V::and(V::and(a.lt(V::splat(MEDIUM)), b.le(V::splat(PIO4))), (a * (1.0 / 65_536.0)).le(b));
-    if V::any(V::and(far, V::not(first_step))) {
-        return None;
-    }
-    let (s, c) = (k_sin_lanes(y0, y1), k_cos_lanes(y0, y1));
-    // n mod 4 from `g = n − 4·round(n/4)` in {−2, …, 2}, all exact.
+    (f, y0, y1, first_step)
+}
+
+/// `(sin x, cos x)` from the kernels `s`, `c` of the reduced argument, by
+/// the quadrant of `n` (`f`): n mod 4 from `g = n − 4·round(n/4)` in
+/// {−2, …, 2}, all exact.
+#[inline(always)]
+fn quadrant<V: Pack>(f: V, s: V, c: V) -> (V, V) {
     let g = f - (f * 0.25 + TOINT - TOINT) * 4.0;
     let q1 = V::and(V::splat(0.5).lt(g), g.lt(V::splat(1.5)));
     let q2 = V::splat(1.5).lt(g.abs());
     let q3 = V::and(V::splat(-1.5).lt(g), g.lt(V::splat(-0.5)));
     let sin = s.pick(q1, c).pick(q2, -s).pick(q3, -c);
     let cos = c.pick(q1, -s).pick(q2, -c).pick(q3, s);
-    Some((sin, cos))
+    (sin, cos)
 }
 
 /// fdlibm's `k_sin(x, y)`, `sin(x + y)` for `|x + y| ≤ π/4`, lane by lane.
