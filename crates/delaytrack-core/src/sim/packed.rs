@@ -348,14 +348,10 @@ fn reduced_sinc<V: Pack>(x: V, far: V::Mask) -> Option<(V, V, V)> {
         return None;
     }
     let z = y0 * y0;
-    let w = z * z;
-    let r = z * (z * S4 + S3) + S2 + z * w * (z * S6 + S5);
-    // Within π/4, `kernels`' sine and sinc (y0 = x).
-    let qn = z * r + S1;
-    let (sin_near, sinc_near) = (y0 + z * y0 * qn, z * qn + 1.0);
-    // Beyond, fdlibm's `k_sin(y0, y1)` (`k_sin_lanes`, its polynomial shared).
-    let v = z * y0;
-    let s = y0 - ((z * (y1 * 0.5 - v * r) - y1) - v * S1);
+    let r = sin_poly(z);
+    // Within π/4, `kernels`' sine and sinc (y0 = x); beyond, `k_sin(y0, y1)`.
+    let (sin_near, sinc_near) = sin_sinc_within(y0, z, r);
+    let s = k_sin_of(y0, y1, z, r);
     let c = k_cos_lanes(y0, y1);
     let (sin, cos) = quadrant(f, s, c);
     let near = V::not(far);
@@ -444,10 +440,28 @@ fn quadrant<V: Pack>(f: V, s: V, c: V) -> (V, V) {
 #[inline(always)]
 fn k_sin_lanes<V: Pack>(x: V, y: V) -> V {
     let z = x * x;
+    k_sin_of(x, y, z, sin_poly(z))
+}
+
+/// fdlibm's sine polynomial `r` of `z = x²` (`k_sin`'s and `k_sin_sinc`'s).
+#[inline(always)]
+fn sin_poly<V: Pack>(z: V) -> V {
     let w = z * z;
-    let r = z * (z * S4 + S3) + S2 + z * w * (z * S6 + S5);
+    z * (z * S4 + S3) + S2 + z * w * (z * S6 + S5)
+}
+
+/// `k_sin(x, y)` from `z = x²` and its polynomial `r`.
+#[inline(always)]
+fn k_sin_of<V: Pack>(x: V, y: V, z: V, r: V) -> V {
     let v = z * x;
     x - ((z * (y * 0.5 - v * r) - y) - v * S1)
+}
+
+/// `k_sin_sinc(x)`'s `(sin x, sin(x)/x)` from `z = x²` and its polynomial `r`.
+#[inline(always)]
+fn sin_sinc_within<V: Pack>(x: V, z: V, r: V) -> (V, V) {
+    let q = z * r + S1;
+    (x + z * x * q, z * q + 1.0)
 }
 
 /// fdlibm's `k_cos(x, y)`, `cos(x + y)` for `|x + y| ≤ π/4`, lane by lane.
@@ -478,15 +492,9 @@ fn series<V: Pack>(x: V) -> (V, V, V) {
 #[inline(always)]
 fn kernels<V: Pack>(x: V) -> (V, V, V) {
     let z = x * x;
-    let w = z * z;
-    let r = z * (z * S4 + S3) + S2 + z * w * (z * S6 + S5);
-    let q = z * r + S1;
-    let (sin, sinc) = (x + z * x * q, z * q + 1.0);
-    let r = z * (z * (z * C3 + C2) + C1) + w * w * (z * (z * C6 + C5) + C4);
-    let hz = z * 0.5;
-    let w = V::splat(1.0) - hz;
-    let cos = w + (((V::splat(1.0) - w) - hz) + (z * r - x * 0.0));
-    (sin, cos, sinc)
+    let (sin, sinc) = sin_sinc_within(x, z, sin_poly(z));
+    // `k_cos(x, 0)`, operation for operation (its `x·y` is `x·0`).
+    (sin, k_cos_lanes(x, V::splat(0.0)), sinc)
 }
 
 /// [`sin_cos_lanes`] lane by lane, for lanes its reduction does not take
