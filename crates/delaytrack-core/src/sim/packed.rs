@@ -301,7 +301,7 @@ fn wrap_general<V: Pack>(a: V) -> V {
 /// `(sin x, cos x, sin(x)/x)` of each lane, as the law's
 /// `sin_cos_sinc_with::<Unfused>` gives them: its short series for
 /// `|x| < 1/16`, fdlibm's kernels up to π/4, and beyond, `sin_cos`'s
-/// reduction by π/2 ([`reduced`]); a lane that reduction does not take
+/// reduction by π/2 ([`one_reduction`]); a lane that reduction does not take
 /// (rare) sends every lane through the function itself, lane by lane.
 #[inline(always)]
 pub fn sin_cos_sinc_lanes<V: Pack>(x: V) -> (V, V, V) {
@@ -333,15 +333,37 @@ fn sin_cos_sinc_long<V: Pack>(x: V) -> (V, V, V) {
 }
 
 /// [`sin_cos_sinc_lanes`] off the short series with a lane past π/4: every
-/// lane through one reduction by π/2 and one set of kernels. A lane within
-/// π/4 reduces to `n = 0`, `y0 = x`, `y1 = 0`, where `k_cos(y0, y1)` is
-/// `kernels`' cosine operation for operation and `k_sin`'s polynomial is
-/// `kernels`' too, from which its sine and sinc are formed as there; a lane
-/// beyond takes `sin_cos`'s reduced sine and cosine, and their sine over
-/// `x`. `None` where [`reduced`] would be (and where a lane within π/4
-/// would not reduce to `n = 0`).
+/// lane through [`one_reduction`], a lane beyond π/4 taking the sine over
+/// `x` for its sinc.
 #[inline(always)]
 fn reduced_sinc<V: Pack>(x: V, far: V::Mask) -> Option<(V, V, V)> {
+    let r = one_reduction(x, far)?;
+    let near = V::not(far);
+    Some((r.sin.pick(near, r.sin_near), r.cos, (r.sin / x).pick(near, r.sinc_near)))
+}
+
+/// What [`one_reduction`] gives every lane: `sin_cos`'s reduced sine and
+/// cosine, and the kernels' sine and sinc of a lane within π/4.
+struct Reduced<V> {
+    sin: V,
+    cos: V,
+    sin_near: V,
+    sinc_near: V,
+}
+
+/// Every lane through one reduction by π/2 and one set of kernels, where a
+/// lane is past π/4 (`far`). A lane within π/4 reduces to `n = 0`,
+/// `y0 = x`, `y1 = 0`, where `k_cos(y0, y1)` is `kernels`' cosine operation
+/// for operation and `k_sin`'s polynomial is `kernels`' too, from which
+/// its sine and sinc are formed as there (`sin_near`, `sinc_near`); a lane
+/// beyond takes `sin_cos`'s reduced sine and cosine. `None` when a lane
+/// of `far` needs more than the reduction's first step takes (`|x|` beyond
+/// the medium range or NaN, a nearest `n` off by one, only under directed
+/// rounding, or `y0` small against `x`: `x` near a multiple of π/2, where
+/// `sin_cos` takes 33 more bits of π/2), or when a lane within π/4 would
+/// not reduce to `n = 0`.
+#[inline(always)]
+fn one_reduction<V: Pack>(x: V, far: V::Mask) -> Option<Reduced<V>> {
     let (f, y0, y1, first_step) = reduction(x);
     let whole_turn = f.abs().lt(V::splat(0.5));
     if V::any(V::and(far, V::not(first_step))) || V::any(V::and(V::not(far), V::not(whole_turn))) {
@@ -354,8 +376,7 @@ fn reduced_sinc<V: Pack>(x: V, far: V::Mask) -> Option<(V, V, V)> {
     let s = k_sin_of(y0, y1, z, r);
     let c = k_cos_lanes(y0, y1);
     let (sin, cos) = quadrant(f, s, c);
-    let near = V::not(far);
-    Some((sin.pick(near, sin_near), cos, (sin / x).pick(near, sinc_near)))
+    Some(Reduced { sin, cos, sin_near, sinc_near })
 }
 
 /// `sin_cos(x)` of each lane (`fastmath::sin_cos`, bit for bit): the
@@ -378,31 +399,17 @@ fn within_pio4<V: Pack>(x: V) -> (V, V) {
     (s.pick(tiny, x), c.pick(tiny, V::splat(1.0)))
 }
 
-/// [`sin_cos_lanes`] where a lane is past π/4 (out of line: [`Pack`]).
+/// [`sin_cos_lanes`] where a lane is past π/4 (out of line: [`Pack`]):
+/// every lane through [`one_reduction`], `x` and 1 below [`TINY`].
 #[inline(always)]
 fn sin_cos_far<V: Pack>(x: V) -> (V, V) {
     let far = V::not(x.abs().le(V::splat(PIO4)));
-    let (s, c) = within_pio4(x);
-    let Some((sr, cr)) = reduced(x, far) else {
+    let Some(r) = one_reduction(x, far) else {
         let (s, c) = sin_cos_apart(x.to_array());
         return (V::from_array(s), V::from_array(c));
     };
-    (s.pick(far, sr), c.pick(far, cr))
-}
-
-/// `sin_cos(x)` for the lanes of `far` (`|x| > π/4`) by its medium
-/// reduction `x = n·π/2 + (y0 + y1)` and the kernels of `y0 + y1`, operation
-/// for operation; `None` when a lane of `far` needs more than its first
-/// step takes: `|x|` beyond the medium range or NaN, a nearest `n` off by
-/// one (only under directed rounding), or `y0` small against `x` (`x` near
-/// a multiple of π/2, where `sin_cos` takes 33 more bits of π/2).
-#[inline(always)]
-fn reduced<V: Pack>(x: V, far: V::Mask) -> Option<(V, V)> {
-    let (f, y0, y1, first_step) = reduction(x);
-    if V::any(V::and(far, V::not(first_step))) {
-        return None;
-    }
-    Some(quadrant(f, k_sin_lanes(y0, y1), k_cos_lanes(y0, y1)))
+    let tiny = x.abs().lt(V::splat(TINY));
+    (r.sin.pick(V::not(far), r.sin_near).pick(tiny, x), r.cos.pick(tiny, V::splat(1.0)))
 }
 
 /// `sin_cos`'s medium reduction `x = n·π/2 + (y0 + y1)`: `(n, y0, y1)`, and
@@ -434,13 +441,6 @@ fn quadrant<V: Pack>(f: V, s: V, c: V) -> (V, V) {
     let sin = s.pick(q1, c).pick(q2, -s).pick(q3, -c);
     let cos = c.pick(q1, -s).pick(q2, -c).pick(q3, s);
     (sin, cos)
-}
-
-/// fdlibm's `k_sin(x, y)`, `sin(x + y)` for `|x + y| ≤ π/4`, lane by lane.
-#[inline(always)]
-fn k_sin_lanes<V: Pack>(x: V, y: V) -> V {
-    let z = x * x;
-    k_sin_of(x, y, z, sin_poly(z))
 }
 
 /// fdlibm's sine polynomial `r` of `z = x²` (`k_sin`'s and `k_sin_sinc`'s).
