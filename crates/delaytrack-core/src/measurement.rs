@@ -7,6 +7,12 @@
 //! and `k`, so a run is reproducible bit for bit. The only state is a cache
 //! of the last two steps' draws (the simulator asks several times a step),
 //! which changes no result.
+//!
+//! A step's draws are Box–Muller's, through the logarithm and the sine and
+//! cosine of a turn of [`gaussian`]: the project's own arithmetic, so that
+//! a seed draws the same noise on every platform.
+
+mod gaussian;
 
 use std::cell::Cell;
 
@@ -106,27 +112,28 @@ const WORDS: [u64; 4] = [0, 0x5851_F42D_4C95_7F2D, 0x1405_7B7E_F767_814F, 0x2545
 
 /// The three standard normal draws of step `step` for each of `L` seeds
 /// ([`PoseNoise::draws`] is one seed's): four SplitMix64 words of the seed
-/// and the step, two Box–Muller pairs, the last normal unused. Written
-/// array by array, so that the hashing, the uniforms and the square roots
-/// vectorise for several seeds; the logarithms, sines and cosines are
-/// libm's, one seed at a time.
+/// and the step, two Box–Muller pairs, the last normal unused. One loop
+/// over the seeds without branches, inlined into its caller, so that for
+/// several seeds (the packed loop's lanes) it compiles to vector code for
+/// the caller's CPU (not through `array::map`, which stays out of line);
+/// each seed's draws are the same operations as alone.
 #[inline(always)]
 pub fn draws_each<const L: usize>(seeds: &[u64; L], step: usize) -> [[f64; L]; 3] {
     let step_word = (step as u64).wrapping_mul(STEP_MIX);
-    let base: [u64; L] = seeds.map(|s| s.wrapping_mul(SEED_MIX) ^ step_word);
-    let word = |k: usize| base.map(|b| splitmix64(b ^ WORDS[k]));
-    let (u1a, u2a) = (word(0).map(unit_open_low), word(1).map(unit));
-    let (u1b, u2b) = (word(2).map(unit_open_low), word(3).map(unit));
-    // Box–Muller: r = √(−2 ln u1), then r cos(2π u2) and r sin(2π u2).
-    let radius = |u1: [f64; L]| u1.map(f64::ln).map(|l| (-2.0 * l).sqrt());
-    let (ra, rb) = (radius(u1a), radius(u1b));
-    let (mut a, mut b, mut c) = ([0.0; L], [0.0; L], [0.0; L]);
-    for l in 0..L {
-        let (s, co) = (std::f64::consts::TAU * u2a[l]).sin_cos();
-        (a[l], b[l]) = (ra[l] * co, ra[l] * s);
-        c[l] = rb[l] * (std::f64::consts::TAU * u2b[l]).cos();
+    let mut draws = [[0.0; L]; 3];
+    for (l, seed) in seeds.iter().enumerate() {
+        let base = seed.wrapping_mul(SEED_MIX) ^ step_word;
+        let word = |k: usize| splitmix64(base ^ WORDS[k]);
+        let (u1a, u2a) = (unit_open_low(word(0)), unit(word(1)));
+        let (u1b, u2b) = (unit_open_low(word(2)), unit(word(3)));
+        // Box–Muller: r = √(−2 ln u1), then r cos(2π u2) and r sin(2π u2).
+        let (ra, rb) = ((-2.0 * gaussian::ln(u1a)).sqrt(), (-2.0 * gaussian::ln(u1b)).sqrt());
+        let (sin_a, cos_a) = gaussian::sin_cos_turn(u2a);
+        draws[0][l] = ra * cos_a;
+        draws[1][l] = ra * sin_a;
+        draws[2][l] = rb * gaussian::sin_cos_turn(u2b).1;
     }
-    [a, b, c]
+    draws
 }
 
 impl PoseNoise {
@@ -221,12 +228,13 @@ mod tests {
     #[test]
     fn draws_are_the_generators_to_the_bit() {
         // From an independent implementation of the generator in Python
-        // (integers for SplitMix64, `math.log`, `sqrt`, `cos`, `sin`: the
-        // same C library), as bit patterns.
+        // (integers for SplitMix64; Python's IEEE doubles for the uniforms,
+        // `math.sqrt`, and the logarithm and the sine and cosine of a turn
+        // written out from their formulas), as bit patterns.
         let pinned: [(u64, usize, [u64; 3]); 3] = [
-            (0, 0, [0xbfb10f07e59e2807, 0xbfdf98633a9ea413, 0x3f853e5d7cf3da4e]),
-            (7, 123, [0xbfec30ba83c773c9, 0x3fe582bb4df095c4, 0xbfec3299d3779af2]),
-            (u64::MAX, 1 << 20, [0x3ff0fbb8699073c6, 0xbff81e596f80521b, 0x3f9a6c47b1c83977]),
+            (0, 0, [0xbfb10f07e59e280e, 0xbfdf98633a9ea413, 0x3f853e5d7cf3da31]),
+            (7, 123, [0xbfec30ba83c773cb, 0x3fe582bb4df095c2, 0xbfec3299d3779af3]),
+            (u64::MAX, 1 << 20, [0x3ff0fbb8699073c9, 0xbff81e596f805219, 0x3f9a6c47b1c83974]),
         ];
         for (seed, step, bits) in pinned {
             let d = PoseNoise::new(1e-3, 5e-3, seed).unwrap().draws(step);
