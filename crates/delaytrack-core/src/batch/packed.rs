@@ -595,6 +595,11 @@ mod tests {
             })
             .collect();
         check_group(&lanes, &SummaryOptions::default());
+        // One stage (its input the command now, no lag), some blowing up:
+        // the end slope that reuses the next step's first slope.
+        let lanes: Vec<Scenario> =
+            [1.0, 2.5, 6.0, 9.0, 1.5, 12.0, 4.0, 20.0].map(map_run).into_iter().zip(30..).map(|(s, k)| noisy(s, k)).collect();
+        check_group(&lanes, &SummaryOptions::default());
     }
 
     #[test]

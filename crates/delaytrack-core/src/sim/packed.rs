@@ -625,6 +625,16 @@ impl<V: Pack> Store<V> {
     }
 }
 
+/// Stage j's right-hand side (10)–(12) into `o`: its input `u`, its state
+/// `w` now and `wd` h̄ ago, its gains `l`, and `prev` the stage before it
+/// now (the measured ξr for the first).
+#[inline(always)]
+fn stage_rates<V: Pack>(u: [V; 2], w: &[V], wd: &[V], l: &[V; 3], prev: [V; 3], o: &mut [V]) {
+    o[0] = u[0] + u[1] * w[1] + l[0] * (prev[0] - wd[0]);
+    o[1] = -u[1] * w[0] + l[1] * (prev[1] - wd[1]);
+    o[2] = u[1] + l[2] * (prev[2] - wd[2]);
+}
+
 /// Lane `from` of `v` copied into the lanes of `to`.
 #[inline(always)]
 fn copy_lane<V: Pack>(v: &mut V, from: usize, to: V::Mask) {
@@ -757,13 +767,44 @@ impl<R: Reference> PackedLoop<'_, R> {
         for (j, l) in chain.iter().enumerate() {
             let u = store.input(piece, sub, (n - 1 - j) * m, u_now);
             let (w, wd) = (&y[3 + 3 * j..6 + 3 * j], &delayed[3 * j..3 * j + 3]);
-            let o = &mut out[3 + 3 * j..6 + 3 * j];
-            o[0] = u[0] + u[1] * w[1] + l[0] * (prev[0] - wd[0]);
-            o[1] = -u[1] * w[0] + l[1] * (prev[1] - wd[1]);
-            o[2] = u[1] + l[2] * (prev[2] - wd[2]);
+            stage_rates(u, w, wd, l, prev, &mut out[3 + 3 * j..6 + 3 * j]);
             prev = [w[0], w[1], w[2]];
         }
         u_now
+    }
+
+    /// The one-sided end slope of step `piece`'s first stage ([`Self::rates`]
+    /// at `Sub::End` of the state `y` that ends it, into `out[3..6]`) where
+    /// the measurement jumps at every step and no delayed input jumps at
+    /// this step's end. There the state, its past, the reference, the
+    /// command `u_now` and every delayed input are the numbers that the
+    /// next step's first slope (`rates` at `Sub::Start` of step
+    /// `piece + 1`, the same state) reads: a step's command at its end and
+    /// at the next one's start are the law of one state, stored in two
+    /// slots. So the later stages' end slopes are that first slope's, bit
+    /// for bit, and only the first stage, which reads this step's
+    /// measurement instead of the next one's, is evaluated again, by
+    /// `rates`' own operations: a whole evaluation's law, plant and chain
+    /// saved. (The plant's end slope is not needed: it serves the stages'
+    /// Hermite midpoint.)
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn end_slope_stepwise<V: Pack, Me: PackedMeasurement, const N: usize>(
+        &self,
+        meas: &Me,
+        gains: &Gains<V>,
+        store: &Store<V>,
+        piece: usize,
+        y: &[V],
+        u_now: [V; 2],
+        out: &mut [V],
+    ) {
+        let n = stages::<N>(gains.chain.len());
+        let m = self.chain.steps_per_stage;
+        let u = store.input(piece, Sub::End, (n - 1) * m, u_now);
+        let wd = &store.state(piece, Sub::End, m)[..3];
+        let measured = meas.measure(piece, [y[0], y[1], y[2]]);
+        stage_rates(u, &y[3..6], wd, &gains.chain[0], measured, &mut out[3..6]);
     }
 
     /// The loop of [`super::ClosedLoop`]'s portable integrator, every number
@@ -872,16 +913,25 @@ impl<R: Reference> PackedLoop<'_, R> {
             store.u_slots(i + 1)[0] = u_next;
             let jump = jumps[next_jump] == i + 1;
             next_jump += jump as usize;
-            let one_sided = jump || Me::STEPWISE;
-            let u_end =
-                if one_sided { self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::End, &y_next, &r_end, &mut d1) } else { u_next };
-            let end_slope: &[V] = if one_sided { &d1[..d] } else { &k1_next[..d] };
+            // The end slope of the first stage and of the later ones: all
+            // `d1` where an input jumps, the first stage's alone in `d1`
+            // where only the measurement does (`end_slope_stepwise`).
+            let (u_end, first_end, later_end) = if jump {
+                let u_end = self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::End, &y_next, &r_end, &mut d1);
+                (u_end, &d1, &d1)
+            } else if Me::STEPWISE {
+                self.end_slope_stepwise::<V, Me, N>(meas, &gains, &store, i, &y_next, u_next, &mut d1);
+                (u_next, &d1, &k1_next)
+            } else {
+                (u_next, &k1_next, &k1_next)
+            };
             store.u_slots(i)[2] = u_end;
             {
                 let row = &mut store.w_row_mut(2 * i + 1)[..q];
                 let (y, k1, y_next) = (&y[..d], &k1[..d], &y_next[..d]);
                 for k in 0..q {
-                    row[k] = hermite_lanes(y[p + k], k1[p + k], y_next[p + k], end_slope[p + k], dt);
+                    let end = if k < 3 { first_end[p + k] } else { later_end[p + k] };
+                    row[k] = hermite_lanes(y[p + k], k1[p + k], y_next[p + k], end, dt);
                 }
             }
             let u_mid = if cubic.interpolates(i) {
