@@ -343,7 +343,7 @@ pub const SECTIONS: &[SectionSpec] = &[
         required: false,
         off_when_absent: true,
         field: "noise",
-        doc: "pose measurement noise, zero-mean Gaussian, held over each step (absent: exact poses)",
+        doc: "pose measurement noise, zero-mean Gaussian, held over each step, seeded (a seed draws the same noise on every platform; absent: exact poses)",
     },
     SectionSpec { name: "reference", required: true, off_when_absent: false, field: "reference", doc: "the desired path ξd(t)" },
     SectionSpec {
@@ -956,6 +956,13 @@ pub struct Document {
     values: Vec<Option<Value>>,
 }
 
+/// An unknown key's name as an error shows it: control characters (a
+/// newline, a NUL) escaped as `\n`, `\0`, so that the message stays one
+/// line and says exactly what the document held.
+fn shown(name: &str) -> String {
+    name.escape_debug().to_string()
+}
+
 impl Document {
     /// Checks a document tree (the top-level table) against the schema:
     /// unknown sections and keys, missing required sections and keys, each
@@ -978,7 +985,7 @@ impl Document {
                 if name.is_empty() {
                     return Err(ConfigError::new("scenario", format!("has a key with an empty name ({expected})")));
                 }
-                return Err(ConfigError::new(name.as_str(), format!("unknown key ({expected})")));
+                return Err(ConfigError::new(shown(name), format!("unknown key ({expected})")));
             };
             let Value::Table(entries) = value else {
                 return Err(ConfigError::new(name.as_str(), format!("must be a table ([{name}]), not {}", value.describe())));
@@ -987,6 +994,7 @@ impl Document {
             for (k, v) in entries {
                 let dotted = format!("{name}.{k}");
                 let Some(i) = key_index(&dotted) else {
+                    let dotted = format!("{name}.{}", shown(k));
                     let mut known: Vec<&str> = KEYS.iter().filter(|spec| spec.section() == name).map(|spec| spec.name()).collect();
                     known.sort_unstable();
                     return Err(ConfigError::new(dotted, format!("unknown key (expected one of: {})", known.join(", "))));
@@ -1305,5 +1313,24 @@ mod tests {
         );
         let kind = key_spec("predictor.kind").unwrap();
         assert!(kind.check(&Value::Str("smith".into())).unwrap_err().problem.starts_with("unknown value \"smith\""));
+    }
+
+    #[test]
+    fn an_unknown_key_is_named_on_one_line() {
+        // Control characters in a key the schema does not know are shown
+        // escaped; a known section's name and printable text are as given.
+        let table = |entries: Vec<(&str, Value)>| Value::Table(entries.into_iter().map(|(k, v)| (k.to_string(), v)).collect());
+        let cases = [
+            (table(vec![("\n", Value::Bool(false))]), "\\n"),
+            (table(vec![("controller", table(vec![("\n", Value::Bool(false))]))]), "controller.\\n"),
+            (table(vec![("noise", table(vec![("a\u{0}b\tc", Value::Int(1))]))]), "noise.a\\0b\\tc"),
+            (table(vec![("plant", table(vec![("rayon", Value::Int(1))]))]), "plant.rayon"),
+            (table(vec![("colour", Value::Int(1))]), "colour"),
+        ];
+        for (doc, key) in cases {
+            let e = Document::from_value(&doc).unwrap_err();
+            assert_eq!(e.key, key, "{e}");
+            assert!(e.problem.starts_with("unknown key") && !e.to_string().contains('\n'), "{e}");
+        }
     }
 }
