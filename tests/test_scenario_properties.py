@@ -15,6 +15,7 @@ import shutil
 import tempfile
 import time
 import tomllib
+import unicodedata
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,7 @@ def test_any_value_under_any_key_is_taken_or_refused_by_name(key: str, value: An
         assert delaytrack.Scenario(s.document()) == s
 
 
+@example(name="a\nb", value=1)  # once named raw: a message over two lines
 @examples(150)
 @given(name=st.text(min_size=1, max_size=10), value=plain)
 def test_unknown_keys_and_sections_are_refused(name: str, value: Any) -> None:
@@ -67,7 +69,11 @@ def test_unknown_keys_and_sections_are_refused(name: str, value: Any) -> None:
     try:
         delaytrack.Scenario(doc)
     except ScenarioError as e:
-        assert e.key == name or e.key.startswith(name + "."), e
+        if any(unicodedata.category(c) == "Cc" for c in name):
+            # Control characters are shown escaped: the key stays one line.
+            assert not any(unicodedata.category(c) == "Cc" for c in e.key) and str(e) == f"{e.key}: {e.problem}", e
+        else:
+            assert e.key == name or e.key.startswith(name + "."), e
     else:
         raise AssertionError(f"{name!r} was accepted")
 
