@@ -19,10 +19,22 @@ pub struct ConfigError {
 impl ConfigError {
     /// Builds an error for `key` with the given explanation (its long
     /// numbers written with an exponent: a refused `1e300` reads `1e300`,
-    /// not 301 digits).
+    /// not 301 digits; the key as [`shown_key`] writes it).
     pub fn new(key: impl Into<String>, problem: impl Into<String>) -> Self {
-        Self { key: key.into(), problem: compact_numbers(problem.into()) }
+        Self { key: shown_key(&key.into()), problem: compact_numbers(problem.into()) }
     }
+}
+
+/// A key's name as an error shows it: control characters (a newline, a
+/// NUL, an escape) written as `\n`, `\0`, `\u{1b}`, so that a key a
+/// document made up stays on one line and says exactly what the document
+/// held; every other character as it is (so a key already shown is shown
+/// the same).
+pub fn shown_key(name: &str) -> String {
+    if !name.chars().any(char::is_control) {
+        return name.to_string();
+    }
+    name.chars().map(|c| if c.is_control() { c.escape_debug().to_string() } else { c.to_string() }).collect()
 }
 
 /// `text` with every number written in more than 16 characters rewritten

@@ -44,7 +44,7 @@ fn k_sin(x: f64, y: f64) -> f64 {
 /// `(sin x, sin(x)/x)` for `|x| ≤ π/4` (no tail). `sin x = x + x³ q(x²)`,
 /// so the quotient is `1 + x² q(x²)`, without a division.
 #[inline(always)]
-fn k_sin_sinc(x: f64) -> (f64, f64) {
+pub(crate) fn k_sin_sinc(x: f64) -> (f64, f64) {
     let z = x * x;
     let w = z * z;
     let r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
@@ -54,7 +54,7 @@ fn k_sin_sinc(x: f64) -> (f64, f64) {
 
 /// `cos(x + y)` for `|x + y| ≤ π/4`.
 #[inline(always)]
-fn k_cos(x: f64, y: f64) -> f64 {
+pub(crate) fn k_cos(x: f64, y: f64) -> f64 {
     let z = x * x;
     let w = z * z;
     let r = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));

@@ -956,15 +956,6 @@ pub struct Document {
     values: Vec<Option<Value>>,
 }
 
-/// A key's name as an error shows it (an unknown key's, a key of a
-/// document handed over from Python): control characters (a
-/// newline, a NUL, an escape) written as `\n`, `\0`, `\u{1b}`, so that
-/// the message stays one line and says exactly what the document held;
-/// every other character as it is.
-pub fn shown_key(name: &str) -> String {
-    name.chars().map(|c| if c.is_control() { c.escape_debug().to_string() } else { c.to_string() }).collect()
-}
-
 impl Document {
     /// Checks a document tree (the top-level table) against the schema:
     /// unknown sections and keys, missing required sections and keys, each
@@ -987,7 +978,7 @@ impl Document {
                 if name.is_empty() {
                     return Err(ConfigError::new("scenario", format!("has a key with an empty name ({expected})")));
                 }
-                return Err(ConfigError::new(shown_key(name), format!("unknown key ({expected})")));
+                return Err(ConfigError::new(name.as_str(), format!("unknown key ({expected})")));
             };
             let Value::Table(entries) = value else {
                 return Err(ConfigError::new(name.as_str(), format!("must be a table ([{name}]), not {}", value.describe())));
@@ -996,7 +987,6 @@ impl Document {
             for (k, v) in entries {
                 let dotted = format!("{name}.{k}");
                 let Some(i) = key_index(&dotted) else {
-                    let dotted = format!("{name}.{}", shown_key(k));
                     let mut known: Vec<&str> = KEYS.iter().filter(|spec| spec.section() == name).map(|spec| spec.name()).collect();
                     known.sort_unstable();
                     return Err(ConfigError::new(dotted, format!("unknown key (expected one of: {})", known.join(", "))));

@@ -50,11 +50,10 @@ fn to_value_at(obj: &Bound<'_, PyAny>, path: &str, depth: usize) -> PyResult<cor
                 continue;
             }
             // A document is named down to `section.key`; what nests inside a
-            // key's value is named by that key (control characters escaped,
-            // so that the error stays one line).
+            // key's value is named by that key.
             let dotted = match depth {
-                0 => core::schema::shown_key(&key),
-                1 => format!("{path}.{}", core::schema::shown_key(&key)),
+                0 => key.clone(),
+                1 => format!("{path}.{key}"),
                 _ => path.to_string(),
             };
             entries.push((key, to_value_at(&v, &dotted, depth + 1)?));

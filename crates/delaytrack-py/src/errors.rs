@@ -24,6 +24,8 @@ pyo3::create_exception!(
 
 /// The `ScenarioError` for `key` with its attributes set.
 pub(crate) fn scenario_error(py: Python<'_>, key: &str, problem: &str) -> PyErr {
+    // A key a document made up, control characters escaped (one line).
+    let key = core::error::shown_key(key);
     let err = ScenarioError::new_err(format!("{key}: {problem}"));
     let value = err.value(py);
     // Setting an attribute on a fresh exception instance cannot fail short

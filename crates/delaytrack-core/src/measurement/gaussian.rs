@@ -65,19 +65,10 @@ pub(super) fn ln(x: f64) -> f64 {
 /// quadrant of `n` by symmetry.
 #[inline(always)]
 pub(super) fn sin_cos_turn(u: f64) -> (f64, f64) {
-    use crate::fastmath::{C1, C2, C3, C4, C5, C6, S1, S2, S3, S4, S5, S6, TOINT};
     let quarters = 4.0 * u;
-    let n = (quarters + TOINT) - TOINT;
+    let n = (quarters + crate::fastmath::TOINT) - crate::fastmath::TOINT;
     let x = (quarters - n) * std::f64::consts::FRAC_PI_2;
-    // fdlibm's k_sin(x, 0) and k_cos(x, 0), as fastmath forms them.
-    let z = x * x;
-    let w = z * z;
-    let r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
-    let s = x + (z * x) * (S1 + z * r);
-    let rc = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
-    let hz = 0.5 * z;
-    let v = 1.0 - hz;
-    let c = v + (((1.0 - v) - hz) + z * rc);
+    let (s, c) = (crate::fastmath::k_sin_sinc(x).0, crate::fastmath::k_cos(x, 0.0));
     // sin(nπ/2 + x), cos(nπ/2 + x) for n = 0…4 (4 is 0).
     let odd = (n == 1.0) | (n == 3.0);
     let (sin, cos) = if odd { (c, s) } else { (s, c) };
@@ -95,14 +86,9 @@ mod tests {
         a.to_bits().abs_diff(b.to_bits())
     }
 
-    /// A counter-based stream of words for the samples.
+    /// A counter-based stream of words for the samples (SplitMix64's).
     fn words(n: u64) -> impl Iterator<Item = u64> {
-        (0..n).map(|k| {
-            let mut z = k.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x9E37_79B9_7F4A_7C15);
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        })
+        (0..n).map(|k| super::super::splitmix64(k.wrapping_mul(0x9E37_79B9_7F4A_7C15)))
     }
 
     #[test]
