@@ -8,6 +8,8 @@
 //!
 //!     cargo run --release -p delaytrack-core --example map_batch -- [L H [F]]
 
+use delaytrack_core::batch::LANES;
+
 fn main() {
     let mut args = std::env::args().skip(1);
     let lambdas: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(100);
@@ -37,16 +39,16 @@ fn main() {
         best = best.min(start.elapsed().as_secs_f64());
         converged = sums.iter().filter(|s| s.converged).count();
         steps = sums.iter().map(|s| s.end_time / step).sum::<f64>();
-        // The runs of one h̄ in groups of eight consecutive λ, as the batch
+        // The runs of one h̄ in groups of LANES consecutive λ, as the batch
         // packs them: a group runs until its last run ends.
         group_steps = 0.0;
         for b in 0..hbars {
             let ends: Vec<f64> = (0..lambdas).map(|a| sums[a * hbars + b].end_time / step).collect();
-            group_steps += ends.chunks(8).map(|c| 8.0 * c.iter().copied().fold(0.0, f64::max)).sum::<f64>();
+            group_steps += ends.chunks(LANES).map(|c| LANES as f64 * c.iter().copied().fold(0.0, f64::max)).sum::<f64>();
         }
     }
     println!(
-        "{} runs: {best:.3} s (best of 3 batches); {converged} converged; {:.1} M steps run, {:.1} M lane-steps in groups of 8; {:.1} ns a step",
+        "{} runs: {best:.3} s (best of 3 batches); {converged} converged; {:.1} M steps run, {:.1} M lane-steps in groups of {LANES}; {:.1} ns a step",
         scenarios.len(),
         steps / 1e6,
         group_steps / 1e6,

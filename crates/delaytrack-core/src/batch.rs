@@ -13,7 +13,7 @@
 //! each the paper's loop measured exactly) run eight at a time, one run per
 //! SIMD lane (`packed`): each such run's summary is its run through the
 //! portable integrator bit for bit. A run left over (a group of fewer than
-//! four) and every other loop run alone, through the
+//! three) and every other loop run alone, through the
 //! same integrator as [`run_one`] (the SIMD lanes within one run where the
 //! CPU has them); the two agree to rounding (tested: 1e-12).
 //!
@@ -27,6 +27,9 @@ use std::ops::ControlFlow;
 use rayon::prelude::*;
 
 mod packed;
+
+/// Runs a packed group holds, one per SIMD lane.
+pub use crate::sim::packed::LANES;
 
 use crate::control::TrackingLaw;
 use crate::error::{ConfigError, SimError};

@@ -40,11 +40,12 @@ struct Structure<'a> {
     noisy: bool,
 }
 
-/// The fewest runs a group is run for: a group costs about what three runs
-/// alone cost (the paper's loop at 1 ms, one thread: 22.4 ms a group of
-/// eight, 7.2 ms a run alone; `examples/batch_paper.rs` and
-/// `examples/run_paper.rs ... summary`), so fewer run alone.
-const MIN_GROUP: usize = 4;
+/// The fewest runs a group is run for: a group costs about what two and a
+/// half runs alone cost (the paper's loop at 1 ms, one thread, alternately:
+/// 18.8–20.2 ms a group of eight, 7.4–7.5 ms a run alone;
+/// `RAYON_NUM_THREADS=1 taskset -c 1 examples/batch_paper 8 0.001` against
+/// `... 1 0.001`), so two run alone and three pack.
+const MIN_GROUP: usize = 3;
 
 /// The structure of a scenario whose loop the lanes run (`None`: it runs
 /// alone).
@@ -461,14 +462,20 @@ mod tests {
         s
     }
 
+    /// `scenarios` run in groups of up to [`LANES`], in order, each lane
+    /// checked against its portable run; the summaries.
     fn check_group(scenarios: &[Scenario], options: &SummaryOptions) -> Vec<RunSummary> {
         let valid: Vec<ValidScenario> = scenarios.iter().cloned().map(valid).collect();
-        let group: Vec<&ValidScenario> = valid.iter().collect();
-        let sums = run_group(&group, options).unwrap();
-        assert_eq!(sums.len(), scenarios.len());
-        // The arrays for any CPU give the same numbers as AVX registers.
-        let any_cpu = run_group_on(&group, options, true).unwrap();
-        assert!(sums.iter().zip(&any_cpu).all(|(a, b)| same(a, b)), "{sums:?}\n{any_cpu:?}");
+        let mut sums = Vec::new();
+        for group in valid.chunks(LANES) {
+            let group: Vec<&ValidScenario> = group.iter().collect();
+            let got = run_group(&group, options).unwrap();
+            assert_eq!(got.len(), group.len());
+            // The arrays for any CPU give the same numbers as AVX registers.
+            let any_cpu = run_group_on(&group, options, true).unwrap();
+            assert!(got.iter().zip(&any_cpu).all(|(a, b)| same(a, b)), "{got:?}\n{any_cpu:?}");
+            sums.extend(got);
+        }
         for (k, (s, sum)) in valid.iter().zip(&sums).enumerate() {
             let alone = portable(s, options);
             assert!(same(sum, &alone), "lane {k}:\n packed   {sum:?}\n portable {alone:?}");

@@ -70,6 +70,9 @@ pub trait Pack:
 {
     /// One flag per lane.
     type Mask: Copy;
+    /// Whether the numbers are AVX registers, whose functions out of line
+    /// are compiled for AVX2 (`PackedLoop::rates`).
+    const AVX2: bool;
     /// Every lane `x`.
     fn splat(x: f64) -> Self;
     fn from_array(a: [f64; LANES]) -> Self;
@@ -192,6 +195,7 @@ impl Neg for Lanes {
 
 impl Pack for Lanes {
     type Mask = Mask;
+    const AVX2: bool = false;
     #[inline(always)]
     fn splat(x: f64) -> Self {
         Self([x; LANES])
@@ -734,9 +738,85 @@ impl<R: Reference> PackedLoop<'_, R> {
 
     /// The right-hand side of every lane at one RK stage of step `piece`;
     /// returns the command computed from the stage's state.
+    ///
+    /// Out of line, compiled for the CPU the lanes run on. The loop
+    /// evaluates it four or five times a step; inlined at each call, the
+    /// paper's step was about 3,000 instructions of straight code, and it
+    /// ran at 0.79–0.81 of the runs/s of the same loop calling it (one
+    /// thread, the paper's runs at 1 ms, `RAYON_NUM_THREADS=1 taskset -c 1
+    /// examples/batch_paper 16 0.001`, the two builds alternating six
+    /// times), though it executed 10 % fewer instructions (940 M against
+    /// 1,038 M for `batch_paper 8 0.001` under callgrind). The likely cause:
+    /// a step's code inlined four times over no longer fits what the CPU
+    /// keeps of its decoded instructions.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn rates<V: Pack, Me: PackedMeasurement, const N: usize>(
+        &self,
+        meas: &Me,
+        gains: &Gains<V>,
+        store: &Store<V>,
+        delay: usize,
+        piece: usize,
+        sub: Sub,
+        y: &[V],
+        r: &RefPoint,
+        out: &mut [V],
+    ) -> [V; 2] {
+        #[cfg(target_arch = "x86_64")]
+        if V::AVX2 {
+            // SAFETY: numbers in AVX registers are made and used only
+            // inside `run_avx2`, entered after checking the CPU.
+            return unsafe { self.rates_avx2::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out) };
+        }
+        self.rates_apart::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out)
+    }
+
+    /// [`Self::rates_inline`] out of line, for any CPU.
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn rates_apart<V: Pack, Me: PackedMeasurement, const N: usize>(
+        &self,
+        meas: &Me,
+        gains: &Gains<V>,
+        store: &Store<V>,
+        delay: usize,
+        piece: usize,
+        sub: Sub,
+        y: &[V],
+        r: &RefPoint,
+        out: &mut [V],
+    ) -> [V; 2] {
+        self.rates_inline::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out)
+    }
+
+    /// [`Self::rates_inline`] out of line, compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(never)]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn rates_avx2<V: Pack, Me: PackedMeasurement, const N: usize>(
+        &self,
+        meas: &Me,
+        gains: &Gains<V>,
+        store: &Store<V>,
+        delay: usize,
+        piece: usize,
+        sub: Sub,
+        y: &[V],
+        r: &RefPoint,
+        out: &mut [V],
+    ) -> [V; 2] {
+        self.rates_inline::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out)
+    }
+
+    /// [`Self::rates`]' body.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn rates_inline<V: Pack, Me: PackedMeasurement, const N: usize>(
         &self,
         meas: &Me,
         gains: &Gains<V>,

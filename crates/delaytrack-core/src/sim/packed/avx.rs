@@ -72,6 +72,7 @@ impl ops::Neg for Avx {
 impl Pack for Avx {
     /// All ones in a lane for true, zeros for false.
     type Mask = [__m256d; REGS];
+    const AVX2: bool = true;
 
     #[inline(always)]
     fn splat(x: f64) -> Self {
