@@ -28,12 +28,10 @@ summarised as a batch run is):
     fast adder) plus ~25 cycles of divisions and square roots
     = ~260 cycles a step.
 
-The clock comes from ``examples/fp_latency.rs`` (the latency of a dependent
-multiply, 4 cycles); at this machine's 2.4 GHz the floor is ~105 ns a step,
-6.4 ms a 60 s run. Packing the vector parts two to an SSE register would
-lower it to ~200 cycles; below that the formulation itself must change.
+The clock comes from ``examples/fp_latency.rs`` (a chain of dependent
+integer adds, one cycle each); the floor in ns is printed with it.
 ``valgrind --tool=callgrind target/release/examples/run_paper 2 summary``
-counts the instructions the core actually executes (~2,230 a step).
+counts the instructions the core actually executes.
 
 Writes bench/results/batch_throughput.json.
 
@@ -71,6 +69,8 @@ def clock_ghz() -> float | None:
             check=True,
         ).stdout
     except (OSError, subprocess.CalledProcessError):
+        return None
+    if "clock ≈ " not in out:  # not estimated on this CPU
         return None
     return float(out.split("clock ≈ ")[1].split(" GHz")[0])
 
