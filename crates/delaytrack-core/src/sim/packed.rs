@@ -748,7 +748,9 @@ impl<R: Reference> PackedLoop<'_, R> {
     /// times), though it executed 10 % fewer instructions (940 M against
     /// 1,038 M for `batch_paper 8 0.001` under callgrind). The likely cause:
     /// a step's code inlined four times over no longer fits what the CPU
-    /// keeps of its decoded instructions.
+    /// keeps of its decoded instructions. The one-stage loop (the
+    /// stability map's) is short enough to inline it: there the call took
+    /// 2–6 % more time (`examples/map_batch`, alternating four times).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn rates<V: Pack, Me: PackedMeasurement, const N: usize>(
@@ -763,6 +765,9 @@ impl<R: Reference> PackedLoop<'_, R> {
         r: &RefPoint,
         out: &mut [V],
     ) -> [V; 2] {
+        if N == 1 {
+            return self.rates_inline::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out);
+        }
         #[cfg(target_arch = "x86_64")]
         if V::AVX2 {
             // SAFETY: numbers in AVX registers are made and used only

@@ -7,9 +7,10 @@
 //! The noise is drawn once per step and held over it (the measurement jumps
 //! at every grid point: [`PackedMeasurement::STEPWISE`]). Every lane draws
 //! from its own seed, the lanes side by side (`measurement::draws_each`:
-//! the hashing and the arithmetic in vectors, libm's logarithms and sines
-//! lane by lane), and what the loop evaluates several times a step (the
-//! rotation by the measured heading) is in the lanes too.
+//! the hashing, the uniforms and Box–Muller's logarithm, square root, sine
+//! and cosine, all in vectors and all the project's own arithmetic), and
+//! what the loop evaluates several times a step (the rotation by the
+//! measured heading) is in the lanes too.
 
 use super::{sin_cos_lanes, Lanes, Mask, Pack, LANES};
 use crate::measurement::{draws_each, Exact, PoseNoise};
