@@ -12,7 +12,8 @@ into SIMD lanes, so every run runs alone. The two alternate in this process
 and the bench prints the ratio. It also runs the map in 50 chunks, its
 default before it took one per ``MAP_CHUNK_RUNS`` runs (ten), and prints
 that ratio too. Writes ``bench/results/stability_map.json``; ``--figure PATH`` also
-draws the map (the README's ``docs/stability_map.png``).
+draws the map (the README's ``docs/stability_map.png``). It also times building the
+map's runs from its columns (each run two steps).
 
     .venv/bin/python bench/stability_map.py [--repeat N] [--figure PATH]
 """
@@ -65,6 +66,26 @@ def _lambda_first_seconds(m: delaytrack.StabilityMap, chunks: int = 50) -> tuple
     return time.perf_counter() - t0, converged
 
 
+def _build_seconds(m: delaytrack.StabilityMap, rounds: int = 20) -> list[float]:
+    """Wall times of the map's runs built from its columns and run two
+    steps each (``_core.run_batch``): what building the runs costs."""
+    L, H = m.hbar.shape
+    step = np.full(L * H, m.step)
+    cols = {
+        "delay.input": np.ascontiguousarray(m.hbar.T.ravel()),
+        "predictor.stages": np.ones(L * H, dtype=np.int64),
+        "predictor.gains": np.tile(m.lambdas, H)[:, None] * np.ones((1, 3)),
+        "simulation.step": step,
+        "simulation.duration": 2 * step,
+    }
+    times = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        _core.run_batch(m.base, cols, tolerance=m.tolerance)
+        times.append(time.perf_counter() - t0)
+    return times
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
@@ -88,6 +109,7 @@ def main() -> None:
         alones.append(alone_s)
         assert alone_converged == int(m.converged.sum()), "the runs alone classify as the map"
     assert m is not None
+    builds = _build_seconds(m)
     emp = m.empirical_boundary()
     inside = np.isfinite(emp) & (emp < m.values[-1])
     r_c1 = emp[inside] / m.bounds["corollary1"][inside]
@@ -105,6 +127,8 @@ def main() -> None:
         "fifty_chunks_median_s": statistics.median(fifties),
         "fifty_chunks_over_default_median": statistics.median(f / p for f, p in zip(fifties, sims, strict=True)),
         "call_median_s": statistics.median(calls),
+        "build_runs_median_s": statistics.median(builds),
+        "build_runs_min_s": min(builds),
         "process_cpu_median_s": statistics.median(cpus),
         "stolen_cpu_s": steals,
         "repeat": args.repeat,
@@ -136,6 +160,10 @@ def main() -> None:
     print(
         f"  the map in 50 chunks (the default before): {res['fifty_chunks_median_s']:.2f} s (median; "
         f"{', '.join(f'{s:.2f}' for s in fifties)}): {res['fifty_chunks_over_default_median']:.2f} x the default's time"
+    )
+    print(
+        f"  building the runs from the map's columns (two steps a run, 20 calls): {res['build_runs_median_s'] * 1e3:.1f} ms "
+        f"median, {res['build_runs_min_s'] * 1e3:.1f} ms fastest"
     )
     if all(s is not None for s in steals):
         print(f"  CPU time taken by the hypervisor during each call (steal): {', '.join(f'{s:.2f}' for s in steals)} s")

@@ -144,6 +144,44 @@ def test_batch_is_deterministic_and_in_order():
             np.testing.assert_array_equal(a[k][i : i + 1], s[k])
 
 
+def test_numpy_columns_are_the_runs_of_their_lists():
+    # float64 and int64 arrays, (N,) and (N, 3), are read from the array;
+    # any other array goes through tolist(), and plain lists through the
+    # same conversion: every form gives the same runs, and the same errors.
+    base = delaytrack.paper_scenario().with_(duration=1.0, step=0.01)
+    arrays = {
+        "delay.input": np.array([0.12, 0.06, 0.18]),
+        "predictor.stages": np.array([3, 2, 3], dtype=np.int64),
+        "predictor.gains": np.array([[4, 4, 4], [2, 3, 5], [6, 4, 3]], dtype=np.int64),
+        "controller.gains": np.array([[1.0, 5.0, 2.0], [1.2, 4.0, 2.5], [0.8, 6.0, 1.5]]),
+    }
+    lists = {k: v.tolist() for k, v in arrays.items()}
+    # The delay stays float64: as a float32 it divides into no whole steps.
+    others = {k: v if k == "delay.input" else v.astype(np.float32 if v.dtype == np.float64 else np.int32) for k, v in arrays.items()}
+    # Views that skip every other row, and a column-major triple.
+    strided = {k: np.repeat(v, 2, axis=0)[::2] for k, v in arrays.items()}
+    strided["controller.gains"] = np.asfortranarray(arrays["controller.gains"])
+    a, b = _core.run_batch(base, arrays), _core.run_batch(base, lists)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert len(set(a["rms_position_error"])) == 3
+    # float32 and int32 hold other numbers than float64 (0.12 is not a
+    # float32): compared with their own lists.
+    c, d = _core.run_batch(base, others), _core.run_batch(base, {k: v.tolist() for k, v in others.items()})
+    for k in c:
+        np.testing.assert_array_equal(c[k], d[k])
+    s = _core.run_batch(base, strided)
+    assert not any(v.flags.c_contiguous for v in strided.values())
+    for k in a:
+        np.testing.assert_array_equal(a[k], s[k])
+    with pytest.raises(delaytrack.ScenarioError) as info:
+        _core.run_batch(base, {"predictor.stages": np.array([3, 0], dtype=np.int64)})
+    assert info.value.key == "predictor.stages" and "run 1" in str(info.value)
+    with pytest.raises(delaytrack.ScenarioError) as info:
+        _core.run_batch(base, {"predictor.stages": np.array([3.0, 2.5])})
+    assert info.value.key == "predictor.stages"
+
+
 def test_blow_up_is_reported_not_raised():
     out = _batch([0.3], lam=12.0, duration=10.0)  # λ h̄ = 3.6 > π/2
     assert not out["converged"][0]

@@ -932,9 +932,11 @@ pub fn key_spec(key: &str) -> Option<&'static KeySpec> {
 }
 
 /// Where `key` is in [`KEYS`], by a table built once: building a
-/// scenario looks up most keys, and a sweep builds thousands.
+/// scenario looks up most keys, and a sweep builds thousands. The table is
+/// fixed, so a key that collides on purpose slows only its own lookup: it
+/// hashes with FxHash, eight bytes a multiply, not SipHash.
 fn key_index(key: &str) -> Option<usize> {
-    static INDEX: std::sync::LazyLock<std::collections::HashMap<&'static str, usize>> =
+    static INDEX: std::sync::LazyLock<rustc_hash::FxHashMap<&'static str, usize>> =
         std::sync::LazyLock::new(|| KEYS.iter().enumerate().map(|(i, k)| (k.key, i)).collect());
     INDEX.get(key).copied()
 }

@@ -123,9 +123,12 @@ fn override_rows(overrides: &Bound<'_, PyDict>) -> PyResult<Vec<Vec<(&'static st
                 return Err(PyValueError::new_err(format!("overrides[{key:?}] must hold one value per run, not a 0-d array")));
             }
         }
-        let values = match to_value(&v, &key)? {
-            core::Value::List(values) => values,
-            _ => return Err(PyValueError::new_err(format!("overrides[{key:?}] must hold one value per run (an array or a list)"))),
+        let values = match numeric_column(&v) {
+            Some(values) => values,
+            None => match to_value(&v, &key)? {
+                core::Value::List(values) => values,
+                _ => return Err(PyValueError::new_err(format!("overrides[{key:?}] must hold one value per run (an array or a list)"))),
+            },
         };
         columns.push((spec.key, values));
     }
@@ -134,6 +137,26 @@ fn override_rows(overrides: &Bound<'_, PyDict>) -> PyResult<Vec<Vec<(&'static st
         return Err(PyValueError::new_err(format!("overrides[{key:?}] has a different length from the others ({n})")));
     }
     Ok((0..n).map(|i| columns.iter().map(|(k, c)| (*k, c[i].clone())).collect()).collect())
+}
+
+/// A float64 or int64 numpy column, (N,) or (N, k), as its N values,
+/// read from the array itself: the values `to_value` gives through
+/// `tolist()`, element for element (a float, an integer, or a row as a list
+/// of them), without making a Python object of each. `None` for anything
+/// else (other dtypes, other shapes, an array borrowed for writing), which
+/// goes through `to_value`.
+fn numeric_column(v: &Bound<'_, PyAny>) -> Option<Vec<core::Value>> {
+    column_of::<f64>(v, core::Value::Float).or_else(|| column_of::<i64>(v, core::Value::Int))
+}
+
+/// [`numeric_column`] of an array of `T`, each element `value` of it.
+fn column_of<T: numpy::Element + Copy>(v: &Bound<'_, PyAny>, value: fn(T) -> core::Value) -> Option<Vec<core::Value>> {
+    use numpy::{PyArray1, PyArray2, PyArrayMethods};
+    if let Ok(a) = v.cast::<PyArray1<T>>() {
+        return Some(a.try_readonly().ok()?.as_array().iter().map(|&x| value(x)).collect());
+    }
+    let rows = v.cast::<PyArray2<T>>().ok()?.try_readonly().ok()?;
+    Some(rows.as_array().rows().into_iter().map(|r| core::Value::List(r.iter().map(|&x| value(x)).collect())).collect())
 }
 
 /// Runs the validated `Scenario` `config` once per row of `overrides` and
