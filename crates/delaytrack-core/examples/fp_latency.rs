@@ -3,9 +3,10 @@
 //! operation count into a time floor (bench/batch_throughput.py).
 //!
 //! The clock comes from a chain of dependent integer adds, one cycle each
-//! on every x86-64 and 64-bit ARM core (the floating-point latencies are
-//! not one number: a multiply takes 3 cycles on AMD's Zen cores, 4 on
-//! Intel's of the last decade). On other CPUs the clock is not estimated.
+//! on the x86-64 and 64-bit ARM cores of the last two decades (the
+//! floating-point latencies are not one number: a multiply takes 3 cycles
+//! on AMD's Zen cores, 4 on Intel's of the last decade). On other CPUs the
+//! clock is not estimated.
 //!
 //!     cargo run --release -p delaytrack-core --example fp_latency
 

@@ -742,9 +742,9 @@ impl<R: Reference> PackedLoop<'_, R> {
     /// Out of line, compiled for the CPU the lanes run on. The loop
     /// evaluates it four or five times a step; inlined at each call, the
     /// paper's step was about 3,000 instructions of straight code, and it
-    /// ran at 0.79–0.81 of the runs/s of the same loop calling it (one
+    /// ran at 0.78–0.81 of the runs/s of the same loop calling it (one
     /// thread, the paper's runs at 1 ms, `RAYON_NUM_THREADS=1 taskset -c 1
-    /// examples/batch_paper 16 0.001`, the two builds alternating six
+    /// examples/batch_paper 16 0.001`, the two builds alternating four
     /// times), though it executed 10 % fewer instructions (940 M against
     /// 1,038 M for `batch_paper 8 0.001` under callgrind). The likely cause:
     /// a step's code inlined four times over no longer fits what the CPU
