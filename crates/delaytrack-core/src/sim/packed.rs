@@ -652,6 +652,20 @@ pub struct PackedLoop<'a, R> {
     pub reference: &'a R,
 }
 
+/// What one evaluation of the right-hand side reads: the measurement, the
+/// gains, the stored past and the plant's delay (steps), at RK stage `sub`
+/// of step `piece`, of the state `y` against the reference point `r`.
+struct Eval<'a, V, Me> {
+    meas: &'a Me,
+    gains: &'a Gains<V>,
+    store: &'a Store<V>,
+    delay: usize,
+    piece: usize,
+    sub: Sub,
+    y: &'a [V],
+    r: &'a RefPoint,
+}
+
 /// The gains of law and chain as the loop's lanes.
 struct Gains<V> {
     law: [V; 3],
@@ -752,47 +766,23 @@ impl<R: Reference> PackedLoop<'_, R> {
     /// stability map's) is short enough to inline it: there the call took
     /// 2–6 % more time (`examples/map_batch`, alternating four times).
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn rates<V: Pack, Me: PackedMeasurement, const N: usize>(
-        &self,
-        meas: &Me,
-        gains: &Gains<V>,
-        store: &Store<V>,
-        delay: usize,
-        piece: usize,
-        sub: Sub,
-        y: &[V],
-        r: &RefPoint,
-        out: &mut [V],
-    ) -> [V; 2] {
+    fn rates<V: Pack, Me: PackedMeasurement, const N: usize>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
         if N == 1 {
-            return self.rates_inline::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out);
+            return self.rates_inline::<V, Me, N>(e, out);
         }
         #[cfg(target_arch = "x86_64")]
         if V::AVX2 {
             // SAFETY: numbers in AVX registers are made and used only
             // inside `run_avx2`, entered after checking the CPU.
-            return unsafe { self.rates_avx2::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out) };
+            return unsafe { self.rates_avx2::<V, Me, N>(e, out) };
         }
-        self.rates_apart::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out)
+        self.rates_apart::<V, Me, N>(e, out)
     }
 
     /// [`Self::rates_inline`] out of line, for any CPU.
     #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
-    fn rates_apart<V: Pack, Me: PackedMeasurement, const N: usize>(
-        &self,
-        meas: &Me,
-        gains: &Gains<V>,
-        store: &Store<V>,
-        delay: usize,
-        piece: usize,
-        sub: Sub,
-        y: &[V],
-        r: &RefPoint,
-        out: &mut [V],
-    ) -> [V; 2] {
-        self.rates_inline::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out)
+    fn rates_apart<V: Pack, Me: PackedMeasurement, const N: usize>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
+        self.rates_inline::<V, Me, N>(e, out)
     }
 
     /// [`Self::rates_inline`] out of line, compiled for AVX2.
@@ -802,37 +792,14 @@ impl<R: Reference> PackedLoop<'_, R> {
     #[cfg(target_arch = "x86_64")]
     #[inline(never)]
     #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn rates_avx2<V: Pack, Me: PackedMeasurement, const N: usize>(
-        &self,
-        meas: &Me,
-        gains: &Gains<V>,
-        store: &Store<V>,
-        delay: usize,
-        piece: usize,
-        sub: Sub,
-        y: &[V],
-        r: &RefPoint,
-        out: &mut [V],
-    ) -> [V; 2] {
-        self.rates_inline::<V, Me, N>(meas, gains, store, delay, piece, sub, y, r, out)
+    unsafe fn rates_avx2<V: Pack, Me: PackedMeasurement, const N: usize>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
+        self.rates_inline::<V, Me, N>(e, out)
     }
 
     /// [`Self::rates`]' body.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn rates_inline<V: Pack, Me: PackedMeasurement, const N: usize>(
-        &self,
-        meas: &Me,
-        gains: &Gains<V>,
-        store: &Store<V>,
-        delay: usize,
-        piece: usize,
-        sub: Sub,
-        y: &[V],
-        r: &RefPoint,
-        out: &mut [V],
-    ) -> [V; 2] {
+    fn rates_inline<V: Pack, Me: PackedMeasurement, const N: usize>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
+        let &Eval { meas, gains, store, delay, piece, sub, y, r } = e;
         let n = stages::<N>(gains.chain.len());
         let (y, out, chain) = (&y[..3 + 3 * n], &mut out[..3 + 3 * n], &gains.chain[..n]);
         let m = self.chain.steps_per_stage;
@@ -928,6 +895,12 @@ impl<R: Reference> PackedLoop<'_, R> {
             *v = V::from_array(l.0);
         }
         let mut store = Store::new(q, delay.max(max_lag) + 2, &y[p..]);
+        // The right-hand side's inputs at RK stage `sub` of step `piece`.
+        macro_rules! at {
+            ($piece:expr, $sub:expr, $y:expr, $r:expr) => {
+                Eval { meas: &*meas, gains: &gains, store: &store, delay, piece: $piece, sub: $sub, y: $y, r: $r }
+            };
+        }
 
         let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
         self.reference.sample(horizon, half_dt, &mut refs);
@@ -935,7 +908,7 @@ impl<R: Reference> PackedLoop<'_, R> {
 
         let mut alive = [true; LANES];
         meas.draw(0);
-        let mut u_i = self.rates::<V, Me, N>(meas, &gains, &store, delay, 0, Sub::Start, &y, &refs[0], &mut k1);
+        let mut u_i = self.rates::<V, Me, N>(&at!(0, Sub::Start, &y, &refs[0]), &mut k1);
         store.u_slots(0)[0] = u_i;
         for i in 0..=grid.steps {
             let t = i as f64 * dt;
@@ -955,11 +928,11 @@ impl<R: Reference> PackedLoop<'_, R> {
             }
             let (r_mid, r_end) = (refs[2 * s + 1], refs[2 * s + 2]);
             axpy(&mut tmp[..d], &y[..d], half_dt, &k1[..d]);
-            self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k2);
+            self.rates::<V, Me, N>(&at!(i, Sub::Mid, &tmp, &r_mid), &mut k2);
             axpy(&mut tmp[..d], &y[..d], half_dt, &k2[..d]);
-            self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::Mid, &tmp, &r_mid, &mut k3);
+            self.rates::<V, Me, N>(&at!(i, Sub::Mid, &tmp, &r_mid), &mut k3);
             axpy(&mut tmp[..d], &y[..d], dt, &k3[..d]);
-            self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::End, &tmp, &r_end, &mut k4);
+            self.rates::<V, Me, N>(&at!(i, Sub::End, &tmp, &r_end), &mut k4);
             // The new state, its stages also the next grid row of the past;
             // a lane is finite while |x| < ∞ for all its numbers.
             let finite = {
@@ -994,7 +967,7 @@ impl<R: Reference> PackedLoop<'_, R> {
             // jumps or the measurement does; the Hermite midpoint of the
             // stages and the command there.
             meas.draw(i + 1);
-            let u_next = self.rates::<V, Me, N>(meas, &gains, &store, delay, i + 1, Sub::Start, &y_next, &r_end, &mut k1_next);
+            let u_next = self.rates::<V, Me, N>(&at!(i + 1, Sub::Start, &y_next, &r_end), &mut k1_next);
             store.u_slots(i + 1)[0] = u_next;
             let jump = jumps[next_jump] == i + 1;
             next_jump += jump as usize;
@@ -1002,7 +975,7 @@ impl<R: Reference> PackedLoop<'_, R> {
             // `d1` where an input jumps, the first stage's alone in `d1`
             // where only the measurement does (`end_slope_stepwise`).
             let (u_end, first_end, later_end) = if jump {
-                let u_end = self.rates::<V, Me, N>(meas, &gains, &store, delay, i, Sub::End, &y_next, &r_end, &mut d1);
+                let u_end = self.rates::<V, Me, N>(&at!(i, Sub::End, &y_next, &r_end), &mut d1);
                 (u_end, &d1, &d1)
             } else if Me::STEPWISE {
                 self.end_slope_stepwise::<V, Me, N>(meas, &gains, &store, i, &y_next, u_next, &mut d1);
