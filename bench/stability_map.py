@@ -45,19 +45,29 @@ def _steal_seconds() -> float | None:
         return None
 
 
+def _map_columns(m: delaytrack.StabilityMap, *, lambda_first: bool, steps: int | None = None) -> dict[str, np.ndarray]:
+    """The map's runs as ``_core.run_batch`` override columns: λ first (the
+    order before the map went delay first) or h̄ first (the map's own), each
+    run its whole duration or ``steps`` steps."""
+    L, H = m.hbar.shape
+    step = np.full(L * H, m.step)
+    hbar = m.hbar.ravel() if lambda_first else m.hbar.T.ravel()
+    lambdas = np.repeat(m.lambdas, H) if lambda_first else np.tile(m.lambdas, H)
+    return {
+        "delay.input": np.ascontiguousarray(hbar),
+        "predictor.stages": np.ones(L * H, dtype=np.int64),
+        "predictor.gains": lambdas[:, None] * np.ones((1, 3)),
+        "simulation.step": step,
+        "simulation.duration": _whole_duration(m.duration, step) if steps is None else steps * step,
+    }
+
+
 def _lambda_first_seconds(m: delaytrack.StabilityMap, chunks: int = 50) -> tuple[float, int]:
     """Wall time of the map's runs λ first in ``chunks`` chunks (every run
     alone), and how many converged."""
-    L, H = m.hbar.shape
-    step = np.full(L * H, m.step)
-    cols = {
-        "delay.input": np.ascontiguousarray(m.hbar.ravel()),
-        "predictor.stages": np.ones(L * H, dtype=np.int64),
-        "predictor.gains": np.repeat(m.lambdas, H)[:, None] * np.ones((1, 3)),
-        "simulation.step": step,
-        "simulation.duration": _whole_duration(m.duration, step),
-    }
-    edges = np.linspace(0, L * H, chunks + 1).astype(int)
+    cols = _map_columns(m, lambda_first=True)
+    n = len(cols["simulation.step"])
+    edges = np.linspace(0, n, chunks + 1).astype(int)
     converged = 0
     t0 = time.perf_counter()
     for a, b in zip(edges[:-1], edges[1:], strict=True):
@@ -69,15 +79,7 @@ def _lambda_first_seconds(m: delaytrack.StabilityMap, chunks: int = 50) -> tuple
 def _build_seconds(m: delaytrack.StabilityMap, rounds: int = 20) -> list[float]:
     """Wall times of the map's runs built from its columns and run two
     steps each (``_core.run_batch``): what building the runs costs."""
-    L, H = m.hbar.shape
-    step = np.full(L * H, m.step)
-    cols = {
-        "delay.input": np.ascontiguousarray(m.hbar.T.ravel()),
-        "predictor.stages": np.ones(L * H, dtype=np.int64),
-        "predictor.gains": np.tile(m.lambdas, H)[:, None] * np.ones((1, 3)),
-        "simulation.step": step,
-        "simulation.duration": 2 * step,
-    }
+    cols = _map_columns(m, lambda_first=False, steps=2)
     times = []
     for _ in range(rounds):
         t0 = time.perf_counter()

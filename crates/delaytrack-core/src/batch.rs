@@ -475,9 +475,18 @@ pub fn run_batch_valid(scenarios: &[ValidScenario], options: &SummaryOptions) ->
     run_all(scenarios, options)
 }
 
+/// One task of a batch on rayon's pool, by the runs' indices in the batch.
+enum Job<'a> {
+    /// Runs of one structure packed one per lane.
+    Group(&'a [usize]),
+    /// A run alone.
+    Alone(usize),
+}
+
 /// Every scenario continuous (checked before any runs), then all run on
 /// rayon's pool, in the slice's order: runs of one structure packed one per
-/// SIMD lane, a group of up to four at a time (`packed`), the rest alone.
+/// SIMD lane, a group of up to [`LANES`] at a time (`packed`), the
+/// rest alone.
 fn run_all(scenarios: &[ValidScenario], options: &SummaryOptions) -> Result<Vec<RunSummary>, BatchError> {
     let refuse = |index: usize, error: ConfigError| BatchError { index, name: scenarios[index].scenario().name.clone(), error };
     for (i, s) in scenarios.iter().enumerate() {
@@ -485,20 +494,18 @@ fn run_all(scenarios: &[ValidScenario], options: &SummaryOptions) -> Result<Vec<
     }
     let plan = packed::plan(scenarios);
     let alone = |i: usize| (i, summarise(scenarios[i].scenario(), scenarios[i].grid(), scenarios[i].law(), options));
-    // A group, or one run alone (`None`).
-    let jobs: Vec<(&[usize], Option<usize>)> =
-        plan.packed.iter().map(|g| (g.as_slice(), None)).chain(plan.alone.iter().map(|&i| (&[][..], Some(i)))).collect();
+    let jobs: Vec<Job<'_>> = plan.packed.iter().map(|g| Job::Group(g)).chain(plan.alone.iter().map(|&i| Job::Alone(i))).collect();
     let done: Vec<Vec<(usize, Result<RunSummary, ConfigError>)>> = jobs
         .par_iter()
-        .map(|&(runs, single)| {
-            if let Some(i) = single {
-                return vec![alone(i)];
-            }
-            let group: Vec<&ValidScenario> = runs.iter().map(|&i| &scenarios[i]).collect();
-            match packed::run_group(&group, options) {
-                Ok(sums) => runs.iter().copied().zip(sums.into_iter().map(Ok)).collect(),
-                // Alone, each run's refusal names its own index.
-                Err(_) => runs.iter().map(|&i| alone(i)).collect(),
+        .map(|job| match *job {
+            Job::Alone(i) => vec![alone(i)],
+            Job::Group(runs) => {
+                let group: Vec<&ValidScenario> = runs.iter().map(|&i| &scenarios[i]).collect();
+                match packed::run_group(&group, options) {
+                    Ok(sums) => runs.iter().copied().zip(sums.into_iter().map(Ok)).collect(),
+                    // Alone, each run's refusal names its own index.
+                    Err(_) => runs.iter().map(|&i| alone(i)).collect(),
+                }
             }
         })
         .collect();

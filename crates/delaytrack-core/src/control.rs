@@ -8,7 +8,7 @@ use crate::reference::RefPoint;
 use crate::rules::{positive_entries, positive_limit};
 
 /// How the position error `(e1, e2)` is formed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ErrorDefinition {
     /// (34): the virtual robot's body-frame coordinates, rotated by `θd`,
     /// minus the robot's, `e1 = cos θd xd + sin θd yd − xr`,

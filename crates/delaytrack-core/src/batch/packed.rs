@@ -40,6 +40,32 @@ struct Structure<'a> {
     noisy: bool,
 }
 
+/// A [`Structure`]'s numbers, which hash: its reference, which does not,
+/// is compared apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct StructureKey {
+    /// The grid: its step's bits, steps, plant delay and horizon in steps.
+    grid: (u64, usize, usize, usize),
+    stages: usize,
+    error: ErrorDefinition,
+    /// The command limits' bits, linear and angular.
+    limits: (u64, u64),
+    noisy: bool,
+}
+
+impl Structure<'_> {
+    fn key(&self) -> StructureKey {
+        let g = self.grid;
+        StructureKey {
+            grid: (g.step.to_bits(), g.steps, g.delay_steps, g.horizon_steps),
+            stages: self.stages,
+            error: self.error,
+            limits: (self.limits.linear.to_bits(), self.limits.angular.to_bits()),
+            noisy: self.noisy,
+        }
+    }
+}
+
 /// The fewest runs a group is run for: a group costs about what two and a
 /// half runs alone cost (the paper's loop at 1 ms, one thread, alternately:
 /// 18.8–20.2 ms a group of eight, 7.4–7.5 ms a run alone;
@@ -79,30 +105,17 @@ const GROUPS_SEARCHED: usize = 8;
 /// Packs the runs of `scenarios` that share a structure, in the batch's
 /// order; a group of fewer than [`MIN_GROUP`] runs runs them alone.
 pub(super) fn plan(scenarios: &[ValidScenario]) -> Plan {
-    // Structures by the numbers that hash (the reference compared apart),
-    // each with its groups' runs.
-    type Key = (u64, usize, usize, usize, usize, u8, u64, u64, bool);
+    // Structures by their keys, each with its groups' runs.
     type Bucket<'a> = Vec<(Structure<'a>, Vec<usize>)>;
-    let mut buckets: HashMap<Key, Bucket<'_>> = HashMap::new();
-    let mut order: Vec<Key> = Vec::new();
+    let mut buckets: HashMap<StructureKey, Bucket<'_>> = HashMap::new();
+    let mut order: Vec<StructureKey> = Vec::new();
     let mut plan = Plan::default();
     for (i, s) in scenarios.iter().enumerate() {
         let Some(st) = structure(s) else {
             plan.alone.push(i);
             continue;
         };
-        let g = st.grid;
-        let key = (
-            g.step.to_bits(),
-            g.steps,
-            g.delay_steps,
-            g.horizon_steps,
-            st.stages,
-            st.error as u8,
-            st.limits.linear.to_bits(),
-            st.limits.angular.to_bits(),
-            st.noisy,
-        );
+        let key = st.key();
         let bucket = buckets.entry(key).or_insert_with(|| {
             order.push(key);
             Vec::new()
