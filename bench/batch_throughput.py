@@ -11,7 +11,9 @@ released, each run summarised, no trajectory kept), at two RK4 steps:
 
 Each batch runs once untimed before its timed repeats: the first batch in
 a process ran up to 1.9× slower (the thread pool's start, the first touch
-of memory), a cost a sweep of many batches pays once.
+of memory), a cost a sweep of many batches pays once. Each figure is the
+median batch, with the fastest beside it: on a shared host the same build
+has measured 1.5-2x apart within an hour.
 
 Also times one run on one thread (``RAYON_NUM_THREADS=1`` in a child
 process) for the time per step, against a floor from counting the
@@ -191,11 +193,13 @@ def main() -> None:
         verdict = "meets" if r["runs_per_s"] >= target else "misses"
         print(
             f"{name}: {r['runs']} runs of 60 s in {r['median_s']:.3f} s (median of {args.repeat}) = "
-            f"{r['runs_per_s']:.0f} runs/s on {os.cpu_count()} CPUs ({verdict} the {target:,} runs/s target)"
+            f"{r['runs_per_s']:.0f} runs/s on {os.cpu_count()} CPUs, fastest batch {r['runs'] / min(r['times_s']):.0f} "
+            f"({verdict} the {target:,} runs/s target)"
         )
     print(
         f"Δ = 1 ms under mocap noise, one seed per run (one batch): {noisy['runs']} runs in "
-        f"{noisy['median_s']:.3f} s = {noisy['runs_per_s']:.0f} runs/s (target {TARGETS['noisy_step_0p001']}); "
+        f"{noisy['median_s']:.3f} s = {noisy['runs_per_s']:.0f} runs/s, fastest batch "
+        f"{noisy['runs'] / min(noisy['times_s']):.0f} (target {TARGETS['noisy_step_0p001']}); "
         f"the same runs alone {noisy['alone_runs_per_s']:.0f} runs/s: packed {noisy['packed_over_alone']:.2f}x"
     )
     line = f"one run, one thread, Δ = 1 ms: {single['median_s'] * 1e3:.1f} ms = {ns_per_step:.0f} ns/step"
