@@ -654,7 +654,8 @@ pub struct PackedLoop<'a, R> {
 
 /// What one evaluation of the right-hand side reads: the measurement, the
 /// gains, the stored past and the plant's delay (steps), at RK stage `sub`
-/// of step `piece`, of the state `y` against the reference point `r`.
+/// of step `piece`, of the state `y` (or `y + a·k`) against the reference
+/// point `r`.
 struct Eval<'a, V, Me> {
     meas: &'a Me,
     gains: &'a Gains<V>,
@@ -663,6 +664,9 @@ struct Eval<'a, V, Me> {
     piece: usize,
     sub: Sub,
     y: &'a [V],
+    /// With `AHEAD`, the state read is the RK stage's `y + a·k`.
+    k: &'a [V],
+    a: f64,
     r: &'a RefPoint,
 }
 
@@ -765,24 +769,29 @@ impl<R: Reference> PackedLoop<'_, R> {
     /// keeps of its decoded instructions. The one-stage loop (the
     /// stability map's) is short enough to inline it: there the call took
     /// 2–6 % more time (`examples/map_batch`, alternating four times).
+    ///
+    /// With `AHEAD` the state evaluated is the RK stage's `y + a·k`, formed
+    /// inside: one stage state fewer stored and read back a call (1.02×
+    /// the runs/s, one thread, median of 16 alternations:
+    /// `RAYON_NUM_THREADS=1 taskset -c 1 examples/batch_paper 16 0.001`).
     #[inline(always)]
-    fn rates<V: Pack, Me: PackedMeasurement, const N: usize>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
+    fn rates<V: Pack, Me: PackedMeasurement, const N: usize, const AHEAD: bool>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
         if N == 1 {
-            return self.rates_inline::<V, Me, N>(e, out);
+            return self.rates_inline::<V, Me, N, AHEAD>(e, out);
         }
         #[cfg(target_arch = "x86_64")]
         if V::AVX2 {
             // SAFETY: numbers in AVX registers are made and used only
             // inside `run_avx2`, entered after checking the CPU.
-            return unsafe { self.rates_avx2::<V, Me, N>(e, out) };
+            return unsafe { self.rates_avx2::<V, Me, N, AHEAD>(e, out) };
         }
-        self.rates_apart::<V, Me, N>(e, out)
+        self.rates_apart::<V, Me, N, AHEAD>(e, out)
     }
 
     /// [`Self::rates_inline`] out of line, for any CPU.
     #[inline(never)]
-    fn rates_apart<V: Pack, Me: PackedMeasurement, const N: usize>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
-        self.rates_inline::<V, Me, N>(e, out)
+    fn rates_apart<V: Pack, Me: PackedMeasurement, const N: usize, const AHEAD: bool>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
+        self.rates_inline::<V, Me, N, AHEAD>(e, out)
     }
 
     /// [`Self::rates_inline`] out of line, compiled for AVX2.
@@ -792,22 +801,34 @@ impl<R: Reference> PackedLoop<'_, R> {
     #[cfg(target_arch = "x86_64")]
     #[inline(never)]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn rates_avx2<V: Pack, Me: PackedMeasurement, const N: usize>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
-        self.rates_inline::<V, Me, N>(e, out)
+    unsafe fn rates_avx2<V: Pack, Me: PackedMeasurement, const N: usize, const AHEAD: bool>(
+        &self,
+        e: &Eval<'_, V, Me>,
+        out: &mut [V],
+    ) -> [V; 2] {
+        self.rates_inline::<V, Me, N, AHEAD>(e, out)
     }
 
     /// [`Self::rates`]' body.
     #[inline(always)]
-    fn rates_inline<V: Pack, Me: PackedMeasurement, const N: usize>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
-        let &Eval { meas, gains, store, delay, piece, sub, y, r } = e;
+    fn rates_inline<V: Pack, Me: PackedMeasurement, const N: usize, const AHEAD: bool>(
+        &self,
+        e: &Eval<'_, V, Me>,
+        out: &mut [V],
+    ) -> [V; 2] {
+        let &Eval { meas, gains, store, delay, piece, sub, y, k, a, r } = e;
         let n = stages::<N>(gains.chain.len());
-        let (y, out, chain) = (&y[..3 + 3 * n], &mut out[..3 + 3 * n], &gains.chain[..n]);
+        let (y, k, out, chain) = (&y[..3 + 3 * n], &k[..3 + 3 * n], &mut out[..3 + 3 * n], &gains.chain[..n]);
+        // The state: `y`, or the RK stage's `y + a·k`, formed as it is read
+        // (the portable integrator's `axpy`, the same operations) rather
+        // than stored and read back.
+        let at = |i: usize| if AHEAD { y[i] + k[i] * a } else { y[i] };
         let m = self.chain.steps_per_stage;
         let last = 3 * n;
-        let u_now = self.law.command(&gains.law, &[y[last], y[last + 1], y[last + 2]], r);
+        let u_now = self.law.command(&gains.law, &[at(last), at(last + 1), at(last + 2)], r);
         // The plant (5), fed u(t − h).
         let u = store.input(piece, sub, delay, u_now);
-        let x = [y[0], y[1], y[2]];
+        let x = [at(0), at(1), at(2)];
         out[0] = u[0] + u[1] * x[1];
         out[1] = -u[1] * x[0];
         out[2] = u[1];
@@ -818,9 +839,9 @@ impl<R: Reference> PackedLoop<'_, R> {
         let mut prev = meas.measure(piece, x);
         for (j, l) in chain.iter().enumerate() {
             let u = store.input(piece, sub, (n - 1 - j) * m, u_now);
-            let (w, wd) = (&y[3 + 3 * j..6 + 3 * j], &delayed[3 * j..3 * j + 3]);
-            stage_rates(u, w, wd, l, prev, &mut out[3 + 3 * j..6 + 3 * j]);
-            prev = [w[0], w[1], w[2]];
+            let (w, wd) = ([at(3 + 3 * j), at(4 + 3 * j), at(5 + 3 * j)], &delayed[3 * j..3 * j + 3]);
+            stage_rates(u, &w, wd, l, prev, &mut out[3 + 3 * j..6 + 3 * j]);
+            prev = w;
         }
         u_now
     }
@@ -889,8 +910,8 @@ impl<R: Reference> PackedLoop<'_, R> {
         let mut cubic = CubicSteps::with_stepwise(&jumps, max_lag, Me::STEPWISE);
 
         let zero = V::splat(0.0);
-        let [mut y, mut y_next, mut k1, mut k1_next, mut k2, mut k3, mut k4, mut d1, mut tmp] =
-            std::array::from_fn::<Vec<V>, 9, _>(|_| vec![zero; d]);
+        let [mut y, mut y_next, mut k1, mut k1_next, mut k2, mut k3, mut k4, mut d1] =
+            std::array::from_fn::<Vec<V>, 8, _>(|_| vec![zero; d]);
         for (v, l) in y.iter_mut().zip(initial) {
             *v = V::from_array(l.0);
         }
@@ -898,7 +919,10 @@ impl<R: Reference> PackedLoop<'_, R> {
         // The right-hand side's inputs at RK stage `sub` of step `piece`.
         macro_rules! at {
             ($piece:expr, $sub:expr, $y:expr, $r:expr) => {
-                Eval { meas: &*meas, gains: &gains, store: &store, delay, piece: $piece, sub: $sub, y: $y, r: $r }
+                Eval { meas: &*meas, gains: &gains, store: &store, delay, piece: $piece, sub: $sub, y: $y, k: $y, a: 0.0, r: $r }
+            };
+            ($piece:expr, $sub:expr, $y:expr, $a:expr, $k:expr, $r:expr) => {
+                Eval { meas: &*meas, gains: &gains, store: &store, delay, piece: $piece, sub: $sub, y: $y, k: $k, a: $a, r: $r }
             };
         }
 
@@ -908,7 +932,7 @@ impl<R: Reference> PackedLoop<'_, R> {
 
         let mut alive = [true; LANES];
         meas.draw(0);
-        let mut u_i = self.rates::<V, Me, N>(&at!(0, Sub::Start, &y, &refs[0]), &mut k1);
+        let mut u_i = self.rates::<V, Me, N, false>(&at!(0, Sub::Start, &y, &refs[0]), &mut k1);
         store.u_slots(0)[0] = u_i;
         for i in 0..=grid.steps {
             let t = i as f64 * dt;
@@ -927,12 +951,9 @@ impl<R: Reference> PackedLoop<'_, R> {
                 self.reference.sample(t + horizon, half_dt, &mut refs);
             }
             let (r_mid, r_end) = (refs[2 * s + 1], refs[2 * s + 2]);
-            axpy(&mut tmp[..d], &y[..d], half_dt, &k1[..d]);
-            self.rates::<V, Me, N>(&at!(i, Sub::Mid, &tmp, &r_mid), &mut k2);
-            axpy(&mut tmp[..d], &y[..d], half_dt, &k2[..d]);
-            self.rates::<V, Me, N>(&at!(i, Sub::Mid, &tmp, &r_mid), &mut k3);
-            axpy(&mut tmp[..d], &y[..d], dt, &k3[..d]);
-            self.rates::<V, Me, N>(&at!(i, Sub::End, &tmp, &r_end), &mut k4);
+            self.rates::<V, Me, N, true>(&at!(i, Sub::Mid, &y, half_dt, &k1, &r_mid), &mut k2);
+            self.rates::<V, Me, N, true>(&at!(i, Sub::Mid, &y, half_dt, &k2, &r_mid), &mut k3);
+            self.rates::<V, Me, N, true>(&at!(i, Sub::End, &y, dt, &k3, &r_end), &mut k4);
             // The new state, its stages also the next grid row of the past;
             // a lane is finite while |x| < ∞ for all its numbers.
             let finite = {
@@ -967,7 +988,7 @@ impl<R: Reference> PackedLoop<'_, R> {
             // jumps or the measurement does; the Hermite midpoint of the
             // stages and the command there.
             meas.draw(i + 1);
-            let u_next = self.rates::<V, Me, N>(&at!(i + 1, Sub::Start, &y_next, &r_end), &mut k1_next);
+            let u_next = self.rates::<V, Me, N, false>(&at!(i + 1, Sub::Start, &y_next, &r_end), &mut k1_next);
             store.u_slots(i + 1)[0] = u_next;
             let jump = jumps[next_jump] == i + 1;
             next_jump += jump as usize;
@@ -975,7 +996,7 @@ impl<R: Reference> PackedLoop<'_, R> {
             // `d1` where an input jumps, the first stage's alone in `d1`
             // where only the measurement does (`end_slope_stepwise`).
             let (u_end, first_end, later_end) = if jump {
-                let u_end = self.rates::<V, Me, N>(&at!(i, Sub::End, &y_next, &r_end), &mut d1);
+                let u_end = self.rates::<V, Me, N, false>(&at!(i, Sub::End, &y_next, &r_end), &mut d1);
                 (u_end, &d1, &d1)
             } else if Me::STEPWISE {
                 self.end_slope_stepwise::<V, Me, N>(meas, &gains, &store, i, &y_next, u_next, &mut d1);
@@ -1050,14 +1071,6 @@ fn end_lanes<'a, V: Pack + 'a>(
         copy_lane(v, donor, dead);
     }
     true
-}
-
-/// `out = y + a·k`, lane by lane.
-#[inline(always)]
-fn axpy<V: Pack>(out: &mut [V], y: &[V], a: f64, k: &[V]) {
-    for ((o, &y), &k) in out.iter_mut().zip(y).zip(k) {
-        *o = y + k * a;
-    }
 }
 
 /// `history::hermite_mid`, lane by lane: the same sums.
