@@ -12,8 +12,8 @@ released, each run summarised, no trajectory kept), at two RK4 steps:
 Each batch runs once untimed before its timed repeats: the first batch in
 a process ran up to 1.9× slower (the thread pool's start, the first touch
 of memory), a cost a sweep of many batches pays once. Each figure is the
-median batch, with the fastest beside it: on a shared host the same build
-has measured 1.5-2x apart within an hour.
+median batch, with the fastest beside it: on a shared host one build has
+measured 1.8x apart within minutes.
 
 Also times one run on one thread (``RAYON_NUM_THREADS=1`` in a child
 process) for the time per step, against a floor from counting the
