@@ -772,8 +772,8 @@ impl<R: Reference> PackedLoop<'_, R> {
     ///
     /// With `AHEAD` the state evaluated is the RK stage's `y + a·k`, formed
     /// inside: one stage state fewer stored and read back a call (1.02×
-    /// the runs/s, one thread, median of 16 alternations:
-    /// `RAYON_NUM_THREADS=1 taskset -c 1 examples/batch_paper 16 0.001`).
+    /// the runs/s, one thread, median of 20 alternations:
+    /// `bench/ab_examples.py OLD NEW -- batch_paper 16 0.001`).
     #[inline(always)]
     fn rates<V: Pack, Me: PackedMeasurement, const N: usize, const AHEAD: bool>(&self, e: &Eval<'_, V, Me>, out: &mut [V]) -> [V; 2] {
         if N == 1 {
@@ -825,7 +825,10 @@ impl<R: Reference> PackedLoop<'_, R> {
         let at = |i: usize| if AHEAD { y[i] + k[i] * a } else { y[i] };
         let m = self.chain.steps_per_stage;
         let last = 3 * n;
-        let u_now = self.law.command(&gains.law, &[at(last), at(last + 1), at(last + 2)], r);
+        // The last stage's state, which the law reads and the chain's last
+        // stage integrates: formed once for both.
+        let w_last = [at(last), at(last + 1), at(last + 2)];
+        let u_now = self.law.command(&gains.law, &w_last, r);
         // The plant (5), fed u(t − h).
         let u = store.input(piece, sub, delay, u_now);
         let x = [at(0), at(1), at(2)];
@@ -839,7 +842,8 @@ impl<R: Reference> PackedLoop<'_, R> {
         let mut prev = meas.measure(piece, x);
         for (j, l) in chain.iter().enumerate() {
             let u = store.input(piece, sub, (n - 1 - j) * m, u_now);
-            let (w, wd) = ([at(3 + 3 * j), at(4 + 3 * j), at(5 + 3 * j)], &delayed[3 * j..3 * j + 3]);
+            let w = if j + 1 == n { w_last } else { [at(3 + 3 * j), at(4 + 3 * j), at(5 + 3 * j)] };
+            let wd = &delayed[3 * j..3 * j + 3];
             stage_rates(u, &w, wd, l, prev, &mut out[3 + 3 * j..6 + 3 * j]);
             prev = w;
         }
@@ -918,9 +922,11 @@ impl<R: Reference> PackedLoop<'_, R> {
         let mut store = Store::new(q, delay.max(max_lag) + 2, &y[p..]);
         // The right-hand side's inputs at RK stage `sub` of step `piece`.
         macro_rules! at {
+            // The state `y` itself (`k` not read).
             ($piece:expr, $sub:expr, $y:expr, $r:expr) => {
-                Eval { meas: &*meas, gains: &gains, store: &store, delay, piece: $piece, sub: $sub, y: $y, k: $y, a: 0.0, r: $r }
+                at!($piece, $sub, $y, 0.0, $y, $r)
             };
+            // The RK stage's state `y + a·k`.
             ($piece:expr, $sub:expr, $y:expr, $a:expr, $k:expr, $r:expr) => {
                 Eval { meas: &*meas, gains: &gains, store: &store, delay, piece: $piece, sub: $sub, y: $y, k: $k, a: $a, r: $r }
             };
