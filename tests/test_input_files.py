@@ -21,7 +21,7 @@ import pytest
 import delaytrack
 from delaytrack import ScenarioError, textfile
 from delaytrack.cli import main
-from delaytrack.ros.node import load_reference
+from delaytrack.reference_file import load_reference
 from delaytrack.sweep import load_spec
 from delaytrack.textfile import MAX_BYTES, MAX_CSV_BYTES, MAX_DEPTH, InputFileError, check_depth, parse_toml
 

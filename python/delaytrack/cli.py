@@ -340,7 +340,7 @@ def _node(args: argparse.Namespace) -> int:
     except ImportError as e:
         raise UsageError(f"the ROS 2 node needs the extra delaytrack[ros] (cyclonedds): {e}") from None
     if args.reference is not None:
-        from delaytrack.ros.node import load_reference, with_reference
+        from delaytrack.reference_file import load_reference, with_reference
 
         try:
             scenario = with_reference(scenario, load_reference(args.reference))
