@@ -72,6 +72,31 @@ def test_not_toml_exits_2(tmp_path):
     assert p.returncode == 2 and "not valid TOML" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
+def test_version_is_the_packages():
+    import delaytrack
+
+    p = run("--version")
+    assert p.returncode == 0 and p.stdout.strip() == f"delaytrack {delaytrack.__version__}", p.stdout + p.stderr
+
+
+def test_sim_robot_help_gives_each_topic_its_type_and_default():
+    p = run("sim-robot", "--help")
+    text = " ".join(p.stdout.split())
+    assert p.returncode == 0
+    for option, default in [("--pose-topic", "/vrpn_mocap/turtlebot3/pose"), ("--odom-topic", "/odom"), ("--cmd-topic", "/cmd_vel")]:
+        assert f"{option} TOPIC" in text and f"(default: {default})" in text, text
+
+
+@pytest.mark.parametrize("command", ["simulate", "paper", "stability-map"])
+def test_an_out_that_cannot_be_made_exits_1_in_one_line(command, paper_path):
+    # docs/numerics.md: 2 for bad input, 1 when the output cannot be written.
+    args = [str(paper_path)] if command == "simulate" else []
+    p = run(command, *args, "--out", "/proc/nope")
+    assert p.returncode == 1, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--out /proc/nope: cannot create directory" in lines[0], p.stderr
+
+
 # --- plot (a node's flight log) -----------------------------------------------
 
 
@@ -81,7 +106,8 @@ def test_plot_refuses_an_out_that_is_a_file(tmp_path):
     afile = tmp_path / "afile"
     afile.write_text("")
     p = run("plot", str(log), "--out", str(afile))
-    assert p.returncode == 2 and "Traceback" not in p.stderr
+    # Output that cannot be written is exit 1 (docs/numerics.md), as for simulate.
+    assert p.returncode == 1 and "Traceback" not in p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "--out" in lines[0] and "cannot create directory" in lines[0], p.stderr
 

@@ -6,6 +6,8 @@ robots", IEEE Access 11 (2023) 124272: a unicycle whose command reaches the
 wheels h seconds late, a chain of n sub-predictors estimating its state h
 ahead, and a tracking law fed by that estimate.
 
+Examples
+--------
 >>> import delaytrack
 >>> result = delaytrack.simulate(delaytrack.load_scenario("scenarios/paper.toml"))  # doctest: +SKIP
 >>> result.to_csv("trajectory.csv")  # doctest: +SKIP

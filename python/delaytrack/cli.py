@@ -52,6 +52,18 @@ class UsageError(Exception):
     """Bad command-line arguments."""
 
 
+class OutputError(Exception):
+    """The output cannot be written (exit status 1, as a failed run)."""
+
+
+def _output_directory(out: Path) -> None:
+    """Makes ``--out`` (and its parents) or raises :class:`OutputError`."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"--out {out}: cannot create directory ({e.strerror})") from None
+
+
 MAX_MAP_RUNS = 1_000_000
 """The most runs a stability map may ask for (the default is 100 × 100),
 checked before any grid is made."""
@@ -120,7 +132,10 @@ def _grid(text: str) -> tuple[float, float, int]:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from delaytrack import __version__
+
     p = _Parser(prog="delaytrack", description="Delay-compensated trajectory tracking (Báez-Hernández et al. 2023).")
+    p.add_argument("--version", action="version", version=f"delaytrack {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sim = sub.add_parser("simulate", help="run a scenario file and write DIR/trajectory.csv")
     sim.add_argument("scenario", type=Path, help="scenario TOML file")
@@ -242,9 +257,23 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
         "--initial-pose", type=_pose, default=None, metavar="X,Y,THETA", help="start pose (default: the paper's 0.7,-0.5,pi/2)"
     )
     robot.add_argument("--network-delay", type=_nonnegative, default=0.0, metavar="S", help="delay on the command path (default 0)")
-    robot.add_argument("--pose-topic", type=_topic, default="/vrpn_mocap/turtlebot3/pose")
-    robot.add_argument("--odom-topic", type=_topic, default="/odom")
-    robot.add_argument("--cmd-topic", type=_topic, default="/cmd_vel")
+    robot.add_argument(
+        "--pose-topic",
+        type=_topic,
+        default="/vrpn_mocap/turtlebot3/pose",
+        metavar="TOPIC",
+        help="where the robot's pose is published, geometry_msgs/PoseStamped (default: %(default)s)",
+    )
+    robot.add_argument(
+        "--odom-topic", type=_topic, default="/odom", metavar="TOPIC", help="its odometry, nav_msgs/Odometry (default: %(default)s)"
+    )
+    robot.add_argument(
+        "--cmd-topic",
+        type=_topic,
+        default="/cmd_vel",
+        metavar="TOPIC",
+        help="the commands it obeys, geometry_msgs/Twist (default: %(default)s)",
+    )
     robot.add_argument("--duration", type=_positive, metavar="S", help="stop after this many seconds")
     robot.add_argument(
         "--plant", choices=("kinematic", "mujoco"), default="kinematic", help="kinematic unicycle or the MuJoCo robot (needs mujoco)"
@@ -430,10 +459,7 @@ def _log_path(args: argparse.Namespace) -> None:
     """Refuses a log that does not exist and an --out that cannot be made."""
     if not args.log.exists():
         raise UsageError(f"{args.log}: no such file")
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
+    _output_directory(args.out)
 
 
 def _plot_log(args: argparse.Namespace) -> int:
@@ -549,10 +575,7 @@ def _identify(args: argparse.Namespace) -> int:
 def _paper(args: argparse.Namespace) -> int:
     from delaytrack.paper import reproduce
 
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
+    _output_directory(args.out)
     try:
         reproduce(args.out)
     except OSError as e:
@@ -613,10 +636,7 @@ def _stability_map(args: argparse.Namespace) -> int:
     else:
         lo, hi, n = args.hbar or (args.step, 100 * args.step, 100)
         kw = dict(hbars=np.linspace(lo, hi, n), stages=args.stages)
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
+    _output_directory(args.out)
     m = stability_map(
         lambdas,
         scenario=base,
@@ -655,10 +675,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from delaytrack.simulate import SimulationError, simulate
 
     scenario = _scenario_file(args.scenario)
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"--out {args.out}: cannot create directory ({e.strerror})") from None
+    _output_directory(args.out)
     import warnings
 
     try:
@@ -740,6 +757,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (UsageError, ScenarioError) as e:
         print(f"delaytrack: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except OutputError as e:
+        print(f"delaytrack: error: {_one_line(e)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("delaytrack: interrupted", file=sys.stderr)
         return 130
