@@ -150,9 +150,9 @@ def test_a_byte_order_mark_is_accepted(tmp_path: Path) -> None:
     reference = tmp_path / "ref.toml"
     reference.write_bytes(bom + REFERENCE_TEXT.encode())
     assert load_reference(reference) == tomllib.loads(REFERENCE_TEXT)["reference"]
-    csv = tmp_path / "ref.csv"
-    csv.write_bytes(bom + b"t,x,y\n0,0.7,0\n1,0.7,0.1\n")
-    assert load_reference(csv) == {"kind": "samples", "t": [0.0, 1.0], "x": [0.7, 0.7], "y": [0.0, 0.1]}
+    # A reference CSV is the one exception: the core's CSV reader, which
+    # the scenario's file kind and the node's --reference share, cannot
+    # skip the mark, so it is refused by name (tests/test_hostile_files.py).
     rc, err = cli(["simulate", str(scenario), "--out", str(tmp_path / "out")])
     assert rc == 0 and (tmp_path / "out" / "trajectory.csv").exists(), err
 
@@ -169,10 +169,10 @@ def test_a_reference_csv_over_its_limit_is_refused_unread(tmp_path: Path) -> Non
     with pytest.raises(InputFileError, match=r"big\.csv: larger than 16 MB"):
         load_reference(big)
     # The core's CSV reference kind: refused by name before the core reads it.
-    with pytest.raises(ScenarioError, match=r"^reference\.path: .*big\.csv is larger than 16 MB") as info:
+    with pytest.raises(ScenarioError, match=r"^reference\.path: .*big\.csv: larger than 16 MB") as info:
         delaytrack.paper_scenario().with_(reference={"kind": "file", "path": str(big)})
     assert info.value.key == "reference.path"
-    for path, words in ((tmp_path, "is a directory"), (Path("/dev/zero"), "is not a regular file")):
+    for path, words in ((tmp_path, "is a directory"), (Path("/dev/zero"), "is a character device, not a regular file")):
         with pytest.raises(ScenarioError, match=f"^reference\\.path: .*{words}"):
             delaytrack.paper_scenario().with_(reference={"kind": "file", "path": str(path)})
 

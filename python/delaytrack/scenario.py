@@ -44,7 +44,7 @@ import dataclasses
 import functools
 import math
 import os
-import stat
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,7 +53,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 
 from delaytrack import _core
-from delaytrack.textfile import MAX_CSV_BYTES, read_toml
+from delaytrack.textfile import QUOTE_CHARS, InputFileError, check_csv, quote, read_toml
 
 ScenarioError = _core.ScenarioError
 scenario_error = _core.scenario_error
@@ -282,7 +282,7 @@ def _apply(doc: dict[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
                 doc[section] = dict(value)
             else:
                 names = " or a ".join(t.__name__ for t in types) + (" or None" if f.section["off_when_absent"] else "")
-                raise scenario_error(name, f"must be a {names}, not {type(value).__name__} {value!r}")
+                raise scenario_error(name, f"must be a {names}, not {type(value).__name__} {quote(value)}")
             continue
         assert f.key is not None
         section, _, key = f.key.rpartition(".")
@@ -336,7 +336,10 @@ class Scenario(_core.Scenario):
     def __new__(cls, document: Mapping[str, Any] | None = None, *, source: Path | None = None, **fields: Any) -> Scenario:
         doc = _apply(_plain_document(document), fields)
         _check_reference_file(doc)
-        self = cast(Scenario, super().__new__(cls, doc))
+        try:
+            self = cast(Scenario, super().__new__(cls, doc))
+        except ScenarioError as e:
+            raise _quoted_briefly(e) from None
         object.__setattr__(self, "source", source)
         object.__setattr__(self, "_document", super(Scenario, self).document())
         return self
@@ -409,24 +412,40 @@ def _rebuild(document: dict[str, Any], source: Path | None) -> Scenario:
 
 
 def _check_reference_file(doc: Mapping[str, Any]) -> None:
-    """Refuses a ``file`` reference's CSV that is not a regular file or is
-    larger than :data:`delaytrack.textfile.MAX_CSV_BYTES`, before the core
-    reads it whole; the core says what else is wrong with it."""
+    """Refuses a ``file`` reference's CSV before the core reads it: not a
+    regular file, larger than :data:`delaytrack.textfile.MAX_CSV_BYTES`, or
+    starting with a UTF-8 byte-order mark (:func:`delaytrack.textfile.check_csv`);
+    the core says what else is wrong with it."""
     reference = doc.get("reference")
     if not isinstance(reference, Mapping) or reference.get("kind") != "file" or not isinstance(reference.get("path"), (str, os.PathLike)):
         return
     path = os.fspath(reference["path"])
     try:
-        st = os.stat(path)
+        os.stat(path)
     except (OSError, ValueError):
         return  # missing, or a name the system refuses: the core's message
-    if stat.S_ISDIR(st.st_mode):
-        raise scenario_error("reference.path", f"{path} is a directory, not a CSV file")
-    if not stat.S_ISREG(st.st_mode):
-        raise scenario_error("reference.path", f"{path} is not a regular file")
-    if st.st_size > MAX_CSV_BYTES:
-        limit = f"{MAX_CSV_BYTES / 1e6:g} MB"
-        raise scenario_error("reference.path", f"{path} is larger than {limit}, the limit for a reference file; refused unread")
+    try:
+        check_csv(path, "reference file")
+    except InputFileError as e:
+        raise scenario_error("reference.path", str(e)) from None
+
+
+# A string the core quotes in a message, as Rust's Debug writes it.
+_CORE_QUOTED = re.compile(r'"((?:[^"\\]|\\.)*)"')
+
+
+def _quoted_briefly(e: ScenarioError) -> ScenarioError:
+    """``e`` with each string the core quoted (a value of the file, a cell of
+    a reference CSV) cut to :data:`delaytrack.textfile.QUOTE_CHARS`
+    characters: a message never echoes a whole line of a file."""
+    key, problem = str(getattr(e, "key", "")), str(getattr(e, "problem", e))
+
+    def cut(m: re.Match[str]) -> str:
+        body = m.group(1)
+        return m.group() if len(body) <= QUOTE_CHARS else '"' + body[: QUOTE_CHARS - 1] + '\u2026"'
+
+    short = _CORE_QUOTED.sub(cut, problem)
+    return e if short == problem else scenario_error(key, short)
 
 
 def _plain_document(document: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -434,7 +453,7 @@ def _plain_document(document: Mapping[str, Any] | None) -> dict[str, Any]:
     if document is None:
         return {}
     if not isinstance(document, Mapping):
-        raise scenario_error("scenario", f"must be a table of sections, not {type(document).__name__} {document!r}")
+        raise scenario_error("scenario", f"must be a table of sections, not {type(document).__name__} {quote(document)}")
     return {k: dict(v) if isinstance(v, Mapping) else v for k, v in document.items()}
 
 
@@ -487,7 +506,7 @@ def as_scenario(value: Scenario | str | os.PathLike[str], name: str = "scenario"
         return value
     if isinstance(value, (str, os.PathLike)):
         return load_scenario(value)
-    raise scenario_error(name, f"must be a Scenario or a scenario file's path, not {type(value).__name__} {value!r}")
+    raise scenario_error(name, f"must be a Scenario or a scenario file's path, not {type(value).__name__} {quote(value)}")
 
 
 def paper_scenario() -> Scenario:

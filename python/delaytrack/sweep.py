@@ -81,12 +81,27 @@ part, though not one with other parameter values.)
 Errors: a bad spec raises :class:`ScenarioError` naming the key (e.g.
 ``parameters.predictor.stages: ...``); the command prints it on one line and
 exits with status 2. A spec of more than :data:`MAX_RUNS` runs (a grid's
-product of list lengths, or ``samples``) is refused before any run is drawn.
+product of list lengths, or ``samples``) is refused before any run is drawn,
+and one of more than :data:`MAX_WORK` steps of work (the sum over its runs of
+``simulation.duration / simulation.step``) before any run is checked or
+run; ``max_work`` (``--max-work``) raises that budget.
+
+Parts are read with care too: a part's file must be a regular file
+(:func:`delaytrack.textfile.open_regular`), and its Parquet footer (key-value
+metadata, schema, row count, the sizes it declares) is checked before any
+of its columns is read, so a foreign or oversized part is set aside unread.
+
+A ``--scheduler`` address is checked before anything connects
+(:func:`scheduler_address`): a malformed one is refused, and one that is
+not on this machine's loopback is named in a one-line warning (Dask's
+protocol is unauthenticated: whoever reaches the scheduler can run code on
+its workers and read or change the runs).
 """
 
 from __future__ import annotations
 
 import hashlib
+import ipaddress
 import itertools
 import json
 import math
@@ -103,7 +118,7 @@ import numpy as np
 from delaytrack import _core
 from delaytrack.progress import Progress
 from delaytrack.scenario import KEYS, Scenario, ScenarioError, load_scenario, paper_scenario, scenario_error
-from delaytrack.textfile import read_toml
+from delaytrack.textfile import InputFileError, open_regular, quote, read_text, read_toml
 
 # The run summaries a sweep keeps, in the order of its table's columns.
 _Metric = Literal[
@@ -122,6 +137,12 @@ SUMMARY_KEYS = {"tolerance", "settle_radius", "final_window", "blow_up", "tail"}
 # combined (each run is held as a dict and checked by the core, so the work
 # of reading a spec grows with it); split a larger sweep into several specs.
 MAX_RUNS = 1_000_000
+# The most work one spec may ask for, in steps: the sum over its runs of
+# simulation.duration / simulation.step. 1e10 steps take some 7.5 minutes on
+# two cores at the 2.2e7 steps/s measured for the paper's runs (64 runs of
+# 60 s at 1 ms through _core.run_batch in 0.17 s); a spec of 1e6 paper runs
+# (6e10 steps, 45 minutes) is refused unless the budget is raised.
+MAX_WORK = 1e10
 TOP_KEYS = {"scenario", "mode", "samples", "seed", "chunk", "summary", "parameters"}
 
 
@@ -167,9 +188,10 @@ def _kind(key: str) -> str:
 
 
 def _brief(v: Any) -> str:
-    """``repr(v)``, cut to 80 characters (an error names the value, not all of it)."""
-    text = repr(v)
-    return text if len(text) <= 80 else text[:77] + "..."
+    """``v`` as an error quotes it: at most 40 characters of its text (a
+    string's, else its ``repr``), control characters escaped
+    (:func:`delaytrack.textfile.quote`; an error names the value, not all of it)."""
+    return quote(v)
 
 
 def _value(name: str, kind: str, v: Any) -> Any:
@@ -242,8 +264,11 @@ def _int_option(doc: dict[str, Any], key: str, default: int | None, minimum: int
     return v
 
 
-def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
+def parse_spec(doc: dict[str, Any], root: Path = Path("."), *, max_work: float = MAX_WORK) -> SweepSpec:
     """Validates a parsed sweep spec; relative paths are taken from ``root``.
+
+    ``max_work`` is the work budget, in steps (:data:`MAX_WORK`; see
+    :func:`work`).
 
     Raises
     ------
@@ -251,10 +276,11 @@ def parse_spec(doc: dict[str, Any], root: Path = Path(".")) -> SweepSpec:
         For any document that is not a valid spec, naming the key, on one
         line (unprintable characters of the document's keys and values are
         escaped); a spec of more than :data:`MAX_RUNS` runs is refused before
-        any run is drawn.
+        any run is drawn, one of more than ``max_work`` steps before any run
+        is checked.
     """
     try:
-        return _parse_spec(doc, root)
+        return _parse_spec(doc, root, max_work)
     except ScenarioError as e:
         key, problem = str(getattr(e, "key", "")), str(getattr(e, "problem", e))
         if (key + problem).isprintable() and len(key) <= 200 and len(problem) <= 1000:
@@ -266,7 +292,7 @@ def _cut(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _parse_spec(doc: dict[str, Any], root: Path) -> SweepSpec:
+def _parse_spec(doc: dict[str, Any], root: Path, max_work: float) -> SweepSpec:
     if not isinstance(doc, dict):
         raise scenario_error("spec", f"must be a table of keys, not {type(doc).__name__}")
     for k in doc:
@@ -329,6 +355,7 @@ def _parse_spec(doc: dict[str, Any], root: Path) -> SweepSpec:
         rng = np.random.default_rng(seed)
         columns = [_draw(f"parameters.{k}", _kind(k), params[k], samples, rng) for k in keys]
         runs = [dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)]
+    _check_work(base, runs, max_work, "parameters" if mode == "grid" else "samples")
     # Check every distinct run against the core's rules (all its values
     # together: a step must divide h/n whichever of them is swept).
     seen: set[str] = set()
@@ -343,17 +370,120 @@ def _parse_spec(doc: dict[str, Any], root: Path) -> SweepSpec:
             key = getattr(e, "key", "")
             name = f"parameters.{key}" if key in keys else (key or "parameters")
             problem = getattr(e, "problem", str(e))
-            shown = ", ".join(f"{k} = {list(v) if isinstance(v, tuple) else v!r}" for k, v in run.items())
+            shown = ", ".join(f"{k} = {list(v) if isinstance(v, tuple) else _brief(v)}" for k, v in run.items())
             raise scenario_error(name, f"{problem} (run {i}: {shown})") from None
     blob = json.dumps({"base": base.document(), "runs": runs, "summary": summary, "chunk": chunk}, sort_keys=True, default=list)
     return SweepSpec(base, keys, runs, summary, chunk, hashlib.sha256(blob.encode()).hexdigest()[:16])
 
 
-def load_spec(path: str | Path) -> SweepSpec:
-    """Reads and validates a sweep spec file (see the module docstring)."""
+def work(base: Scenario, runs: list[dict[str, Any]]) -> float:
+    """The work of ``runs`` (each ``base`` with its values set), in steps:
+    the sum of ``simulation.duration / simulation.step`` over the runs.
+
+    A value the core would refuse (not a positive finite number) counts as
+    the base's; the core names it when the run is checked."""
+
+    def positive(v: Any, default: float) -> float:
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+        return float(v) if ok else default
+
+    if not any("simulation.duration" in r or "simulation.step" in r for r in runs[:1]):
+        return float(len(runs) * base.duration / base.step)
+    return math.fsum(positive(r.get("simulation.duration"), base.duration) / positive(r.get("simulation.step"), base.step) for r in runs)
+
+
+def _check_work(base: Scenario, runs: list[dict[str, Any]], max_work: float, key: str) -> None:
+    """Refuses ``runs`` whose :func:`work` is over ``max_work`` steps."""
+    total = work(base, runs)
+    if total > max_work:
+        per = total / len(runs)
+        raise scenario_error(
+            key,
+            f"{len(runs):,} runs × {per:.3g} steps (simulation.duration / simulation.step) is {total:.3g} steps of work; "
+            f"the budget is {max_work:.3g} steps (fewer or shorter runs, or raise it with --max-work)",
+        )
+
+
+def load_spec(path: str | Path, *, max_work: float = MAX_WORK) -> SweepSpec:
+    """Reads and validates a sweep spec file (see the module docstring);
+    ``max_work`` is the work budget in steps (:func:`parse_spec`)."""
     path = Path(path)
     doc = read_toml(path, "sweep spec")  # size, nesting and encoding checked before parsing
-    return parse_spec(doc, root=path.parent)
+    return parse_spec(doc, root=path.parent, max_work=max_work)
+
+
+# --- the scheduler's address ----------------------------------------------------------
+
+# Dask's address schemes; "inproc" is this process.
+_SCHEMES = ("tcp", "tls", "ucx", "ws", "wss", "inproc")
+_LABEL = r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
+_HOST_NAME = re.compile(rf"(?=.{{1,253}}\Z){_LABEL}(?:\.{_LABEL})*\.?")
+
+
+def scheduler_address(address: str) -> tuple[str, bool]:
+    """The Dask scheduler ``address`` checked, without connecting: the
+    address as given and whether it is on this machine's loopback.
+
+    An address is ``[SCHEME://]HOST:PORT`` (``SCHEME`` one of tcp, tls,
+    ucx, ws, wss; tcp when absent; ``HOST`` an IPv4 address, an IPv6 one in
+    brackets or a host name; ``PORT`` 1 to 65535), or ``inproc://…`` (this
+    process). Loopback means ``localhost`` or a loopback IP address
+    (127.0.0.0/8, ::1); any other host, names included (they are not
+    looked up), is taken as not local.
+
+    Raises
+    ------
+    ScenarioError
+        The address is malformed (key ``--scheduler``; the message quotes at
+        most 40 characters of it).
+    """
+
+    def bad(why: str) -> ScenarioError:
+        return scenario_error("--scheduler", f"{quote(address)} is not a Dask scheduler address ({why}); give tcp://HOST:PORT")
+
+    if not isinstance(address, str) or not address or not address.isprintable() or any(c.isspace() for c in address):
+        raise bad("empty, or holds spaces or control characters")
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme not in _SCHEMES:
+        raise bad(f"the scheme {quote(scheme)} is not one of {', '.join(_SCHEMES)}")
+    if scheme == "inproc":
+        return address, True
+    if rest.startswith("["):
+        host, close, tail = rest[1:].partition("]")
+        if not close or not tail.startswith(":"):
+            raise bad("an IPv6 address in brackets must be followed by :PORT")
+        port = tail[1:]
+        try:
+            ip: ipaddress.IPv4Address | ipaddress.IPv6Address | None = ipaddress.IPv6Address(host)
+        except ValueError:
+            raise bad(f"{quote(host)} is not an IPv6 address") from None
+    else:
+        host, colon, port = rest.rpartition(":")
+        if not colon or not host:
+            raise bad("no HOST:PORT")
+        try:
+            ip = ipaddress.IPv4Address(host)
+        except ValueError:
+            ip = None
+            if not _HOST_NAME.fullmatch(host) or host.replace(".", "").isdigit():
+                raise bad(f"{quote(host)} is not a host name or an IPv4 address") from None
+    if not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
+        raise bad(f"the port {quote(port)} is not a number from 1 to 65535")
+    local = ip.is_loopback if ip is not None else host.rstrip(".").lower() in ("localhost", "localhost.localdomain")
+    return address, local
+
+
+def _warn_remote(address: str, warn: Warn) -> None:
+    """Checks ``address`` and warns, in one line, when it is not on loopback."""
+    _, local = scheduler_address(address)
+    if not local:
+        warn(
+            f"--scheduler {quote(address, 80)} is not on this machine's loopback: Dask's protocol is unauthenticated, "
+            "so whoever can reach that scheduler can run code on its workers and read or change the runs; "
+            "use it only on a network you trust"
+        )
 
 
 # --- running --------------------------------------------------------------------------
@@ -507,20 +637,102 @@ def _ids(a: int, b: int) -> str:
     return f"run {a}" if b == a + 1 else f"runs {a}-{b - 1}"
 
 
-def _read_part(path: Path) -> tuple[Any, str | None]:
-    """A part's table, or None and why it cannot be read."""
+Screen = Callable[[Any], "str | None"]
+
+
+def _read_part(path: Path, screen: Screen) -> tuple[Any, str | None]:
+    """A part's table, or None and why it cannot be read.
+
+    The file must be a regular one (:func:`delaytrack.textfile.open_regular`:
+    a FIFO never blocks the sweep). Its Parquet footer is read first and
+    handed to ``screen`` (a ``pyarrow.parquet.ParquetFile``, of which only
+    the footer has been read): a part it refuses, with the reason it
+    returns, is set aside without any of its columns being read."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     try:
-        if not path.is_file():
-            return None, "not a regular file"
-        if path.stat().st_size == 0:
-            return None, "empty file (0 bytes)"
-        return pq.read_table(path), None
+        with open_regular(path, "sweep part") as f:
+            if os.fstat(f.fileno()).st_size == 0:
+                return None, "empty file (0 bytes)"
+            pf = pq.ParquetFile(f)
+            reason = screen(pf)
+            if reason is not None:
+                return None, reason
+            return pf.read(), None
+    except InputFileError as e:
+        return None, e.problem
     except (pa.ArrowException, OSError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         return None, f"unreadable ({first[:200]})"
+    except UnicodeDecodeError:
+        # A damaged column name: pyarrow reads it, and fails to decode it only when asked.
+        return None, "unreadable (a column name that is not UTF-8)"
+
+
+def _footer_metadata(pf: Any) -> dict[str, str]:
+    """The sweep's key-value metadata in a Parquet footer (keys without the prefix)."""
+    raw = pf.metadata.metadata or {}
+    out = {}
+    for k in _META:
+        v = raw.get(f"delaytrack.{k}".encode())
+        if v is not None:
+            out[k] = v.decode("utf-8", "replace")
+    return out
+
+
+def _declared_bytes(pf: Any) -> int:
+    """The uncompressed bytes a Parquet footer declares for all its columns."""
+    md = pf.metadata
+    return sum(md.row_group(i).column(j).total_uncompressed_size for i in range(md.num_row_groups) for j in range(md.num_columns))
+
+
+def _rows_claimed(m: dict[str, str]) -> tuple[int, int] | None:
+    try:
+        a, b = (int(x) for x in m.get("runs", "").split(":"))
+    except ValueError:
+        return None
+    return a, b
+
+
+def _footer_problem(spec: SweepSpec | None, pf: Any, chunk: int | None) -> str | None:
+    """Why a part cannot be this sweep's, from its footer alone (None: read
+    its columns and check them). ``spec`` None: any sweep's part (its
+    metadata and row count only), of at most ``chunk`` rows when known.
+
+    The rows a part may hold are bounded (a chunk's), and so are the bytes
+    its footer declares: 64 per value, and the spec's strings' lengths,
+    plus 1 MB for a part's own overhead."""
+    m = _footer_metadata(pf)
+    if m.get("format") != _FORMAT or "spec_digest" not in m:
+        return "foreign: no sweep metadata (not a part written by delaytrack sweep); its columns were not read"
+    rows = pf.metadata.num_rows
+    claimed = _rows_claimed(m)
+    if spec is not None:
+        if m["spec_digest"] != spec.digest:
+            return f"foreign: from the sweep with spec digest {m['spec_digest'][:16]!r}, not this one's {spec.digest!r}"
+        if m.get("core") != _core.__version__:
+            return f"written by delaytrack core {_brief(m.get('core'))}, not this one's {_core.__version__!r}"
+        want = _schema(spec)
+        got_schema = pf.schema_arrow.remove_metadata()
+        if not got_schema.equals(want):
+            got = [f"{f.name}: {f.type}" for f in got_schema]
+            exp = [f"{f.name}: {f.type}" for f in want]
+            diff = next((f"{g} where {e} is expected" for g, e in zip(got, exp, strict=False) if g != e), None)
+            return f"other schema ({diff or f'{len(got)} columns, not {len(exp)}'})"
+        chunk = spec.chunk
+    if claimed is not None and claimed[1] - claimed[0] != rows:
+        return f"{rows:,} rows, not the {_ids(*claimed)} its metadata records; its columns were not read"
+    if chunk is not None and rows > chunk:
+        return f"{rows:,} rows, more than a chunk's {chunk}; its columns were not read"
+    strings = 0
+    if spec is not None:
+        strings = sum(len(str(r[k]).encode()) for k in spec.keys if _kind(k) == "str" for r in spec.runs[: spec.chunk])
+    limit = 1_000_000 + 64 * max(rows, 1) * pf.metadata.num_columns + 2 * strings
+    declared = _declared_bytes(pf)
+    if declared > limit:
+        return f"its footer declares {declared:,} bytes of columns for {rows:,} rows, over the {limit:,} a part may hold; not read"
+    return None
 
 
 def _part_problem(spec: SweepSpec, path: Path, table: Any, taken: dict[int, tuple[int, str]]) -> tuple[int, str | None]:
@@ -593,6 +805,16 @@ def _printable(text: str) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
+def _marker_chunk(parts: Path) -> int | None:
+    """The chunk size recorded in ``parts/spec.json``, or None."""
+    try:
+        doc = json.loads(read_text(parts / "spec.json", "sweep marker", 10_000))
+    except (ValueError, OSError):  # InputFileError is a ValueError
+        return None
+    chunk = doc.get("chunk") if isinstance(doc, dict) else None
+    return chunk if isinstance(chunk, int) and not isinstance(chunk, bool) and chunk >= 1 else None
+
+
 def _write_marker(spec: SweepSpec, parts: Path) -> None:
     marker = parts / "spec.json"
     tmp = marker.with_name(f"{marker.name}.{os.getpid()}.tmp")
@@ -617,12 +839,16 @@ def _prepare(spec: SweepSpec, out: Path, warn: Warn) -> tuple[Path, dict[int, An
         raise scenario_error(str(parts), "is not a directory; remove it or choose another --out")
     marker = parts / "spec.json"
     try:
-        doc = json.loads(marker.read_text(encoding="utf-8"))
+        doc = json.loads(read_text(marker, "sweep marker", 10_000))
         digest = doc.get("digest") if isinstance(doc, dict) else None
-    except FileNotFoundError:
+    except InputFileError as e:
         digest = None
-        warn(f"{marker}: missing; each part is checked against this sweep's spec digest {spec.digest!r}")
-    except (OSError, ValueError) as e:
+        if not (marker.exists() or marker.is_symlink()):
+            warn(f"{marker}: missing; each part is checked against this sweep's spec digest {spec.digest!r}")
+        else:
+            _set_aside(marker, f"unreadable ({_printable(e.problem)[:200]})", lambda _: None)
+            warn(f"{marker}: unreadable, set aside; each part is checked against this sweep's spec digest {spec.digest!r}")
+    except ValueError as e:
         digest = None
         _set_aside(marker, f"unreadable ({_printable(str(e))[:200]})", lambda _: None)
         warn(f"{marker}: unreadable, set aside; each part is checked against this sweep's spec digest {spec.digest!r}")
@@ -633,7 +859,7 @@ def _prepare(spec: SweepSpec, out: Path, warn: Warn) -> tuple[Path, dict[int, An
     done: dict[int, Any] = {}
     taken: dict[int, tuple[int, str]] = {}
     for path in sorted(parts.glob("part-*.parquet")):
-        table, reason = _read_part(path)
+        table, reason = _read_part(path, lambda pf: _footer_problem(spec, pf, None))
         if reason is None:
             try:
                 k, reason = _part_problem(spec, path, table, taken)
@@ -704,6 +930,7 @@ def run_sweep(
     scheduler: Any = None,
     progress: Progress | None = None,
     warn: Warn | None = None,
+    max_work: float = MAX_WORK,
 ) -> Path:
     """Runs a sweep and writes its rows to the Parquet file ``out``.
 
@@ -716,12 +943,17 @@ def run_sweep(
         the end, and a run with the same spec resumes from them.
     scheduler : str or distributed.Client, optional
         A Dask scheduler address (``tcp://HOST:PORT``) or client; each chunk
-        is one task. None: run locally on the core's thread pool.
+        is one task. None: run locally on the core's thread pool. An
+        address is checked (:func:`scheduler_address`) before the spec is
+        read or anything connects; one not on loopback is warned of.
     progress : callable(done, total), optional
         Called after each chunk with the number of runs done.
     warn : callable(str), optional
-        Told, in one line each, of every part set aside on resuming (default:
-        ``delaytrack: warning: ...`` on stderr).
+        Told, in one line each, of every part set aside on resuming and of a
+        scheduler not on loopback (default: ``delaytrack: warning: ...`` on
+        stderr).
+    max_work : float
+        The work budget in steps when ``spec`` is a path (:func:`parse_spec`).
 
     Returns
     -------
@@ -731,11 +963,14 @@ def run_sweep(
     Raises
     ------
     ScenarioError
-        The spec is refused, or ``out.parts`` belongs to another sweep.
+        The spec is refused, the scheduler's address is malformed, or
+        ``out.parts`` belongs to another sweep.
     """
-    if not isinstance(spec, SweepSpec):
-        spec = load_spec(spec)
     warn = warn or _warn_stderr
+    if isinstance(scheduler, str):
+        _warn_remote(scheduler, warn)
+    if not isinstance(spec, SweepSpec):
+        spec = load_spec(spec, max_work=max_work)
     out = Path(out)
     if out.is_dir():
         raise scenario_error(str(out), "is a directory; --out names the Parquet file to write")
@@ -770,12 +1005,14 @@ def read_runs(out: str | Path, *, warn: Warn | None = None) -> Any:
     warn = warn or _warn_stderr
     out = Path(out)
     if out.exists():
-        return pq.read_table(out)
+        with open_regular(out, "sweep output") as f:
+            return pq.read_table(f)
+    chunk = _marker_chunk(_parts_dir(out))
     tables = []
     for path in sorted(_parts_dir(out).glob("part-*.parquet")):
         if not _PART_NAME.fullmatch(path.name):
             continue
-        table, reason = _read_part(path)
+        table, reason = _read_part(path, lambda pf: _footer_problem(None, pf, chunk))
         if reason is None and _metadata(table).get("sha256") != _checksum(table):
             reason = "no sweep metadata or a bad checksum"
         if reason is not None:

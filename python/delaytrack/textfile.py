@@ -1,7 +1,12 @@
 """The one reader of the text files delaytrack takes: scenario files, sweep
 specs, the node's reference files (TOML or CSV).
 
-A file is checked before it is parsed: at most :data:`MAX_BYTES` bytes (:data:`MAX_CSV_BYTES` for a CSV)
+A file is checked before it is opened: it must be a regular file (a FIFO,
+a device or a socket is refused by its ``stat``, so a command never waits on
+one; the file is then opened non-blocking and its descriptor checked again,
+so a file swapped for a FIFO in between is refused too: :func:`open_regular`,
+which every reader of an input file uses). Then before it is parsed: at most
+:data:`MAX_BYTES` bytes (:data:`MAX_CSV_BYTES` for a CSV)
 (larger is refused unread), UTF-8 (a leading byte-order mark is accepted
 and dropped), and for TOML at most :data:`MAX_DEPTH` levels of nesting,
 counted on the text (table headers, dotted keys, arrays and inline tables
@@ -11,16 +16,19 @@ tables it builds in time quadratic in their number) ever reaches the parser.
 
 Every refusal is one :class:`InputFileError`, a :class:`ScenarioError`
 whose ``key`` is the file's name and whose message is one line,
-``PATH: problem``; the command line prints it and exits with status 2.
+``PATH: problem``; the command line prints it and exits with status 2. A
+message that quotes the file's content quotes at most :data:`QUOTE_CHARS`
+characters of it (:func:`quote`), never a whole line.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import stat
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from delaytrack._core import ScenarioError
 
@@ -35,6 +43,34 @@ MAX_CSV_BYTES = 16_000_000
 MAX_DEPTH = 16
 """The deepest nesting a TOML file may have: a value inside ``[a.b]`` under
 the key ``c.d`` in an array of arrays is 6 levels deep."""
+
+
+QUOTE_CHARS = 40
+"""The most characters of a file's content an error message quotes."""
+
+
+def quote(text: object, limit: int = QUOTE_CHARS) -> str:
+    """``text`` (a ``str``, else its ``repr``) in double quotes for one line
+    of an error message: control and other unprintable characters escaped
+    (``\\n``, ``\\x00``, ``\\ufeff``), at most ``limit`` characters between the
+    quotes, the last an ellipsis (``…``) where it was cut."""
+    raw = text if isinstance(text, str) else repr(text)
+    pieces = [_escape(c) for c in raw[: limit + 1]]  # more is never shown
+    if sum(map(len, pieces)) <= limit and len(raw) <= limit:
+        return '"' + "".join(pieces) + '"'
+    out, used = [], 0
+    for piece in pieces:
+        if used + len(piece) > limit - 1:
+            break
+        out.append(piece)
+        used += len(piece)
+    return '"' + "".join(out) + '\u2026"'
+
+
+def _escape(c: str) -> str:
+    if c in '"\\':
+        return "\\" + c
+    return c if c.isprintable() else repr(c)[1:-1]
 
 
 class InputFileError(ScenarioError):
@@ -60,6 +96,67 @@ class InputFileError(ScenarioError):
         return (type(self), (self.key, self.problem))
 
 
+_KINDS = (
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def _not_regular(mode: int, what: str) -> str | None:
+    """Why a file of ``mode`` cannot be a ``what``, or None for a regular file."""
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return f"is a directory, not a {what}"
+    kind = next((name for test, name in _KINDS if test(mode)), "not a file")
+    return f"is {kind}, not a regular file; a {what} must be one"
+
+
+def open_regular(path: str | os.PathLike[str], what: str) -> BinaryIO:
+    """The regular file ``path`` (a ``what``, for the messages), opened for
+    reading in binary.
+
+    The name is checked with ``os.stat`` before it is opened: a FIFO, a
+    device or a socket is refused without opening it (opening a FIFO waits
+    for a writer; reading a device may never end). The file is then opened
+    with ``O_NONBLOCK`` (so even a FIFO swapped in after the check does not
+    wait) and its descriptor checked again with ``os.fstat``, which closes
+    that race: what is read is the regular file that was checked.
+
+    Raises
+    ------
+    InputFileError
+        Missing, a directory, not a regular file, or unreadable.
+    """
+    p = Path(path)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+    reason = None
+    try:
+        reason = _not_regular(os.stat(p).st_mode, what)
+        if reason is None:
+            fd = os.open(p, flags)
+    except FileNotFoundError:
+        raise InputFileError(p, "no such file") from None
+    except OSError as e:
+        raise InputFileError(p, f"cannot read: {e.strerror or e}") from None
+    except ValueError:  # the name holds a NUL byte
+        raise InputFileError(p, "cannot read: the name holds a NUL byte") from None
+    if reason is not None:
+        raise InputFileError(p, reason)
+    try:
+        reason = _not_regular(os.fstat(fd).st_mode, what)
+        if reason is not None:
+            raise InputFileError(p, f"{reason} (it changed while it was opened)")
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)  # a regular file: reads as usual
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_BYTES) -> str:
     """The text of the file ``path`` (``what`` it is, e.g. ``"scenario
     file"``, for the messages), a leading UTF-8 byte-order mark dropped.
@@ -70,27 +167,57 @@ def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_BYTE
     Raises
     ------
     InputFileError
-        The file is missing, a directory, unreadable, over ``max_bytes``
+        The file is missing, a directory or another file that is not a
+        regular one (:func:`open_regular`), unreadable, over ``max_bytes``
         bytes, or not UTF-8.
     """
     p = Path(path)
-    try:
-        with p.open("rb") as f:
+    with open_regular(p, what) as f:
+        try:
             data = f.read(max_bytes + 1)
-    except FileNotFoundError:
-        raise InputFileError(p, "no such file") from None
-    except IsADirectoryError:
-        raise InputFileError(p, f"is a directory, not a {what}") from None
-    except OSError as e:
-        raise InputFileError(p, f"cannot read: {e.strerror or e}") from None
-    except ValueError:  # the name holds a NUL byte
-        raise InputFileError(p, "cannot read: the name holds a NUL byte") from None
+        except OSError as e:
+            raise InputFileError(p, f"cannot read: {e.strerror or e}") from None
     if len(data) > max_bytes:
         raise InputFileError(p, f"larger than {_size(max_bytes)}, the limit for a {what}; refused unread")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise InputFileError(p, f"not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}); a {what} is UTF-8") from None
+
+
+BOM = b"\xef\xbb\xbf"
+"""The UTF-8 byte-order mark."""
+
+
+def check_csv(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_CSV_BYTES) -> None:
+    """Checks the CSV file ``path`` (a ``what``) that another reader (the
+    core's, for the ``file`` reference kind) is about to read by its name:
+    a regular file (:func:`open_regular`), at most ``max_bytes`` bytes, and
+    not starting with a UTF-8 byte-order mark.
+
+    The core's CSV reader takes the mark for part of the first cell (a
+    header that starts with it is skipped as a header, a first row of
+    numbers is refused as not a number), and it cannot be changed from
+    here; so every reference CSV, the scenario's ``file`` kind and the
+    node's ``--reference FILE.csv`` alike, is refused with one message
+    that says what to do, and both accept and refuse the same files.
+
+    Raises
+    ------
+    InputFileError
+        As :func:`open_regular`; larger than ``max_bytes``; a byte-order mark.
+    """
+    p = Path(path)
+    with open_regular(p, what) as f:
+        size = os.fstat(f.fileno()).st_size
+        if size > max_bytes:
+            raise InputFileError(p, f"larger than {_size(max_bytes)}, the limit for a {what}; refused unread")
+        try:
+            head = f.read(len(BOM))
+        except OSError as e:
+            raise InputFileError(p, f"cannot read: {e.strerror or e}") from None
+    if head == BOM:
+        raise InputFileError(p, f"starts with a UTF-8 byte-order mark, which a {what} in CSV may not have (save it as UTF-8 without one)")
 
 
 def read_toml(path: str | os.PathLike[str], what: str) -> dict[str, Any]:
