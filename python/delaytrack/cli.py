@@ -186,7 +186,13 @@ def _parser() -> argparse.ArgumentParser:
     swp = sub.add_parser("sweep", help="run a grid or random sample of scenarios, one Parquet row per run")
     swp.add_argument("spec", type=Path, help="sweep spec TOML file (see delaytrack.sweep)")
     swp.add_argument("--out", type=Path, required=True, help="Parquet file to write (OUT.parts/ while it runs)")
-    swp.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the chunks on this Dask scheduler")
+    swp.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the chunks on this Dask scheduler (warned of unless on loopback)")
+    swp.add_argument(
+        "--max-work",
+        type=_positive,
+        metavar="STEPS",
+        help="the work budget: the most steps (duration / step, summed over the runs) a spec may ask for (default 1e10)",
+    )
     swp.add_argument("--quiet", action="store_true", help="no progress bar")
     pap = sub.add_parser("paper", help="reproduce the paper's figures 5-8, 12, 13 and the predictor comparison table")
     pap.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
@@ -705,9 +711,11 @@ def _sweep(args: argparse.Namespace) -> int:
     import importlib.util
 
     from delaytrack.progress import bar
-    from delaytrack.sweep import load_spec, read_runs, run_sweep
+    from delaytrack.sweep import MAX_WORK, load_spec, read_runs, run_sweep, scheduler_address
 
-    spec = load_spec(args.spec)
+    if args.scheduler is not None:
+        scheduler_address(args.scheduler)  # a malformed address: one line, exit 2, before the spec is read
+    spec = load_spec(args.spec, max_work=MAX_WORK if args.max_work is None else args.max_work)
     if importlib.util.find_spec("pyarrow") is None:
         raise UsageError('sweep writes Parquet files and needs pyarrow: pip install "delaytrack[sweep]"')
     try:
