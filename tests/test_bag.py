@@ -24,7 +24,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.typesys import Stores, get_typestore
 
-from delaytrack.ros import bag, msgdefs
+from delaytrack.logs import bag, msgdefs
 from delaytrack.ros import msgs as m
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
@@ -453,7 +453,7 @@ def test_payload_that_does_not_decode_is_corrupt(tmp_path: Path) -> None:
 
 
 def test_json_flight_log_and_non_mcap_are_refused(tmp_path: Path) -> None:
-    from delaytrack.ros.log import FlightLog
+    from delaytrack.logs.log import FlightLog
 
     log = FlightLog(tmp_path / "old.mcap")
     log.write("/event", t=0.0, message="start")
@@ -512,7 +512,8 @@ def test_flush_without_mcap_writer_flush(tmp_path: Path, monkeypatch: pytest.Mon
 
 _CHILD = """
 import sys
-from delaytrack.ros import bag, msgs as m
+from delaytrack.logs import bag
+from delaytrack.ros import msgs as m
 w = bag.BagWriter(sys.argv[1], {bag.COMMAND_LINE: "child"}, flush_every=1e9)
 i = 0
 while True:

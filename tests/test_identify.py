@@ -123,8 +123,8 @@ LATENCY = 0.005  # s, from a pose's capture (its stamp) to its receipt
 def _write_bag(path: Path, result: delaytrack.SimulationResult, edit=None) -> Path:  # type: ignore[no-untyped-def]
     """A bag as another program records it: /cmd_vel (Twist) when published,
     the poses (PoseStamped, stamped at capture) when received."""
+    from delaytrack.logs.bag import QOS_SENSOR, BagWriter
     from delaytrack.ros import msgs
-    from delaytrack.ros.bag import QOS_SENSOR, BagWriter
 
     t, pose = result.t.copy(), result.pose.copy()
     stamps = T0 + t
@@ -189,8 +189,8 @@ def test_identify_names_a_bad_value_in_one_line_with_exit_2(
 
 
 def test_identify_refuses_a_log_without_the_topics_or_samples(tmp_path: Path) -> None:
+    from delaytrack.logs.bag import BagWriter
     from delaytrack.ros import msgs
-    from delaytrack.ros.bag import BagWriter
 
     with BagWriter(tmp_path / "cmd_only.mcap") as bag:
         bag.add_topic("/cmd_vel", msgs.Twist)

@@ -206,8 +206,8 @@ def test_the_node_adapts_to_a_network_delay_that_changes_mid_run(tmp_path: Path)
     """Design h for 0.12 s injected + 0.03 s of network (0.16 s, 2 stages);
     at 15 s the network delay becomes 0.13 s: the node warns, rebuilds for
     0.26 s and the tracking error comes back down."""
+    from delaytrack.logs.logdata import load_run
     from delaytrack.ros.live_delay import delay_estimates
-    from delaytrack.ros.logdata import load_run
 
     text = (ROOT / "scenarios" / "turtlebot3.toml").read_text()
     text = re.sub(r"(?m)^input = 0\.12", "input = 0.16", text)

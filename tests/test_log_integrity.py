@@ -30,10 +30,10 @@ ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK = ROOT / "dds" / "loopback.xml"
 os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
 
-from delaytrack.ros import log as flightlog  # noqa: E402
-from delaytrack.ros.bag import read_bag  # noqa: E402
-from delaytrack.ros.log import FlightLog, FlightLogData, LogCut, LogError, LogFieldError, read_log  # noqa: E402
-from delaytrack.ros.logdata import load_run  # noqa: E402
+from delaytrack.logs import log as flightlog  # noqa: E402
+from delaytrack.logs.bag import read_bag  # noqa: E402
+from delaytrack.logs.log import FlightLog, FlightLogData, LogCut, LogError, LogFieldError, read_log  # noqa: E402
+from delaytrack.logs.logdata import load_run  # noqa: E402
 from fuzzing import examples  # noqa: E402
 
 EXE = [sys.executable, "-m", "delaytrack.cli"]

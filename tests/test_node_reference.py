@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from delaytrack.logs.logdata import flight_rows, load_run
 from delaytrack.ros import msgs
-from delaytrack.ros.logdata import flight_rows, load_run
 from delaytrack.ros.node import PATH_BLEND, PathRefused, reference_from_path
 from delaytrack.ros.topics import (
     PATH_QOS,
@@ -40,7 +40,7 @@ from test_ros import SCENARIO, domain_for, finish, reference_pose, start
 
 def read_log(path):
     """The node's log (a rosbag2 MCAP) in the old flight log's channels
-    (delaytrack.ros.logdata.flight_rows: t on the node's reference clock)."""
+    (delaytrack.logs.logdata.flight_rows: t on the node's reference clock)."""
     return flight_rows(load_run(path))
 
 

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from delaytrack.logs.logdata import flight_rows, load_run
 from delaytrack.ros import msgs
-from delaytrack.ros.logdata import flight_rows, load_run
 from delaytrack.ros.node import (
     FAILING_FOR,
     LOCK_WINDOW,
@@ -43,7 +43,7 @@ from test_ros import EXE, SCENARIO, domain_for, env, finish, reference_pose, sta
 
 def read_log(path):
     """The node's log (a rosbag2 MCAP) in the old flight log's channels
-    (delaytrack.ros.logdata.flight_rows: t on the node's reference clock)."""
+    (delaytrack.logs.logdata.flight_rows: t on the node's reference clock)."""
     return flight_rows(load_run(path))
 
 

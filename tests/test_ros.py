@@ -22,8 +22,8 @@ ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK = ROOT / "dds" / "loopback.xml"
 os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
 
+from delaytrack.logs.logdata import flight_rows, load_run  # noqa: E402
 from delaytrack.ros import msgs  # noqa: E402
-from delaytrack.ros.logdata import flight_rows, load_run  # noqa: E402
 from delaytrack.ros.sim_robot import truncate_command  # noqa: E402
 from delaytrack.ros.topics import dds_topic_name  # noqa: E402
 from delaytrack.scenario import load_scenario  # noqa: E402
@@ -31,7 +31,7 @@ from delaytrack.scenario import load_scenario  # noqa: E402
 
 def read_log(path):
     """The node's log (a rosbag2 MCAP) in the old flight log's channels
-    (delaytrack.ros.logdata.flight_rows: t on the node's reference clock)."""
+    (delaytrack.logs.logdata.flight_rows: t on the node's reference clock)."""
     return flight_rows(load_run(path))
 
 
@@ -193,7 +193,7 @@ def test_plot_draws_the_figures_from_a_log_cut_short(tmp_path):
     # A log whose writer never finished (the process was killed): flushed
     # messages are still read, and `delaytrack plot` draws from them.
     # An old JSON flight log (plot still reads them).
-    from delaytrack.ros.log import FlightLog
+    from delaytrack.logs.log import FlightLog
 
     log = FlightLog(tmp_path / "cut.mcap")
     for k in range(50):
@@ -214,7 +214,7 @@ def test_plot_draws_the_figures_from_a_log_cut_short(tmp_path):
 def test_read_log_refuses_a_file_that_is_not_mcap(tmp_path):
     # A cut-short tail is tolerated (above); a file that never was MCAP is
     # an error naming it, not an empty log.
-    from delaytrack.ros.log import FlightLog, LogError, read_log
+    from delaytrack.logs.log import FlightLog, LogError, read_log
 
     bad = tmp_path / "garbage.mcap"
     for data in (b"garbage\n", b"", b"\x89MCA", b"\x89MCAP0\r\n" + b"x" * 40):

@@ -1,7 +1,7 @@
 """The node's log as a rosbag2 MCAP: written by the node over loopback DDS
 (CYCLONEDDS_URI = dds/loopback.xml) against the simulated robot, read back
 message for message by an independent reader (``rosbags``' AnyReader),
-loaded (delaytrack.ros.logdata), plotted and exported; and a bag another
+loaded (delaytrack.logs.logdata), plotted and exported; and a bag another
 program wrote (``rosbags``' Writer, ROS names, no delaytrack topics)
 plotted, with and without a scenario.
 """
@@ -30,9 +30,9 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from delaytrack.ros import bag, logdata  # noqa: E402
-from delaytrack.ros.logdata import load_run  # noqa: E402
-from delaytrack.ros.logplot import scenario_errors  # noqa: E402
+from delaytrack.logs import bag, logdata  # noqa: E402
+from delaytrack.logs.logdata import load_run  # noqa: E402
+from delaytrack.logs.logplot import scenario_errors  # noqa: E402
 from delaytrack.scenario import Scenario, load_scenario  # noqa: E402
 from test_ros import EXE, SCENARIO, domain_for, finish, reference_pose, start  # noqa: E402
 

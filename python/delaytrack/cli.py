@@ -471,15 +471,15 @@ def _log_path(args: argparse.Namespace) -> None:
 def _plot_log(args: argparse.Namespace) -> int:
     """Draws a run's figures from a log (the node's rosbag2 MCAP, another
     program's rosbag2 MCAP or bag directory, an old JSON flight log; see
-    delaytrack.ros.logdata). A log cut short at its end (the writer was
+    delaytrack.logs.logdata). A log cut short at its end (the writer was
     killed) is drawn up to its last flush, with one note on stderr, exit 0.
     A corrupt log is drawn up to the corrupt record, with one line on stderr
     naming its byte offset and the messages read, exit 2. A message without
     a field (old JSON logs), a file that is not a log, no pose or command
     topic, a topic named that the log lacks: one line, exit 2, no figures."""
     try:
-        from delaytrack.ros.logdata import RunCorrupt, RunError, load_run
-        from delaytrack.ros.logplot import plot_log
+        from delaytrack.logs.logdata import RunCorrupt, RunError, load_run
+        from delaytrack.logs.logplot import plot_log
     except ImportError as e:
         raise UsageError(f"plot needs the extra delaytrack[ros] (mcap): {e}") from None
 
@@ -508,11 +508,11 @@ def _plot_log(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    """One CSV per topic of a log (delaytrack.ros.logdata.export_csv). Exit
+    """One CSV per topic of a log (delaytrack.logs.logdata.export_csv). Exit
     codes as plot's: a cut log exports what it holds (a note, exit 0); a
     corrupt one what was read before the corrupt record (one line, exit 2)."""
     try:
-        from delaytrack.ros.logdata import RunCorrupt, RunError, export_csv
+        from delaytrack.logs.logdata import RunCorrupt, RunError, export_csv
     except ImportError as e:
         raise UsageError(f"export needs the extra delaytrack[ros] (mcap): {e}") from None
 
@@ -546,7 +546,7 @@ def _identify(args: argparse.Namespace) -> int:
     would be taken for the run's)."""
     try:
         from delaytrack.identify import IdentificationError, identify_run
-        from delaytrack.ros.logdata import RunError, load_run
+        from delaytrack.logs.logdata import RunError, load_run
     except ImportError as e:
         raise UsageError(f"identify needs the extra delaytrack[ros] (mcap): {e}") from None
 

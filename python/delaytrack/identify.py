@@ -46,7 +46,7 @@ import numpy as np
 import numpy.typing as npt
 
 if TYPE_CHECKING:
-    from delaytrack.ros.logdata import Run
+    from delaytrack.logs.logdata import Run
     from delaytrack.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -509,7 +509,7 @@ def identify_run(
     max_delay: float = 2.0,
     segment: float = 5.0,
 ) -> dict[str, Any]:
-    """:func:`identify_delay` on a log read by :func:`delaytrack.ros.logdata.load_run`,
+    """:func:`identify_delay` on a log read by :func:`delaytrack.logs.logdata.load_run`,
     and the chain :func:`suggest_chain` builds for it.
 
     The poses are those the node accepted (all of another program's bag);

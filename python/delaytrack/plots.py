@@ -3,7 +3,7 @@
 The paper's figures (Figs. 5–8, 12 and 13 of Báez-Hernández et al. 2023)
 each take a :class:`~delaytrack.simulate.SimulationResult` and return a
 matplotlib Figure; :func:`save` writes it (PNG, 150 dpi). The same module
-draws the X–Y path of a node's flight log (:mod:`delaytrack.ros.logplot`)
+draws the X–Y path of a node's flight log (:mod:`delaytrack.logs.logplot`)
 and the design tool's stability map (:func:`stability_map`).
 """
 

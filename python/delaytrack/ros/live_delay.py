@@ -425,7 +425,7 @@ def estimate_text(e: LiveEstimate, h: float) -> str:
 def delay_estimates(path: str | Path) -> np.ndarray:
     """The estimates a node's log holds: rows (log time s, d s, stderr s,
     total s) from :data:`DELAY_ESTIMATE_TOPIC` (none: shape (0, 4))."""
-    from delaytrack.ros import bag
+    from delaytrack.logs import bag
 
     data = bag.read_bag(Path(path))
     rows = [(m.t, m.msg.vector.x, m.msg.vector.y, m.msg.vector.z) for m in data.messages if m.topic == DELAY_ESTIMATE_TOPIC]

@@ -103,8 +103,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
-from delaytrack.ros import live_delay, logdata, msgs
-from delaytrack.ros.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
+from delaytrack.logs import logdata
+from delaytrack.logs.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
+from delaytrack.ros import live_delay, msgs
 from delaytrack.ros.topics import (
     COMMAND_QOS,
     MONITOR_QOS,

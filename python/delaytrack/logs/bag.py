@@ -3,7 +3,7 @@
 A rosbag2 MCAP file (the ``mcap`` storage plugin of ``ros2 bag``, the default
 since ROS 2 Iron) is an MCAP file of profile ``ros2``: one schema per message
 type, named ``pkg/msg/Type``, of encoding ``ros2msg`` (the ``.msg`` text with
-its dependencies, :mod:`delaytrack.ros.msgdefs`); one channel per topic,
+its dependencies, :mod:`delaytrack.logs.msgdefs`); one channel per topic,
 under its ROS name, of message encoding ``cdr``, whose metadata holds
 ``offered_qos_profiles`` (the publishers' QoS, YAML) and, from ROS 2 Jazzy
 on, ``topic_type_hash``; and messages whose data is the CDR of the message
@@ -51,15 +51,15 @@ import mmap
 import re
 import struct
 import time
-import zlib
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
 from mcap.writer import CompressionType, Writer
 
-from delaytrack.ros import msgdefs, msgs
+from delaytrack.logs import msgdefs, walker
+from delaytrack.ros import msgs
 
 SCENARIO = "delaytrack.scenario"
 """Name of the MCAP metadata record that holds the scenario (TOML text, key
@@ -94,13 +94,9 @@ ROS_TYPES: dict[str, type[Any]] = {
 
 _TYPE_NAMES: dict[type[Any], str] = {cls: name for name, cls in ROS_TYPES.items()}
 
-_MAGIC = b"\x89MCAP0\r\n"
-"""The eight bytes every MCAP file starts and ends with."""
 _CHUNK_BYTES = 1 << 22
 """Largest chunk (uncompressed bytes) before the writer closes it on its own;
 larger than a second of messages, so chunks close on the flush timer."""
-_MAX_UNCOMPRESSED = 1 << 30
-"""Largest chunk a compressed chunk may claim to expand to (bytes)."""
 
 
 # --------------------------------------------------------------------------
@@ -510,6 +506,16 @@ class BagCorrupt(BagError):
         super().__init__(f"{path}: corrupt at byte {offset}: {reason}; {self.messages} messages read before it")
 
 
+class BagTooLarge(BagError):
+    """A file over a reading budget (:class:`delaytrack.logs.walker.Budget`):
+    :attr:`budget` names which (``messages``, ``chunk_bytes``,
+    ``total_bytes``, ``path_poses``)."""
+
+    def __init__(self, message: str, budget: str):
+        super().__init__(message)
+        self.budget = budget
+
+
 class BagMessage(NamedTuple):
     """One message: its topic, log time (ns since the epoch) and the
     decoded message (a class of :mod:`delaytrack.ros.msgs`)."""
@@ -600,183 +606,6 @@ class BagData:
         return self.metadata.get(COMMAND_LINE, {}).get("text")
 
 
-# MCAP opcodes (the MCAP specification's record table).
-_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
-_CHUNK_INDEX, _ATTACHMENT, _ATTACHMENT_INDEX, _STATISTICS, _METADATA = 0x08, 0x09, 0x0A, 0x0B, 0x0C
-_METADATA_INDEX, _SUMMARY_OFFSET, _DATA_END = 0x0D, 0x0E, 0x0F
-_NAMES = {
-    _HEADER: "Header",
-    _FOOTER: "Footer",
-    _SCHEMA: "Schema",
-    _CHANNEL: "Channel",
-    _MESSAGE: "Message",
-    _CHUNK: "Chunk",
-    _MESSAGE_INDEX: "MessageIndex",
-    _CHUNK_INDEX: "ChunkIndex",
-    _ATTACHMENT: "Attachment",
-    _ATTACHMENT_INDEX: "AttachmentIndex",
-    _STATISTICS: "Statistics",
-    _METADATA: "Metadata",
-    _METADATA_INDEX: "MetadataIndex",
-    _SUMMARY_OFFSET: "SummaryOffset",
-    _DATA_END: "DataEnd",
-}
-_SUMMARY_RECORDS = {_SCHEMA, _CHANNEL, _STATISTICS, _CHUNK_INDEX, _ATTACHMENT_INDEX, _METADATA_INDEX, _SUMMARY_OFFSET}
-_FIXED = {_DATA_END: 4, _FOOTER: 20, _SUMMARY_OFFSET: 17}
-"""Body lengths of the records whose length is fixed (bytes)."""
-_MESSAGE_HEAD = struct.Struct("<HIQQ")
-"""A Message record's channel id, sequence, log and publish times."""
-
-
-class _Corrupt(Exception):
-    def __init__(self, offset: int, reason: str):
-        super().__init__(reason)
-        self.offset, self.reason = offset, reason
-
-
-class _Tail(Exception):
-    """The file ends inside the record at ``offset``: a cut, not corruption."""
-
-    def __init__(self, offset: int, what: str):
-        super().__init__(what)
-        self.offset, self.what = offset, what
-
-
-class _Body:
-    """A cursor over one record's body; every read is bounds-checked and
-    must end exactly at the body's end (:meth:`done`)."""
-
-    def __init__(self, buf: bytes | memoryview | mmap.mmap, start: int, end: int, name: str, base: int = 0):
-        self.buf, self.pos, self.end, self.name, self.base = buf, start, end, name, base
-
-    def _take(self, n: int) -> int:
-        if n < 0 or self.pos + n > self.end:
-            raise _Corrupt(self.base + self.pos, f"{self.name} record shorter than its fields")
-        at = self.pos
-        self.pos += n
-        return at
-
-    def u16(self) -> int:
-        return int(struct.unpack_from("<H", self.buf, self._take(2))[0])
-
-    def u32(self) -> int:
-        return int(struct.unpack_from("<I", self.buf, self._take(4))[0])
-
-    def u64(self) -> int:
-        return int(struct.unpack_from("<Q", self.buf, self._take(8))[0])
-
-    def raw(self, n: int) -> bytes:
-        at = self._take(n)
-        return bytes(self.buf[at : at + n])
-
-    def string(self) -> str:
-        n = self.u32()
-        at = self.pos
-        try:
-            return self.raw(n).decode("utf-8")
-        except UnicodeDecodeError:
-            raise _Corrupt(self.base + at, f"{self.name} record holds a string that is not UTF-8") from None
-
-    def string_map(self) -> dict[str, str]:
-        n = self.u32()
-        end = self._take(n) + n
-        sub = _Body(self.buf, end - n, end, self.name, self.base)
-        out = {}
-        while sub.pos < sub.end:
-            key = sub.string()
-            out[key] = sub.string()
-        return out
-
-    def done(self) -> None:
-        if self.pos != self.end:
-            raise _Corrupt(self.base + self.pos, f"{self.name} record is {self.end - self.pos} bytes longer than its fields")
-
-
-def _records(buf: bytes | memoryview | mmap.mmap, start: int, end: int, base: int) -> Iterator[tuple[int, int, _Body]]:
-    """(file offset, opcode, body) of each record in ``buf[start:end]``;
-    ``base`` maps a position in ``buf`` to a file offset. A record running
-    past ``end`` raises :class:`_Tail` (the caller decides whether that is
-    a cut); an opcode the specification does not define, :class:`_Corrupt`
-    (opcodes from 0x80 on are private records, which readers skip)."""
-    pos = start
-    while pos < end:
-        op = buf[pos]
-        if op not in _NAMES and op < 0x80:
-            raise _Corrupt(base + pos, f"unknown record opcode 0x{op:02x}")
-        name = _NAMES.get(op, f"private (0x{op:02x})")
-        if end - pos < 9:
-            raise _Tail(base + pos, f"an incomplete {name} record")
-        (length,) = struct.unpack_from("<Q", buf, pos + 1)
-        if length > end - pos - 9:
-            raise _Tail(base + pos, f"an incomplete {name} record")
-        yield base + pos, op, _Body(buf, pos + 9, pos + 9 + length, name, base)
-        pos += 9 + length
-
-
-def _plausible_tail(data: bytes | mmap.mmap, pos: int) -> bool:
-    """Whether the record at ``pos``, which runs past the end of the file,
-    agrees with its own inner lengths as far as they were written (a real
-    cut), rather than carrying a corrupt length."""
-    if len(data) - pos < 9:
-        return True
-    op = data[pos]
-    length = int(struct.unpack_from("<Q", data, pos + 1)[0])
-    if op in _FIXED:
-        return length == _FIXED[op]
-    at = pos + 9
-    have = len(data) - at
-    if op == _CHUNK:
-        if have < 32:
-            return True
-        (clen,) = struct.unpack_from("<I", data, at + 28)
-        if clen > 16:
-            return False
-        if have < 32 + clen + 8:
-            return bool(32 + clen <= length)
-        (rlen,) = struct.unpack_from("<Q", data, at + 32 + clen)
-        return bool(length == 32 + clen + 8 + rlen)
-    if op == _MESSAGE_INDEX:
-        if have < 6:
-            return True
-        (rlen,) = struct.unpack_from("<I", data, at + 2)
-        return bool(length == 6 + rlen and rlen % 16 == 0)
-    return True
-
-
-def _crc(data: bytes | mmap.mmap, start: int, end: int) -> int:
-    """CRC-32 of ``data[start:end]``, 16 MiB at a time (a bag may be larger
-    than is wise to copy at once)."""
-    crc = 0
-    for at in range(start, end, 1 << 24):
-        crc = zlib.crc32(data[at : min(end, at + (1 << 24))], crc)
-    return crc
-
-
-def _decompress(compression: str, data: bytes, size: int, offset: int) -> bytes:
-    if compression == "":
-        return data
-    if size > _MAX_UNCOMPRESSED:
-        raise _Corrupt(offset, f"chunk claims {size} uncompressed bytes")
-    try:
-        if compression == "zstd":
-            import zstandard
-
-            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-        elif compression == "lz4":
-            import lz4.frame  # type: ignore[import-not-found, import-untyped, unused-ignore]
-
-            out = lz4.frame.decompress(data)
-        else:
-            raise _Corrupt(offset, f"chunk compression {compression!r} unknown")
-    except ImportError:
-        raise _Corrupt(offset, f"chunk compression {compression!r} needs a module not installed") from None
-    except _Corrupt:
-        raise
-    except Exception as e:  # the decompressors raise their own types
-        raise _Corrupt(offset, f"chunk does not decompress ({type(e).__name__})") from None
-    return bytes(out)
-
-
 _PRIMITIVES = {
     "bool",
     "byte",
@@ -802,7 +631,7 @@ def _fields(text: str, type_name: str) -> dict[str, list[tuple[str, str]]]:
     itself) under the key ``""``. Comments, constants and default values
     are left out; type names are written in full (``pkg/Type``, a name
     without a package being of the package of the type it is in), as in
-    :mod:`delaytrack.ros.msgdefs`."""
+    :mod:`delaytrack.logs.msgdefs`."""
     out: dict[str, list[tuple[str, str]]] = {}
     current, package = "", type_name.split("/")[0]
     out[current] = []
@@ -965,216 +794,75 @@ def decode(cls: type[Any], payload: bytes) -> Any:
     return msgs.decode(cls, payload)
 
 
-class _Schema(NamedTuple):
-    name: str
-    encoding: str
-    data: bytes
-
-
-class _Channel(NamedTuple):
-    schema_id: int
-    topic: str
-    encoding: str
-    metadata: dict[str, str]
-
-
-class _Reader:
+class _Reader(walker.Walker):
     """One pass over a whole file (mapped into memory)."""
 
-    def __init__(self, path: Path, data: bytes | mmap.mmap, topics: set[str] | None):
-        self.path, self.data, self.want = path, data, topics
+    def __init__(self, path: Path, data: bytes | mmap.mmap, topics: set[str] | None, budget: walker.Budget = walker.DEFAULT_BUDGET):
+        super().__init__(path, data, budget)
+        self.want = topics
         self.bag = BagData(path)
-        self.schemas: dict[int, _Schema] = {}
-        self.channels: dict[int, _Channel] = {}
-        self.per_channel: dict[int, int] = {}
         self.decoders: dict[int, type[Any] | None] = {}
-        self.ours = False
-        # A file that ends in a footer and the magic was closed: nothing in
-        # it may run past its end.
-        end = len(data) - len(_MAGIC) - 29
-        self.closed = (
-            len(data) >= 2 * len(_MAGIC) + 29
-            and data[len(data) - len(_MAGIC) :] == _MAGIC
-            and data[end] == _FOOTER
-            and data[end + 1 : end + 9] == (20).to_bytes(8, "little")
-        )
-        # The last chunk's messages by channel: (log_time, offset in the
-        # chunk's records) — what its message index records must say.
-        self.index_due: dict[int, list[tuple[int, int]]] = {}
-        self.index_seen: set[int] = set()
-
-    # -- records -------------------------------------------------------
-    def schema(self, b: _Body, offset: int) -> None:
-        sid, name, enc = b.u16(), b.string(), b.string()
-        body = b.raw(b.u32())
-        b.done()
-        if sid == 0:
-            raise _Corrupt(offset, "Schema record with id 0")
-        if self.schemas.setdefault(sid, _Schema(name, enc, body)) != (name, enc, body):
-            raise _Corrupt(offset, f"schema {sid} redefined")
-
-    def channel(self, b: _Body, offset: int) -> None:
-        cid, sid, topic, enc = b.u16(), b.u16(), b.string(), b.string()
-        meta = b.string_map()
-        b.done()
-        if sid != 0 and sid not in self.schemas:
-            raise _Corrupt(offset, f"channel {cid} names schema {sid}, which no record defines")
-        if self.channels.setdefault(cid, _Channel(sid, topic, enc, meta)) != (sid, topic, enc, meta):
-            raise _Corrupt(offset, f"channel {cid} redefined")
 
     def decoder(self, cid: int) -> type[Any] | None:
         """The class that decodes channel ``cid``'s messages, or ``None``
         (the topic is skipped, with its reason in ``bag.skipped``)."""
         if cid in self.decoders:
             return self.decoders[cid]
-        ch = self.channels[cid]
-        schema = self.schemas.get(ch.schema_id)
-        tname = msgdefs.normalize(schema.name) if schema else ""
+        sid, topic, encoding, _ = self.channels[cid]
+        schema = self.schemas.get(sid)
+        tname = msgdefs.normalize(schema[0]) if schema else ""
         cls = ROS_TYPES.get(tname)
         why = None
-        if ch.encoding != "cdr":
-            why = f"message encoding {ch.encoding!r}, not cdr"
+        if encoding != "cdr":
+            why = f"message encoding {encoding!r}, not cdr"
         elif schema is None:
             why = "no schema"
         elif cls is None:
-            why = f"type {schema.name} is not one delaytrack decodes"
-        elif schema.encoding == "ros2msg":
+            why = f"type {schema[0]} is not one delaytrack decodes"
+        elif schema[1] == "ros2msg":
             try:
-                why = _schema_problem(tname, schema.data.decode("utf-8"))
+                why = _schema_problem(tname, schema[2].decode("utf-8"))
             except UnicodeDecodeError:
                 why = "its schema text is not UTF-8"
         if why is not None:
-            self.bag.skipped[ch.topic] = f"{ch.topic}: {why}; not decoded"
+            self.bag.skipped[topic] = f"{topic}: {why}; not decoded"
             cls = None
         self.decoders[cid] = cls
         return cls
 
-    def message(self, b: _Body, offset: int) -> tuple[int, int, int, int, bytes]:
-        if b.end - b.pos < _MESSAGE_HEAD.size:
-            raise _Corrupt(offset, "Message record shorter than its fields")
-        cid, seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(b.buf, b.pos)
-        payload = bytes(b.buf[b.pos + _MESSAGE_HEAD.size : b.end])
-        if cid not in self.channels:
-            raise _Corrupt(offset, f"message on channel {cid}, which no record defines")
-        expected = self.per_channel.get(cid, 0)
-        if self.ours and seq != expected:
-            topic = self.channels[cid].topic
-            raise _Corrupt(offset, f"{topic} message {expected} has sequence {seq}: messages are missing or corrupt")
-        self.per_channel[cid] = expected + 1
-        return cid, seq, log_time, publish_time, payload
-
-    def accept(self, cid: int, log_time: int, payload: bytes, offset: int) -> BagMessage | None:
-        """The decoded message, or ``None`` for a topic not asked for or
-        skipped."""
-        topic = self.channels[cid].topic
+    def message_found(self, cid: int, log_time: int, payload: bytes, offset: int) -> None:
+        """Decodes a message of a topic asked for and not skipped."""
+        topic = self.channels[cid][1]
         if self.want is not None and topic not in self.want:
-            return None
+            return
         cls = self.decoder(cid)
         if cls is None:
-            return None
+            return
         try:
             msg = decode(cls, payload)
         except msgs.DecodeError as e:
             index = self.per_channel[cid] - 1
-            raise _Corrupt(offset, f"{topic} message {index} does not decode as {_TYPE_NAMES[cls]} ({e})") from None
-        return BagMessage(topic, log_time, msg)
+            raise walker.Corrupt(offset, f"{topic} message {index} does not decode as {_TYPE_NAMES[cls]} ({e})") from None
+        self.bag.messages.append(BagMessage(topic, log_time, msg))
 
-    def chunk(self, b: _Body, offset: int) -> None:
-        start_time, end_time, usize, crc = b.u64(), b.u64(), b.u64(), b.u32()
-        compression = b.string()
-        n = b.u64()
-        at = b.pos
-        stored = b.raw(n)
-        b.done()
-        if compression == "" and usize != n:
-            raise _Corrupt(offset, f"chunk holds {n} bytes, its header says {usize}")
-        records = _decompress(compression, stored, usize, offset)
-        if len(records) != usize:
-            raise _Corrupt(offset, f"chunk expands to {len(records)} bytes, its header says {usize}")
-        if crc != 0 and zlib.crc32(records) != crc:
-            raise _Corrupt(offset, "chunk CRC does not match its records")
-        if crc == 0 and self.ours:
-            raise _Corrupt(offset, "chunk without a CRC")
-        # Decode the whole chunk before keeping any of it: a chunk is read
-        # whole or not at all. Inside an uncompressed chunk offsets are the
-        # file's; inside a compressed one, a problem is given the chunk's.
-        base = at if compression == "" else 0
-        pending: list[BagMessage] = []
-        due: dict[int, list[tuple[int, int]]] = {}
-        counts = dict(self.per_channel)
-        times: list[int] = []
-        saved = dict(self.schemas), dict(self.channels)
-        try:
-            for where, op, rb in _records(records, 0, len(records), base):
-                if op == _SCHEMA:
-                    self.schema(rb, where)
-                elif op == _CHANNEL:
-                    self.channel(rb, where)
-                elif op == _MESSAGE:
-                    cid, _, log_time, _, payload = self.message(rb, where)
-                    due.setdefault(cid, []).append((log_time, where - base))
-                    times.append(log_time)
-                    m = self.accept(cid, log_time, payload, where)
-                    if m is not None:
-                        pending.append(m)
-                elif op < 0x80:
-                    raise _Corrupt(where, f"a {_NAMES[op]} record inside a chunk")
-        except (_Tail, _Corrupt) as e:
-            self.schemas, self.channels, self.per_channel = saved[0], saved[1], counts
-            reason = f"{e.what} inside the chunk" if isinstance(e, _Tail) else e.reason
-            if compression:
-                raise _Corrupt(offset, f"{reason} (in the chunk's compressed records)") from None
-            raise _Corrupt(e.offset, reason) from None
-        if times and (min(times) != start_time or max(times) != end_time):
-            self.schemas, self.channels, self.per_channel = saved[0], saved[1], counts
-            raise _Corrupt(offset, "chunk's message times disagree with its header")
-        self.bag.messages.extend(pending)
-        self.bag.chunks += 1
-        self.index_due, self.index_seen = due, set()
+    def mark(self) -> int:
+        return len(self.bag.messages)
 
-    def message_index(self, b: _Body, offset: int) -> None:
-        cid = b.u16()
-        n = b.u32()
-        if n % 16:
-            raise _Corrupt(offset, "MessageIndex entries are not 16 bytes each")
-        entries = [(b.u64(), b.u64()) for _ in range(n // 16)]
-        b.done()
-        if cid in self.index_seen or sorted(self.index_due.get(cid, [])) != sorted(entries):
-            raise _Corrupt(offset, f"MessageIndex for channel {cid} does not describe the chunk before it")
-        self.index_seen.add(cid)
+    def rollback(self, mark: int) -> None:
+        del self.bag.messages[mark:]
 
-    def indexes_complete(self, offset: int) -> None:
-        """After a chunk's message indexes: all or none of its channels."""
-        if self.index_seen and self.index_seen != set(self.index_due):
-            raise _Corrupt(offset, "the chunk before has message indexes for some of its channels only")
-        self.index_due, self.index_seen = {}, set()
-
-    def metadata(self, b: _Body, offset: int) -> None:
+    def metadata(self, b: walker.Body, offset: int) -> None:
         name = b.string()
         values = b.string_map()
         b.done()
         self.bag.metadata[name] = values
 
-    # -- the file --------------------------------------------------------
     def read(self) -> BagData:
         data, path = self.data, self.path
-        if data[: len(_MAGIC)] != _MAGIC:
-            what = "an empty file" if not len(data) else "no MCAP magic at its start"
-            raise NotABag(f"{path}: not an MCAP file ({what})")
-        pos = len(_MAGIC)
-        if len(data) > pos and data[pos] != _HEADER:
-            raise NotABag(f"{path}: not an MCAP file (no header record: the first record is opcode 0x{data[pos]:02x})")
-        if len(data) < pos + 9:
-            raise NotABag(f"{path}: not an MCAP file (no header record: the file ends after the magic)")
-        (length,) = struct.unpack_from("<Q", data, pos + 1)
-        if length > len(data) - pos - 9:
-            raise NotABag(f"{path}: not an MCAP file (no header record: the file ends inside it)")
         try:
-            h = _Body(data, pos + 9, pos + 9 + length, "Header")
-            self.bag.profile, self.bag.library = h.string(), h.string()
-            h.done()
-        except _Corrupt as c:
-            raise NotABag(f"{path}: not an MCAP file (header record: {c.reason})") from None
+            self.bag.profile, self.bag.library, pos = walker.read_header(data)
+        except walker.NotMcap as e:
+            raise NotABag(f"{path}: not an MCAP file ({e.reason})") from None
         if self.bag.profile != PROFILE:
             lib = self.bag.library
             what = "a delaytrack JSON flight log" if lib == LIBRARY and self.bag.profile == "" else f"library {lib!r}"
@@ -1184,137 +872,43 @@ class _Reader:
                 lib,
             )
         self.ours = self.bag.library.split()[0] == LIBRARY if self.bag.library else False
-        pos += 9 + length
         try:
-            self._data_section(pos)
-        except _Tail as t:
+            self.walk(pos)
+        except walker.Tail as t:
             self.bag.cut_offset = t.offset
             self.bag.cut = (
                 f"{path}: cut short at byte {t.offset} of {len(data)} ({t.what}, no footer: "
                 f"the writer did not close it); {len(self.bag.messages)} messages read"
             )
-        except _Corrupt as c:
+        except walker.Corrupt as c:
             self._finish()
             raise BagCorrupt(path, c.offset, c.reason, self.bag) from None
+        except walker.OverBudget as e:
+            raise BagTooLarge(e.message, e.what) from None
         self._finish()
         return self.bag
 
     def _finish(self) -> None:
         """Topics listed, messages in log-time order."""
-        for cid, ch in self.channels.items():
-            schema = self.schemas.get(ch.schema_id)
+        self.bag.chunks = self.chunks
+        for cid, (sid, topic, encoding, meta) in self.channels.items():
+            schema = self.schemas.get(sid)
             count = self.per_channel.get(cid, 0)
             known = self.decoder(cid) is not None
-            prev = self.bag.topics.get(ch.topic)
+            prev = self.bag.topics.get(topic)
             if prev is not None:  # one topic on several channels
                 count += prev.count
                 known = known and prev.known
-            self.bag.topics[ch.topic] = TopicInfo(
-                name=ch.topic,
-                type=msgdefs.normalize(schema.name) if schema else "",
+            self.bag.topics[topic] = TopicInfo(
+                name=topic,
+                type=msgdefs.normalize(schema[0]) if schema else "",
                 count=count,
-                message_encoding=ch.encoding,
-                qos=ch.metadata.get("offered_qos_profiles", ""),
+                message_encoding=encoding,
+                qos=meta.get("offered_qos_profiles", ""),
                 known=known,
             )
         # Python's sort is stable: equal log times keep the file's order.
         self.bag.messages.sort(key=lambda m: m.log_time)
-
-    def _data_section(self, pos: int) -> None:
-        data = self.data
-        summary = None
-        try:
-            for offset, op, b in _records(data, pos, len(data), 0):
-                if op != _MESSAGE_INDEX:
-                    self.indexes_complete(offset)
-                if op == _SCHEMA:
-                    self.schema(b, offset)
-                elif op == _CHANNEL:
-                    self.channel(b, offset)
-                elif op == _MESSAGE:
-                    cid, _, log_time, _, payload = self.message(b, offset)
-                    m = self.accept(cid, log_time, payload, offset)
-                    if m is not None:
-                        self.bag.messages.append(m)
-                elif op == _CHUNK:
-                    self.chunk(b, offset)
-                elif op == _MESSAGE_INDEX:
-                    self.message_index(b, offset)
-                elif op == _METADATA:
-                    self.metadata(b, offset)
-                elif op == _ATTACHMENT or op >= 0x80:
-                    pass  # not read; the framing was checked
-                elif op == _DATA_END:
-                    crc = b.u32()
-                    b.done()
-                    if crc != 0 and _crc(data, 0, offset) != crc:
-                        raise _Corrupt(offset, "data section CRC does not match")
-                    summary = offset + 9 + 4
-                    break
-                else:
-                    raise _Corrupt(offset, f"a {_NAMES[op]} record in the data section")
-        except _Tail as t:
-            if self.closed or not _plausible_tail(data, t.offset):
-                raise _Corrupt(t.offset, f"{t.what.removeprefix('an incomplete ')} record's length runs past the end of the file") from None
-            raise
-        if summary is None:
-            if self.closed:
-                raise _Corrupt(len(data), "the data section has no DataEnd record")
-            raise _Tail(len(data), "the file ends after a whole record")
-        self._summary(summary)
-
-    def _summary(self, start: int) -> None:
-        data = self.data
-        stats: tuple[int, dict[int, int]] | None = None
-        try:
-            for offset, op, b in _records(data, start, len(data), 0):
-                if op == _FOOTER:
-                    summary_start, offsets_start, crc = b.u64(), b.u64(), b.u32()
-                    b.done()
-                    if summary_start not in (0, start) or (summary_start == 0 and offset != start):
-                        raise _Corrupt(offset, f"footer says the summary starts at byte {summary_start}, it starts at {start}")
-                    if not (offsets_start == 0 or start <= offsets_start <= offset):
-                        raise _Corrupt(offset, f"footer's summary offset {offsets_start} lies outside the summary")
-                    if crc != 0 and _crc(data, start, offset + 1 + 8 + 8 + 8) != crc:
-                        raise _Corrupt(offset, "summary CRC does not match")
-                    end = offset + 9 + 20
-                    tail = data[end:]
-                    if tail != _MAGIC:
-                        if len(tail) < len(_MAGIC) and _MAGIC.startswith(tail):
-                            raise _Tail(end, "an incomplete closing magic")
-                        raise _Corrupt(end, "no MCAP magic after the footer")
-                    if stats is not None:
-                        self._check_statistics(offset, *stats)
-                    return
-                if op not in _SUMMARY_RECORDS and op < 0x80:
-                    raise _Corrupt(offset, f"a {_NAMES[op]} record in the summary")
-                if op == _SCHEMA:
-                    self.schema(b, offset)
-                elif op == _CHANNEL:
-                    self.channel(b, offset)
-                elif op == _STATISTICS:
-                    count = b.u64()
-                    b.u16(), b.u32(), b.u32(), b.u32(), b.u32(), b.u64(), b.u64()
-                    n = b.u32()
-                    if n % 10:
-                        raise _Corrupt(offset, "Statistics channel counts are not 10 bytes each")
-                    per = {}
-                    for _ in range(n // 10):
-                        cid = b.u16()
-                        per[cid] = b.u64()
-                    b.done()
-                    stats = (count, per)
-        except _Tail as t:
-            if self.closed or not _plausible_tail(data, t.offset):
-                raise _Corrupt(t.offset, f"{t.what.removeprefix('an incomplete ')} record's length runs past the end of the file") from None
-            raise _Tail(t.offset, f"{t.what} in the summary, after every message") from None
-        raise _Tail(len(data), "the file ends in the summary, after every message")
-
-    def _check_statistics(self, offset: int, count: int, per: dict[int, int]) -> None:
-        read = {cid: n for cid, n in self.per_channel.items() if n}
-        total = sum(read.values())
-        if count != total or {c: n for c, n in per.items() if n} != read:
-            raise _Corrupt(offset, f"the summary counts {count} messages, {total} were read")
 
 
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> BagData:

@@ -3,14 +3,14 @@ behind ``delaytrack plot``, ``export`` and ``identify``.
 
 :func:`load_run` reads
 
-* the node's own logs (rosbag2 MCAP, :mod:`delaytrack.ros.bag`; the topics
+* the node's own logs (rosbag2 MCAP, :mod:`delaytrack.logs.bag`; the topics
   are listed in docs/deploying.md);
 * any other rosbag2 MCAP (a file or a ``ros2 bag record`` directory) with
   a pose or odometry topic and a velocity-command topic, found with
-  :func:`delaytrack.ros.bag.choose_topic` (``/cmd_vel``, ``/odom``,
+  :func:`delaytrack.logs.bag.choose_topic` (``/cmd_vel``, ``/odom``,
   ``/pose`` … preferred) or named;
 * the node's older JSON flight logs (MCAP of profile ``""``,
-  :mod:`delaytrack.ros.log`).
+  :mod:`delaytrack.logs.log`).
 
 Times are seconds of log time: for a bag, when the message was received or
 published (s since the epoch); for an old JSON log, the node's clock (s
@@ -36,8 +36,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from delaytrack.ros import bag as rosbag
-from delaytrack.ros import msgdefs, msgs
+from delaytrack.logs import bag as rosbag
+from delaytrack.logs import msgdefs
+from delaytrack.ros import msgs
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -380,7 +381,7 @@ def _run_from_json(path: Path, log: Any) -> Run:
 
 
 def _from_json(path: Path) -> Run:
-    from delaytrack.ros.log import LogCut, LogError, read_log
+    from delaytrack.logs.log import LogCut, LogError, read_log
 
     try:
         log = read_log(path)
@@ -398,7 +399,7 @@ def _from_json(path: Path) -> Run:
 
 def topic_rows(data: rosbag.BagData) -> dict[str, list[dict[str, Any]]]:
     """Each topic's messages as table rows: ``t`` (log time, s) first, then
-    the message's flattened fields (:func:`delaytrack.ros.bag.flatten`)."""
+    the message's flattened fields (:func:`delaytrack.logs.bag.flatten`)."""
     rows: dict[str, list[dict[str, Any]]] = {name: [] for name, info in data.topics.items() if info.known}
     for m in data.messages:
         rows.setdefault(m.topic, []).append({"t": m.t, **rosbag.flatten(m.msg)})
@@ -407,7 +408,7 @@ def topic_rows(data: rosbag.BagData) -> dict[str, list[dict[str, Any]]]:
 
 def flight_rows(run: Run) -> dict[str, list[dict[str, Any]]]:
     """The run in the form of the old JSON flight log's channels
-    (:mod:`delaytrack.ros.log`): ``/pose`` (``t, stamp, x, y, theta,
+    (:mod:`delaytrack.logs.log`): ``/pose`` (``t, stamp, x, y, theta,
     valid``), ``/cmd_vel`` (``t, v, omega, reason``), ``/tracking_error``
     (``t, e1, e2, e3, x_ref, y_ref, theta_ref``), ``/predicted_pose``
     (``t, stamp, x, y, theta``), ``/reference_path`` (``t, x, y``) and
@@ -451,7 +452,7 @@ def csv_name(topic: str) -> str:
 def export_csv(path: str | Path, out: str | Path) -> tuple[list[tuple[Path, int]], str | None, list[str]]:
     """One CSV per topic of the log ``path`` in ``out``: a header row, then
     one row per message, ``t`` (log time, s) first, then the message's
-    flattened fields (:func:`delaytrack.ros.bag.flatten`; an old JSON log's
+    flattened fields (:func:`delaytrack.logs.bag.flatten`; an old JSON log's
     fields as they are, arrays as ``x[0]`` …), for MATLAB
     (``readtable``) and spreadsheets. A topic whose messages vary in shape
     (a path's poses) has the union of their columns, empty where a
@@ -484,7 +485,7 @@ def export_csv(path: str | Path, out: str | Path) -> tuple[list[tuple[Path, int]
         scenario = data.scenario
         notes = [f"{topic}: not exported ({why})" for topic, why in sorted(data.skipped.items())]
     else:
-        from delaytrack.ros.log import LogCut, LogError, read_log
+        from delaytrack.logs.log import LogCut, LogError, read_log
 
         json_corrupt: LogCut | None = None
         try:

@@ -1,5 +1,5 @@
 """``delaytrack plot LOG --out DIR``: the simulator's figures from a run's
-log (:func:`delaytrack.ros.logdata.load_run`: the node's rosbag2 MCAP, any
+log (:func:`delaytrack.logs.logdata.load_run`: the node's rosbag2 MCAP, any
 other rosbag2 MCAP with a pose and a command topic, an old JSON flight log).
 
 Writes ``xy.png`` (desired against travelled path, cf. Fig. 12),
@@ -15,7 +15,7 @@ path figure shows the travelled path alone and the error figure is empty.
 
 A log cut short at its end (the writer was killed) is drawn up to its last
 whole chunk. A corrupt log is drawn up to the record where reading stopped
-(:class:`delaytrack.ros.logdata.RunCorrupt` carries what was read), and
+(:class:`delaytrack.logs.logdata.RunCorrupt` carries what was read), and
 the figures' titles say where it was cut.
 """
 
@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from delaytrack.logs.logdata import Run, load_run
 from delaytrack.plots import path_figure, plt, save
-from delaytrack.ros.logdata import Run, load_run
 from delaytrack.scenario import Scenario
 
 
@@ -35,7 +35,7 @@ def scenario_errors(run: Run, scenario: Scenario) -> tuple[np.ndarray, np.ndarra
     accepted poses against it, the reference timed from the first command
     (from the first pose when there is none): (pose times on that clock
     (s), reference (n, 3): x, y, θ, errors (n, 3): e1, e2, e3)."""
-    from delaytrack.ros.node import make_tracker
+    from delaytrack import Tracker
 
     ok = run.pose_valid
     t0 = float(run.cmd_t[0]) if len(run.cmd_t) else run.t0
@@ -43,7 +43,7 @@ def scenario_errors(run: Run, scenario: Scenario) -> tuple[np.ndarray, np.ndarra
     keep = t >= 0.0
     t = t[keep]
     poses = np.column_stack([run.x[ok], run.y[ok], run.theta[ok]])[keep]
-    tracker = make_tracker(scenario, 0.02)
+    tracker = Tracker(scenario, 0.02, timeout=0.5)
     ref = np.array([tracker.reference(float(s)) for s in t], dtype=float).reshape(-1, 3)
     err = np.array([tracker.tracking_error(float(s), (float(p[0]), float(p[1]), float(p[2]))) for s, p in zip(t, poses, strict=True)])
     return t, ref, err.reshape(-1, 3)
@@ -56,12 +56,12 @@ def plot_log(
     scenario: Scenario | None = None,
 ) -> list[Path]:
     """Draws the figures of ``log`` (a file, or what
-    :func:`delaytrack.ros.logdata.load_run` read from one) into ``out``;
+    :func:`delaytrack.logs.logdata.load_run` read from one) into ``out``;
     returns their paths. ``cut_at``: the byte offset where a corrupt log
     stopped reading, for the titles; ``scenario``: the reference of a bag
     without the node's own (see the module's docstring).
 
-    Raises :class:`delaytrack.ros.logdata.RunError` (before writing
+    Raises :class:`delaytrack.logs.logdata.RunError` (before writing
     anything) when ``log`` is a file that cannot be read whole."""
     run = log if isinstance(log, Run) else load_run(log)
     out = Path(out)
