@@ -4,6 +4,9 @@
 # beforehand but python3 (>= 3.11: tomllib) and a Rust toolchain (cargo).
 
 PYTHON ?= python3
+# bash, so that a recipe's pipe fails when its first command does.
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.delaytrack-installed
@@ -28,7 +31,8 @@ $(DEPS): $(PY) requirements-dev.txt
 # The extension is built once, in release mode, and only again when a Rust
 # source changes; the Python package is installed editable (python/).
 $(STAMP): $(DEPS) $(RUST_SOURCES)
-	VIRTUAL_ENV=$(CURDIR)/$(VENV) $(VENV)/bin/maturin develop --release --quiet
+	VIRTUAL_ENV=$(CURDIR)/$(VENV) $(VENV)/bin/maturin develop --release --quiet 2>&1 \
+		| { grep -v -e '^Requirement already satisfied' -e '^Ignoring .*: markers' || true; }
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -37,7 +41,7 @@ demo: install
 	$(VENV)/bin/delaytrack simulate scenarios/paper.toml --out results --plot
 	$(VENV)/bin/delaytrack paper --out results
 
-test: install lint test-rust test-python
+test: install lint docs test-rust test-python
 
 # Formatting, lints and types: rustfmt and clippy on the workspace (the
 # binding's build script asks PYO3_PYTHON which Python to build for), ruff
@@ -45,14 +49,16 @@ test: install lint test-rust test-python
 # against the built extension.
 lint: install
 	cargo fmt --all --check
-	PYO3_PYTHON=$(CURDIR)/$(PY) cargo clippy --release --workspace --all-targets -- -D warnings
+	PYO3_PYTHON=$(CURDIR)/$(PY) cargo clippy --quiet --release --workspace --all-targets -- -D warnings
 	$(VENV)/bin/ruff check python tests bench
 	$(VENV)/bin/ruff format --check python tests bench
 	$(VENV)/bin/mypy python/delaytrack
 	$(PY) -m mypy.stubtest delaytrack._core
 
+# The integration tests are one binary (tests/all), built with the
+# test-opt profile (Cargo.toml): optimised, not link-time optimised.
 test-rust:
-	cargo test --release -p delaytrack-core
+	cargo test --profile test-opt --quiet -p delaytrack-core
 
 test-python: install
 	$(VENV)/bin/pytest -q
@@ -66,7 +72,7 @@ test-python: install
 FUZZ_EXAMPLES ?= 2000
 PROPTEST_CASES ?= 20000
 fuzz: install
-	PROPTEST_CASES=$(PROPTEST_CASES) cargo test --release -p delaytrack-core --test fuzz_scenario --test fuzz_tracker -- --nocapture
+	PROPTEST_CASES=$(PROPTEST_CASES) cargo test --profile test-opt -p delaytrack-core --test all -- fuzz_ --nocapture
 	DELAYTRACK_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(VENV)/bin/pytest -q --hypothesis-show-statistics \
 		tests/test_scenario_properties.py tests/test_sweep_properties.py tests/test_cdr_fuzz.py \
 		tests/test_log_integrity.py::test_a_mutated_log_gives_its_messages_or_a_log_error \
@@ -105,7 +111,7 @@ scenario-keys: install
 
 docs: install
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
-	RUSTDOCFLAGS="-D warnings" cargo doc --no-deps -p delaytrack-core
+	RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps -p delaytrack-core
 
 clean:
 	rm -rf $(VENV) target results

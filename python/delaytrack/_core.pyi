@@ -14,6 +14,7 @@ from typing_extensions import disjoint_base
 
 __version__: str
 __all__ = [
+    "PreparedReference",
     "Scenario",
     "ScenarioError",
     "SimulationError",
@@ -23,6 +24,7 @@ __all__ = [
     "key_table",
     "map_bounds",
     "paper_document",
+    "prepare_reference",
     "reference_at",
     "run_batch",
     "scenario_error",
@@ -204,6 +206,7 @@ class Tracker:
     def reset(self) -> None: ...
     def reference(self, t: float) -> tuple[float, float, float]: ...
     def set_reference(self, reference: Mapping[str, Any], start: float, blend: float = 1.0) -> None: ...
+    def set_prepared_reference(self, reference: PreparedReference, start: float, blend: float = 1.0) -> None: ...
     @property
     def predicted_pose(self) -> tuple[float, float, float]: ...
     def tracking_error(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float, float]: ...
@@ -220,4 +223,12 @@ class Tracker:
     @property
     def stats(self) -> _TrackerStats: ...
 
+@final
+class PreparedReference:
+    """A [reference] table read and fitted once (crates/delaytrack-py/src/tracker.rs)."""
+
+    def at(self, t: float) -> tuple[float, float, float]: ...
+    def peaks(self, start: float, end: float, step: float) -> tuple[float, float, float, float]: ...
+
+def prepare_reference(scenario: Scenario, reference: Mapping[str, Any]) -> PreparedReference: ...
 def reference_at(table: Mapping[str, Any], t: npt.NDArray[np.float64]) -> dict[str, npt.NDArray[np.float64]]: ...

@@ -21,7 +21,7 @@
 //!
 //! Each module imports only modules of lower layers (no cycles): the layers
 //! and what each module may import are in docs/architecture.md, and
-//! tests/architecture.rs checks the sources against them.
+//! tests/all/architecture.rs checks the sources against them.
 
 pub mod baselines;
 pub mod batch;

@@ -9,8 +9,8 @@
 //! which changes no result.
 //!
 //! A step's draws are Box–Muller's, through the logarithm and the sine and
-//! cosine of a turn of [`gaussian`]: the project's own arithmetic, so that
-//! a seed draws the same noise on every platform.
+//! cosine of a turn of the private module `gaussian`: the project's own
+//! arithmetic, so that a seed draws the same noise on every platform.
 
 mod gaussian;
 

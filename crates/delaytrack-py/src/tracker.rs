@@ -50,6 +50,15 @@ impl Tracker {
         cfg(py, self.inner.set_reference(spec, start, blend))
     }
 
+    /// `set_reference` with a path read and fitted beforehand
+    /// (`prepare_reference`): no parsing or fitting here, so a control tick
+    /// can hand a path of thousands of points over in microseconds.
+    #[pyo3(signature = (reference, start, blend=1.0))]
+    fn set_prepared_reference(&mut self, reference: PyRef<'_, PreparedReference>, start: f64, blend: f64) -> PyResult<()> {
+        let py = reference.py();
+        cfg(py, self.inner.set_reference(reference.spec.clone(), start, blend))
+    }
+
     /// The chain's prediction of the world pose at t + h, (x, y, θ) (m, m,
     /// rad), that the last command used.
     #[getter]
@@ -141,7 +150,67 @@ impl Tracker {
     }
 }
 
+/// A `[reference]` table read and fitted once (`prepare_reference`), for
+/// `Tracker.set_prepared_reference`; immutable, so any thread may hold it.
+#[pyclass(module = "delaytrack._core", name = "PreparedReference", frozen)]
+pub struct PreparedReference {
+    spec: core::ReferenceSpec,
+}
+
+#[pymethods]
+impl PreparedReference {
+    /// The desired pose ξd(t) = (xd, yd, θd) at `t` (s): m, m, rad.
+    fn at(&self, t: f64) -> (f64, f64, f64) {
+        use core::Reference;
+        let r = self.spec.at(t);
+        (r.x, r.y, r.theta)
+    }
+
+    /// The largest `vd` and `|ωd|` over `[start, end]` sampled every `step`
+    /// s (at most 10⁶ samples: a longer span is sampled more coarsely), and
+    /// when they occur: `(peak_v, at, peak_omega, at)` (m/s, s, rad/s, s).
+    /// The GIL is released while it samples.
+    fn peaks(&self, py: Python<'_>, start: f64, end: f64, step: f64) -> (f64, f64, f64, f64) {
+        use core::Reference;
+        let span = (end - start).max(0.0);
+        let step = if step > 0.0 { step.max(span / 1e6) } else { span / 1e6 };
+        py.detach(|| {
+            let n = if step > 0.0 { (span / step).ceil() as usize } else { 0 };
+            let mut best = (f64::NEG_INFINITY, start, f64::NEG_INFINITY, start);
+            for k in 0..=n {
+                let t = (start + k as f64 * step).min(end.max(start));
+                let p = self.spec.at(t);
+                // NaN compares false: a non-finite sample is kept as the peak.
+                if !(p.v <= best.0) {
+                    best.0 = p.v;
+                    best.1 = t;
+                }
+                if !(p.omega.abs() <= best.2) {
+                    best.2 = p.omega.abs();
+                    best.3 = t;
+                }
+            }
+            best
+        })
+    }
+}
+
+/// Reads `reference` (a `[reference]` table) against `scenario` (its
+/// robot limits time a waypoints path) and fits it, with the GIL released
+/// while it fits; raises `ScenarioError` naming the key of a bad table.
+/// Meant for a thread beside the control loop (the ROS node's path source).
+#[pyfunction]
+fn prepare_reference(scenario: PyRef<'_, PyScenario>, reference: &Bound<'_, PyAny>) -> PyResult<PreparedReference> {
+    let py = reference.py();
+    let value = to_value(reference, "reference")?;
+    let document = scenario.doc().clone();
+    let spec = py.detach(move || core::reference_of_section(&document, &value));
+    Ok(PreparedReference { spec: cfg(py, spec)? })
+}
+
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Tracker>()?;
+    m.add_class::<PreparedReference>()?;
+    m.add_function(wrap_pyfunction!(prepare_reference, m)?)?;
     Ok(())
 }
