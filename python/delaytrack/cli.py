@@ -197,7 +197,44 @@ def _parser() -> argparse.ArgumentParser:
     pap = sub.add_parser("paper", help="reproduce the paper's figures 5-8, 12, 13 and the predictor comparison table")
     pap.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
     _ros_parsers(sub)
+    _security_parsers(sub)
     return p
+
+
+def _security_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """``keystore`` (delaytrack.keystore) and the node's and sim-robot's
+    ``--security-enclave`` (delaytrack.ros.security)."""
+    from delaytrack.keystore import add_parser
+
+    add_parser(sub)
+    for name in ("node", "sim-robot"):
+        sub.choices[name].add_argument(
+            "--security-enclave",
+            metavar="NAME",
+            help="the SROS2 enclave to use with ROS_SECURITY_ENABLE=true (overrides ROS_SECURITY_ENCLAVE_OVERRIDE; docs/safety.md)",
+        )
+
+
+def _security(args: argparse.Namespace) -> None:
+    """The SROS2 environment checked before any participant exists: with
+    ROS_SECURITY_ENABLE=true and ROS_SECURITY_STRATEGY=Enforce, a missing
+    keystore file is a usage error naming it (exit 2)."""
+    from delaytrack.ros.security import SecurityError, check, set_enclave
+
+    try:
+        set_enclave(args.security_enclave)
+        check()
+    except SecurityError as e:
+        raise UsageError(str(e)) from None
+
+
+def _keystore(args: argparse.Namespace) -> int:
+    from delaytrack.keystore import KeystoreError, run_command
+
+    try:
+        return run_command(args)
+    except KeystoreError as e:
+        raise UsageError(str(e)) from None
 
 
 def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
@@ -416,6 +453,7 @@ def _node(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     _check_reference_limits(scenario, config.max_linear_speed, config.max_angular_speed)
+    _security(args)
     return node_main(config)
 
 
@@ -458,6 +496,7 @@ def _sim_robot(args: argparse.Namespace) -> int:
     )
     if args.initial_pose is not None:
         config.initial_pose = tuple(args.initial_pose)
+    _security(args)
     return robot_main(config)
 
 
@@ -761,6 +800,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _export(args)
         if args.command == "identify":
             return _identify(args)
+        if args.command == "keystore":
+            return _keystore(args)
         raise UsageError(f"unknown command {args.command!r}")
     except (UsageError, ScenarioError) as e:
         print(f"delaytrack: error: {_one_line(e)}", file=sys.stderr)

@@ -106,6 +106,7 @@ from typing import TYPE_CHECKING, Any, cast
 from delaytrack.logs import logdata
 from delaytrack.logs.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
 from delaytrack.ros import live_delay, msgs
+from delaytrack.ros.security import participant_qos
 from delaytrack.ros.topics import (
     COMMAND_QOS,
     MONITOR_QOS,
@@ -620,7 +621,7 @@ class ControllerNode:
         self.scenario = config.scenario
         self.tracker = make_tracker(config.scenario, self.period, config.pose_timeout)
         self.gate = PoseGate(config.max_clock_skew, config.workspace, config.max_pose_speed, config.any_pose_source)
-        self._dp = DomainParticipant(domain_id())
+        self._dp = DomainParticipant(domain_id(), qos=participant_qos())
         self._pose_type: type[msgs.PoseStamped] | type[msgs.Odometry] = msgs.PoseStamped if config.pose_type == "pose" else msgs.Odometry
         pose_topic = Topic(self._dp, dds_topic_name(config.pose_topic), self._pose_type)
         self._pose_reader = DataReader(self._dp, pose_topic, qos=POSE_READER_QOS)

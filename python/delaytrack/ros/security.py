@@ -76,6 +76,18 @@ PLUGINS = (
 _DEBIAN_PLUGIN_DIR = "libddsc0debian"
 
 
+_warned: set[str] = set()
+
+
+def _warn(problem: str) -> None:
+    """Permissive's one line on stderr, once per process for each problem
+    (the command line checks before the participant is opened, and then
+    the participant's QoS is made)."""
+    if problem not in _warned:
+        _warned.add(problem)
+        print(f"delaytrack: warning: security: {problem}; running without security ({STRATEGY} is not Enforce)", file=sys.stderr)
+
+
 class SecurityError(ValueError):
     """Security is enforced and cannot be set up: the message names the
     missing file or variable (the command line prints it on one line and
@@ -116,10 +128,11 @@ def enforced(environ: Mapping[str, str] | None = None) -> bool:
 
 
 def enclave_name(environ: Mapping[str, str] | None = None, override: str | None = None) -> str:
-    """The enclave: ``override`` (the command line's ``--security-enclave``),
-    else ``ROS_SECURITY_ENCLAVE_OVERRIDE``, else ``/``."""
+    """The enclave: ``override``, else the command line's
+    ``--security-enclave`` (:func:`set_enclave`), else
+    ``ROS_SECURITY_ENCLAVE_OVERRIDE``, else ``/``."""
     env = os.environ if environ is None else environ
-    return override or env.get(ENCLAVE_OVERRIDE, "") or "/"
+    return override or _enclave_option or env.get(ENCLAVE_OVERRIDE, "") or "/"
 
 
 def _find(environ: Mapping[str, str], override: str | None) -> tuple[SecuritySettings | None, str]:
@@ -169,7 +182,7 @@ def settings(environ: Mapping[str, str] | None = None, override: str | None = No
         return found
     if enforced(env):
         raise SecurityError(f"security: {problem} ({STRATEGY}=Enforce)")
-    print(f"delaytrack: warning: security: {problem}; running without security ({STRATEGY} is not Enforce)", file=sys.stderr)
+    _warn(problem)
     return None
 
 
@@ -221,16 +234,15 @@ def check(environ: Mapping[str, str] | None = None, override: str | None = None)
     problem = "this Cyclone DDS has no security plugins (the PyPI wheel has none; make install-secure, docs/safety.md)"
     if found.enforce:
         raise SecurityError(f"security: {problem} ({STRATEGY}=Enforce)")
-    print(f"delaytrack: warning: security: {problem}; running without security ({STRATEGY} is not Enforce)", file=sys.stderr)
+    _warn(problem)
     return None
 
 
 def participant_qos(environ: Mapping[str, str] | None = None, override: str | None = None) -> Any:
     """The QoS of one of the project's DomainParticipants: empty unsecured;
     secured, the enclave's ``dds.sec.*`` properties and, as
-    rmw_cyclonedds_cpp, the user data ``enclave=<name>;``. ``override``
-    defaults to the ``--security-enclave`` the command line recorded
-    (:func:`set_enclave`). On the 0.10 binding of the secure stack, it first
+    rmw_cyclonedds_cpp, the user data ``enclave=<name>;``. The enclave
+    is :func:`enclave_name`'s. On the 0.10 binding of the secure stack, it first
     adds the two calls the node makes that 0.10 lacks
     (:mod:`delaytrack.ros.cyclone_compat`).
 
@@ -244,7 +256,7 @@ def participant_qos(environ: Mapping[str, str] | None = None, override: str | No
     from delaytrack.ros import cyclone_compat
 
     cyclone_compat.install()
-    found = check(environ, override if override is not None else _enclave_option)
+    found = check(environ, override)
     if found is None:
         return Qos()
     where = plugin_dir()

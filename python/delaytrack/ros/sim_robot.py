@@ -59,6 +59,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from delaytrack.ros import msgs
+from delaytrack.ros.security import participant_qos
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
 from delaytrack.scenario import WAFFLE_PI
 
@@ -222,7 +223,7 @@ class SimRobot:
 
         self.config = config
         self.model = RobotModel(config)
-        self._dp = DomainParticipant(domain_id())
+        self._dp = DomainParticipant(domain_id(), qos=participant_qos())
         self._cmd_reader = DataReader(self._dp, Topic(self._dp, dds_topic_name(config.cmd_topic), msgs.Twist), qos=COMMAND_QOS)
         self._pose_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.pose_topic), msgs.PoseStamped), qos=SENSOR_QOS)
         self._odom_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.odom_topic), msgs.Odometry), qos=SENSOR_QOS)
