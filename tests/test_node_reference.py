@@ -469,12 +469,33 @@ def test_c_reference_file_kind_file_is_read_relative_to_the_toml(tmp_path: Path)
     assert max(math.hypot(e["x_ref"] - arc(e["t"])[0], e["y_ref"] - arc(e["t"])[1]) for e in rows) < 1e-3
 
 
+def test_c_a_path_ending_between_control_periods_is_tracked_to_its_end_and_held(tmp_path: Path) -> None:
+    # The arc, t = 0, 0.05, ..., 1.95 s. Before, the node refused it: the
+    # duration fitted to it (1.83 s, whole 1 ms steps) was not a whole number
+    # of the scenario's 0.02 s control periods. Now 1.82 s, and the node
+    # follows the path to its last row and holds that point.
+    ref = tmp_path / "short_arc.csv"
+    ref.write_text("t,x,y\n" + "".join(f"{0.05 * k:.2f},{arc(0.05 * k)[0]!r},{arc(0.05 * k)[1]!r}\n" for k in range(40)))
+    log = tmp_path / "end.mcap"
+    rc, _, err = run_with_a_still_pose(["--reference", str(ref), "--duration", "3", "--log", str(log)], domain_for("ref-end"))
+    assert rc == 0, err
+    rows = read_log(log)["/tracking_error"]
+    before = [e for e in rows if e["t"] <= 1.95]
+    after = [e for e in rows if e["t"] >= 1.96]
+    assert len(before) > 50 and len(after) > 10 and after[-1]["t"] > 2.2, (len(before), len(after))
+    assert max(math.hypot(e["x_ref"] - arc(e["t"])[0], e["y_ref"] - arc(e["t"])[1]) for e in before) < 1e-3
+    end = arc(1.95)
+    assert max(math.hypot(e["x_ref"] - end[0], e["y_ref"] - end[1]) for e in after) < 1e-9
+
+
 BAD_FILES = {
-    "missing.csv": (None, "missing.csv: no such file"),
-    "row.csv": ("t,x,y\n0,0.7,0\n1,0.7\n", "row.csv: line 3: expected 3 columns t,x,y, not 2"),
-    "order.csv": ("0,0.7,0\n1,0.7,0.1\n1,0.7,0.2\n", "order.csv: line 3: t = 1 s is not after the row before"),
-    "short.csv": ("t,x,y\n0,0.7,0\n", "short.csv: needs at least 2 rows of t,x,y, has 1"),
-    "nan.csv": ("0,0.7,0\n1,nan,0\n", "nan.csv: line 2:"),
+    "missing.csv": (None, "missing.csv: cannot read: No such file or directory"),
+    # A CSV is read by the core, as the file kind (its messages: reference/samples.rs).
+    "row.csv": ("t,x,y\n0,0.7,0\n1,0.7\n", "row.csv row 3: needs 3 columns t, x, y, not 2"),
+    "order.csv": ("0,0.7,0\n1,0.7,0.1\n1,0.7,0.2\n", "order.csv row 3: t = 1 s does not increase (after 1 s)"),
+    "short.csv": ("t,x,y\n0,0.7,0\n", "short.csv has 1 rows of samples; a path takes at least 6"),
+    "nan.csv": ("0,0.7,0\n1,nan,0\n", 'nan.csv row 2: x = "nan" is not a finite number'),
+    "bom.csv": ("\ufeff" + ARC_CSV, "bom.csv: starts with a UTF-8 byte-order mark"),
     "none.toml": ("[robot]\ninitial_pose = [0.0, 0.0, 0.0]\n", "none.toml: no [reference] table"),
     "broken.toml": ("[reference\n", "broken.toml: not valid TOML"),
     "radius.toml": ('[reference]\nkind = "circle"\ncenter = [0.0, 0.0]\nradius = -1.0\nrate = 0.3\n', "radius.toml: reference.radius"),
