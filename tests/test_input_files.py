@@ -21,7 +21,7 @@ import pytest
 import delaytrack
 from delaytrack import ScenarioError, textfile
 from delaytrack.cli import main
-from delaytrack.reference_file import load_reference
+from delaytrack.reference_file import load_reference, with_reference
 from delaytrack.sweep import load_spec
 from delaytrack.textfile import MAX_BYTES, MAX_CSV_BYTES, MAX_DEPTH, InputFileError, check_depth, parse_toml
 
@@ -166,8 +166,9 @@ def test_a_reference_csv_over_its_limit_is_refused_unread(tmp_path: Path) -> Non
     big = tmp_path / "big.csv"
     with big.open("wb") as f:
         f.truncate(MAX_CSV_BYTES + 1)  # sparse: nothing is written
-    with pytest.raises(InputFileError, match=r"big\.csv: larger than 16 MB"):
-        load_reference(big)
+    # The node's --reference: the same file kind, the same refusal.
+    with pytest.raises(ScenarioError, match=r"^reference\.path: .*big\.csv: larger than 16 MB"):
+        with_reference(delaytrack.paper_scenario(), load_reference(big))
     # The core's CSV reference kind: refused by name before the core reads it.
     with pytest.raises(ScenarioError, match=r"^reference\.path: .*big\.csv: larger than 16 MB") as info:
         delaytrack.paper_scenario().with_(reference={"kind": "file", "path": str(big)})
