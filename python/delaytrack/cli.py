@@ -339,9 +339,12 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     plot.add_argument("--out", type=Path, required=True, help="output directory")
     _log_topic_arguments(plot)
     plot.add_argument("--scenario", type=Path, help="the reference of a bag without the node's: the tracking error against it")
+    _log_budget_arguments(plot)
     export = sub.add_parser("export", help="one CSV per topic of a log, for MATLAB and spreadsheets")
     export.add_argument("log", type=Path, help="FILE.mcap (delaytrack node --log, ros2 bag record) or a bag directory")
     export.add_argument("--out", type=Path, required=True, help="output directory")
+    export.add_argument("--force", action="store_true", help="replace CSV files already there (never a link, nor what is not a file)")
+    _log_budget_arguments(export)
     ident = sub.add_parser("identify", help="estimate the loop's input delay from a log, and the chain to build for it")
     ident.add_argument("log", type=Path, help="FILE.mcap (delaytrack node --log, ros2 bag record) or a bag directory")
     _log_topic_arguments(ident)
@@ -350,8 +353,31 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     ident.add_argument(
         "--inject-delay", type=_nonnegative, metavar="S", help="delay added in software before publishing (default: the logged node's)"
     )
-    ident.add_argument("--max-delay", type=_positive, default=2.0, metavar="S", help="the longest delay searched (default 2 s)")
+    ident.add_argument("--max-delay", type=_positive, default=2.0, metavar="S", help="the longest delay searched (default 2 s, at most 10)")
+    _log_budget_arguments(ident)
     ident.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _log_budget_arguments(p: argparse.ArgumentParser) -> None:
+    """``--max-messages`` of the commands that read logs (the reading budget, docs/safety.md)."""
+    from delaytrack.logs.walker import DEFAULT_BUDGET
+
+    p.add_argument(
+        "--max-messages",
+        type=_count,
+        default=DEFAULT_BUDGET.messages,
+        metavar="N",
+        help=f"refuse a log of more messages (and path poses) than N (default {DEFAULT_BUDGET.messages:,})",
+    )
+
+
+def _log_budget(args: argparse.Namespace) -> Any:
+    """The reading budget the command line asks for."""
+    import dataclasses
+
+    from delaytrack.logs.walker import DEFAULT_BUDGET
+
+    return dataclasses.replace(DEFAULT_BUDGET, messages=args.max_messages)
 
 
 def _log_topic_arguments(p: argparse.ArgumentParser) -> None:
@@ -526,7 +552,7 @@ def _plot_log(args: argparse.Namespace) -> int:
     scenario = _scenario_file(args.scenario) if args.scenario is not None else None
     cut: RunCorrupt | None = None
     try:
-        run = load_run(args.log, args.pose_topic, args.cmd_topic, args.pose_type)
+        run = load_run(args.log, args.pose_topic, args.cmd_topic, args.pose_type, _log_budget(args))
     except RunCorrupt as e:
         cut, run = e, e.run
     except RunError as e:
@@ -541,6 +567,8 @@ def _plot_log(args: argparse.Namespace) -> int:
     if cut is not None:
         print(f"delaytrack: error: {_one_line(cut)} (the figures show those)", file=sys.stderr)
         return 2
+    for note in run.notes:
+        print(f"delaytrack: note: {note}", file=sys.stderr)
     if run.cut is not None:
         print(f"delaytrack: note: {run.cut}", file=sys.stderr)
     return 0
@@ -557,7 +585,7 @@ def _export(args: argparse.Namespace) -> int:
 
     _log_path(args)
     try:
-        written, cut, notes = export_csv(args.log, args.out)
+        written, cut, notes = export_csv(args.log, args.out, force=args.force, budget=_log_budget(args))
     except RunCorrupt as e:
         print(f"delaytrack: error: {_one_line(e)} (the CSV files hold those)", file=sys.stderr)
         return 2
@@ -584,19 +612,25 @@ def _identify(args: argparse.Namespace) -> int:
     exit 2. A corrupt log is refused too (a delay fitted on part of a run
     would be taken for the run's)."""
     try:
-        from delaytrack.identify import IdentificationError, identify_run
+        from delaytrack.identify import IdentificationError, check_max_delay, identify_run
         from delaytrack.logs.logdata import RunError, load_run
     except ImportError as e:
         raise UsageError(f"identify needs the extra delaytrack[ros] (mcap): {e}") from None
 
     if not args.log.exists():
         raise UsageError(f"{args.log}: no such file")
+    try:
+        check_max_delay(args.max_delay)
+    except IdentificationError as e:
+        raise UsageError(f"--max-delay: {e}") from None
     scenario = _scenario_file(args.scenario) if args.scenario is not None else None
     try:
-        run = load_run(args.log, args.pose_topic, args.cmd_topic, args.pose_type)
+        run = load_run(args.log, args.pose_topic, args.cmd_topic, args.pose_type, _log_budget(args))
         result = identify_run(run, lag=args.lag, scenario=scenario, injected=args.inject_delay, max_delay=args.max_delay)
     except (RunError, IdentificationError) as e:
         raise UsageError(f"{args.log}: {e}" if str(args.log) not in str(e) else str(e)) from None
+    for note in run.notes:
+        print(f"delaytrack: note: {note}", file=sys.stderr)
     if run.cut is not None:
         print(f"delaytrack: note: {run.cut}", file=sys.stderr)
     if args.json:

@@ -274,6 +274,22 @@ def _gauss_newton(
     return p, r, jac(p)
 
 
+MAX_DELAY = 10.0
+"""The longest delay (and lag) :func:`identify_delay` searches, s: five
+times the default, far past any loop a predictor chain could close (the
+search grid and its costs grow with it)."""
+
+
+def check_max_delay(max_delay: float, max_lag: float = 0.5) -> None:
+    """Refuses a search range that is not finite, not > 0 or over
+    :data:`MAX_DELAY` (s), with :class:`IdentificationError`."""
+    for name, value in (("max_delay", max_delay), ("max_lag", max_lag)):
+        if not (math.isfinite(value) and value > 0):
+            raise IdentificationError(f"{name} must be finite and > 0, not {value!r}")
+        if value > MAX_DELAY:
+            raise IdentificationError(f"{name} {value:g} s is over the {MAX_DELAY:g} s searched at most")
+
+
 def identify_delay(
     cmd_t: npt.ArrayLike,
     v: npt.ArrayLike,
@@ -322,8 +338,7 @@ def identify_delay(
         raise IdentificationError(f"too few samples: {len(ct)} commands and {len(pt)} poses (at least 10 of each)")
     _increasing("command times", ct)
     _increasing("pose times", pt)
-    if not (math.isfinite(max_delay) and max_delay > 0 and math.isfinite(max_lag) and max_lag > 0):
-        raise IdentificationError("max_delay and max_lag must be finite and > 0")
+    check_max_delay(max_delay, max_lag)
     period = float(np.median(np.diff(ct)))
     w = float(segment)
     if not (math.isfinite(w) and w > 0):

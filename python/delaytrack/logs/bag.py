@@ -51,10 +51,10 @@ import mmap
 import re
 import struct
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, NamedTuple
+from typing import IO, Any, NamedTuple, Protocol
 
 from mcap.writer import CompressionType, Writer
 
@@ -498,11 +498,11 @@ class BagCorrupt(BagError):
     """A corrupt record: reading stopped at byte :attr:`offset`.
 
     :attr:`bag` holds the :attr:`messages` messages read before it (a
-    :class:`BagData`)."""
+    :class:`BagData`; with a :class:`MessageSink`, the sink has them)."""
 
-    def __init__(self, path: Path, offset: int, reason: str, bag: BagData):
+    def __init__(self, path: Path, offset: int, reason: str, bag: BagData, messages: int | None = None):
         self.path, self.offset, self.reason, self.bag = path, offset, reason, bag
-        self.messages = len(bag.messages)
+        self.messages = len(bag.messages) if messages is None else messages
         super().__init__(f"{path}: corrupt at byte {offset}: {reason}; {self.messages} messages read before it")
 
 
@@ -572,6 +572,8 @@ class BagData:
         The Header record's strings.
     chunks
         Chunks read.
+    delivered
+        Messages decoded (in :attr:`messages`, or handed to the sink).
     """
 
     path: Path
@@ -584,6 +586,7 @@ class BagData:
     profile: str = ""
     library: str = ""
     chunks: int = 0
+    delivered: int = 0
 
     def on(self, topic: str) -> list[BagMessage]:
         """The messages of ``topic``, in log-time order."""
@@ -794,14 +797,78 @@ def decode(cls: type[Any], payload: bytes) -> Any:
     return msgs.decode(cls, payload)
 
 
+class MessageSink(Protocol):
+    """Where :func:`read_bag` delivers the messages it decodes, one at a
+    time in file order, instead of keeping them (:attr:`BagData.messages`
+    stays empty): what a reader that builds arrays as it goes gives it.
+    A chunk is read whole or not at all: :meth:`rollback` undoes what was
+    added since :meth:`mark` when a chunk turns out corrupt."""
+
+    def add(self, topic: str, log_time: int, msg: Any) -> None:
+        """One decoded message: its topic, log time (ns) and message."""
+
+    def mark(self) -> Any:
+        """A point :meth:`rollback` can return to."""
+
+    def rollback(self, mark: Any) -> None:
+        """Forgets every message added since ``mark``."""
+
+
+class _ListSink:
+    """The messages kept in a list (what :attr:`BagData.messages` holds)."""
+
+    def __init__(self, into: list[BagMessage]):
+        self.into = into
+
+    def add(self, topic: str, log_time: int, msg: Any) -> None:
+        self.into.append(BagMessage(topic, log_time, msg))
+
+    def mark(self) -> int:
+        return len(self.into)
+
+    def rollback(self, mark: int) -> None:
+        del self.into[mark:]
+
+
+TopicFilter = Callable[[str, str], bool]
+"""Whether to decode a topic, from its name and type (``pkg/msg/Type``)."""
+
+
+def _path_poses(payload: bytes) -> int | None:
+    """The number of poses a ``nav_msgs/Path`` CDR payload declares (its
+    sequence length, after the header), read before anything is decoded;
+    ``None`` when the bytes are too short to say."""
+    try:
+        (n,) = struct.unpack_from("<I", payload, 12)
+        at = 4 + ((16 + n - 4 + 3) & ~3)
+        return int(struct.unpack_from("<I", payload, at)[0])
+    except struct.error:
+        return None
+
+
+_POSE_STAMPED_MIN = 8 + 4 + 1 + 56
+"""The fewest CDR bytes one PoseStamped of a Path takes (stamp, a frame_id
+of length 1, the pose's seven float64; padding left out)."""
+
+
 class _Reader(walker.Walker):
     """One pass over a whole file (mapped into memory)."""
 
-    def __init__(self, path: Path, data: bytes | mmap.mmap, topics: set[str] | None, budget: walker.Budget = walker.DEFAULT_BUDGET):
+    def __init__(
+        self,
+        path: Path,
+        data: bytes | mmap.mmap,
+        topics: set[str] | TopicFilter | None,
+        budget: walker.Budget = walker.DEFAULT_BUDGET,
+        sink: MessageSink | None = None,
+    ):
         super().__init__(path, data, budget)
         self.want = topics
         self.bag = BagData(path)
+        self.sink: MessageSink = sink if sink is not None else _ListSink(self.bag.messages)
         self.decoders: dict[int, type[Any] | None] = {}
+        self.wanted: dict[int, bool] = {}
+        self.delivered = 0
 
     def decoder(self, cid: int) -> type[Any] | None:
         """The class that decodes channel ``cid``'s messages, or ``None``
@@ -819,7 +886,9 @@ class _Reader(walker.Walker):
             why = "no schema"
         elif cls is None:
             why = f"type {schema[0]} is not one delaytrack decodes"
-        elif schema[1] == "ros2msg":
+        elif schema[1] != "ros2msg":
+            why = f"schema encoding {schema[1]!r}, which delaytrack does not read (it reads ros2msg)"
+        else:
             try:
                 why = _schema_problem(tname, schema[2].decode("utf-8"))
             except UnicodeDecodeError:
@@ -833,23 +902,54 @@ class _Reader(walker.Walker):
     def message_found(self, cid: int, log_time: int, payload: bytes, offset: int) -> None:
         """Decodes a message of a topic asked for and not skipped."""
         topic = self.channels[cid][1]
-        if self.want is not None and topic not in self.want:
+        wanted = self.wanted.get(cid)
+        if wanted is None:
+            wanted = self.wanted[cid] = self._wanted(cid, topic)
+        if not wanted:
             return
         cls = self.decoder(cid)
         if cls is None:
             return
+        if cls is msgs.Path:
+            self._path_budget(cid, topic, payload, offset)
         try:
             msg = decode(cls, payload)
         except msgs.DecodeError as e:
             index = self.per_channel[cid] - 1
             raise walker.Corrupt(offset, f"{topic} message {index} does not decode as {_TYPE_NAMES[cls]} ({e})") from None
-        self.bag.messages.append(BagMessage(topic, log_time, msg))
+        self.sink.add(topic, log_time, msg)
+        self.delivered += 1
 
-    def mark(self) -> int:
-        return len(self.bag.messages)
+    def _wanted(self, cid: int, topic: str) -> bool:
+        if self.want is None:
+            return True
+        if callable(self.want):
+            schema = self.schemas.get(self.channels[cid][0])
+            return bool(self.want(topic, msgdefs.normalize(schema[0]) if schema else ""))
+        return topic in self.want
 
-    def rollback(self, mark: int) -> None:
-        del self.bag.messages[mark:]
+    def _path_budget(self, cid: int, topic: str, payload: bytes, offset: int) -> None:
+        """A path's poses counted against the budget before they are decoded."""
+        n = _path_poses(payload)
+        if n is None:
+            return  # too short: the decoder says how
+        index = self.per_channel[cid] - 1
+        if n > self.budget.path_poses:
+            raise walker.OverBudget(
+                offset,
+                "path_poses",
+                f"{self.path}: {topic} message {index} is a path of {n} poses, over the budget of {self.budget.path_poses} poses a path",
+            )
+        if n * _POSE_STAMPED_MIN > len(payload):
+            raise walker.Corrupt(offset, f"{topic} message {index} declares {n} poses in {len(payload)} bytes")
+        self.count_messages(n, offset, "messages and path poses")
+
+    def mark(self) -> tuple[Any, int]:
+        return self.sink.mark(), self.delivered
+
+    def rollback(self, mark: tuple[Any, int]) -> None:
+        self.sink.rollback(mark[0])
+        self.delivered = mark[1]
 
     def metadata(self, b: walker.Body, offset: int) -> None:
         name = b.string()
@@ -878,11 +978,11 @@ class _Reader(walker.Walker):
             self.bag.cut_offset = t.offset
             self.bag.cut = (
                 f"{path}: cut short at byte {t.offset} of {len(data)} ({t.what}, no footer: "
-                f"the writer did not close it); {len(self.bag.messages)} messages read"
+                f"the writer did not close it); {self.delivered} messages read"
             )
         except walker.Corrupt as c:
             self._finish()
-            raise BagCorrupt(path, c.offset, c.reason, self.bag) from None
+            raise BagCorrupt(path, c.offset, c.reason, self.bag, self.delivered) from None
         except walker.OverBudget as e:
             raise BagTooLarge(e.message, e.what) from None
         self._finish()
@@ -891,6 +991,7 @@ class _Reader(walker.Walker):
     def _finish(self) -> None:
         """Topics listed, messages in log-time order."""
         self.bag.chunks = self.chunks
+        self.bag.delivered = self.delivered
         for cid, (sid, topic, encoding, meta) in self.channels.items():
             schema = self.schemas.get(sid)
             count = self.per_channel.get(cid, 0)
@@ -911,10 +1012,18 @@ class _Reader(walker.Walker):
         self.bag.messages.sort(key=lambda m: m.log_time)
 
 
-def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> BagData:
+def read_bag(
+    path: str | Path,
+    topics: Iterable[str] | TopicFilter | None = None,
+    budget: walker.Budget = walker.DEFAULT_BUDGET,
+    sink: MessageSink | None = None,
+) -> BagData:
     """Every message of a rosbag2 MCAP file, decoded, in log-time order (see
     the module's docstring for what is checked). ``topics``: decode only
-    these (the others are still checked, counted and listed).
+    these (names, or a :data:`TopicFilter`; the others are still checked,
+    counted and listed). ``budget``: what the reading may hold
+    (:class:`delaytrack.logs.walker.Budget`). ``sink``: hand each decoded
+    message to it, in file order, and keep none (:class:`MessageSink`).
 
     ``path`` is an ``.mcap`` file or a bag directory as ``ros2 bag record``
     writes it (``metadata.yaml`` and one or more ``.mcap`` files, read in
@@ -929,24 +1038,26 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> BagData:
     NotABag
         Not an MCAP file, or one whose profile is not ``ros2`` (such as
         delaytrack's older JSON flight logs).
+    BagTooLarge
+        The file is over a budget (it names which).
     BagError
         The file cannot be read; a bag directory of another storage
         (sqlite3) or compressed per file or message.
     """
     path = Path(path)
-    want = None if topics is None else set(topics)
+    want: set[str] | TopicFilter | None = topics if topics is None or callable(topics) else set(topics)
     if path.is_dir():
-        return _read_directory(path, want)
-    return _read_file(path, want)
+        return _read_directory(path, want, budget, sink)
+    return _read_file(path, want, budget, sink)
 
 
-def _read_file(path: Path, want: set[str] | None) -> BagData:
+def _read_file(path: Path, want: set[str] | TopicFilter | None, budget: walker.Budget, sink: MessageSink | None) -> BagData:
     try:
         with path.open("rb") as f:
             if path.stat().st_size == 0:
-                return _Reader(path, b"", want).read()
+                return _Reader(path, b"", want, budget, sink).read()
             with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
-                return _Reader(path, data, want).read()
+                return _Reader(path, data, want, budget, sink).read()
     except OSError as e:
         raise BagError(f"{path}: cannot read ({e.strerror})") from None
 
@@ -958,7 +1069,7 @@ def _split_index(p: Path) -> tuple[int, str]:
     return (int(n), stem) if n.isdigit() else (-1, p.stem)
 
 
-def _read_directory(path: Path, want: set[str] | None) -> BagData:
+def _read_directory(path: Path, want: set[str] | TopicFilter | None, budget: walker.Budget, sink: MessageSink | None) -> BagData:
     meta = path / "metadata.yaml"
     if meta.is_file():
         try:
@@ -977,11 +1088,16 @@ def _read_directory(path: Path, want: set[str] | None) -> BagData:
         raise BagError(f"{path}: is a directory without .mcap files, not a rosbag2 bag")
     merged = BagData(path)
     for f in files:
+        # The budget is the whole bag's: each file gets what is left of it.
+        left = dataclasses.replace(
+            budget,
+            messages=budget.messages - sum(t.count for t in merged.topics.values()),
+        )
         try:
-            part = _read_file(f, want)
+            part = _read_file(f, want, left, sink)
         except BagCorrupt as e:
             _merge(merged, e.bag)
-            raise BagCorrupt(f, e.offset, e.reason, merged) from None
+            raise BagCorrupt(f, e.offset, e.reason, merged, merged.delivered) from None
         _merge(merged, part)
     merged.messages.sort(key=lambda m: m.log_time)
     return merged
@@ -1002,6 +1118,7 @@ def _merge(into: BagData, part: BagData) -> None:
     into.metadata.update(part.metadata)
     into.skipped.update(part.skipped)
     into.chunks += part.chunks
+    into.delivered += part.delivered
     if part.cut is not None:
         into.cut, into.cut_offset = part.cut, part.cut_offset
 

@@ -29,15 +29,21 @@ Poses the node refused are written, as received, on
 from __future__ import annotations
 
 import collections
+import csv
+import io
+import os
+import stat
+import tempfile
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from delaytrack.logs import bag as rosbag
-from delaytrack.logs import msgdefs
+from delaytrack.logs import msgdefs, walker
 from delaytrack.ros import msgs
 
 FloatArray = npt.NDArray[np.float64]
@@ -134,6 +140,10 @@ class Run:
         ``scenario`` (TOML text) and ``command_line`` when the log holds them.
     cut
         One line when the log was cut short (the writer was killed), else None.
+    notes
+        One line each about what was not read: a pose or command topic, or
+        a topic whose schema delaytrack does not read, skipped (and why);
+        ``/rosout`` lines past :data:`MAX_EVENTS`.
     kind
         ``"node"`` (a bag the node wrote), ``"bag"`` (another rosbag2 MCAP)
         or ``"json"`` (an old flight log).
@@ -169,6 +179,7 @@ class Run:
     events: list[tuple[float, str]] = field(default_factory=list)
     metadata: dict[str, str] = field(default_factory=dict)
     cut: str | None = None
+    notes: list[str] = field(default_factory=list)
     pose_topic: str = ""
     cmd_topic: str = ""
     pose_type: str = ""
@@ -192,8 +203,12 @@ def load_run(
     pose_topic: str | None = None,
     cmd_topic: str | None = None,
     pose_type: str | None = None,
+    budget: walker.Budget = walker.DEFAULT_BUDGET,
 ) -> Run:
-    """The run in the log ``path`` (see the module's docstring).
+    """The run in the log ``path`` (see the module's docstring), read as a
+    stream: each message decoded, its values added to growing arrays and
+    the message let go, so memory is the arrays' (a few tens of bytes a
+    message) and the chunk being read (at most ``budget.chunk_bytes``).
 
     ``pose_topic``, ``cmd_topic``: the topics to read (default: the node's
     own, else the one pose or odometry topic and the one command topic of
@@ -209,24 +224,25 @@ def load_run(
         A corrupt record: carries what was read before it (:attr:`RunCorrupt.run`).
     RunError
         Not a log (one line naming the file), no pose or command topic, a
-        topic named that the bag lacks, or (old JSON logs) a message
-        without one of its fields.
+        topic named that the bag lacks, a log over the budget (naming it),
+        or (old JSON logs) a message without one of its fields.
     """
     path = Path(path)
     if not path.exists():
         raise RunError(f"{path}: no such file")
+    got = _Collector()
     try:
-        data = rosbag.read_bag(path)
+        data = rosbag.read_bag(path, _wanted(pose_topic, cmd_topic, _pose_types(pose_type)), budget, got)
     except rosbag.BagCorrupt as e:
-        run = _from_bag(e.bag, pose_topic, cmd_topic, pose_type, lenient=True)
+        run = _from_bag(e.bag, got, pose_topic, cmd_topic, pose_type, lenient=True)
         raise RunCorrupt(str(e), e.offset, run) from None
     except rosbag.NotABag as e:
         if e.profile is not None and e.profile != rosbag.PROFILE and not path.is_dir():
-            return _from_json(path)
+            return _from_json(path, budget)
         raise RunError(str(e)) from None
     except rosbag.BagError as e:
         raise RunError(str(e)) from None
-    return _from_bag(data, pose_topic, cmd_topic, pose_type)
+    return _from_bag(data, got, pose_topic, cmd_topic, pose_type)
 
 
 # --------------------------------------------------------------------------
@@ -257,18 +273,172 @@ def _choose(data: rosbag.BagData, what: str, types: tuple[str, ...], given: str 
         raise RunError(str(e)) from None
 
 
-def _series(messages: list[rosbag.BagMessage]) -> Series:
-    rows = [(m.t, rosbag.stamp_seconds(m.msg) or 0.0, *rosbag.planar_pose(m.msg)) for m in messages]
-    a = np.array(rows, dtype=float).reshape(-1, 5)
-    return Series(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])
+MAX_EVENTS = 100_000
+"""The most events (``/rosout`` lines) a run keeps; those after are
+counted in :attr:`Run.notes`, not kept."""
 
 
-def _from_bag(data: rosbag.BagData, pose_topic: str | None, cmd_topic: str | None, pose_type: str | None, lenient: bool = False) -> Run:
+class _Columns:
+    """One topic's messages as columns grown as they come (``array``, not a
+    Python object a message): log time (ns), the message's place in the
+    file's order, and its values."""
+
+    __slots__ = ("t", "order", "stamp", "values")
+
+    def __init__(self, width: int):
+        self.t = array("q")
+        self.order = array("q")
+        self.stamp = array("q")
+        """Header stamps (ns), exactly, for the topics that have them."""
+        self.values = [array("d") for _ in range(width)]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def truncate(self, n: int) -> None:
+        del self.t[n:], self.order[n:], self.stamp[n:]
+        for a in self.values:
+            del a[n:]
+
+    def sorted(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], list[FloatArray]]:
+        """The columns in log-time order (messages of equal log time in the
+        order of the file, as a stable sort of the file's order gives)."""
+        t = _ints(self.t)
+        order = np.argsort(t, kind="stable")
+        vals = [(np.frombuffer(v, dtype=np.float64) if len(v) else np.zeros(0))[order] for v in self.values]
+        return t[order], _ints(self.order)[order], vals
+
+    def sorted_stamps(self) -> npt.NDArray[np.int64]:
+        """The header stamps (ns) in the order of :meth:`sorted`."""
+        return _ints(self.stamp)[np.argsort(_ints(self.t), kind="stable")]
+
+
+def _ints(a: array[int]) -> npt.NDArray[np.int64]:
+    return np.frombuffer(a, dtype=np.int64) if len(a) else np.zeros(0, dtype=np.int64)
+
+
+class _Collector:
+    """The :class:`delaytrack.logs.bag.MessageSink` behind :func:`load_run`:
+    each pose as (stamp s, stamp ns, x, y, θ), each command as (v, ω), each
+    3-vector as (x, y, z), the ``/rosout`` reasons and events, the node's
+    reference paths; nothing kept as a message."""
+
+    def __init__(self) -> None:
+        self.topics: dict[str, _Columns] = {}
+        self.reasons: list[tuple[int, int, str, str]] = []
+        self.events: list[tuple[int, int, str, str, int]] = []
+        self.dropped_events = 0
+        self.paths: list[tuple[int, int, FloatArray, FloatArray]] = []
+        self.count = 0
+
+    def _columns(self, topic: str, width: int) -> _Columns:
+        c = self.topics.get(topic)
+        if c is None:
+            c = self.topics[topic] = _Columns(width)
+        return c
+
+    def add(self, topic: str, log_time: int, msg: Any) -> None:
+        i = self.count
+        self.count += 1
+        if isinstance(msg, msgs.PoseStamped | msgs.Odometry):
+            c = self._columns(topic, 4)
+            stamp = msg.header.stamp
+            x, y, th = rosbag.planar_pose(msg)
+            vals: tuple[float, ...] = (stamp.to_seconds(), x, y, th)
+            c.stamp.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
+        elif isinstance(msg, msgs.Twist | msgs.TwistStamped):
+            c = self._columns(topic, 2)
+            vals = rosbag.planar_command(msg)
+        elif isinstance(msg, msgs.Vector3Stamped):
+            c = self._columns(topic, 3)
+            vals = (msg.vector.x, msg.vector.y, msg.vector.z)
+        elif isinstance(msg, msgs.Log):
+            text = msg.msg
+            if text.startswith(REASON_PREFIX):
+                self.reasons.append((log_time, i, text[len(REASON_PREFIX) :], msg.name))
+            elif len(self.events) < MAX_EVENTS:
+                self.events.append((log_time, i, msg.name, text, msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec))
+            else:
+                self.dropped_events += 1
+            return
+        elif isinstance(msg, msgs.Path):
+            xs = np.array([p.pose.position.x for p in msg.poses], dtype=float)
+            ys = np.array([p.pose.position.y for p in msg.poses], dtype=float)
+            self.paths.append((log_time, i, xs, ys))
+            return
+        else:
+            return
+        c.t.append(log_time)
+        c.order.append(i)
+        for a, v in zip(c.values, vals, strict=True):
+            a.append(v)
+
+    def mark(self) -> tuple[int, dict[str, int], int, int, int, int]:
+        """What :meth:`rollback` returns to: the count and each list's length."""
+        return (
+            self.count,
+            {k: len(c) for k, c in self.topics.items()},
+            len(self.reasons),
+            len(self.events),
+            self.dropped_events,
+            len(self.paths),
+        )
+
+    def rollback(self, mark: tuple[int, dict[str, int], int, int, int, int]) -> None:
+        self.count, lengths, nr, ne, self.dropped_events, np_ = mark
+        for k in list(self.topics):
+            if k in lengths:
+                self.topics[k].truncate(lengths[k])
+            else:
+                del self.topics[k]
+        del self.reasons[nr:], self.events[ne:], self.paths[np_:]
+
+
+def _wanted(pose_topic: str | None, cmd_topic: str | None, types: tuple[str, ...]) -> rosbag.TopicFilter:
+    """The topics :func:`load_run` decodes: every pose topic (of ``types``)
+    and command topic it may choose (or the ones named), ``/rosout``, and
+    the node's own topics."""
+    node_topics = {PREDICTED_POSE_TOPIC, REFERENCE_POSE_TOPIC, TRACKING_ERROR_TOPIC, REFERENCE_PATH_TOPIC, REFUSED_POSE_TOPIC}
+
+    def want(topic: str, type_name: str) -> bool:
+        if topic in node_topics or topic == ROSOUT:
+            return True
+        if type_name in types:
+            return pose_topic is None or topic == pose_topic
+        if type_name in rosbag.COMMAND_TYPES:
+            return cmd_topic is None or topic == cmd_topic
+        return False
+
+    return want
+
+
+def _seconds(ns: npt.NDArray[np.int64]) -> FloatArray:
+    """Times in ns as seconds."""
+    return np.asarray(ns, dtype=np.float64) * 1e-9
+
+
+def _series(c: _Columns | None) -> tuple[Series, npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """A pose topic's columns as a :class:`Series`, with each pose's log
+    time and header stamp in ns."""
+    if c is None or not len(c):
+        return Series(), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    t, _, (stamp, x, y, th) = c.sorted()
+    return Series(_seconds(t), stamp, x, y, th), t, c.sorted_stamps()
+
+
+def _from_bag(
+    data: rosbag.BagData,
+    got: _Collector,
+    pose_topic: str | None,
+    cmd_topic: str | None,
+    pose_type: str | None,
+    lenient: bool = False,
+) -> Run:
     types = _pose_types(pose_type)
     ours = _node_wrote(data)
     # A bag without messages (a writer killed before its first flush) is an
     # empty run, not a bag without a pose topic.
-    lenient = lenient or not data.messages
+    lenient = lenient or not any(info.count for info in data.topics.values())
     cmd_pref: tuple[str, ...] = PREFERRED_CMD_TOPICS
     pose_pref: tuple[str, ...] = PREFERRED_POSE_TOPICS
     if ours and data.command_line:
@@ -290,60 +460,75 @@ def _from_bag(data: rosbag.BagData, pose_topic: str | None, cmd_topic: str | Non
         run.metadata["scenario"] = data.scenario
     if data.command_line is not None:
         run.metadata["command_line"] = data.command_line
+    run.notes = [why for topic, why in sorted(data.skipped.items()) if topic in (ptopic, ctopic) or "schema" in why]
 
-    by_topic: dict[str, list[rosbag.BagMessage]] = collections.defaultdict(list)
-    reasons: list[str] = []
-    reason = ""
+    # Commands, and the reason in force at each (the last reason line before
+    # it in log-time order, the file's order among equal times).
+    cmds = got.topics.get(ctopic) if ctopic else None
+    if cmds is not None and len(cmds):
+        ct, corder, (v, w) = cmds.sorted()
+    else:
+        ct, corder, v, w = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+    run.cmd_t, run.v, run.omega = _seconds(ct), v, w
     origin_ns: int | None = None
-    cmd_rows: list[tuple[float, float, float]] = []
-    for m in data.messages:
-        if m.topic == ctopic:
-            cmd_rows.append((m.t, *rosbag.planar_command(m.msg)))
-            reasons.append(reason)
-        elif m.topic == ROSOUT and isinstance(m.msg, msgs.Log):
-            if ours and m.msg.name != NODE_NAME:
-                continue
-            if m.msg.msg.startswith(REASON_PREFIX):
-                reason = m.msg.msg[len(REASON_PREFIX) :]
-            else:
-                if ours and origin_ns is None and m.msg.msg.startswith(START_EVENT):
-                    origin_ns = m.msg.stamp.sec * 1_000_000_000 + m.msg.stamp.nanosec
-                    run.origin = origin_ns * 1e-9
-                run.events.append((m.t, m.msg.msg))
-        else:
-            by_topic[m.topic].append(m)
-    c = np.array(cmd_rows, dtype=float).reshape(-1, 3)
-    run.cmd_t, run.v, run.omega = c[:, 0], c[:, 1], c[:, 2]
+    events: list[tuple[int, int, str]] = []
+    for t_ns, i, name, text, ev_stamp in got.events:
+        if ours and name != NODE_NAME:
+            continue
+        if ours and origin_ns is None and text.startswith(START_EVENT):
+            origin_ns = ev_stamp
+            run.origin = origin_ns * 1e-9
+        events.append((t_ns, i, text))
+    events.sort(key=lambda e: e[0])
+    run.events = [(t_ns * 1e-9, text) for t_ns, _, text in events]
+    if got.dropped_events:
+        run.notes.append(f"{data.path}: {got.dropped_events} /rosout lines after the first {MAX_EVENTS} not kept")
     if ours:
-        run.reason = reasons
+        rs = sorted((r for r in got.reasons if r[3] == NODE_NAME), key=lambda r: r[0])
+        if rs and len(ct):
+            rt = np.array([r[0] for r in rs], dtype=np.int64)
+            ro = np.array([r[1] for r in rs], dtype=np.int64)
+            # The reason lines before each command: log time first, then file order.
+            keys_t = np.concatenate([rt, ct])
+            keys_o = np.concatenate([ro, corder])
+            is_reason = np.concatenate([np.ones(len(rt), dtype=bool), np.zeros(len(ct), dtype=bool)])
+            order = np.lexsort((keys_o, keys_t))
+            seen = np.cumsum(is_reason[order])
+            before = np.empty(len(keys_t), dtype=np.int64)
+            before[order] = seen
+            last = before[len(rt) :] - 1
+            names = [r[2] for r in rs]
+            run.reason = [names[k] if k >= 0 else "" for k in last.tolist()]
+        else:
+            run.reason = [""] * len(ct)
 
-    poses = _series(by_topic.get(ptopic, []))
+    poses, pt_ns, stamp_ns = _series(got.topics.get(ptopic) if ptopic else None)
     run.pose_t, run.pose_stamp, run.x, run.y, run.theta = poses.t, poses.stamp, poses.x, poses.y, poses.theta
-    refused = collections.Counter((m.log_time, rosbag.stamp_seconds(m.msg)) for m in by_topic.get(REFUSED_POSE_TOPIC, []))
-    valid = []
-    for m in by_topic.get(ptopic, []):
-        key = (m.log_time, rosbag.stamp_seconds(m.msg))
-        if refused[key] > 0:
-            refused[key] -= 1
-            valid.append(False)
-        else:
-            valid.append(True)
-    run.pose_valid = np.array(valid, dtype=bool)
+    valid = np.ones(len(poses), dtype=bool)
+    refused_c = got.topics.get(REFUSED_POSE_TOPIC)
+    if refused_c is not None and len(refused_c) and len(poses):
+        _, rt_ns, rstamp_ns = _series(refused_c)
+        refused = collections.Counter(zip(rt_ns.tolist(), rstamp_ns.tolist(), strict=True))
+        for k in np.flatnonzero(np.isin(pt_ns, rt_ns)).tolist():
+            key = (int(pt_ns[k]), int(stamp_ns[k]))
+            if refused[key] > 0:
+                refused[key] -= 1
+                valid[k] = False
+    run.pose_valid = valid
 
     if ours:
-        run.predicted = _series(by_topic.get(PREDICTED_POSE_TOPIC, []))
-        refs = by_topic.get(REFERENCE_POSE_TOPIC, [])
-        run.reference = _series(refs)
+        run.predicted = _series(got.topics.get(PREDICTED_POSE_TOPIC))[0]
+        ref, _, ref_stamp_ns = _series(got.topics.get(REFERENCE_POSE_TOPIC))
+        run.reference = ref
         if origin_ns is not None:
-            ns = [m.msg.header.stamp.sec * 1_000_000_000 + m.msg.header.stamp.nanosec - origin_ns for m in refs]
-            run.tick_t = np.array(ns, dtype=float) * 1e-9
-        errs = by_topic.get(TRACKING_ERROR_TOPIC, [])
-        run.error_t = np.array([m.t for m in errs], dtype=float)
-        run.error = np.array([(m.msg.vector.x, m.msg.vector.y, m.msg.vector.z) for m in errs], dtype=float).reshape(-1, 3)
-        for m in by_topic.get(REFERENCE_PATH_TOPIC, []):
-            xs = np.array([p.pose.position.x for p in m.msg.poses], dtype=float)
-            ys = np.array([p.pose.position.y for p in m.msg.poses], dtype=float)
-            run.paths.append((m.t, xs, ys))
+            run.tick_t = (ref_stamp_ns - origin_ns).astype(float) * 1e-9
+        errs = got.topics.get(TRACKING_ERROR_TOPIC)
+        if errs is not None and len(errs):
+            et, _, (e1, e2, e3) = errs.sorted()
+            run.error_t = _seconds(et)
+            run.error = np.column_stack([e1, e2, e3])
+        for t_ns, _, xs, ys in sorted(got.paths, key=lambda p: p[0]):
+            run.paths.append((t_ns * 1e-9, xs, ys))
     return run
 
 
@@ -380,11 +565,11 @@ def _run_from_json(path: Path, log: Any) -> Run:
     return run
 
 
-def _from_json(path: Path) -> Run:
+def _from_json(path: Path, budget: walker.Budget = walker.DEFAULT_BUDGET) -> Run:
     from delaytrack.logs.log import LogCut, LogError, read_log
 
     try:
-        log = read_log(path)
+        log = read_log(path, budget)
     except LogCut as e:
         raise RunCorrupt(str(e), e.offset, _run_from_json(path, e.log)) from None
     except LogError as e:
@@ -441,62 +626,261 @@ def flight_rows(run: Run) -> dict[str, list[dict[str, Any]]]:
     }
 
 
+_PLAIN = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-")
+MAX_EXPORT_TOPICS = 256
+"""The most topics one export writes (each is written through a file of
+its own, open until the end)."""
+
+
 def csv_name(topic: str) -> str:
-    """The CSV file of a topic: its name without the leading slash, the
-    others replaced by ``_`` (``/delaytrack/tracking_error`` →
-    ``delaytrack_tracking_error.csv``)."""
-    stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in topic.strip("/").replace("/", "_"))
-    return f"{stem or 'topic'}.csv"
+    """The CSV file of a topic, one name per topic and back
+    (:func:`topic_of_csv_name`): the name without its leading ``/``, each
+    further ``/`` written ``.``, the letters, digits, ``_`` and ``-`` as
+    they are and every other character as ``%XX`` per byte of its UTF-8
+    (``%`` itself ``%25``, ``.`` ``%2E``); a topic that does not start
+    with ``/`` (not a ROS 2 name) is prefixed ``%00``. So ``/a/b`` →
+    ``a.b.csv``, ``/a_b`` → ``a_b.csv``, ``/a.b`` → ``a%2Eb.csv``,
+    ``/delaytrack/tracking_error`` → ``delaytrack.tracking_error.csv``."""
+    body, prefix = (topic[1:], "") if topic.startswith("/") else (topic, "%00")
+    out = []
+    for c in body:
+        if c in _PLAIN:
+            out.append(c)
+        elif c == "/":
+            out.append(".")
+        else:
+            out.append("".join(f"%{b:02X}" for b in c.encode("utf-8")))
+    return f"{prefix}{''.join(out)}.csv"
 
 
-def export_csv(path: str | Path, out: str | Path) -> tuple[list[tuple[Path, int]], str | None, list[str]]:
-    """One CSV per topic of the log ``path`` in ``out``: a header row, then
-    one row per message, ``t`` (log time, s) first, then the message's
-    flattened fields (:func:`delaytrack.logs.bag.flatten`; an old JSON log's
-    fields as they are, arrays as ``x[0]`` …), for MATLAB
-    (``readtable``) and spreadsheets. A topic whose messages vary in shape
-    (a path's poses) has the union of their columns, empty where a
-    message has none. The scenario the log holds goes to ``scenario.toml``.
+def topic_of_csv_name(name: str) -> str:
+    """The topic whose CSV file is ``name`` (the inverse of :func:`csv_name`)."""
+    from urllib.parse import unquote_to_bytes
+
+    stem = name.removesuffix(".csv")
+    slash = "/"
+    if stem.startswith("%00"):
+        stem, slash = stem[3:], ""
+    return slash + unquote_to_bytes(stem.replace(".", "/")).decode("utf-8")
+
+
+class ExportError(RunError):
+    """An export that would overwrite a file (without ``force``) or write
+    through a link or onto something not a regular file: nothing written."""
+
+
+class _Spool:
+    """One topic's rows on disk as they come (a file of the output folder,
+    made with O_EXCL), each row's byte offset, log time and field count
+    kept in arrays; the CSV is written from it at the end, with the union
+    of the rows' columns as its header (in order of first use) and the
+    rows in log-time order."""
+
+    def __init__(self, out: Path):
+        fd, name = tempfile.mkstemp(dir=out, prefix=".delaytrack-export-", suffix=".rows")
+        self.path = Path(name)
+        self.file = os.fdopen(fd, "w+b")
+        self.columns: dict[str, int] = {"t": 0}
+        self.starts = array("q")
+        self.times = array("q")
+        self.widths = array("q")
+        self.pos = 0
+
+    def add(self, log_time: int, row: dict[str, Any]) -> None:
+        cols = self.columns
+        for k in row:
+            if k not in cols:
+                cols[k] = len(cols)
+        values: list[Any] = [""] * len(cols)
+        for k, v in row.items():
+            values[cols[k]] = v
+        line = _csv_line(values)
+        self.file.write(line)
+        self.starts.append(self.pos)
+        self.times.append(log_time)
+        self.widths.append(len(cols))
+        self.pos += len(line)
+
+    def mark(self) -> tuple[int, int, int]:
+        return self.pos, len(self.starts), len(self.columns)
+
+    def rollback(self, mark: tuple[int, int, int]) -> None:
+        self.pos, n, ncols = mark
+        self.file.truncate(self.pos)
+        self.file.seek(self.pos)
+        del self.starts[n:], self.times[n:], self.widths[n:]
+        self.columns = dict(list(self.columns.items())[:ncols])
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def write_csv(self, into: IO[bytes]) -> None:
+        self.file.flush()
+        into.write(_csv_line(list(self.columns)))
+        width = len(self.columns)
+        n = len(self.starts)
+        order = np.argsort(np.frombuffer(self.times, dtype=np.int64), kind="stable") if n else np.zeros(0, dtype=np.int64)
+        in_order = bool(np.all(order == np.arange(n)))
+        ends = list(self.starts[1:]) + [self.pos]
+        self.file.seek(0)
+        for k in range(n) if in_order else order.tolist():
+            if not in_order:
+                self.file.seek(self.starts[k])
+            line = self.file.read(ends[k] - self.starts[k])
+            pad = width - self.widths[k]
+            into.write(line[:-2] + b"," * pad + line[-2:] if pad else line)
+
+    def close(self) -> None:
+        self.file.close()
+        self.path.unlink(missing_ok=True)
+
+
+_LINE = io.StringIO()
+_WRITER = csv.writer(_LINE)
+
+
+def _csv_line(values: list[Any]) -> bytes:
+    """One CSV row (``\r\n`` ended, as the csv module writes), UTF-8."""
+    _LINE.seek(0)
+    _LINE.truncate()
+    _WRITER.writerow(values)
+    return _LINE.getvalue().encode("utf-8")
+
+
+class _Exporter:
+    """The :class:`delaytrack.logs.bag.MessageSink` behind :func:`export_csv`:
+    each message flattened into a row of its topic's spool, let go."""
+
+    def __init__(self, out: Path, path: Path):
+        self.out, self.path = out, path
+        self.spools: dict[str, _Spool] = {}
+
+    def add(self, topic: str, log_time: int, msg: Any) -> None:
+        self.row(topic, log_time, {"t": log_time * 1e-9, **rosbag.flatten(msg)})
+
+    def row(self, topic: str, log_time: int, row: dict[str, Any]) -> None:
+        spool = self.spools.get(topic)
+        if spool is None:
+            if len(self.spools) >= MAX_EXPORT_TOPICS:
+                raise RunError(f"{self.path}: more than {MAX_EXPORT_TOPICS} topics to export (the most one export writes)")
+            spool = self.spools[topic] = _Spool(self.out)
+        spool.add(log_time, row)
+
+    def mark(self) -> dict[str, tuple[int, int, int]]:
+        return {topic: sp.mark() for topic, sp in self.spools.items()}
+
+    def rollback(self, mark: dict[str, tuple[int, int, int]]) -> None:
+        for topic in list(self.spools):
+            if topic in mark:
+                self.spools[topic].rollback(mark[topic])
+            else:
+                self.spools.pop(topic).close()
+
+    def close(self) -> None:
+        for sp in self.spools.values():
+            sp.close()
+
+
+def _check_target(target: Path, force: bool) -> None:
+    """Refuses a destination that exists (unless ``force``), and one that
+    is a link or not a regular file, even with ``force``."""
+    try:
+        st = os.lstat(target)
+    except FileNotFoundError:
+        return
+    if stat.S_ISLNK(st.st_mode):
+        raise ExportError(f"{target}: is a symbolic link; not written through or replaced (remove it)")
+    if not stat.S_ISREG(st.st_mode):
+        raise ExportError(f"{target}: exists and is not a regular file; not replaced")
+    if not force:
+        raise ExportError(f"{target}: exists; not overwritten (--force to replace it)")
+
+
+def _write_new(target: Path, write: Any) -> None:
+    """Writes ``target`` through a new file of its folder (O_EXCL) and
+    renames it onto the name (``os.replace``: the name's link, if one
+    appeared meanwhile, is replaced, never followed)."""
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".delaytrack-export-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def export_csv(
+    path: str | Path,
+    out: str | Path,
+    force: bool = False,
+    budget: walker.Budget = walker.DEFAULT_BUDGET,
+) -> tuple[list[tuple[Path, int]], str | None, list[str]]:
+    """One CSV per topic of the log ``path`` in ``out`` (named by
+    :func:`csv_name`): a header row, then one row per message in log-time
+    order, ``t`` (log time, s) first, then the message's flattened fields
+    (:func:`delaytrack.logs.bag.flatten`; an old JSON log's fields as they
+    are, arrays as ``x[0]`` …), for MATLAB (``readtable``) and
+    spreadsheets. A topic whose messages vary in shape (a path's poses) has
+    the union of their columns, empty where a message has none. The
+    scenario the log holds goes to ``scenario.toml``.
+
+    The log is read as a stream (each message's row goes to a file of
+    ``out`` as it is read), within ``budget``. No file is overwritten
+    unless ``force``; a destination that is a symbolic link or not a
+    regular file is refused even then (the link is neither followed nor
+    replaced). Each file is written under a new name in ``out`` (O_EXCL)
+    and renamed onto its own at the end.
 
     Returns (each CSV and its row count, the cut note or None, notes on
     topics not exported). Raises :class:`RunCorrupt` after writing what
-    was read before a corrupt record (its ``run`` is empty), and
-    :class:`RunError` for a file that is not a log.
+    was read before a corrupt record (its ``run`` is empty),
+    :class:`ExportError` before writing anything when a destination is
+    refused, and :class:`RunError` for a file that is not a log or is over
+    the budget.
     """
-    import csv
-
     path, out = Path(path), Path(out)
-    corrupt: rosbag.BagCorrupt | None = None
+    out.mkdir(parents=True, exist_ok=True)
+    sink = _Exporter(out, path)
+    try:
+        return _export(path, out, force, budget, sink)
+    finally:
+        sink.close()
+
+
+def _export(
+    path: Path, out: Path, force: bool, budget: walker.Budget, sink: _Exporter
+) -> tuple[list[tuple[Path, int]], str | None, list[str]]:
+    corrupt: RunCorrupt | None = None
     notes: list[str] = []
     scenario: str | None = None
+    cut: str | None = None
     try:
-        data = rosbag.read_bag(path)
+        data: rosbag.BagData | None = rosbag.read_bag(path, None, budget, sink)
     except rosbag.BagCorrupt as e:
-        corrupt, data = e, e.bag
+        corrupt, data = RunCorrupt(str(e), e.offset, Run(path=path)), e.bag
     except rosbag.NotABag as e:
         if e.profile is None or path.is_dir():
             raise RunError(str(e)) from None
         data = None
     except rosbag.BagError as e:
         raise RunError(str(e)) from None
+    topics: list[str]
     if data is not None:
-        tables = topic_rows(data)
         cut = data.cut
         scenario = data.scenario
         notes = [f"{topic}: not exported ({why})" for topic, why in sorted(data.skipped.items())]
+        topics = sorted(name for name, info in data.topics.items() if info.known)
     else:
         from delaytrack.logs.log import LogCut, LogError, read_log
 
-        json_corrupt: LogCut | None = None
         try:
-            log = read_log(path)
+            log = read_log(path, budget)
         except LogCut as e:
-            json_corrupt, log = e, e.log
+            corrupt, log = RunCorrupt(str(e), e.offset, Run(path=path, kind="json")), e.log
         except LogError as e:
             raise RunError(str(e)) from None
-        tables = {}
         for topic, rows in log.items():
-            flat = []
             for r in rows:
                 row: dict[str, Any] = {"t": r.get("t")}
                 for k, v in r.items():
@@ -504,31 +888,32 @@ def export_csv(path: str | Path, out: str | Path) -> tuple[list[tuple[Path, int]
                         row.update({f"{k}[{i}]": x for i, x in enumerate(v)})
                     elif k != "t":
                         row[k] = v
-                flat.append(row)
-            tables[topic] = flat
+                sink.row(topic, 0, row)
         cut = log.cut
-        if json_corrupt is not None:
-            _write_tables(tables, out, csv)
-            raise RunCorrupt(str(json_corrupt), json_corrupt.offset, Run(path=path, kind="json"))
-    written = _write_tables(tables, out, csv)
-    if scenario is not None:
-        (out / "scenario.toml").write_text(scenario, encoding="utf-8")
-    if corrupt is not None:
-        raise RunCorrupt(str(corrupt), corrupt.offset, Run(path=path))
-    return written, cut, notes
-
-
-def _write_tables(tables: dict[str, list[dict[str, Any]]], out: Path, csv: Any) -> list[tuple[Path, int]]:
-    out.mkdir(parents=True, exist_ok=True)
+        topics = sorted(log)
+    empty: dict[str, _Spool | None] = {t: None for t in topics}
+    empty.update(sink.spools)
+    targets: list[tuple[Path, _Spool | None]] = []
+    for topic, spool in sorted(empty.items()):
+        name = csv_name(topic)
+        if len(name.encode("utf-8")) > 255:
+            notes.append(f"{topic}: not exported (its file name, {name[:40]}…, would be over 255 bytes)")
+            continue
+        targets.append((out / name, spool))
+    scenario_target = out / "scenario.toml"
+    for target in [t for t, _ in targets] + ([scenario_target] if scenario is not None else []):
+        _check_target(target, force)
     written = []
-    for topic, rows in sorted(tables.items()):
-        columns: dict[str, None] = {"t": None}
-        for r in rows:
-            columns.update(dict.fromkeys(r))
-        target = out / csv_name(topic)
-        with target.open("w", newline="", encoding="utf-8") as f:
-            w = csv.DictWriter(f, fieldnames=list(columns), restval="")
-            w.writeheader()
-            w.writerows(rows)
-        written.append((target, len(rows)))
-    return written
+    for target, spool in targets:
+        if spool is None:
+            _write_new(target, lambda f: f.write(_csv_line(["t"])))
+            written.append((target, 0))
+        else:
+            _write_new(target, spool.write_csv)
+            written.append((target, len(spool)))
+    if scenario is not None:
+        text = scenario.encode("utf-8")
+        _write_new(scenario_target, lambda f: f.write(text))
+    if corrupt is not None:
+        raise corrupt
+    return written, cut, notes
