@@ -132,13 +132,15 @@ def test_a_fifo_on_the_command_line_is_one_line_and_exit_2(tmp_path: Path) -> No
         ["simulate", str(pipe), "--out", str(tmp_path / "o")],
         ["sweep", str(pipe), "--out", str(tmp_path / "runs.parquet"), "--quiet"],
         ["design", "--delay", "0.12", "--gains", "4,4,4", "--scenario", str(pipe)],
+        ["node", "--scenario", str(TURTLEBOT), "--reference", str(fifo(tmp_path / "pipe.csv")), "--duration", "0.1"],
     ]
     env = {**os.environ, "CYCLONEDDS_URI": f"file://{ROOT}/dds/loopback.xml"}
     procs = [subprocess.Popen([sys.executable, "-m", "delaytrack.cli", *a], stderr=subprocess.PIPE, text=True, env=env) for a in argvs]
     for argv, p in zip(argvs, procs, strict=True):
         _, err = p.communicate(timeout=60)
         lines = err.strip().splitlines()
-        assert p.returncode == 2 and len(lines) == 1 and f"{pipe}: is a FIFO (named pipe), not a regular file" in lines[0], (argv, err)
+        assert p.returncode == 2 and len(lines) == 1 and "pipe." in lines[0], (argv, err)
+        assert ": is a FIFO (named pipe), not a regular file" in lines[0], (argv, err)
 
 
 def test_a_fifo_among_a_sweeps_parts_or_as_its_marker_is_set_aside(tmp_path: Path, clean: Any) -> None:  # noqa: F811
