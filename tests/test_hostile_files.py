@@ -418,3 +418,32 @@ def test_a_foreign_part_is_set_aside_without_reading_its_columns(tmp_path: Path,
     assert "part-000002.parquet: set aside" in warnings[1] and "1,000 rows, not the run 2 its metadata records" in warnings[1], warnings
     monkeypatch.undo()
     assert_clean(pq.read_table(out), clean)
+
+
+def test_a_part_whose_footer_declares_more_bytes_than_a_chunk_holds_is_refused_unread(tmp_path: Path) -> None:
+    # Its metadata, schema and row count are this sweep's; its columns claim
+    # 10 GB (a page that decompresses to them): refused from the footer.
+    parts = interrupted(tmp_path / "runs.parquet")
+    pf = pq.ParquetFile(parts / "part-000001.parquet")
+
+    class Column:
+        total_uncompressed_size = 10**10
+
+    class Footer:
+        def __init__(self, md: Any) -> None:
+            self._md = md
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self._md, name)
+
+        def row_group(self, i: int) -> Any:
+            return type("RowGroup", (), {"column": lambda self, j: Column()})()
+
+    class Doctored:
+        metadata = Footer(pf.metadata)
+        schema_arrow = pf.schema_arrow
+
+    spec = parse_spec(DOC)
+    assert sweep._footer_problem(spec, pf, None) is None
+    reason = sweep._footer_problem(spec, Doctored(), None)
+    assert reason is not None and "bytes of columns for 1 rows, over the" in reason and "not read" in reason, reason

@@ -695,14 +695,22 @@ def _rows_claimed(m: dict[str, str]) -> tuple[int, int] | None:
     return a, b
 
 
-def _footer_problem(spec: SweepSpec | None, pf: Any, chunk: int | None) -> str | None:
+def _longest_strings(spec: SweepSpec) -> int:
+    """The bytes of a row's longest string values: for each string-valued
+    key, its longest value in the spec (UTF-8)."""
+    keys = [k for k in spec.keys if _kind(k) == "str"]
+    return sum(max((len(str(r[k]).encode()) for r in spec.runs), default=0) for k in keys)
+
+
+def _footer_problem(spec: SweepSpec | None, pf: Any, chunk: int | None, strings: int = 0) -> str | None:
     """Why a part cannot be this sweep's, from its footer alone (None: read
     its columns and check them). ``spec`` None: any sweep's part (its
     metadata and row count only), of at most ``chunk`` rows when known.
 
     The rows a part may hold are bounded (a chunk's), and so are the bytes
-    its footer declares: 64 per value, and the spec's strings' lengths,
-    plus 1 MB for a part's own overhead."""
+    its footer declares: per row, 64 a column and twice ``strings`` (the
+    bytes of a row's longest string values, :func:`_longest_strings`), plus
+    1 MB for a part's own overhead."""
     m = _footer_metadata(pf)
     if m.get("format") != _FORMAT or "spec_digest" not in m:
         return "foreign: no sweep metadata (not a part written by delaytrack sweep); its columns were not read"
@@ -725,10 +733,7 @@ def _footer_problem(spec: SweepSpec | None, pf: Any, chunk: int | None) -> str |
         return f"{rows:,} rows, not the {_ids(*claimed)} its metadata records; its columns were not read"
     if chunk is not None and rows > chunk:
         return f"{rows:,} rows, more than a chunk's {chunk}; its columns were not read"
-    strings = 0
-    if spec is not None:
-        strings = sum(len(str(r[k]).encode()) for k in spec.keys if _kind(k) == "str" for r in spec.runs[: spec.chunk])
-    limit = 1_000_000 + 64 * max(rows, 1) * pf.metadata.num_columns + 2 * strings
+    limit = 1_000_000 + max(rows, 1) * (64 * pf.metadata.num_columns + 2 * strings)
     declared = _declared_bytes(pf)
     if declared > limit:
         return f"its footer declares {declared:,} bytes of columns for {rows:,} rows, over the {limit:,} a part may hold; not read"
@@ -858,8 +863,9 @@ def _prepare(spec: SweepSpec, out: Path, warn: Warn) -> tuple[Path, dict[int, An
         _write_marker(spec, parts)
     done: dict[int, Any] = {}
     taken: dict[int, tuple[int, str]] = {}
+    strings = _longest_strings(spec)
     for path in sorted(parts.glob("part-*.parquet")):
-        table, reason = _read_part(path, lambda pf: _footer_problem(spec, pf, None))
+        table, reason = _read_part(path, lambda pf: _footer_problem(spec, pf, None, strings))
         if reason is None:
             try:
                 k, reason = _part_problem(spec, path, table, taken)
