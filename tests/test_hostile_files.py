@@ -447,3 +447,15 @@ def test_a_part_whose_footer_declares_more_bytes_than_a_chunk_holds_is_refused_u
     assert sweep._footer_problem(spec, pf, None) is None
     reason = sweep._footer_problem(spec, Doctored(), None)
     assert reason is not None and "bytes of columns for 1 rows, over the" in reason and "not read" in reason, reason
+
+
+def test_a_socket_is_refused_by_every_reader(tmp_path: Path) -> None:
+    import socket
+
+    for name, read in READERS.items():
+        path = tmp_path / ("sock.csv" if name in ("reference CSV", "file kind") else "sock.toml")
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.bind(str(path))
+            e = within(10, lambda read=read, path=path: read(path))
+        path.unlink()
+        assert isinstance(e, ScenarioError) and f"{path}: is a socket, not a regular file" in str(e), (name, e)
