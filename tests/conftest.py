@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,10 @@ import delaytrack
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper.toml"
+
+# test_security_dds.py needs the secure stack (make install-secure's
+# .venv-secure): make test-secure collects it, with DELAYTRACK_SECURE_TESTS=1.
+collect_ignore = [] if os.environ.get("DELAYTRACK_SECURE_TESTS") == "1" else ["test_security_dds.py"]
 
 
 @pytest.fixture(scope="session")

@@ -420,3 +420,21 @@ def test_permissive_sim_robot_without_a_keystore_warns_and_runs_unsecured(tmp_pa
 def test_set_enclave_refuses_a_bad_name():
     with pytest.raises(SecurityError, match="--security-enclave"):
         security.set_enclave("robot")
+
+
+def test_enforce_with_an_expired_certificate_exits_2_naming_it(store, capsys, monkeypatch):
+    import cyclonedds.domain
+
+    # Valid for 10 days from 30 days ago: expired 20 days ago (and its permissions with it).
+    start = datetime.datetime.now(datetime.UTC) - datetime.timedelta(days=30)
+    keystore.create_enclave(store, "/old", keystore.robot_grants(), domain=7, not_before=start, days=10)
+    monkeypatch.setattr(cyclonedds.domain, "DomainParticipant", Refuse)
+    Refuse.calls = []
+    monkeypatch.setenv(security.ENABLE, "true")
+    monkeypatch.setenv(security.STRATEGY, "Enforce")
+    monkeypatch.setenv(security.KEYSTORE, str(store))
+    assert cli.main(["sim-robot", "--duration", "1", "--security-enclave", "/old"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    expiry = (start + datetime.timedelta(days=10)).strftime("%Y-%m-%d")
+    assert len(err) == 1 and f"enclaves/old/cert.pem expired on {expiry}" in err[0], err
+    assert Refuse.calls == []

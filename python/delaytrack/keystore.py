@@ -457,8 +457,9 @@ def create_enclave(
     """Makes enclave ``name`` in keystore ``root`` (sros2's ``create_enclave``
     and, for ``grants``, ``create_permission``): its key and certificate
     (CN=``name``, from the identity CA) unless both exist, the links to the
-    CAs and governance, and its permissions, signed. ``not_before`` (UTC)
-    backdates the certificate, e.g. to make one that has expired. Returns the
+    CAs and governance, and its permissions, signed. The certificate is
+    valid from a day before now for ``days`` days (sros2), or from
+    ``not_before`` (UTC) for ``days`` days, e.g. to make one that has expired. Returns the
     enclave's directory.
 
     Raises
@@ -475,7 +476,9 @@ def create_enclave(
         raise KeystoreError(f"a certificate's validity must be at least 1 day, not {days}")
     dom = domain_from_env() if domain is None else check_domain(domain)
     where = enclave_dir(root, name)
-    start = not_before if not_before is not None else (now or _utcnow()) - BACKDATE
+    made = now or _utcnow()
+    start = not_before if not_before is not None else made - BACKDATE
+    end = start + datetime.timedelta(days=days) if not_before is not None else made + datetime.timedelta(days=days)
     try:
         where.mkdir(parents=True, exist_ok=True)
         for public in ("identity_ca.cert.pem", "permissions_ca.cert.pem"):
@@ -494,7 +497,7 @@ def create_enclave(
                 issuer=ca_cert.subject,
                 ca_key=ca_key,
                 not_before=start,
-                not_after=start + BACKDATE + datetime.timedelta(days=days),
+                not_after=end,
             )
             _write_private(key_path, _key_bytes(key))
             cert_path.write_bytes(_cert_bytes(cert))

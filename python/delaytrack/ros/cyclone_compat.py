@@ -9,13 +9,15 @@ types, ``Qos``/``Policy``, ``DataReader.take``, ``DataWriter.write``,
 - ``cyclonedds._clayer.ddspy_take(reader, mask, n)`` (11) is
   ``ddspy_take(reader, n)`` in 0.10, which takes samples in any state: the
   mask the node passes (every sample, view and instance state).
+- ``Entity.instance_handle`` fails in 0.10.2 (it calls ``int()`` on the
+  ctypes value instead of reading its ``value``); it is read right here.
 - ``DataReader.get_matched_publications()`` and
   ``get_matched_publication_data(handle)`` do not exist in 0.10. The first
   is made here with ``ctypes`` over libddsc's
   ``dds_get_matched_publications``; the second answers ``None`` (the node
   then names the writer without its participant).
 
-:func:`install` adds both, once, and only on a 0.10 binding.
+:func:`install` mends all three, once, and only on a 0.10 binding.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ def install() -> bool:
         return False
     import cyclonedds._clayer as clayer
     from cyclonedds.__library__ import library_path
-    from cyclonedds.core import DDSException
+    from cyclonedds.core import DDSException, Entity
+    from cyclonedds.internal import dds_c_t
     from cyclonedds.sub import DataReader
 
     take_010 = clayer.ddspy_take
@@ -70,8 +73,17 @@ def install() -> bool:
     def get_matched_publication_data(self: Any, handle: int) -> None:
         return None
 
+    def get_instance_handle(self: Any) -> int:
+        handle = dds_c_t.instance_handle()
+        ret = self._get_instance_handle(self._ref, ctypes.byref(handle))
+        if ret != 0:
+            raise DDSException(ret, f"Occurred when getting the instance handle for {self!r}")
+        return int(handle.value)
+
     setattr(clayer, "ddspy_take", ddspy_take)  # noqa: B010 - replaced on the module the node imports it from
     setattr(DataReader, "get_matched_publications", get_matched_publications)  # noqa: B010
     setattr(DataReader, "get_matched_publication_data", get_matched_publication_data)  # noqa: B010
+    setattr(Entity, "get_instance_handle", get_instance_handle)  # noqa: B010
+    setattr(Entity, "instance_handle", property(get_instance_handle))  # noqa: B010
     _installed = True
     return True

@@ -157,10 +157,36 @@ def _find(environ: Mapping[str, str], override: str | None) -> tuple[SecuritySet
         if not os.access(path, os.R_OK):
             return None, f"enclave {name}: {path} cannot be read"
         files[attr] = "file:" + path.absolute().as_posix()
+    expired = _expired(directory / "cert.pem")
+    if expired:
+        return None, f"enclave {name}: {directory / 'cert.pem'} {expired}"
     crl = directory / "crl.pem"
     if crl.is_file():
         files["CRL"] = "file:" + crl.absolute().as_posix()
     return SecuritySettings(name, directory, files, enforced(environ)), ""
+
+
+def _expired(cert: Path) -> str:
+    """Why the certificate is not valid now ("expired on ...", "is not valid
+    before ...", "is not a PEM certificate"), or ``""``. Cyclone's
+    authentication refuses such a certificate when the participant is
+    created; found here, the command line can name it before that."""
+    import datetime
+
+    try:
+        from cryptography import x509
+    except ImportError:  # the check is Cyclone's alone then
+        return ""
+    try:
+        c = x509.load_pem_x509_certificate(cert.read_bytes())
+    except (OSError, ValueError):
+        return "is not a PEM certificate"
+    now = datetime.datetime.now(datetime.UTC)
+    if now > c.not_valid_after_utc:
+        return f"expired on {c.not_valid_after_utc:%Y-%m-%d %H:%M:%S} UTC"
+    if now < c.not_valid_before_utc:
+        return f"is not valid before {c.not_valid_before_utc:%Y-%m-%d %H:%M:%S} UTC"
+    return ""
 
 
 def settings(environ: Mapping[str, str] | None = None, override: str | None = None) -> SecuritySettings | None:
