@@ -24,7 +24,8 @@ import pytest
 
 from delaytrack.logs.logdata import flight_rows, load_run
 from delaytrack.ros import msgs
-from delaytrack.ros.node import PATH_BLEND, PathRefused, reference_from_path
+from delaytrack.ros.node import PATH_BLEND
+from delaytrack.ros.path_source import PathRefused, decode_path, reference_table
 from delaytrack.ros.topics import (
     PATH_QOS,
     PATH_TOPIC,
@@ -307,8 +308,8 @@ def malformed(kind: str, now: float) -> msgs.Path:
 
 @pytest.fixture(scope="module")
 def refusal_run(tmp_path_factory: pytest.TempPathFactory) -> Run:
-    """The lemniscate; every malformed path sent 0.3 s apart (transient
-    local); 3 s more; then a path with zero stamps ahead of the robot (from
+    """The lemniscate; every malformed path sent 1.2 s apart (transient
+    local; the node takes at most one path a second); 3 s more; then a path with zero stamps ahead of the robot (from
     a volatile writer); 8 s more."""
     domain = domain_for("refusals")
     bus = Bus(domain)
@@ -323,7 +324,7 @@ def refusal_run(tmp_path_factory: pytest.TempPathFactory) -> Run:
         marks["first_bad"] = time.time()
         for kind in REFUSALS:
             bus.path_writer.write(malformed(kind, time.time()))
-            end = time.monotonic() + 0.3
+            end = time.monotonic() + 1.2
             bus.wait(lambda: time.monotonic() > end, 5, node)  # noqa: B023 - used at once
         end = time.monotonic() + 3.0
         bus.wait(lambda: time.monotonic() > end, 10, node)
@@ -415,7 +416,8 @@ def run_with_a_still_pose(args: list[str], domain: int, bus: Bus | None = None) 
     """The node with a pose published at 100 Hz from here (the robot at the
     reference's start, not moving) until it ends (give it ``--duration``)."""
     bus = bus or Bus(domain)
-    node = start(["node", "--scenario", str(SCENARIO), *args], domain)
+    # The pose never moves: the node's check that poses follow the commands is off.
+    node = start(["node", "--scenario", str(SCENARIO), "--no-motion-check", *args], domain)
     try:
         deadline = time.monotonic() + 60
         while node.poll() is None and time.monotonic() < deadline:
@@ -522,6 +524,12 @@ def test_c_a_bad_reference_file_exits_2_with_one_line(tmp_path: Path) -> None:
 
 def clock(stamp: float) -> float:
     return stamp - 1000.0  # ROS time 1000 s is t = 0
+
+
+def reference_from_path(path: msgs.Path, now: float, clock, delay: float, timing, frame: str = "") -> tuple[dict[str, Any], float]:
+    """The node's reading of a path as it arrives: its CDR decoded
+    (bounded), then turned into a reference table."""
+    return reference_table(decode_path(path.serialize()), now, clock, delay, timing, frame)
 
 
 TIMING = {"speed": 0.15}

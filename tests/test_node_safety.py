@@ -26,15 +26,8 @@ import pytest
 
 from delaytrack.logs.logdata import flight_rows, load_run
 from delaytrack.ros import msgs
-from delaytrack.ros.node import (
-    FAILING_FOR,
-    LOCK_WINDOW,
-    RESYNC_SAMPLES,
-    ControllerNode,
-    NodeConfig,
-    PoseGate,
-    Ring,
-)
+from delaytrack.ros.node import FAILING_FOR, ControllerNode, NodeConfig, Ring
+from delaytrack.ros.pose_gate import LOCK_WINDOW, RESYNC_SAMPLES, PoseGate
 from delaytrack.ros.sim_robot import command_for
 from delaytrack.ros.topics import COMMAND_QOS, PREDICTED_POSE_TOPIC, SENSOR_QOS, STATE_QOS, dds_topic_name
 from delaytrack.scenario import load_scenario

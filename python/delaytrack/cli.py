@@ -295,6 +295,34 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     node.add_argument(
         "--adapt-delay", action="store_true", help="rebuild the tracker for the estimated delay once the estimate is steady for 5 s"
     )
+    node.add_argument(
+        "--max-delay",
+        type=_positive,
+        default=None,
+        metavar="S",
+        help="the largest delay --adapt-delay builds for (default: twice the scenario's delay.input; at most 10)",
+    )
+    node.add_argument(
+        "--any-path-source", action="store_true", help="accept paths from every writer, not only the first one whose path was accepted"
+    )
+    node.add_argument(
+        "--max-path-poses", type=int, default=10_000, metavar="N", help="refuse a path of more poses, before decoding it (default 10000)"
+    )
+    node.add_argument(
+        "--max-path-bytes",
+        type=int,
+        default=4_000_000,
+        metavar="BYTES",
+        help="refuse a path sample of more bytes, before decoding it (default 4000000)",
+    )
+    node.add_argument(
+        "--no-motion-check",
+        action="store_true",
+        help="do not stop when the poses do not move as the commands ask (a robot on blocks, a pose held still)",
+    )
+    node.add_argument(
+        "--max-path-jump", type=_positive, default=1.0, metavar="M", help="refuse a path that starts farther from the robot (default 1)"
+    )
     robot = sub.add_parser("sim-robot", help="a simulated Turtlebot3 Waffle Pi on the same topics")
     robot.add_argument(
         "--initial-pose", type=_pose, default=None, metavar="X,Y,THETA", help="start pose (default: the paper's 0.7,-0.5,pi/2)"
@@ -473,6 +501,12 @@ def _node(args: argparse.Namespace) -> int:
             any_pose_source=args.any_pose_source,
             delay_window=args.delay_window or None,
             adapt_delay=args.adapt_delay,
+            max_delay=args.max_delay,
+            any_path_source=args.any_path_source,
+            max_path_poses=args.max_path_poses,
+            max_path_bytes=args.max_path_bytes,
+            max_path_jump=args.max_path_jump,
+            motion_check=not args.no_motion_check,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
         )

@@ -105,7 +105,12 @@ from typing import TYPE_CHECKING, Any, cast
 
 from delaytrack.logs import logdata
 from delaytrack.logs.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
-from delaytrack.ros import live_delay, msgs
+from delaytrack.ros import live_delay, motion_check, msgs, path_source, raw_take
+from delaytrack.ros.console import Console
+from delaytrack.ros.motion_check import MotionCheck
+from delaytrack.ros.path_source import PathLimits, PathSource
+from delaytrack.ros.pose_gate import PoseGate, Screened
+from delaytrack.ros.raw_take import take_raw
 from delaytrack.ros.security import participant_qos
 from delaytrack.ros.topics import (
     COMMAND_QOS,
@@ -124,7 +129,7 @@ from delaytrack.ros.topics import (
 from delaytrack.scenario import WAFFLE_PI, Scenario, ScenarioError
 
 if TYPE_CHECKING:
-    from delaytrack._core import Tracker
+    from delaytrack._core import PreparedReference, Tracker
 
 
 #: Highest control rate, Hz, and longest injected delay, s.
@@ -173,11 +178,32 @@ class NodeConfig:
     delay_window: float | None = 10.0
     #: Rebuild the tracker for the estimated delay once it is steady.
     adapt_delay: bool = False
+    #: The largest delay --adapt-delay may build for, s (None: twice the scenario's h).
+    max_delay: float | None = None
+    #: Accept paths from every writer, not only the first one accepted.
+    any_path_source: bool = False
+    #: Paths with more poses, or more bytes, are refused before they are decoded.
+    max_path_poses: int = path_source.MAX_POSES
+    max_path_bytes: int = path_source.MAX_BYTES
+    #: A path starting farther from the robot is refused, m.
+    max_path_jump: float = path_source.MAX_JUMP
+    #: Stop when the poses do not move as the commands ask (:mod:`delaytrack.ros.motion_check`);
+    #: off for a robot on blocks or a pose that is held still on purpose.
+    motion_check: bool = True
 
     def __post_init__(self) -> None:
         if self.pose_type not in ("pose", "odom"):
             raise ValueError(f"--pose-type must be pose or odom, not {self.pose_type!r}")
-        positive = ("rate", "pose_timeout", "path_speed", "max_linear_speed", "max_angular_speed", "max_clock_skew", "workspace")
+        positive = (
+            "rate",
+            "pose_timeout",
+            "path_speed",
+            "max_linear_speed",
+            "max_angular_speed",
+            "max_clock_skew",
+            "workspace",
+            "max_path_jump",
+        )
         for name in (*positive, "max_pose_speed"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -192,6 +218,12 @@ class NodeConfig:
             raise ValueError(f"--duration must be a finite number > 0, not {self.duration!r}")
         if self.delay_window is not None and not (math.isfinite(self.delay_window) and 2.0 <= self.delay_window <= 120.0):
             raise ValueError(f"--delay-window must be a number in [2, 120] s, not {self.delay_window!r}")
+        for name, most in (("max_path_poses", 1_000_000), ("max_path_bytes", 256_000_000)):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and 2 <= value <= most):
+                raise ValueError(f"--{name.replace('_', '-')} must be a whole number in [2, {most}], not {value!r}")
+        if self.max_delay is not None and not (math.isfinite(self.max_delay) and self.scenario.delay <= self.max_delay <= 10.0):
+            raise ValueError(f"--max-delay must be a number in [h, 10] s (h = {self.scenario.delay:g} s), not {self.max_delay!r}")
         if self.adapt_delay and self.delay_window is None:
             raise ValueError("--adapt-delay needs the live delay estimate (a --delay-window)")
 
@@ -240,283 +272,17 @@ def make_tracker(scenario: Scenario, period: float, timeout: float = 0.5) -> Tra
     return Tracker(scenario, period, timeout=timeout)
 
 
-class PathRefused(ValueError):
-    """A nav_msgs/Path that cannot be a reference (the message says why)."""
-
-
-def reference_from_path(
-    path: msgs.Path,
-    now: float,
-    clock: Callable[[float], float],
-    delay: float,
-    timing: Mapping[str, Any],
-    frame: str | None = None,
-) -> tuple[dict[str, Any], float]:
-    """The reference a path received at ``now`` stands for, and the time it
-    takes effect (both on the reference clock, s).
-
-    A command computed at ``now`` acts at ``now + delay`` (h of (3)), the
-    earliest a new reference can take effect. Stamps all zero: the points
-    timed as ``waypoints`` (``timing``: ``speed`` and optionally ``accel``),
-    from rest at ``now + delay``. Otherwise each stamp (ROS time, s; mapped
-    by ``clock``) is its point's time: the ``samples`` kind, effective from
-    ``max(first stamp, now + delay)`` and at rest at its last point after
-    its last stamp. Orientations are not used: the heading is the path's
-    tangent.
-
-    Raises
-    ------
-    PathRefused
-        Fewer than 2 poses, a value not finite, stamps zero and not, stamps
-        not increasing, a path that ended before ``now``, or a frame other
-        than ``frame`` (the poses', when both are named).
-    """
-    poses = list(path.poses)
-    if len(poses) < 2:
-        raise PathRefused(f"{len(poses)} poses (at least 2)")
-    if frame and path.header.frame_id and path.header.frame_id != frame:
-        raise PathRefused(f"frame {path.header.frame_id!r}, but the poses are in {frame!r}")
-    for k, p in enumerate(poses):
-        q, o = p.pose.position, p.pose.orientation
-        if not all(math.isfinite(v) for v in (q.x, q.y, q.z, o.x, o.y, o.z, o.w)):
-            raise PathRefused(f"pose {k} is not finite")
-    points = [[p.pose.position.x, p.pose.position.y] for p in poses]
-    stamps = [p.header.stamp.to_seconds() for p in poses]
-    if all(s == 0.0 for s in stamps):
-        start = now + delay
-        return {"kind": "waypoints", "points": points, **timing, "closed": False, "start": start}, start
-    if any(s == 0.0 for s in stamps):
-        raise PathRefused("some stamps are zero and some not (all zero: the node times the path; none: the stamps do)")
-    for k in range(1, len(stamps)):
-        if stamps[k] <= stamps[k - 1]:
-            raise PathRefused(f"stamp of pose {k} ({stamps[k]:.6f} s) is not after pose {k - 1}'s ({stamps[k - 1]:.6f} s)")
-    t = [clock(s) for s in stamps]
-    if t[-1] <= now:
-        raise PathRefused(f"stamps in the past: the path ended {now - t[-1]:.3f} s before it arrived")
-    start = max(t[0], now + delay)
-    return {"kind": "samples", "t": t, "x": [p[0] for p in points], "y": [p[1] for p in points]}, start
-
-
-#: Consecutive consistent samples after which a pose source whose clock
-#: stepped back is followed again.
-RESYNC_SAMPLES = 10
-#: How far (s) the source's clock may drift against the node's within those
-#: samples for them to count as consistent (latency jitter, not a new step).
-RESYNC_TOLERANCE = 0.1
-#: The speed check allows this much more distance (m): measurement noise
-#: and stamp jitter between samples close in time.
-POSITION_TOLERANCE = 0.01
-#: A quaternion whose norm is off 1 by more than this is refused.
-QUATERNION_TOLERANCE = 0.01
-#: The gate locks onto a writer once it has been the only one sending
-#: poses for this long, s.
-LOCK_WINDOW = 0.5
-#: Foreign writers named one by one in the log; after that, only counted.
-FOREIGN_NAMED = 64
 #: Samples kept for the latency and tick-time statistics (the newest).
 RING_SIZE = 4096
 #: The node exits (status 1) when every tick has failed for this long, s.
 FAILING_FOR = 1.0
+#: Good ticks in a row after a stop before the robot moves again.
+RESUME_TICKS = 3
+#: At most one stop (and its resume) is logged in this many seconds.
+STOP_LOG_PERIOD = 1.0
 #: A tracker rebuilt for a new delay runs beside the one in charge this
 #: long, plus twice its delay, before it takes over, s.
 WARM_UP = 2.0
-
-
-@dataclass(frozen=True)
-class Screened:
-    """A pose the :class:`PoseGate` let through."""
-
-    #: The source's stamp, corrected for a step of its clock (s, wall clock).
-    stamp: float
-    x: float
-    y: float
-    theta: float
-    #: How long before its receipt the pose was taken, ≥ 0 (s): a stamp
-    #: ahead of the node's clock (within the skew allowed) counts as age 0.
-    age: float
-
-
-class PoseGate:
-    """Screens pose samples before they reach the tracker.
-
-    One pose source (``any_source`` off): the first writer that has been
-    the only one sending for :data:`LOCK_WINDOW` (two writers at the start,
-    and the gate trusts neither: it refuses both until one has been alone
-    that long; ``source`` names one to trust from the start); from then on
-    samples of every other writer are refused unread and each new one is
-    named once in :attr:`events`. Before the lock every sample is refused.
-    A sample of the source is refused
-
-    - if a value is not finite, the quaternion's norm is off 1 by more than
-      :data:`QUATERNION_TOLERANCE` (an all-zero quaternion has no yaw), or the
-      position is further than ``workspace`` (m) from the origin;
-    - if it is stamped more than ``max_clock_skew`` (s) ahead of the node's
-      wall clock: such a stamp never becomes the last one, so a forged or
-      far-future stamp cannot lock out the poses after it;
-    - if it is stamped before the last accepted one. When
-      :data:`RESYNC_SAMPLES` such samples come in a row, in order and each
-      as far behind the node's clock as the first (within
-      :data:`RESYNC_TOLERANCE`), the source's clock stepped back: the gate
-      corrects its stamps by the step from then on (an event says so) and
-      accepts the last of them;
-    - if it implies a speed above ``max_pose_speed`` (m/s) from the last
-      accepted pose: its distance from it, less :data:`POSITION_TOLERANCE`,
-      over the difference of their stamps.
-
-    A refused sample changes nothing but :attr:`refused` (counts by reason)
-    and :attr:`reason` (the last refusal's message). Times are seconds, the
-    wall clock (``time.time()``) as the stamps are.
-    """
-
-    NON_FINITE = "non-finite"
-    QUATERNION = "quaternion norm"
-    WORKSPACE = "outside the workspace"
-    AHEAD = "stamped ahead of the node's clock"
-    OLDER = "stamped before the last accepted pose"
-    SPEED = "implied speed"
-    FOREIGN = "foreign writer"
-    SEVERAL = "several writers"
-    CHOOSING = "choosing the source"
-
-    def __init__(
-        self,
-        max_clock_skew: float = 0.5,
-        workspace: float = 100.0,
-        max_pose_speed: float = 5.0,
-        any_source: bool = False,
-        source: int | None = None,
-    ):
-        self.max_clock_skew = max_clock_skew
-        self.workspace = workspace
-        self.max_pose_speed = max_pose_speed
-        self.any_source = any_source
-        self.refused: collections.Counter[str] = collections.Counter()
-        self.accepted = 0
-        self.resyncs = 0
-        #: Messages for the log and stderr (source locked, foreign writers, resyncs); the node drains it.
-        self.events: list[str] = []
-        #: The last refusal: its message and its kind (one of the class's names).
-        self.reason = ""
-        self.kind = ""
-        self.source = source
-        self._foreign: set[int] = set()
-        self._seen: dict[int, float] = {}  # writer → wall clock of its last sample, before the lock
-        self._alone_since: tuple[int, float] | None = None  # the writer alone since (wall clock)
-        self._several_named = False
-        self._correction = 0.0
-        self._last: tuple[float, float, float] | None = None  # corrected stamp, x, y
-        self._last_lag = 0.0  # its receipt less its stamp
-        self._behind: list[tuple[float, float]] = []  # (stamp, wall − stamp) of consecutive samples stamped before the last
-
-    def is_foreign(self, source: int | None) -> bool:
-        """Whether a sample of writer ``source`` is refused unread (counted)."""
-        if self.any_source or self.source is None or source is None or source == self.source:
-            return False
-        self.refused[self.FOREIGN] += 1
-        if source not in self._foreign and len(self._foreign) < FOREIGN_NAMED:
-            self._foreign.add(source)
-            self.events.append(f"pose refused: foreign writer {source:#018x} (the source is {self.source:#018x})")
-            if len(self._foreign) == FOREIGN_NAMED:
-                self.events.append(f"{FOREIGN_NAMED} foreign pose writers named; further ones are only counted")
-        self.reason = self.kind = self.FOREIGN
-        return True
-
-    @property
-    def foreign_writers(self) -> int:
-        return len(self._foreign)
-
-    def _refuse(self, kind: str, detail: str) -> None:
-        self.refused[kind] += 1
-        self.kind = kind
-        self.reason = f"pose refused: {kind} ({detail})"
-
-    def screen(
-        self, stamp: float, x: float, y: float, q: tuple[float, float, float, float], wall: float, source: int | None = None
-    ) -> Screened | None:
-        """The sample stamped ``stamp`` at position (``x``, ``y``) (m) with
-        orientation ``q`` (x, y, z, w), received at ``wall``, from writer
-        ``source``; None when refused (:attr:`reason` says why)."""
-        if self.is_foreign(source):
-            return None
-        if self.source is None and not self.any_source and source is not None and not self._lock(source, wall):
-            return None
-        if not all(math.isfinite(c) for c in (stamp, x, y, *q)):
-            self._refuse(self.NON_FINITE, f"stamp {stamp!r}, x {x!r}, y {y!r}, q {q!r}")
-            return None
-        norm = math.sqrt(sum(c * c for c in q))
-        if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-            self._refuse(self.QUATERNION, f"|q| = {norm:.6g}")
-            return None
-        if math.hypot(x, y) > self.workspace:
-            self._refuse(self.WORKSPACE, f"{math.hypot(x, y):.6g} m from the origin, radius {self.workspace:g} m")
-            return None
-        stamp += self._correction
-        if stamp - wall > self.max_clock_skew:
-            self._refuse(self.AHEAD, f"by {stamp - wall:.6g} s, skew allowed {self.max_clock_skew:g} s")
-            return None
-        theta = math.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
-        if self._last is not None and stamp < self._last[0]:
-            return self._behind_last(stamp, x, y, theta, wall)
-        self._behind.clear()
-        if self._last is not None:
-            dt, dist = stamp - self._last[0], math.hypot(x - self._last[1], y - self._last[2])
-            if dist > self.max_pose_speed * max(dt, 0.0) + POSITION_TOLERANCE:
-                speed = f"{dist / dt:.6g} m/s" if dt > 0 else f"{dist:.6g} m at the same stamp"
-                self._refuse(self.SPEED, f"{speed} from the last accepted pose, limit {self.max_pose_speed:g} m/s")
-                return None
-        return self._accept(stamp, x, y, theta, wall)
-
-    def _lock(self, source: int, wall: float) -> bool:
-        """Before the lock: whether writer ``source`` has been the only one
-        sending for :data:`LOCK_WINDOW` at ``wall`` (it becomes the source)."""
-        self._seen = {w: seen for w, seen in self._seen.items() if wall - seen <= LOCK_WINDOW}
-        if len(self._seen) < FOREIGN_NAMED or source in self._seen:
-            self._seen[source] = wall
-        if len(self._seen) > 1:
-            self._alone_since = None
-            self._refuse(self.SEVERAL, f"{len(self._seen)} writers within {LOCK_WINDOW:g} s; none is trusted, --any-pose-source takes all")
-            if not self._several_named:
-                self._several_named = True
-                self.events.append(f"{self.reason}: waiting until one writer is left")
-            return False
-        if self._alone_since is None or self._alone_since[0] != source:
-            self._alone_since = (source, wall)
-        if wall - self._alone_since[1] < LOCK_WINDOW:
-            self._refuse(self.CHOOSING, f"writer {source:#018x} alone for {wall - self._alone_since[1]:.3f} s of {LOCK_WINDOW:g} s")
-            return False
-        self.source = source
-        self.events.append(f"pose source: writer {source:#018x}, alone for {LOCK_WINDOW:g} s")
-        return True
-
-    def _accept(self, stamp: float, x: float, y: float, theta: float, wall: float) -> Screened:
-        self.accepted += 1
-        self._last = (stamp, x, y)
-        self._last_lag = wall - stamp
-        return Screened(stamp, x, y, theta, max(0.0, wall - stamp))
-
-    def _behind_last(self, stamp: float, x: float, y: float, theta: float, wall: float) -> Screened | None:
-        """A sample stamped before the last accepted one: refused, unless it
-        completes a run that shows the source's clock stepped back."""
-        assert self._last is not None
-        lag = wall - stamp
-        if self._behind and not (stamp > self._behind[-1][0] and abs(lag - self._behind[0][1]) <= RESYNC_TOLERANCE):
-            self._behind.clear()
-        self._behind.append((stamp, lag))
-        if len(self._behind) < RESYNC_SAMPLES:
-            self._refuse(self.OLDER, f"{self._last[0] - stamp:.6g} s before it")
-            return None
-        # From now on the source's stamps read as the node's clock, less the
-        # smallest lag of the run (the pose's transport delay).
-        delta = min(lag for _, lag in self._behind)
-        step = delta - self._last_lag
-        self._correction += delta
-        self._behind.clear()
-        self.resyncs += 1
-        self.events.append(
-            f"pose source clock stepped back {step:.6g} s: resynchronised after {RESYNC_SAMPLES} consistent samples, "
-            f"its stamps corrected by {self._correction:+.6g} s"
-        )
-        return self._accept(stamp + delta, x, y, theta, wall)
 
 
 class Ring:
@@ -556,12 +322,12 @@ class Stats:
     stops: int = 0
     paths_accepted: int = 0
     paths_refused: int = 0
-    #: Paths equal to the one being followed, ignored.
-    paths_repeated: int = 0
     #: Control ticks run, ticks that raised, ticks skipped because the loop
     #: fell a whole period behind, ticks that ended after the next one was due.
     ticks: int = 0
     tick_failures: int = 0
+    #: Stops that came less than STOP_LOG_PERIOD after the last one logged (counted, not logged).
+    stops_unlogged: int = 0
     missed_ticks: int = 0
     overruns: int = 0
     #: Other publishers matched on the command topic.
@@ -587,20 +353,7 @@ def _handle(value: int) -> int:
     return value & _HANDLE_MASK
 
 
-def _take_raw(reader: Any, n: int) -> list[tuple[bytes, Any]]:
-    """Up to ``n`` samples of ``reader``, undecoded: (CDR bytes, sample info).
-
-    ``DataReader.take`` decodes a whole batch and loses it all when one
-    sample fails to decode; taken raw, each is decoded on its own and a
-    foreign writer's samples are dropped without decoding.
-    """
-    from cyclonedds._clayer import ddspy_take
-    from cyclonedds.core import DDSException, InstanceState, SampleState, ViewState
-
-    ret = ddspy_take(reader._ref, SampleState.Any | ViewState.Any | InstanceState.Any, n)
-    if isinstance(ret, int):
-        raise DDSException(ret, "while taking poses")
-    return [(data, info) for data, info in ret if info.valid_data]
+_take_raw = take_raw
 
 
 WAITING = "waiting for the first pose"
@@ -616,11 +369,15 @@ class ControllerNode:
         from cyclonedds.topic import Topic
 
         self.config = config
+        #: stderr, written by a thread of its own (a tick never waits for it).
+        self.console = Console("delaytrack node: ")
         self.period = 1.0 / config.rate
         #: The scenario the tracker runs (its delay changed by --adapt-delay).
         self.scenario = config.scenario
         self.tracker = make_tracker(config.scenario, self.period, config.pose_timeout)
-        self.gate = PoseGate(config.max_clock_skew, config.workspace, config.max_pose_speed, config.any_pose_source)
+        self.gate = PoseGate(
+            config.max_clock_skew, config.workspace, config.max_pose_speed, config.any_pose_source, max_age=self.tracker.horizon
+        )
         self._dp = DomainParticipant(domain_id(), qos=participant_qos())
         self._pose_type: type[msgs.PoseStamped] | type[msgs.Odometry] = msgs.PoseStamped if config.pose_type == "pose" else msgs.Odometry
         pose_topic = Topic(self._dp, dds_topic_name(config.pose_topic), self._pose_type)
@@ -636,13 +393,22 @@ class ControllerNode:
         self._watch_failed = False
         path_topic = Topic(self._dp, dds_topic_name(PATH_TOPIC), msgs.Path)
         self._path_readers = [DataReader(self._dp, path_topic, qos=qos) for qos in (PATH_QOS, PATH_VOLATILE_QOS)]
-        self._seen_paths: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
-        self._following: tuple[Any, ...] | None = None  # the accepted path's frame, stamps and points
         preview_topic = Topic(self._dp, dds_topic_name(REFERENCE_PATH_TOPIC), msgs.Path)
         self._preview_writer = DataWriter(self._dp, preview_topic, qos=PATH_QOS)
         predicted_topic = Topic(self._dp, dds_topic_name(PREDICTED_POSE_TOPIC), msgs.PoseStamped)
         self._predicted_writer = DataWriter(self._dp, predicted_topic, qos=STATE_QOS)
         self._timing = self._path_timing(config)
+        limits = PathLimits(
+            max_poses=config.max_path_poses,
+            max_bytes=config.max_path_bytes,
+            max_jump=config.max_path_jump,
+            workspace=config.workspace,
+            max_linear_speed=config.max_linear_speed,
+            max_angular_speed=config.max_angular_speed,
+            any_source=config.any_path_source,
+        )
+        #: The live path, read and fitted by a thread of its own (:mod:`delaytrack.ros.path_source`).
+        self.paths = PathSource(self._take_path_samples, self._path_context, limits)
         self.log = self._open_log(config) if config.log else None
         self._reason_logged: str | None = None  # the reason of the last command logged
         self._wall0_ns = 0  # the wall clock (ns) at the reference clock's origin
@@ -657,6 +423,12 @@ class ControllerNode:
         #: The newest accepted pose: its receipt (monotonic clock, s) and the gate's verdict.
         self._latest: tuple[float, Screened] | None = None
         self._stopped_for: str | None = WAITING
+        self._good_ticks = 0  # good ticks in a row while stopped (resume after RESUME_TICKS)
+        self._stop_logged_at = -math.inf  # when the last stop was logged (monotonic clock)
+        self._stop_logged = True  # whether the stop in force was logged (its resume is logged too)
+        #: Whether the poses move as the commands ask (a frozen stream, a robot that does not obey).
+        self.motion = MotionCheck(config.scenario.delay)
+        self._frozen_at: tuple[float, float, float] | None = None  # the pose a frozen stream held
         self._refusal_logged = ""  # the kind of refusal last written to /event
         self._tracker_seen: dict[str, int] = {}
         self._errors_named: set[str] = set()
@@ -664,7 +436,7 @@ class ControllerNode:
         self._tracker_summed = False
         self._frame = ""  # the received poses' frame
         self._next_preview = 0.0
-        self._path_reference: tuple[dict[str, Any], float] | None = None  # the accepted path and its start
+        self._path_reference: tuple[PreparedReference, float] | None = None  # the accepted path and its start
         #: The tracker warming up for --adapt-delay: it, its scenario, when it takes over (s), why.
         self._warming: tuple[Tracker, Scenario, float, str] | None = None
         self._delay_setup(config, Topic, DataWriter)
@@ -733,15 +505,20 @@ class ControllerNode:
     def _event(self, message: str, level: int = msgs.Log.INFO) -> None:
         self._rosout(level, message)
 
-    def _warn(self, message: str) -> None:
-        """On stderr and in the log."""
-        print(f"delaytrack node: {message}", file=sys.stderr, flush=True)
+    def _warn(self, message: str, kind: str | None = None) -> None:
+        """On stderr (through :attr:`console`, never waiting; at most one
+        line a second of ``kind`` when given) and in the log."""
+        if kind is None:
+            self.console.say(message)
+        else:
+            self.console.limited(kind, message)
         self._event(message, msgs.Log.WARN)
 
     def _publish(self, v: float, omega: float, reason: str, computed: float | None = None) -> None:
         """Publishes (v, ω); ``computed``: when the tracker computed it
         (monotonic clock, s), for the live estimate's injected delay."""
         twist = msgs.twist(v, omega)
+        self.motion.command(time.monotonic(), float(twist.linear.x), float(twist.angular.z))
         cmd: msgs.Twist | msgs.TwistStamped = twist
         if self.config.stamped:
             header = msgs.Header(stamp=msgs.Time.from_seconds(time.time()), frame_id="base_link")
@@ -761,15 +538,24 @@ class ControllerNode:
             self.log.write(self.config.cmd_topic, cmd, now_ns)
 
     def _stop(self, reason: str) -> None:
-        """Zero velocity now, queue dropped; logged once per stop."""
+        """Zero velocity now, queue dropped; counted once per stop, and
+        logged (with its resume) at most once every :data:`STOP_LOG_PERIOD`
+        s: a stop that comes sooner is counted in ``stats.stops_unlogged``."""
         self._queue.clear()
         self._publish(0.0, 0.0, reason)
+        self._good_ticks = 0
         if self._stopped_for != reason:
             self.stats.stops += 1
             cause = reason.split(" (")[0]
             if cause in self.stats.stop_reasons or len(self.stats.stop_reasons) < 32:
                 self.stats.stop_reasons[cause] += 1
-            self._event(f"stop: {reason}")
+            now = time.monotonic()
+            if self._stopped_for in (None, WAITING) and now - self._stop_logged_at < STOP_LOG_PERIOD:
+                self.stats.stops_unlogged += 1
+                self._stop_logged = False
+            elif self._stopped_for in (None, WAITING) or self._stop_logged:
+                self._stop_logged_at, self._stop_logged = now, True
+                self._event(f"stop: {reason}")
         self._stopped_for = reason
 
     def _read_poses(self, arrival: float, wall: float) -> str | None:
@@ -814,6 +600,7 @@ class ControllerNode:
                 # Its capture on the monotonic clock: the receipt less its age.
                 self.window.add_pose(arrival - screened.age, screened.x, screened.y, screened.theta)
             self._last_valid_arrival = arrival
+            self.motion.pose(arrival, screened.x, screened.y, screened.theta)
             self._frame = header.frame_id
             self._latest = (arrival, screened)
             problem = None
@@ -863,46 +650,43 @@ class ControllerNode:
         now = time.monotonic()
         return stamp - time.time() + (now - self._t0)
 
-    def _take_paths(self) -> list[msgs.Path]:
-        """The paths that arrived, in the order they were sent; one that
-        both readers took (a transient-local writer) once."""
-        fresh: list[tuple[int, msgs.Path]] = []
-        for reader in self._path_readers:
-            for sample in reader.take(N=10):
-                if not isinstance(sample, msgs.Path):
-                    continue
-                info = cast(Any, sample).sample_info  # set by cyclonedds on each sample taken
-                key = (info.publication_handle, info.source_timestamp)
-                if key not in self._seen_paths:
-                    self._seen_paths.append(key)
-                    fresh.append((info.source_timestamp, sample))
-        return [sample for _, sample in sorted(fresh, key=lambda pair: pair[0])]
+    def _take_path_samples(self) -> list[tuple[bytes, int, int]]:
+        """The path samples that arrived, undecoded: (CDR, writer, source timestamp)."""
+        return [
+            (data, _handle(info.publication_handle), int(info.source_timestamp))
+            for reader in self._path_readers
+            for data, info in raw_take.take_raw(reader, 4)
+        ]
+
+    def _path_context(self) -> tuple[float | None, Callable[[float], float], float, Mapping[str, Any], str, Scenario]:
+        """What a path is read against now (:class:`PathSource`)."""
+        now = None if self._t0 is None else time.monotonic() - self._t0
+        return now, self._clock, self.scenario.delay, self._timing, self._frame, self.scenario
 
     def _read_paths(self, t: float) -> None:
-        """Takes the paths that arrived; each accepted one becomes the reference."""
-        for sample in self._take_paths():
-            # A publisher that repeats its path (a latched topic republished,
-            # `ros2 topic pub` at its rate) must not restart it from rest.
-            same = (
-                sample.header.frame_id,
-                *((p.header.stamp.sec, p.header.stamp.nanosec, p.pose.position.x, p.pose.position.y) for p in sample.poses),
-            )
-            if same == self._following:
-                self.stats.paths_repeated += 1
-                continue
-            try:
-                ref, start = reference_from_path(sample, t, self._clock, self.scenario.delay, self._timing, self._frame)
-                self.tracker.set_reference(ref, start, PATH_BLEND)
-                self._path_reference = (ref, start)
-            except (PathRefused, ScenarioError) as e:
+        """The path the path source has ready, if any, becomes the reference
+        (unless it starts farther than ``max_path_jump`` from the robot);
+        its refusals are counted, logged and said at most once a second each."""
+        ready, refusals = self.paths.poll()
+        for refusal in refusals:
+            self.stats.paths_refused += refusal.kind != "foreign"
+            self._warn(refusal.message, kind=refusal.kind)
+        if ready is None:
+            return
+        if self._latest is not None:
+            robot = self._latest[1]
+            jump = math.hypot(ready.first[0] - robot.x, ready.first[1] - robot.y)
+            if jump > self.paths.limits.max_jump:
                 self.stats.paths_refused += 1
-                message = f"path refused: {e}"
-                print(f"delaytrack node: {message}", file=sys.stderr, flush=True)
-                self._event(message)
-                continue
-            self.stats.paths_accepted += 1
-            self._following = same
-            self._event(f"path accepted: {len(sample.poses)} poses ({ref['kind']}), from t = {start:.3f} s")
+                message = f"path refused: it starts {jump:.3f} m from the robot, more than --max-path-jump {self.paths.limits.max_jump:g} m"
+                self._warn(message, kind="path jump")
+                return
+        start = max(ready.start, t + self.scenario.delay)
+        self.tracker.set_prepared_reference(ready.reference, start, PATH_BLEND)
+        self._path_reference = (ready.reference, start)
+        self.paths.accepted(ready)
+        self.stats.paths_accepted += 1
+        self._event(f"path accepted: {ready.poses} poses ({ready.table_kind}), from t = {start:.3f} s")
 
     def _predicted_pose(self) -> tuple[float, float, float]:
         """The chain's prediction of the world pose at t + h (x, y, θ)."""
@@ -1001,7 +785,7 @@ class ControllerNode:
             scenario = self.scenario.with_(**changes)
             tracker = make_tracker(scenario, self.period, self.config.pose_timeout)
             if self._path_reference is not None:
-                tracker.set_reference(*self._path_reference, PATH_BLEND)
+                tracker.set_prepared_reference(*self._path_reference, PATH_BLEND)
         except (ScenarioError, ValueError) as e:
             self._warn(f"delay adaptation refused: h = {h:.3f} s ({type(e).__name__}: {e}); the chain stays at h = {old_h:.3f} s")
             self.monitor.rebuilt(old_h)
@@ -1055,6 +839,11 @@ class ControllerNode:
         if arrival - self._last_valid_arrival > self.config.pose_timeout:
             self._stop(f"no pose for {self.config.pose_timeout:g} s")
             return
+        if self._stopped_for is not None and self._stopped_for.startswith(motion_check.REASON):
+            frozen, latest = self._frozen_at, self._latest[1]
+            if frozen is not None and not MotionCheck.moved_from(frozen, (latest.x, latest.y, latest.theta)):
+                self._stop(self._stopped_for)  # the poses still have not moved
+                return
         if self._t0 is None:
             self._t0, self._wall0_ns = arrival, round(wall * 1e9)
             # Stamped with the origin's wall time: a reader maps the tick
@@ -1062,9 +851,28 @@ class ControllerNode:
             self._rosout(msgs.Log.INFO, "start: first valid pose", self._wall0_ns)
         if self._stopped_for is not None:
             if self._stopped_for != WAITING:
-                self._event(f"resume after: {self._stopped_for}")
+                # Hysteresis: a few good ticks in a row before the robot moves again.
+                self._good_ticks += 1
+                if self._good_ticks < RESUME_TICKS:
+                    self._publish(0.0, 0.0, self._stopped_for)
+                    return
+                if self._stop_logged:
+                    self._event(f"resume after: {self._stopped_for}")
             self._reset_tracker()
             self._stopped_for = None
+            self._frozen_at = None
+            self.gate.check_speed = True
+            self.motion.clear()
+        frozen_reason = self.motion.frozen(arrival) if self.config.motion_check else None
+        if frozen_reason is not None:
+            # Blind: the commands should have moved the robot and the poses
+            # did not. Zero until a pose moves; its jump from the frozen
+            # pose is the robot's real motion, not a speed to refuse.
+            latest = self._latest[1]
+            self._frozen_at = (latest.x, latest.y, latest.theta)
+            self.gate.check_speed = False
+            self._stop(frozen_reason)
+            return
         received, screened = self._latest
         pose = (screened.x, screened.y, screened.theta)
         t = arrival - self._t0
@@ -1139,7 +947,8 @@ class ControllerNode:
         if name not in self._errors_named and len(self._errors_named) < 16:
             self._errors_named.add(name)
             self._warn(f"tick failed ({name}); zero velocity, carrying on")
-            traceback.print_exc(file=sys.stderr)
+            for line in traceback.format_exc().rstrip().splitlines()[-16:]:
+                self.console.say(line)
         try:
             self._stop(f"tick failed: {type(error).__name__}")
         except Exception:  # noqa: BLE001 - the failure is already counted
@@ -1170,7 +979,10 @@ class ControllerNode:
                 try:
                     self.stats.ticks += 1
                     self._tick()
-                    failing_since = None
+                    # A tick held back by the stop's hysteresis has not shown
+                    # that ticks work again.
+                    if not (self._stopped_for or "").startswith("tick failed"):
+                        failing_since = None
                 except Exception as e:  # noqa: BLE001 - one failing tick must not end the node
                     self._tick_failed(e)
                     failing_since = begun if failing_since is None else failing_since
@@ -1194,8 +1006,12 @@ class ControllerNode:
         s, g = self.stats, self.gate
         refused = ", ".join(f"{n} {k}" for k, n in sorted(g.refused.items())) or "none"
         lines = [
-            f"delaytrack node: {s.poses} poses ({s.invalid_poses} refused), {s.commands} commands, {s.stops} safety stops",
-            f"reference paths: {s.paths_accepted} accepted, {s.paths_refused} refused, {s.paths_repeated} repeats ignored",
+            # Every pose sample the gate judged, accepted or refused (choosing
+            # the source and foreign writers included), so the counts add up.
+            f"delaytrack node: {g.accepted + sum(g.refused.values())} poses ({sum(g.refused.values())} refused), {s.commands} commands, "
+            f"{s.stops} safety stops ({s.stops_unlogged} not logged: within {STOP_LOG_PERIOD:g} s of the last)",
+            f"reference paths: {s.paths_accepted} accepted, {s.paths_refused} refused, {self.paths.repeats} repeats ignored, "
+            f"{self.paths.foreign} of foreign writers refused unread, {self.paths.superseded} superseded by a newer one",
             f"pose samples refused: {refused}; {g.foreign_writers} foreign writers, {s.undecodable} undecodable, {g.resyncs} clock resyncs",
             "tracker: " + ", ".join(f"{n} {k}" for k, n in s.tracker.items()),
             "safety stops: " + ("; ".join(f"{n} {k}" for k, n in s.stop_reasons.most_common()) or "none"),
@@ -1253,8 +1069,8 @@ def main(config: NodeConfig) -> int:
     signal.signal(signal.SIGTERM, stop)
     node.run()
     for line in node.summary():
-        print(line)
+        print(line, flush=True)
     if node.failure is not None:
-        print(f"delaytrack node: {node.failure}; zero velocity published, exiting", file=sys.stderr)
-        return 1
-    return 0
+        node.console.say(f"{node.failure}; zero velocity published, exiting")
+    node.console.close()
+    return 0 if node.failure is None else 1
