@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import mmap
 import re
 import struct
@@ -785,6 +786,52 @@ _FAST: dict[type[Any], Any] = {
 }
 
 
+def _plain_pose(b: bytes, odometry: bool) -> tuple[float, ...]:
+    sec, nanosec, _ = _TIME_LEN.unpack_from(b, 4)
+    _, pos = _string(b, 12)
+    if odometry:
+        _, pos = _string(b, pos)
+    pos = _align8(pos)
+    _end(b, pos + (8 * (7 + 36 + 6 + 36) if odometry else 56))
+    x, y, _, qx, qy, qz, qw = _D7.unpack_from(b, pos)
+    # The yaw as msgs.yaw_from_quaternion computes it, operation for operation.
+    return sec, nanosec, x, y, math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def _plain_twist(b: bytes, stamped: bool) -> tuple[float, ...]:
+    pos = 4
+    if stamped:
+        _, pos = _string(b, 12)
+        pos = _align8(pos)
+    _end(b, pos + 48)
+    v, _, _, _, _, w = _D6.unpack_from(b, pos)
+    return v, w
+
+
+_PLANAR: dict[type[Any], Callable[[bytes], tuple[float, ...]]] = {
+    msgs.PoseStamped: lambda b: _plain_pose(b, False),
+    msgs.Odometry: lambda b: _plain_pose(b, True),
+    msgs.Twist: lambda b: _plain_twist(b, False),
+    msgs.TwistStamped: lambda b: _plain_twist(b, True),
+}
+
+
+def planar_values(cls: type[Any], payload: bytes) -> tuple[float, ...] | None:
+    """What :func:`planar_pose` and :func:`stamp_seconds` (or
+    :func:`planar_command`) take from a message, read straight from its
+    plain CDR without building it: (stamp sec, stamp nanosec, x, y, θ) of
+    a PoseStamped or Odometry, (v, ω) of a Twist or TwistStamped; the same
+    values, bit for bit. ``None`` for another class, or bytes not in the
+    plain layout (:func:`decode` them)."""
+    fast = _PLANAR.get(cls)
+    if fast is None or payload[:2] != _CDR_LE:
+        return None
+    try:
+        return fast(payload)
+    except (_NotFast, struct.error, UnicodeDecodeError):
+        return None
+
+
 def decode(cls: type[Any], payload: bytes) -> Any:
     """``cls`` (a class of :data:`ROS_TYPES`) from a CDR payload; raises
     :class:`delaytrack.ros.msgs.DecodeError` for bytes that are not one."""
@@ -805,7 +852,10 @@ class MessageSink(Protocol):
     added since :meth:`mark` when a chunk turns out corrupt."""
 
     def add(self, topic: str, log_time: int, msg: Any) -> None:
-        """One decoded message: its topic, log time (ns) and message."""
+        """One decoded message: its topic, log time (ns) and message. (A
+        sink with a method ``add_planar(topic, log_time, cls, values)`` is
+        given a pose's or command's :func:`planar_values` there instead,
+        when the payload is plain CDR.)"""
 
     def mark(self) -> Any:
         """A point :meth:`rollback` can return to."""
@@ -867,8 +917,11 @@ class _Reader(walker.Walker):
         self.bag = BagData(path)
         self.sink: MessageSink = sink if sink is not None else _ListSink(self.bag.messages)
         self.decoders: dict[int, type[Any] | None] = {}
-        self.wanted: dict[int, bool] = {}
+        self.routes: dict[int, tuple[str, type[Any] | None, Callable[[bytes], tuple[float, ...]] | None]] = {}
         self.delivered = 0
+        # A sink that takes planar values (add_planar) is given them for the
+        # poses and commands, read without building the message.
+        self.planar: Callable[[str, int, type[Any], tuple[float, ...]], None] | None = getattr(sink, "add_planar", None)
 
     def decoder(self, cid: int) -> type[Any] | None:
         """The class that decodes channel ``cid``'s messages, or ``None``
@@ -901,17 +954,23 @@ class _Reader(walker.Walker):
 
     def message_found(self, cid: int, log_time: int, payload: bytes, offset: int) -> None:
         """Decodes a message of a topic asked for and not skipped."""
-        topic = self.channels[cid][1]
-        wanted = self.wanted.get(cid)
-        if wanted is None:
-            wanted = self.wanted[cid] = self._wanted(cid, topic)
-        if not wanted:
-            return
-        cls = self.decoder(cid)
+        route = self.routes.get(cid)
+        if route is None:
+            route = self.routes[cid] = self._route(cid)
+        topic, cls, planar = route
         if cls is None:
             return
         if cls is msgs.Path:
             self._path_budget(cid, topic, payload, offset)
+        if planar is not None and payload[:2] == _CDR_LE:
+            try:
+                values = planar(payload)
+            except (_NotFast, struct.error, UnicodeDecodeError):
+                pass
+            else:
+                self.planar(topic, log_time, cls, values)  # type: ignore[misc]
+                self.delivered += 1
+                return
         try:
             msg = decode(cls, payload)
         except msgs.DecodeError as e:
@@ -919,6 +978,14 @@ class _Reader(walker.Walker):
             raise walker.Corrupt(offset, f"{topic} message {index} does not decode as {_TYPE_NAMES[cls]} ({e})") from None
         self.sink.add(topic, log_time, msg)
         self.delivered += 1
+
+    def _route(self, cid: int) -> tuple[str, type[Any] | None, Callable[[bytes], tuple[float, ...]] | None]:
+        """A channel's topic, the class that decodes it (``None``: not asked
+        for, or skipped) and its planar reader, if the sink takes one."""
+        topic = self.channels[cid][1]
+        cls = self.decoder(cid) if self._wanted(cid, topic) else None
+        planar = _PLANAR.get(cls) if cls is not None and self.planar is not None else None
+        return topic, cls, planar
 
     def _wanted(self, cid: int, topic: str) -> bool:
         if self.want is None:
@@ -1226,3 +1293,38 @@ def flatten(msg: Any, prefix: str = "") -> dict[str, Any]:
         else:
             out[name] = value
     return out
+
+
+def _fixed_shape(cls: type[Any]) -> bool:
+    """Whether every message of ``cls`` flattens to the same fields: no
+    sequence (a field whose default is an empty list) anywhere in it."""
+    for f in dataclasses.fields(cls):
+        if f.default_factory is list:
+            return False
+        if isinstance(f.type, type) and dataclasses.is_dataclass(f.type) and not _fixed_shape(f.type):
+            return False
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if dataclasses.is_dataclass(default) and not _fixed_shape(type(default)):
+            return False
+    return True
+
+
+_FLAT: dict[type[Any], tuple[tuple[str, ...], Callable[[Any], tuple[Any, ...]]] | None] = {}
+
+
+def flat_getter(cls: type[Any]) -> tuple[tuple[str, ...], Callable[[Any], tuple[Any, ...]]] | None:
+    """For a message class of fixed shape, the names :func:`flatten` gives
+    its fields and a function that gives their values (in that order)
+    straight from a message, without building the dict; ``None`` for a
+    class with a sequence (its fields vary: :func:`flatten` each)."""
+    if cls in _FLAT:
+        return _FLAT[cls]
+    got = None
+    if dataclasses.is_dataclass(cls) and _fixed_shape(cls):
+        names = tuple(flatten(cls()))
+        # Each name is a path of the class's own field names and indexes
+        # (``pose.covariance[3]``): an attribute chain, compiled once.
+        getter = eval("lambda m: (" + "".join(f"m.{n}, " for n in names) + ")")  # noqa: S307
+        got = (names, getter)
+    _FLAT[cls] = got
+    return got

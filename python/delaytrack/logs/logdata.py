@@ -35,6 +35,7 @@ import os
 import stat
 import tempfile
 from array import array
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -283,30 +284,31 @@ class _Columns:
     Python object a message): log time (ns), the message's place in the
     file's order, and its values."""
 
-    __slots__ = ("t", "order", "stamp", "values")
+    __slots__ = ("t", "order", "stamp", "width", "flat")
 
     def __init__(self, width: int):
         self.t = array("q")
         self.order = array("q")
         self.stamp = array("q")
         """Header stamps (ns), exactly, for the topics that have them."""
-        self.values = [array("d") for _ in range(width)]
+        self.width = width
+        self.flat = array("d")
+        """The values, ``width`` a message, one message after another."""
 
     def __len__(self) -> int:
         return len(self.t)
 
     def truncate(self, n: int) -> None:
-        del self.t[n:], self.order[n:], self.stamp[n:]
-        for a in self.values:
-            del a[n:]
+        del self.t[n:], self.order[n:], self.stamp[n:], self.flat[n * self.width :]
 
     def sorted(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], list[FloatArray]]:
         """The columns in log-time order (messages of equal log time in the
         order of the file, as a stable sort of the file's order gives)."""
         t = _ints(self.t)
         order = np.argsort(t, kind="stable")
-        vals = [(np.frombuffer(v, dtype=np.float64) if len(v) else np.zeros(0))[order] for v in self.values]
-        return t[order], _ints(self.order)[order], vals
+        flat = np.frombuffer(self.flat, dtype=np.float64) if len(self.flat) else np.zeros(0)
+        rows = flat.reshape(-1, self.width)[order]
+        return t[order], _ints(self.order)[order], [rows[:, k].copy() for k in range(self.width)]
 
     def sorted_stamps(self) -> npt.NDArray[np.int64]:
         """The header stamps (ns) in the order of :meth:`sorted`."""
@@ -336,6 +338,26 @@ class _Collector:
         if c is None:
             c = self.topics[topic] = _Columns(width)
         return c
+
+    def add_planar(self, topic: str, log_time: int, cls: type[Any], values: tuple[float, ...]) -> None:
+        """A pose's (stamp sec, nanosec, x, y, θ) or a command's (v, ω),
+        read without building the message (:func:`delaytrack.logs.bag.planar_values`)."""
+        i = self.count
+        self.count += 1
+        c = self.topics.get(topic)
+        if len(values) == 5:
+            sec, nanosec, x, y, th = values
+            if c is None:
+                c = self._columns(topic, 4)
+            c.stamp.append(int(sec) * 1_000_000_000 + int(nanosec))
+            # As msgs.Time.to_seconds computes it.
+            c.flat.extend((sec + nanosec * 1e-9, x, y, th))
+        else:
+            if c is None:
+                c = self._columns(topic, 2)
+            c.flat.extend(values)
+        c.t.append(log_time)
+        c.order.append(i)
 
     def add(self, topic: str, log_time: int, msg: Any) -> None:
         i = self.count
@@ -370,8 +392,7 @@ class _Collector:
             return
         c.t.append(log_time)
         c.order.append(i)
-        for a, v in zip(c.values, vals, strict=True):
-            a.append(v)
+        c.flat.extend(vals)
 
     def mark(self) -> tuple[int, dict[str, int], int, int, int, int]:
         """What :meth:`rollback` returns to: the count and each list's length."""
@@ -681,6 +702,8 @@ class _Spool:
         self.path = Path(name)
         self.file = os.fdopen(fd, "w+b")
         self.columns: dict[str, int] = {"t": 0}
+        self.names: tuple[str, ...] | None = None
+        """The fixed-shape columns (after ``t``) this topic's rows have had."""
         self.starts = array("q")
         self.times = array("q")
         self.widths = array("q")
@@ -701,6 +724,22 @@ class _Spool:
         self.widths.append(len(cols))
         self.pos += len(line)
 
+    def add_fixed(self, log_time: int, names: tuple[str, ...], values: tuple[Any, ...]) -> bool:
+        """A row of a topic whose columns are ``t`` and ``names``, in that
+        order (a fixed-shape message), written without a dict; ``False``
+        when the topic's columns are others (then :meth:`add` it)."""
+        if self.names is not names:
+            if len(self.columns) != len(names) + 1 or list(self.columns)[1:] != list(names):
+                return False
+            self.names = names
+        line = _csv_line(values)
+        self.file.write(line)
+        self.starts.append(self.pos)
+        self.times.append(log_time)
+        self.widths.append(len(values))
+        self.pos += len(line)
+        return True
+
     def mark(self) -> tuple[int, int, int]:
         return self.pos, len(self.starts), len(self.columns)
 
@@ -710,6 +749,7 @@ class _Spool:
         self.file.seek(self.pos)
         del self.starts[n:], self.times[n:], self.widths[n:]
         self.columns = dict(list(self.columns.items())[:ncols])
+        self.names = None
 
     def __len__(self) -> int:
         return len(self.starts)
@@ -739,7 +779,7 @@ _LINE = io.StringIO()
 _WRITER = csv.writer(_LINE)
 
 
-def _csv_line(values: list[Any]) -> bytes:
+def _csv_line(values: Sequence[Any]) -> bytes:
     """One CSV row (``\r\n`` ended, as the csv module writes), UTF-8."""
     _LINE.seek(0)
     _LINE.truncate()
@@ -756,12 +796,19 @@ class _Exporter:
         self.spools: dict[str, _Spool] = {}
 
     def add(self, topic: str, log_time: int, msg: Any) -> None:
-        self.row(topic, log_time, {"t": log_time * 1e-9, **rosbag.flatten(msg)})
+        flat = rosbag.flat_getter(type(msg))
+        if flat is None:
+            self.row(topic, log_time, {"t": log_time * 1e-9, **rosbag.flatten(msg)})
+            return
+        names, values = flat
+        spool = self.spools.get(topic)
+        if spool is None or not spool.add_fixed(log_time, names, (log_time * 1e-9, *values(msg))):
+            self.row(topic, log_time, dict(zip(("t", *names), (log_time * 1e-9, *values(msg)), strict=True)))
 
     def row(self, topic: str, log_time: int, row: dict[str, Any]) -> None:
         spool = self.spools.get(topic)
         if spool is None:
-            if len(self.spools) >= MAX_EXPORT_TOPICS:
+            if len(self.spools) >= MAX_EXPORT_TOPICS:  # each spool holds a file open
                 raise RunError(f"{self.path}: more than {MAX_EXPORT_TOPICS} topics to export (the most one export writes)")
             spool = self.spools[topic] = _Spool(self.out)
         spool.add(log_time, row)

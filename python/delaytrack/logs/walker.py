@@ -34,6 +34,7 @@ import io
 import mmap
 import struct
 import zlib
+from array import array
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +68,7 @@ FIXED = {DATA_END: 4, FOOTER: 20, SUMMARY_OFFSET: 17}
 """Body lengths of the records whose length is fixed (bytes)."""
 MESSAGE_HEAD = struct.Struct("<HIQQ")
 """A Message record's channel id, sequence, log and publish times."""
+_LENGTH = struct.Struct("<Q")
 
 MiB = 1 << 20
 
@@ -309,6 +311,17 @@ def frame_size(compression: str, head: Buffer) -> int | None:
     return None
 
 
+def _count_messages(records: bytes) -> int:
+    """The Message records among a chunk's records (as far as they frame)."""
+    n, pos, end = 0, 0, len(records)
+    unpack = _LENGTH.unpack_from
+    while pos + 9 <= end:
+        if records[pos] == MESSAGE:
+            n += 1
+        pos += 9 + unpack(records, pos + 1)[0]
+    return n
+
+
 def is_closed(data: Buffer) -> bool:
     """Whether the file ends in a footer and the magic (it was closed:
     nothing in it may run past its end)."""
@@ -398,7 +411,7 @@ class Walker:
         """Uncompressed bytes of the chunks met (bytes)."""
         # The last chunk's messages by channel: (log_time, offset in the
         # chunk's records) — what its message index records must say.
-        self.index_due: dict[int, list[tuple[int, int]]] = {}
+        self.index_due: dict[int, tuple[array[int], array[int]]] = {}
         self.index_seen: set[int] = set()
 
     # -- what subclasses give -------------------------------------------
@@ -426,17 +439,58 @@ class Walker:
                 f"{self.path}: over {self.budget.messages} {what} (the message budget; raise it with --max-messages)",
             )
 
-    def check_summary_budget(self) -> None:
-        """Refuses a closed file whose statistics count more messages than
-        the budget, before reading it."""
+    def check_summary_budget(self, pos: int) -> None:
+        """Refuses a file of more messages than the budget before reading
+        it: from a closed file's statistics, or else (a cut file, a file
+        without a summary) from a count of its Message records, chunks
+        decompressed, that stops at the first record it cannot frame (the
+        walk then says what is wrong there)."""
         count = summary_message_count(self.data)
-        if count is not None and count > self.budget.messages:
+        if count is not None:
+            if count > self.budget.messages:
+                raise OverBudget(
+                    0,
+                    "messages",
+                    f"{self.path}: its summary counts {count} messages, over the budget of {self.budget.messages} "
+                    "(raise it with --max-messages)",
+                )
+            return
+        counted = self._count_ahead(pos)
+        if counted > self.budget.messages:
             raise OverBudget(
                 0,
                 "messages",
-                f"{self.path}: its summary counts {count} messages, over the budget of {self.budget.messages} "
-                "(raise it with --max-messages)",
+                f"{self.path}: holds over {self.budget.messages} messages, the message budget (raise it with --max-messages)",
             )
+
+    def _count_ahead(self, pos: int) -> int:
+        """Message records from ``pos`` on, until more than the budget, the
+        DataEnd record or the first record that cannot be framed."""
+        data, limit = self.data, self.budget.messages
+        end = len(data)
+        n = 0
+        try:
+            while pos + 9 <= end and n <= limit:
+                op = data[pos]
+                (length,) = _LENGTH.unpack_from(data, pos + 1)
+                body = pos + 9
+                if length > end - body or op == DATA_END:
+                    break
+                if op == MESSAGE:
+                    n += 1
+                elif op == CHUNK:
+                    (usize,) = _LENGTH.unpack_from(data, body + 16)
+                    (clen,) = struct.unpack_from("<I", data, body + 28)
+                    compression = bytes(data[body + 32 : body + 32 + clen]).decode("utf-8")
+                    (rlen,) = _LENGTH.unpack_from(data, body + 32 + clen)
+                    at = body + 32 + clen + 8
+                    if usize > self.budget.chunk_bytes or at + rlen > body + length:
+                        break
+                    n += _count_messages(decompress(compression, bytes(data[at : at + rlen]), usize, pos))
+                pos = body + length
+        except (Corrupt, struct.error, UnicodeDecodeError):
+            pass
+        return n
 
     # -- records -----------------------------------------------------------
     def schema(self, b: Body, offset: int) -> None:
@@ -463,6 +517,12 @@ class Walker:
         if b.end - b.pos < MESSAGE_HEAD.size:
             raise Corrupt(offset, "Message record shorter than its fields")
         cid, seq, log_time, _ = MESSAGE_HEAD.unpack_from(b.buf, b.pos)
+        self.met(cid, seq, offset)
+        return cid, log_time, bytes(b.buf[b.pos + MESSAGE_HEAD.size : b.end])
+
+    def met(self, cid: int, seq: int, offset: int) -> None:
+        """A message on channel ``cid`` of sequence ``seq``: its channel and
+        (in the writer's own files) sequence checked, counted."""
         if cid not in self.channels:
             raise Corrupt(offset, f"message on channel {cid}, which no record defines")
         expected = self.per_channel.get(cid, 0)
@@ -470,8 +530,10 @@ class Walker:
             topic = self.channels[cid][1]
             raise Corrupt(offset, f"{topic} message {expected} has sequence {seq}: messages are missing or corrupt")
         self.per_channel[cid] = expected + 1
-        self.count_messages(1, offset)
-        return cid, log_time, bytes(b.buf[b.pos + MESSAGE_HEAD.size : b.end])
+        self.seen += 1
+        if self.seen > self.budget.messages:
+            self.seen -= 1
+            self.count_messages(1, offset)
 
     def chunk(self, b: Body, offset: int) -> None:
         start_time, end_time, usize, want_crc = b.u64(), b.u64(), b.u64(), b.u32()
@@ -512,24 +574,50 @@ class Walker:
         # Inside an uncompressed chunk offsets are the file's; inside a
         # compressed one, a problem is given the chunk's.
         base = at if compression == "" else None
-        due: dict[int, list[tuple[int, int]]] = {}
+        due: dict[int, tuple[array[int], array[int]]] = {}
         counts, seen = dict(self.per_channel), self.seen
         lo, hi = None, None
         saved = dict(self.schemas), dict(self.channels)
         mark = self.mark()
+        buf, end = records_, len(records_)
+        head, length_of = MESSAGE_HEAD.unpack_from, _LENGTH.unpack_from
+        found, met = self.message_found, self.met
         try:
-            for where, op, rb in records(records_, 0, len(records_), base, self.private, offset):
+            # The records() walk, with a Message handled inline: most records
+            # are messages, and each costs what this loop does.
+            pos = 0
+            while pos < end:
+                where = offset if base is None else base + pos
+                op = buf[pos]
+                if end - pos < 9 or (length := length_of(buf, pos + 1)[0]) > end - pos - 9:
+                    if op not in NAMES and (op < 0x80 or not self.private):
+                        raise Corrupt(where, f"unknown record opcode 0x{op:02x}")
+                    raise Tail(where, f"an incomplete {NAMES.get(op) or f'private (0x{op:02x})'} record")
+                start = pos + 9
+                pos = start + length
+                if op == MESSAGE:
+                    if length < MESSAGE_HEAD.size:
+                        raise Corrupt(where, "Message record shorter than its fields")
+                    cid, seq, log_time, _ = head(buf, start)
+                    met(cid, seq, where)
+                    d = due.get(cid)
+                    if d is None:
+                        d = due[cid] = (array("q"), array("q"))
+                    d[0].append(log_time)
+                    d[1].append(start - 9)
+                    if lo is None or log_time < lo:
+                        lo = log_time
+                    if hi is None or log_time > hi:
+                        hi = log_time
+                    found(cid, log_time, buf[start + MESSAGE_HEAD.size : pos], where)
+                    continue
+                if op not in NAMES and (op < 0x80 or not self.private):
+                    raise Corrupt(where, f"unknown record opcode 0x{op:02x}")
+                rb = Body(buf, start, pos, NAMES.get(op) or f"private (0x{op:02x})", where)
                 if op == SCHEMA:
                     self.schema(rb, where)
                 elif op == CHANNEL:
                     self.channel(rb, where)
-                elif op == MESSAGE:
-                    inside = rb.pos - 9  # the record's offset in the chunk's records
-                    cid, log_time, payload = self.message(rb, where)
-                    due.setdefault(cid, []).append((log_time, inside))
-                    lo = log_time if lo is None or log_time < lo else lo
-                    hi = log_time if hi is None or log_time > hi else hi
-                    self.message_found(cid, log_time, payload, where)
                 elif op < 0x80:
                     raise Corrupt(where, f"a {NAMES[op]} record inside a chunk")
         except (Tail, Corrupt) as e:
@@ -554,11 +642,12 @@ class Walker:
         n = b.u32()
         if n % 16:
             raise Corrupt(offset, "MessageIndex entries are not 16 bytes each")
-        if n // 16 > len(self.index_due.get(cid, ())):
+        due = self.index_due.get(cid, (array("q"), array("q")))
+        if n // 16 != len(due[0]):
             raise Corrupt(offset, f"MessageIndex for channel {cid} does not describe the chunk before it")
         entries = [(b.u64(), b.u64()) for _ in range(n // 16)]
         b.done()
-        if cid in self.index_seen or sorted(self.index_due.get(cid, [])) != sorted(entries):
+        if cid in self.index_seen or sorted(zip(due[0], due[1], strict=True)) != sorted(entries):
             raise Corrupt(offset, f"MessageIndex for channel {cid} does not describe the chunk before it")
         self.index_seen.add(cid)
 
@@ -573,7 +662,7 @@ class Walker:
         """Reads from ``pos`` (the record after the Header) to the end.
         Raises :class:`Tail` for a file cut short (the caller reports the
         cut), :class:`Corrupt` for a corrupt record, :class:`OverBudget`."""
-        self.check_summary_budget()
+        self.check_summary_budget(pos)
         self._data_section(pos)
 
     def _data_section(self, pos: int) -> None:
