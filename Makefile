@@ -113,5 +113,40 @@ docs: install
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
 	RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps -p delaytrack-core
 
+# The secure stack (docs/safety.md, "DDS Security"): Debian's Cyclone DDS
+# 0.10.2, whose build has the DDS Security plugins the PyPI wheel lacks, and
+# the Python binding 0.10.2 built from source against it (CYCLONEDDS_HOME: a
+# prefix of links to Debian's include, lib and bin), in a venv of its own,
+# .venv-secure, with the package from python/ (the extension make install
+# built) and requirements-secure.txt, and its own .venv-secure/bin/delaytrack.
+# Not part of make install: apt-get needs root and a Debian system, and the
+# rest of the project runs on .venv's binding 11, which the secure stack
+# talks to unsecured on the wire.
+SECURE_VENV := .venv-secure
+SECURE_STAMP := $(SECURE_VENV)/.secure-installed
+SECURE_HOME := $(CURDIR)/$(SECURE_VENV)/cyclonedds-home
+
+.PHONY: install-secure test-secure
+
+$(SECURE_STAMP): requirements-secure.txt | $(STAMP)
+	dpkg -s cyclonedds-dev >/dev/null 2>&1 || { apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends cyclonedds-dev; }
+	test -x $(SECURE_VENV)/bin/python || $(PYTHON) -m venv $(SECURE_VENV)
+	mkdir -p $(SECURE_HOME)
+	ln -sfn /usr/include $(SECURE_HOME)/include
+	ln -sfn /usr/lib/$$(dpkg-architecture -qDEB_HOST_MULTIARCH 2>/dev/null || gcc -print-multiarch) $(SECURE_HOME)/lib
+	ln -sfn /usr/bin $(SECURE_HOME)/bin
+	CYCLONEDDS_HOME=$(SECURE_HOME) $(SECURE_VENV)/bin/pip install --quiet --no-binary cyclonedds -r requirements-secure.txt
+	echo $(CURDIR)/python > $$($(SECURE_VENV)/bin/python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")/delaytrack.pth
+	printf '#!%s\nimport sys\nfrom delaytrack.cli import main\nsys.exit(main())\n' $(CURDIR)/$(SECURE_VENV)/bin/python > $(SECURE_VENV)/bin/delaytrack
+	chmod +x $(SECURE_VENV)/bin/delaytrack
+	$(SECURE_VENV)/bin/python -c "from delaytrack.ros.security import has_plugins; assert has_plugins(), 'the binding found no DDS Security plugins'"
+	touch $(SECURE_STAMP)
+
+install-secure: $(SECURE_STAMP)
+
+# The DDS tests of the secure stack (tests/test_security_dds.py), loopback only.
+test-secure: install-secure
+	DELAYTRACK_SECURE_TESTS=1 $(SECURE_VENV)/bin/pytest -q tests/test_security_dds.py
+
 clean:
 	rm -rf $(VENV) target results
