@@ -1214,7 +1214,7 @@ def choose_topic(
     from: ``given`` if named (it must exist and be of one of ``types``);
     else the first of ``preferred`` that the bag holds messages on; else the
     one topic of one of ``types`` outside :data:`OWN_NAMESPACE` with
-    messages.
+    messages that delaytrack decodes (not one skipped for its schema).
 
     Raises :class:`BagError` (one line: the candidates, or the bag's topics
     with their types) when there is none, or several and none preferred.
@@ -1227,8 +1227,12 @@ def choose_topic(
             raise BagError(f"{data.path}: no topic {given}; its topics: {listing}")
         if info.type not in want:
             raise BagError(f"{data.path}: {given} is {info.type or info.message_encoding}, not a {what} ({' or '.join(want)})")
+        if not info.known and given in data.skipped:
+            raise BagError(f"{data.path}: {data.skipped[given]}; it cannot be the {what} topic")
         return given
-    candidates = [t for t in data.topics_of_type(*want) if not t.startswith(OWN_NAMESPACE) and data.topics[t].count > 0]
+    candidates = [
+        t for t in data.topics_of_type(*want) if not t.startswith(OWN_NAMESPACE) and data.topics[t].count > 0 and data.topics[t].known
+    ]
     for name in preferred:
         if name in candidates:
             return name
