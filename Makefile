@@ -102,6 +102,7 @@ bench: install bench-deps
 	$(PY) bench/growth.py
 	$(PY) bench/node_latency.py
 	$(PY) bench/soak.py
+	$(PY) bench/log_memory.py
 
 # The documentation site (mkdocs.yml) into site/; warnings are errors.
 .PHONY: docs

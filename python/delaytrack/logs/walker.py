@@ -78,11 +78,12 @@ class Budget:
     """What one reading of a log may hold or walk through; a file over any
     of them is refused (:class:`OverBudget`) rather than read.
 
-    The defaults take hours of a robot's run at 100 Hz with room to spare
-    (docs/safety.md gives the figures): the node's own bag at a 50 Hz
-    control period writes about 300 messages a second, so 5,000,000
-    messages are 4.6 hours of it (a pose and a command topic alone at
-    100 Hz: 6.9 hours).
+    The defaults take hours of a robot's run (docs/safety.md, "Reading
+    budgets"): the node's own bag at a 50 Hz control period, with
+    sim-robot's poses (86 a second), holds 288 messages a second while it
+    tracks, so 5,000,000
+    messages are 4.8 hours of it; a bag of a pose and a command topic at
+    100 Hz each, 6.9 hours.
 
     Attributes
     ----------
@@ -91,8 +92,7 @@ class Budget:
         ``nav_msgs/Path`` (counted from the sequence length before the
         poses are decoded).
     chunk_bytes
-        Uncompressed bytes of one chunk (bytes; ``ros2 bag record``
-        writes chunks of 4 MiB at most, but for a message larger than that).
+        Uncompressed bytes of one chunk, as its header declares it (bytes).
     total_bytes
         Uncompressed bytes of all chunks and records together (bytes).
     path_poses
