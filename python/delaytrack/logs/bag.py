@@ -23,9 +23,14 @@ go in as MCAP metadata records (:data:`SCENARIO`, :data:`COMMAND_LINE`) at
 the start of the file, so that even a cut file says what produced it.
 
 Reading (:func:`read_bag`: a file, or a bag directory as ``ros2 bag
-record`` leaves it) walks the records itself (opcode u8, length u64 LE,
-body) and is strict; it reads any rosbag2 MCAP file, delaytrack's own and
-other programs':
+record`` leaves it) walks the records itself (:mod:`delaytrack.logs.walker`:
+opcode u8, length u64 LE, body) and is strict; it reads any rosbag2 MCAP
+file, delaytrack's own and other programs'. It streams: each message is
+decoded as it is met and kept in :attr:`BagData.messages`, or handed to a
+:class:`MessageSink` that keeps what it needs and lets the message go,
+within a :class:`delaytrack.logs.walker.Budget` (messages, bytes of a chunk
+and of the file, poses of a path); over it, :class:`BagTooLarge`.
+
 
 * a file cut short at its end (no footer: the writer was killed) is read up
   to its last whole chunk; :attr:`BagData.cut` says where it ends and how

@@ -690,6 +690,15 @@ class ExportError(RunError):
     through a link or onto something not a regular file: nothing written."""
 
 
+class _WriteFailed(Exception):
+    """A spool could not be written (disk full …): the export's own
+    failure, not the log's, raised as the OSError it carries."""
+
+    def __init__(self, error: OSError):
+        super().__init__(str(error))
+        self.error = error
+
+
 class _Spool:
     """One topic's rows on disk as they come (a file of the output folder,
     made with O_EXCL), each row's byte offset, log time and field count
@@ -710,6 +719,12 @@ class _Spool:
         self.pos = 0
 
     def add(self, log_time: int, row: dict[str, Any]) -> None:
+        try:
+            self._add(log_time, row)
+        except OSError as e:
+            raise _WriteFailed(e) from None
+
+    def _add(self, log_time: int, row: dict[str, Any]) -> None:
         cols = self.columns
         for k in row:
             if k not in cols:
@@ -733,7 +748,10 @@ class _Spool:
                 return False
             self.names = names
         line = _csv_line(values)
-        self.file.write(line)
+        try:
+            self.file.write(line)
+        except OSError as e:
+            raise _WriteFailed(e) from None
         self.starts.append(self.pos)
         self.times.append(log_time)
         self.widths.append(len(values))
@@ -810,7 +828,10 @@ class _Exporter:
         if spool is None:
             if len(self.spools) >= MAX_EXPORT_TOPICS:  # each spool holds a file open
                 raise RunError(f"{self.path}: more than {MAX_EXPORT_TOPICS} topics to export (the most one export writes)")
-            spool = self.spools[topic] = _Spool(self.out)
+            try:
+                spool = self.spools[topic] = _Spool(self.out)
+            except OSError as e:
+                raise _WriteFailed(e) from None
         spool.add(log_time, row)
 
     def mark(self) -> dict[str, tuple[int, int, int]]:
@@ -891,6 +912,8 @@ def export_csv(
     sink = _Exporter(out, path)
     try:
         return _export(path, out, force, budget, sink)
+    except _WriteFailed as e:
+        raise e.error from None
     finally:
         sink.close()
 
