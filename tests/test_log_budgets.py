@@ -110,6 +110,25 @@ def test_a_closed_bag_over_the_budget_is_refused_from_its_summary(tmp_path: Path
     assert len(bag.read_bag(path, budget=walker.Budget(messages=301)).messages) == 301
 
 
+def test_a_summary_that_counts_too_few_messages_stops_the_walk_there(tmp_path: Path) -> None:
+    # The statistics are believed only as far as the walk bears them out: a
+    # file that says 10 messages is not walked past its 11th.
+    path = tmp_path / "stats.mcap"
+    with bag.BagWriter(path) as w:
+        w.add_topic("/cmd_vel", msgs.Twist)
+        for k in range(300):
+            w.write("/cmd_vel", msgs.twist(0.1, 0.0), h.T0 + k * 10_000_000)
+    data = bytearray(path.read_bytes())
+    start = int.from_bytes(data[-28:-20], "little")  # the footer's summary start
+    pos = start
+    while data[pos] != 0x0B:  # to the Statistics record
+        pos += 9 + int.from_bytes(data[pos + 1 : pos + 9], "little")
+    data[pos + 9 : pos + 17] = (10).to_bytes(8, "little")
+    path.write_bytes(bytes(data))
+    with pytest.raises(bag.BagCorrupt, match="more messages than the 10 the summary counts"):
+        bag.read_bag(path)
+
+
 def test_the_default_budget_is_documented_with_its_figure() -> None:
     text = (ROOT / "docs" / "safety.md").read_text()
     b = walker.DEFAULT_BUDGET

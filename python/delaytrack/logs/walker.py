@@ -406,7 +406,11 @@ class Walker:
         self.closed = is_closed(data)
         self.chunks = 0
         self.seen = 0
-        """Messages met, every channel."""
+        """Messages met, every channel, and the path poses counted with them (the budget's count)."""
+        self.met_count = 0
+        """Message records met."""
+        self.declared: int | None = None
+        """The message count a closed file's summary states."""
         self.unpacked = 0
         """Uncompressed bytes of the chunks met (bytes)."""
         # The last chunk's messages by channel: (log_time, offset in the
@@ -447,6 +451,9 @@ class Walker:
         walk then says what is wrong there)."""
         count = summary_message_count(self.data)
         if count is not None:
+            # Believed only as far as the walk bears it out: a message past
+            # the count is corruption, so the walk never goes further.
+            self.declared = count
             if count > self.budget.messages:
                 raise OverBudget(
                     0,
@@ -530,6 +537,9 @@ class Walker:
             topic = self.channels[cid][1]
             raise Corrupt(offset, f"{topic} message {expected} has sequence {seq}: messages are missing or corrupt")
         self.per_channel[cid] = expected + 1
+        self.met_count += 1
+        if self.declared is not None and self.met_count > self.declared:
+            raise Corrupt(offset, f"more messages than the {self.declared} the summary counts")
         self.seen += 1
         if self.seen > self.budget.messages:
             self.seen -= 1
@@ -575,7 +585,7 @@ class Walker:
         # compressed one, a problem is given the chunk's.
         base = at if compression == "" else None
         due: dict[int, tuple[array[int], array[int]]] = {}
-        counts, seen = dict(self.per_channel), self.seen
+        counts, seen, met_count = dict(self.per_channel), self.seen, self.met_count
         lo, hi = None, None
         saved = dict(self.schemas), dict(self.channels)
         mark = self.mark()
@@ -621,7 +631,7 @@ class Walker:
                 elif op < 0x80:
                     raise Corrupt(where, f"a {NAMES[op]} record inside a chunk")
         except (Tail, Corrupt) as e:
-            self.schemas, self.channels, self.per_channel, self.seen = saved[0], saved[1], counts, seen
+            self.schemas, self.channels, self.per_channel, self.seen, self.met_count = saved[0], saved[1], counts, seen, met_count
             self.rollback(mark)
             reason = f"{e.what} inside the chunk" if isinstance(e, Tail) else e.reason
             if compression:
@@ -631,7 +641,7 @@ class Walker:
             self.rollback(mark)
             raise
         if lo is not None and (lo != start_time or hi != end_time):
-            self.schemas, self.channels, self.per_channel, self.seen = saved[0], saved[1], counts, seen
+            self.schemas, self.channels, self.per_channel, self.seen, self.met_count = saved[0], saved[1], counts, seen, met_count
             self.rollback(mark)
             raise Corrupt(offset, "chunk's message times disagree with its header")
         self.chunks += 1
