@@ -125,6 +125,7 @@ from delaytrack.ros.topics import (
     STATE_QOS,
     dds_topic_name,
     domain_id,
+    limit_sample_size,
 )
 from delaytrack.scenario import WAFFLE_PI, Scenario, ScenarioError
 
@@ -276,6 +277,11 @@ def make_tracker(scenario: Scenario, period: float, timeout: float = 0.5) -> Tra
 RING_SIZE = 4096
 #: The node exits (status 1) when every tick has failed for this long, s.
 FAILING_FOR = 1.0
+#: An adapted chain that stops the robot within this many seconds of taking
+#: over is undone (:meth:`ControllerNode._revert`), s.
+REVERT_WITHIN = 5.0
+#: Bytes a sample may have beyond ``max_path_bytes`` before DDS drops it.
+SAMPLE_MARGIN = 65_536
 #: Good ticks in a row after a stop before the robot moves again.
 RESUME_TICKS = 3
 #: At most one stop (and its resume) is logged in this many seconds.
@@ -378,6 +384,8 @@ class ControllerNode:
         self.gate = PoseGate(
             config.max_clock_skew, config.workspace, config.max_pose_speed, config.any_pose_source, max_age=self.tracker.horizon
         )
+        # A path over the byte cap is dropped by DDS itself, before the reader holds it.
+        limit_sample_size(config.max_path_bytes + SAMPLE_MARGIN)
         self._dp = DomainParticipant(domain_id(), qos=participant_qos())
         self._pose_type: type[msgs.PoseStamped] | type[msgs.Odometry] = msgs.PoseStamped if config.pose_type == "pose" else msgs.Odometry
         pose_topic = Topic(self._dp, dds_topic_name(config.pose_topic), self._pose_type)
@@ -453,6 +461,10 @@ class ControllerNode:
         self.estimates_skipped = 0
         #: Tracker rebuilds (--adapt-delay): (t, old h, old n, new h, new n).
         self.rebuilds: list[tuple[float, float, int, float, int]] = []
+        #: The largest delay --adapt-delay builds for, s.
+        self.max_delay = config.max_delay if config.max_delay is not None else min(2.0 * config.scenario.delay, MAX_INJECT_DELAY)
+        self._previous: tuple[Scenario, float] | None = None  # the design before the last adaptation, and when it handed over
+        self._failed_delays: list[float] = []  # adapted delays whose chain could not run
         if config.delay_window is None:
             return
         h = config.scenario.delay
@@ -544,18 +556,23 @@ class ControllerNode:
         self._queue.clear()
         self._publish(0.0, 0.0, reason)
         self._good_ticks = 0
-        if self._stopped_for != reason:
-            self.stats.stops += 1
-            cause = reason.split(" (")[0]
-            if cause in self.stats.stop_reasons or len(self.stats.stop_reasons) < 32:
-                self.stats.stop_reasons[cause] += 1
+        # A stop is its cause (the reason up to its details in parentheses):
+        # the same cause with new numbers is the same stop, neither counted
+        # nor logged again.
+        cause = reason.split(" (")[0]
+        running = self._stopped_for in (None, WAITING)
+        if running or cause != cast(str, self._stopped_for).split(" (")[0]:
+            if running:
+                self.stats.stops += 1
+                if cause in self.stats.stop_reasons or len(self.stats.stop_reasons) < 32:
+                    self.stats.stop_reasons[cause] += 1
             now = time.monotonic()
-            if self._stopped_for in (None, WAITING) and now - self._stop_logged_at < STOP_LOG_PERIOD:
-                self.stats.stops_unlogged += 1
-                self._stop_logged = False
-            elif self._stopped_for in (None, WAITING) or self._stop_logged:
+            if now - self._stop_logged_at >= STOP_LOG_PERIOD:
                 self._stop_logged_at, self._stop_logged = now, True
                 self._event(f"stop: {reason}")
+            elif running:
+                self.stats.stops_unlogged += 1
+                self._stop_logged = False
         self._stopped_for = reason
 
     def _read_poses(self, arrival: float, wall: float) -> str | None:
@@ -764,7 +781,27 @@ class ControllerNode:
             elif action.kind == "agree":
                 self._event(action.message)
             elif action.kind == "adapt" and self._warming is None:
-                self._rebuild(action.h, action.message)
+                refusal = self._adapt_refusal(action.h, result)
+                if refusal is None:
+                    self._rebuild(action.h, action.message)
+                else:
+                    self._warn(f"delay adaptation refused: {refusal}; the chain stays at h = {self.scenario.delay:.3f} s", kind="adapt")
+                    self.monitor.rebuilt(self.scenario.delay)
+
+    def _adapt_refusal(self, h: float, result: live_delay.Result) -> str | None:
+        """Why ``--adapt-delay`` must not build for ``h`` (s), or None: past
+        ``--max-delay``; for poses older than ``--pose-timeout`` by their
+        stamps (a chain for them would act on stale poses, and stamps that
+        lag more and more would ratchet it up); or a delay whose chain could
+        not run before."""
+        if h > self.max_delay + 1e-9:
+            return f"h = {h:.3f} s is beyond --max-delay {self.max_delay:.3f} s"
+        latency = getattr(result, "pose_latency", 0.0)
+        if latency > self.config.pose_timeout:
+            return f"the poses are {latency:.3f} s old by their stamps, more than --pose-timeout {self.config.pose_timeout:g} s"
+        if any(abs(h - bad) < 0.5 * self.period for bad in self._failed_delays):
+            return f"a chain for h = {h:.3f} s could not run before"
+        return None
 
     def _rebuild(self, h: float, why: str) -> None:
         """A new tracker for the delay ``h`` (s, on the control grid) with the
@@ -806,11 +843,35 @@ class ControllerNode:
         self.stats.tracker.update(self._tracker_counts())
         warm = cast(Mapping[str, int], tracker.stats)
         self.stats.tracker.subtract(warm)  # its warm-up ticks are not the node's
+        self._previous = (self.scenario, t)  # the design that tracked, and when it handed over
         self.tracker, self.scenario = tracker, scenario
         self._tracker_seen = dict(warm)
         self.rebuilds.append((t, old_h, old_n, scenario.delay, scenario.stages))
         self.monitor.rebuilt(scenario.delay)
+        self.gate.max_age = tracker.horizon
+        self.motion.delay = scenario.delay
         self._warn(f"delay adapted: h {old_h:.3f} s, n {old_n} -> h {scenario.delay:.3f} s, n {scenario.stages} {why}")
+
+    def _revert(self, t: float, why: str) -> None:
+        """The adapted chain cannot run (``why``): back to the design that
+        tracked before it (:meth:`_switch`), restarted from the measured
+        pose; that delay is not adapted to again."""
+        assert self._previous is not None and self.monitor is not None
+        scenario, _ = self._previous
+        self._previous = None
+        failed, failed_n = self.scenario.delay, self.scenario.stages
+        self._failed_delays.append(failed)
+        self.stats.tracker.update(self._tracker_counts())
+        self.tracker = make_tracker(scenario, self.period, self.config.pose_timeout)
+        if self._path_reference is not None:
+            self.tracker.set_prepared_reference(*self._path_reference, PATH_BLEND)
+        self.scenario = scenario
+        self._tracker_seen = {}
+        self.monitor.rebuilt(scenario.delay)
+        self.gate.max_age = self.tracker.horizon
+        self.motion.delay = scenario.delay
+        self.rebuilds.append((t, failed, failed_n, scenario.delay, scenario.stages))
+        self._warn(f"delay adaptation undone: the chain for h = {failed:.3f} s could not run ({why}); back to h = {scenario.delay:.3f} s")
 
     def _tracker_zero(self) -> str | None:
         """Why the tracker's last command was its own zero (it stopped, or
@@ -818,6 +879,11 @@ class ControllerNode:
         now = self._tracker_counts()
         seen, self._tracker_seen = self._tracker_seen, dict(now)
         if now["stopped_ticks"] > seen.get("stopped_ticks", 0):
+            age = self._latest[1].age if self._latest is not None else 0.0
+            horizon = self.tracker.horizon
+            if now["too_old"] > seen.get("too_old", 0) or age > horizon:
+                # The poses arrive, but too old by their stamps for the chain to use.
+                return f"the poses are {age:.3f} s old by their stamps, more than the chain's horizon of {horizon:.3f} s (too_old)"
             return f"the tracker accepted no pose for {self.config.pose_timeout:g} s"
         if now["waiting_ticks"] > seen.get("waiting_ticks", 0):
             refused = [k for k in ("future", "too_old", "out_of_order", "nonfinite") if now[k] > seen.get(k, 0)]
@@ -887,6 +953,8 @@ class ControllerNode:
                 self._warming[0].update(t, pose, capture)
         v, w = self.tracker.update(t, pose, capture)
         zero = self._tracker_zero()
+        if zero is not None and self._previous is not None and t - self._previous[1] < REVERT_WITHIN:
+            self._revert(t, zero)
         if zero is not None:
             self._stop(zero)
             return

@@ -17,6 +17,19 @@ def dds_topic_name(ros_topic: str) -> str:
     return "rt" + ros_topic_name(ros_topic)
 
 
+def limit_sample_size(max_bytes: int) -> None:
+    """Makes Cyclone DDS drop, in this process, every sample whose
+    serialised size exceeds ``max_bytes`` as it arrives, before any reader
+    holds it (``Internal/MaxSampleSize``, added to ``CYCLONEDDS_URI`` as an
+    XML fragment after the user's configuration). It applies to the
+    participants created after the call, and only to the first of a domain
+    in a process."""
+    fragment = f"<CycloneDDS><Domain><Internal><MaxSampleSize>{int(max_bytes)}B</MaxSampleSize></Internal></Domain></CycloneDDS>"
+    current = os.environ.get("CYCLONEDDS_URI", "")
+    if fragment not in current:
+        os.environ["CYCLONEDDS_URI"] = f"{current},{fragment}" if current else fragment
+
+
 def domain_id() -> int:
     """``ROS_DOMAIN_ID`` (default 0), as ROS 2 reads it."""
     raw = os.environ.get("ROS_DOMAIN_ID", "0").strip() or "0"
