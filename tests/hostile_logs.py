@@ -208,3 +208,23 @@ def lying_lz4(p: Path, claimed: int = 1000, expands_to: int = 1 << 30) -> Path:
         f.write(chunk(real, T0, T0, "lz4", stored=stored, size=claimed))
         f.write(closing())
     return p
+
+
+def json_log(p: Path, n: int, per_chunk: int = 5_000) -> Path:
+    """An old-format JSON flight log (profile "", library delaytrack) of
+    ``n`` /pose messages, zstd chunks, no summary."""
+    import json
+
+    with p.open("wb") as f:
+        f.write(MAGIC + header("", "delaytrack"))
+        f.write(record(0x03, struct.pack("<H", 1) + string("delaytrack.pose") + string("jsonschema") + struct.pack("<I", 0)))
+        f.write(channel(1, 1, "/pose", "json"))
+        batch: list[bytes] = []
+        for k in range(n):
+            body = json.dumps({"t": k * 0.01, "stamp": k * 0.01, "x": 0.001 * k, "y": 0.0, "theta": 0.0, "valid": True}).encode()
+            batch.append(message(1, k, T0 + k, body))
+            if len(batch) == per_chunk or k == n - 1:
+                f.write(chunk(b"".join(batch), T0 + k - len(batch) + 1, T0 + k))
+                batch = []
+        f.write(closing())
+    return p

@@ -77,6 +77,22 @@ def test_export_streams_rows_to_disk(tmp_path: Path) -> None:
     assert len(lines) == n // 2 + 1 and lines[0].startswith("t,header.stamp.sec,header.stamp.nanosec,header.frame_id,pose.position.x")
 
 
+def test_an_old_json_log_is_read_into_arrays_too(tmp_path: Path) -> None:
+    n = 20_000
+    log = h.json_log(tmp_path / "old.mcap", n, per_chunk=1_000)
+    tracemalloc.start()
+    try:
+        run = logdata.load_run(log)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert run.kind == "json" and len(run.pose_t) == n and run.pose_valid.all() and run.x[-1] == pytest.approx(0.001 * (n - 1))
+    # Kept as dicts, a message took over 600 bytes.
+    assert peak / n < 150, f"{peak / n:.0f} bytes a message"
+    written, _, _ = logdata.export_csv(log, tmp_path / "csv")
+    assert ("pose.csv", n) in [(p.name, rows) for p, rows in written]
+
+
 # --------------------------------------------------------------------------
 # The message budget
 # --------------------------------------------------------------------------

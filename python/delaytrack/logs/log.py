@@ -72,7 +72,7 @@ import json
 import mmap
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 from mcap.writer import CompressionType, Writer
 
@@ -264,15 +264,32 @@ def _check_fields(path: Path, topic: str, index: int, msg: Any) -> None:
             raise LogFieldError(path, topic, index, name, f"is {json.dumps(value)[:40]}, not {what}")
 
 
+class LogSink(Protocol):
+    """Where :func:`read_log` delivers each message (its channel and the
+    decoded JSON object, its fields checked) instead of keeping it; a
+    chunk's messages are taken back (:meth:`rollback` to :meth:`mark`) when
+    the chunk turns out corrupt."""
+
+    def add(self, topic: str, msg: dict[str, Any]) -> None:
+        """One message of ``topic``."""
+
+    def mark(self) -> Any:
+        """A point :meth:`rollback` can return to."""
+
+    def rollback(self, mark: Any) -> None:
+        """Forgets every message added since ``mark``."""
+
+
 class _Reader(walker.Walker):
     """One pass over a whole file (mapped into memory, or bytes)."""
 
     private = False
     strict_counts = True
 
-    def __init__(self, path: Path, data: bytes | mmap.mmap, budget: walker.Budget = walker.DEFAULT_BUDGET):
+    def __init__(self, path: Path, data: bytes | mmap.mmap, budget: walker.Budget = walker.DEFAULT_BUDGET, sink: LogSink | None = None):
         super().__init__(path, data, budget)
         self.log = FlightLogData(path)
+        self.sink = sink
 
     def message_found(self, cid: int, log_time: int, payload: bytes, offset: int) -> None:
         _, topic, enc, _ = self.channels[cid]
@@ -285,14 +302,22 @@ class _Reader(walker.Walker):
             raise walker.Corrupt(offset, f"{topic} message {index} is not JSON") from None
         if topic in CHANNELS:
             _check_fields(self.path, topic, index, msg)
-        self.log.setdefault(topic, []).append(msg)
+        if self.sink is not None:
+            self.sink.add(topic, msg)
+        else:
+            self.log.setdefault(topic, []).append(msg)
         self.log.messages += 1
 
-    def mark(self) -> tuple[int, dict[str, int]]:
+    def mark(self) -> tuple[int, Any]:
+        if self.sink is not None:
+            return self.log.messages, self.sink.mark()
         return self.log.messages, {topic: len(rows) for topic, rows in self.log.items()}
 
-    def rollback(self, mark: tuple[int, dict[str, int]]) -> None:
+    def rollback(self, mark: tuple[int, Any]) -> None:
         self.log.messages, lengths = mark
+        if self.sink is not None:
+            self.sink.rollback(lengths)
+            return
         for topic in list(self.log):
             if topic not in lengths:
                 del self.log[topic]
@@ -320,13 +345,17 @@ class _Reader(walker.Walker):
         return self.log
 
 
-def read_log(path: str | Path, budget: walker.Budget = walker.DEFAULT_BUDGET) -> FlightLogData:
+def read_log(path: str | Path, budget: walker.Budget = walker.DEFAULT_BUDGET, sink: LogSink | None = None) -> FlightLogData:
     """Every message of a flight log by topic, in order (see the module's
     docstring for what is checked). A log cut short at its end is read up
     to its last whole chunk, and its :attr:`FlightLogData.cut` says so.
+    ``budget``: what the reading may hold; ``sink``: hand each message to
+    it and keep none (the result's lists stay empty).
 
     Raises
     ------
+    LogTooLarge
+        Over the budget (it names which).
     LogCut
         A corrupt record: names its byte offset and carries what was read.
     LogFieldError
@@ -339,8 +368,8 @@ def read_log(path: str | Path, budget: walker.Budget = walker.DEFAULT_BUDGET) ->
     try:
         with path.open("rb") as f:
             if path.stat().st_size == 0:
-                return _Reader(path, b"", budget).read()
+                return _Reader(path, b"", budget, sink).read()
             with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
-                return _Reader(path, data, budget).read()
+                return _Reader(path, data, budget, sink).read()
     except OSError as e:
         raise LogError(f"{path}: cannot read ({e.strerror})") from None

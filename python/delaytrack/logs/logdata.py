@@ -558,44 +558,107 @@ def _from_bag(
 # --------------------------------------------------------------------------
 
 
-def _column(rows: list[dict[str, Any]], key: str) -> FloatArray:
-    return np.array([r[key] for r in rows], dtype=float)
+_JSON_COLUMNS = {
+    "/cmd_vel": ("t", "v", "omega"),
+    "/pose": ("t", "stamp", "x", "y", "theta"),
+    "/predicted_pose": ("t", "stamp", "x", "y", "theta"),
+    "/tracking_error": ("t", "e1", "e2", "e3", "x_ref", "y_ref", "theta_ref"),
+}
+"""The numbers :func:`load_run` takes from an old JSON log's channels."""
 
 
-def _run_from_json(path: Path, log: Any) -> Run:
-    run = Run(path=path, kind="json", origin=0.0, cut=log.cut, pose_topic="/pose", cmd_topic="/cmd_vel")
+class _JsonCollector:
+    """The :class:`delaytrack.logs.log.LogSink` behind :func:`load_run` for
+    an old JSON log: each channel's numbers in one growing array, the
+    reasons and validity beside them, events (at most :data:`MAX_EVENTS`)
+    and reference paths (each within the pose budget)."""
+
+    def __init__(self, path: Path, budget: walker.Budget):
+        self.path, self.budget = path, budget
+        self.flat = {topic: array("d") for topic in _JSON_COLUMNS}
+        self.reasons: list[str] = []
+        self.names: dict[str, str] = {}
+        self.valid = array("b")
+        self.events: list[tuple[float, str]] = []
+        self.dropped_events = 0
+        self.paths: list[tuple[float, FloatArray, FloatArray]] = []
+
+    def add(self, topic: str, msg: dict[str, Any]) -> None:
+        columns = _JSON_COLUMNS.get(topic)
+        if columns is not None:
+            self.flat[topic].extend([float(msg[k]) for k in columns])
+            if topic == "/cmd_vel":
+                reason = str(msg["reason"])
+                self.reasons.append(self.names.setdefault(reason, reason))
+            elif topic == "/pose":
+                self.valid.append(bool(msg["valid"]))
+        elif topic == "/reference_path":
+            if len(msg["x"]) > self.budget.path_poses or len(msg["y"]) > self.budget.path_poses:
+                raise walker.OverBudget(
+                    0, "path_poses", f"{self.path}: a /reference_path of over {self.budget.path_poses} points, the budget of a path"
+                )
+            self.paths.append((float(msg["t"]), np.array(msg["x"], dtype=float), np.array(msg["y"], dtype=float)))
+        elif topic == "/event":
+            if len(self.events) < MAX_EVENTS:
+                self.events.append((float(msg["t"]), str(msg["message"])))
+            else:
+                self.dropped_events += 1
+
+    def mark(self) -> tuple[dict[str, int], int, int, int, int, int]:
+        return (
+            {k: len(v) for k, v in self.flat.items()},
+            len(self.reasons),
+            len(self.valid),
+            len(self.events),
+            self.dropped_events,
+            len(self.paths),
+        )
+
+    def rollback(self, mark: tuple[dict[str, int], int, int, int, int, int]) -> None:
+        lengths, nr, nv, ne, self.dropped_events, npaths = mark
+        for k, n in lengths.items():
+            del self.flat[k][n:]
+        del self.reasons[nr:], self.valid[nv:], self.events[ne:], self.paths[npaths:]
+
+    def columns(self, topic: str) -> list[FloatArray]:
+        width = len(_JSON_COLUMNS[topic])
+        flat = self.flat[topic]
+        rows = (np.frombuffer(flat, dtype=np.float64) if len(flat) else np.zeros(0)).reshape(-1, width)
+        return [rows[:, k].copy() for k in range(width)]
+
+
+def _run_from_json(path: Path, got: _JsonCollector, cut: str | None) -> Run:
+    run = Run(path=path, kind="json", origin=0.0, cut=cut, pose_topic="/pose", cmd_topic="/cmd_vel")
     run.pose_type = "geometry_msgs/msg/PoseStamped"
-    cmds = log.get("/cmd_vel", [])
-    run.cmd_t, run.v, run.omega = _column(cmds, "t"), _column(cmds, "v"), _column(cmds, "omega")
-    run.reason = [str(c["reason"]) for c in cmds]
-    poses = log.get("/pose", [])
-    run.pose_t, run.pose_stamp = _column(poses, "t"), _column(poses, "stamp")
-    run.x, run.y, run.theta = _column(poses, "x"), _column(poses, "y"), _column(poses, "theta")
-    run.pose_valid = np.array([bool(p["valid"]) for p in poses], dtype=bool)
-    pred = log.get("/predicted_pose") or []
-    if pred:
-        run.predicted = Series(_column(pred, "t"), _column(pred, "stamp"), _column(pred, "x"), _column(pred, "y"), _column(pred, "theta"))
-    errs = log.get("/tracking_error", [])
-    et = _column(errs, "t")
-    run.reference = Series(et, et.copy(), _column(errs, "x_ref"), _column(errs, "y_ref"), _column(errs, "theta_ref"))
+    run.cmd_t, run.v, run.omega = got.columns("/cmd_vel")
+    run.reason = got.reasons
+    run.pose_t, run.pose_stamp, run.x, run.y, run.theta = got.columns("/pose")
+    run.pose_valid = np.frombuffer(got.valid, dtype=np.int8).astype(bool) if len(got.valid) else np.zeros(0, dtype=bool)
+    pred = got.columns("/predicted_pose")
+    if len(pred[0]):
+        run.predicted = Series(*pred)
+    et, e1, e2, e3, xr, yr, thr = got.columns("/tracking_error")
+    run.reference = Series(et, et.copy(), xr, yr, thr)
     run.error_t, run.tick_t = et, et.copy()
-    run.error = np.column_stack([_column(errs, k) for k in ("e1", "e2", "e3")]) if errs else np.zeros((0, 3))
-    for p in log.get("/reference_path") or []:
-        run.paths.append((float(p["t"]), np.array(p["x"], dtype=float), np.array(p["y"], dtype=float)))
-    run.events = [(float(e["t"]), str(e["message"])) for e in log.get("/event", [])]
+    run.error = np.column_stack([e1, e2, e3]) if len(et) else np.zeros((0, 3))
+    run.paths = got.paths
+    run.events = got.events
+    if got.dropped_events:
+        run.notes.append(f"{path}: {got.dropped_events} /event messages after the first {MAX_EVENTS} not kept")
     return run
 
 
 def _from_json(path: Path, budget: walker.Budget = walker.DEFAULT_BUDGET) -> Run:
     from delaytrack.logs.log import LogCut, LogError, read_log
 
+    got = _JsonCollector(path, budget)
     try:
-        log = read_log(path, budget)
+        log = read_log(path, budget, got)
     except LogCut as e:
-        raise RunCorrupt(str(e), e.offset, _run_from_json(path, e.log)) from None
+        raise RunCorrupt(str(e), e.offset, _run_from_json(path, got, e.log.cut)) from None
     except LogError as e:
         raise RunError(str(e)) from None
-    return _run_from_json(path, log)
+    return _run_from_json(path, got, log.cut)
 
 
 # --------------------------------------------------------------------------
@@ -849,6 +912,31 @@ class _Exporter:
             sp.close()
 
 
+class _JsonRows:
+    """An old JSON log's messages as the exporter's rows: ``t`` first, the
+    fields as they are, an array's elements as ``x[0]`` …"""
+
+    def __init__(self, into: _Exporter):
+        self.into = into
+
+    def add(self, topic: str, msg: dict[str, Any]) -> None:
+        if not isinstance(msg, dict):  # a channel the log does not define may hold any JSON
+            msg = {"value": msg}
+        row: dict[str, Any] = {"t": msg.get("t")}
+        for k, v in msg.items():
+            if isinstance(v, list):
+                row.update({f"{k}[{i}]": x for i, x in enumerate(v)})
+            elif k != "t":
+                row[k] = v
+        self.into.row(topic, 0, row)
+
+    def mark(self) -> dict[str, tuple[int, int, int]]:
+        return self.into.mark()
+
+    def rollback(self, mark: dict[str, tuple[int, int, int]]) -> None:
+        self.into.rollback(mark)
+
+
 def _check_target(target: Path, force: bool) -> None:
     """Refuses a destination that exists (unless ``force``), and one that
     is a link or not a regular file, even with ``force``."""
@@ -945,22 +1033,13 @@ def _export(
         from delaytrack.logs.log import LogCut, LogError, read_log
 
         try:
-            log = read_log(path, budget)
+            log = read_log(path, budget, _JsonRows(sink))
         except LogCut as e:
             corrupt, log = RunCorrupt(str(e), e.offset, Run(path=path, kind="json")), e.log
         except LogError as e:
             raise RunError(str(e)) from None
-        for topic, rows in log.items():
-            for r in rows:
-                row: dict[str, Any] = {"t": r.get("t")}
-                for k, v in r.items():
-                    if isinstance(v, list):
-                        row.update({f"{k}[{i}]": x for i, x in enumerate(v)})
-                    elif k != "t":
-                        row[k] = v
-                sink.row(topic, 0, row)
         cut = log.cut
-        topics = sorted(log)
+        topics = sorted(set(log) | set(sink.spools))
     empty: dict[str, _Spool | None] = {t: None for t in topics}
     empty.update(sink.spools)
     targets: list[tuple[Path, _Spool | None]] = []
