@@ -258,6 +258,33 @@ def test_a_held_pose_is_one_accepted_sample_and_its_stamp_reaches_the_tracker(ma
     assert st["blind_ticks"] >= 10, st
 
 
+def test_the_logged_error_is_against_the_reference_when_the_pose_was_measured(make_node):
+    # Poses at 20 Hz, every one exactly on the lemniscate at its stamp, into
+    # ticks at 50 Hz. Taken at the tick's time, the error of a held pose
+    # grew by v·(tick − capture) until the next: a sawtooth of up to 50 ms
+    # of travel (±2 cm on a real log). Taken at the capture, it is zero but
+    # for the clocks' offset (the stamp's wall clock against the receipt's
+    # monotonic one).
+    scenario = load_scenario(SCENARIO)
+    start: list[float] = []
+
+    def at_20_hz(tick: int, wall: float) -> list[tuple[bytes, Any]]:
+        if not start:
+            start.append(wall)
+        if tick % 5 not in (0, 3):
+            return []
+        x, y, th = reference_pose(scenario, wall - start[0])
+        return [sample(wall, x, y, th)]
+
+    node = make_node(at_20_hz, duration=2.0, pose_timeout=0.5)
+    node.run()
+    errors = read_log(node.config.log)["/tracking_error"]
+    assert len(errors) > 60
+    worst = max(math.hypot(e["e1"], e["e2"]) for e in errors)
+    # Measured 1.3e-7 m here; 1.7e-3 m at the tick's time.
+    assert worst < 1e-4, worst
+
+
 def test_a_pose_older_than_the_delay_is_the_trackers_too_old(make_node):
     # Stamped 0.3 s before receipt (h = 0.12 s): its stamp reaches the
     # tracker, which refuses it; the node publishes zero and says why.

@@ -965,7 +965,7 @@ class ControllerNode:
             return
         v = max(-self.config.max_linear_speed, min(self.config.max_linear_speed, v))
         w = max(-self.config.max_angular_speed, min(self.config.max_angular_speed, w))
-        self._log_state(t, pose, predicted, wall)
+        self._log_state(t, pose, capture, predicted, wall)
         if self.window is not None:
             # The pose's age at this tick: what the chain's h must cover besides the input delay.
             self.window.add_latency(arrival, arrival - (received - screened.age))
@@ -985,9 +985,15 @@ class ControllerNode:
         if self.log:
             self.log.write(logdata.PREDICTED_POSE_TOPIC, predicted_msg, time.time_ns())
 
-    def _log_state(self, t: float, pose: tuple[float, float, float], predicted: tuple[float, float, float], wall: float) -> None:
-        """The reference and the tracking error (34) at the tick's time,
-        stamped ``t0_wall + t`` (its ROS time on the reference clock)."""
+    def _log_state(
+        self, t: float, pose: tuple[float, float, float], capture: float, predicted: tuple[float, float, float], wall: float
+    ) -> None:
+        """The reference at the tick's time and the tracking error (34) of
+        the pose against the reference at the time it was measured
+        (``capture``, reference clock, s: poses slower than the ticks are
+        held over several, and against the tick's reference a held pose
+        would read as an error growing until the next), both stamped
+        ``t0_wall + t`` (the tick's ROS time on the reference clock)."""
         if not self.log:
             return
         now_ns = time.time_ns()
@@ -1001,7 +1007,7 @@ class ControllerNode:
             pose=msgs.Pose(position=msgs.Point(x=xd, y=yd), orientation=msgs.quaternion_from_yaw(thd)),
         )
         self.log.write(logdata.REFERENCE_POSE_TOPIC, reference, now_ns)
-        e = self.tracker.tracking_error(t, pose)
+        e = self.tracker.tracking_error(capture, pose)
         error = msgs.Vector3Stamped(header=header, vector=msgs.Vector3(x=e[0], y=e[1], z=e[2]))
         self.log.write(logdata.TRACKING_ERROR_TOPIC, error, now_ns)
 
