@@ -62,6 +62,7 @@ class Console:
         self._dropped_said = 0
         #: Lines held back by the rate limit, in all.
         self.held_back = 0
+        self._closing = threading.Event()
         self._kinds: dict[str, tuple[float, int]] = {}  # kind -> (when its last line went out, lines held since)
         self._thread = threading.Thread(target=self._drain, name="delaytrack-console", daemon=True)
         self._thread.start()
@@ -94,10 +95,7 @@ class Console:
         if self.dropped > self._dropped_said:
             self._offer(f"{self.dropped - self._dropped_said} console lines dropped (stderr full)")
             self._dropped_said = self.dropped
-        try:
-            self._queue.put(None, timeout=timeout)
-        except queue.Full:
-            return
+        self._closing.set()  # the writer ends once the queue is empty
         self._thread.join(timeout)
 
     def _offer(self, line: str) -> bool:
@@ -109,7 +107,12 @@ class Console:
 
     def _drain(self) -> None:
         while True:
-            line = self._queue.get()
+            try:
+                line = self._queue.get(timeout=0.05)
+            except queue.Empty:
+                if self._closing.is_set():
+                    return
+                continue
             if line is None:
                 return
             text = f"{self.prefix}{line}\n"
