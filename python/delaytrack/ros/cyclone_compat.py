@@ -17,15 +17,28 @@ types, ``Qos``/``Policy``, ``DataReader.take``, ``DataWriter.write``,
   ``dds_get_matched_publications``; the second answers ``None`` (the node
   then names the writer without its participant).
 
-:func:`install` mends all three, once, and only on a 0.10 binding.
+And one more at exit: a process that ends with its participants still
+open has Cyclone's receive threads running while the C library's exit
+handlers run; with security on, one of them may then be decrypting a
+message with an OpenSSL that has already been cleaned up, and the process
+dies of SIGSEGV after its work is done (seen in 3 of 15 secured node runs
+of 3 s). :func:`install` registers an exit handler that deletes every
+Cyclone entity (``dds_delete(DDS_CYCLONEDDS_HANDLE)``, which stops those
+threads) while the interpreter still runs.
+
+:func:`install` mends all four, once, and only on a 0.10 binding.
 """
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 from typing import Any
 
 _installed = False
+#: Cyclone's pseudo handle of the whole library (``dds/ddsc/dds_basic_types.h``:
+#: ``DDS_MIN_PSEUDO_HANDLE + 256``); deleting it deletes every entity.
+DDS_CYCLONEDDS_HANDLE = 0x7FFF0000 + 256
 
 
 def is_010() -> bool:
@@ -85,5 +98,9 @@ def install() -> bool:
     setattr(DataReader, "get_matched_publication_data", get_matched_publication_data)  # noqa: B010
     setattr(Entity, "get_instance_handle", get_instance_handle)  # noqa: B010
     setattr(Entity, "instance_handle", property(get_instance_handle))  # noqa: B010
+    delete = lib.dds_delete
+    delete.restype = ctypes.c_int32
+    delete.argtypes = [ctypes.c_int32]
+    atexit.register(delete, DDS_CYCLONEDDS_HANDLE)
     _installed = True
     return True
