@@ -7,17 +7,21 @@ the newest pose, feeds it to the discrete :class:`delaytrack.Tracker`
 limits and, after the injected delay (``--inject-delay``, a FIFO of
 commands), publishes it.
 
-Safety. Every pose sample is screened first (:class:`PoseGate`): one pose
-source (the first writer; ``--any-pose-source`` turns this off), finite
-values, a unit quaternion, inside ``--workspace``, a stamp at most
-``--max-clock-skew`` ahead of the node's clock and not before the last
-accepted one (a source whose clock steps back is followed again after
-:data:`RESYNC_SAMPLES` consistent samples), a speed below
+Safety. Every pose sample is screened first
+(:class:`delaytrack.ros.pose_gate.PoseGate`): one pose source (the first
+writer; ``--any-pose-source`` turns this off), finite values, a unit
+quaternion, inside ``--workspace``, a stamp at most ``--max-clock-skew``
+ahead of the node's clock, not before the last accepted one and not older
+than the chain's horizon (a source whose clock steps back or comes to lag
+is followed again after a run of consistent samples), a speed below
 ``--max-pose-speed`` from the last accepted pose. A sample that fails to
 decode is counted and dropped. The node publishes zero velocity, logs why
 and drops the queued commands when
 
 - the newest pose sample of a tick is refused;
+- the poses do not move as the commands of the last moments ask
+  (:mod:`delaytrack.ros.motion_check`: a frozen stream, a robot that does
+  not obey); the stop holds until a pose moves;
 - no valid pose has arrived for ``pose_timeout`` (default 0.2 s);
 - the tracker returns its own zero (it accepted no pose for
   ``pose_timeout``, or refused the pose it was given);
@@ -26,8 +30,12 @@ and drops the queued commands when
 - a tick raises (counted; when every tick has failed for
   :data:`FAILING_FOR` s, the node exits with status 1).
 
-It resumes when valid poses return, re-initialising the tracker from the
-measured pose (its command history no longer matches what the wheels got).
+It resumes after :data:`RESUME_TICKS` good ticks in a row, re-initialising
+the tracker from the measured pose (its command history no longer matches
+what the wheels got). A stop is its cause: the same cause with new numbers
+is the same stop; a stop (and its resume) is logged at most once every
+:data:`STOP_LOG_PERIOD` s, the rest counted. stderr is written by a thread
+of its own (:mod:`delaytrack.ros.console`): a tick never waits for it.
 A second publisher on the command topic is named on stderr and in the log
 as soon as it is matched. Statistics live in rings of :data:`RING_SIZE`;
 ticks missed (the loop a whole period late) and overruns are counted and
@@ -51,9 +59,13 @@ before the node starts still arrives, and a volatile one for publishers
 with ROS 2's default QoS; a path both take is used once). A command computed at t acts
 at t + h, so an accepted path takes effect from ``max(first stamp, t + h)``
 and the tracker blends its reference into it over :data:`PATH_BLEND` s
-(:func:`reference_from_path` says how a path becomes a reference and when
-one is refused; a refused path leaves the reference as it was, a path
-equal to the one being followed is ignored).
+(:mod:`delaytrack.ros.path_source` reads, screens and fits each path in a
+thread of its own and says when one is refused: one path source, counts
+and bytes judged before decoding, frames, the workspace, the robot's
+limits, at most one path a second; a path starting farther than
+``--max-path-jump`` from the robot is refused at the tick; a refused path
+leaves the reference as it was, a path equal to the one being followed is
+ignored).
 
 Viewers. Every second the next 10 s of the reference goes out on
 ``/delaytrack/reference_path`` (nav_msgs/Path, transient local) and every
@@ -66,7 +78,10 @@ Delay. Once a second a worker thread fits the loop's delay over the last
 (:mod:`delaytrack.ros.live_delay`); the estimate goes to ``/rosout`` and
 ``/delaytrack/delay_estimate``, a total off h by more than 10 % for 5 s is
 warned about, and ``--adapt-delay`` rebuilds the tracker for a steady
-estimate (:meth:`ControllerNode._rebuild`).
+estimate (:meth:`ControllerNode._rebuild`), never past ``--max-delay``
+(twice the scenario's h by default) nor for poses older than
+``--pose-timeout``, and undoes a chain that cannot run
+(:meth:`ControllerNode._revert`).
 
 Log (``--log FILE.mcap``): a rosbag2 MCAP (:class:`delaytrack.ros.bag.BagWriter`)
 that ``ros2 bag play``, RViz and Foxglove replay and
