@@ -6,6 +6,8 @@ tools to gigabytes or past a MemoryError:
 
 * ``tiny``: 2×10⁶ small messages (10⁶ Twist on /cmd_vel, 10⁶ PoseStamped
   on /pose), zstd chunks of 50,000;
+* ``full``: 5×10⁶ such messages, the default message budget: the largest
+  bag read;
 * ``many``: 10⁷ such messages (over the default budget of 5×10⁶), no
   summary, so that only the walk can count them;
 * ``paths``: three nav_msgs/Path of 10⁶ poses each, one zstd chunk each;
@@ -17,7 +19,7 @@ status, wall time and peak RSS (``os.wait4``'s resource usage of that one
 child), with the first line it wrote on stderr. Writes
 ``bench/results/log_memory.json``.
 
-    .venv/bin/python bench/log_memory.py [--dir DIR] [--only tiny,many,paths,lz4]
+    .venv/bin/python bench/log_memory.py [--dir DIR] [--only tiny,full,many,paths,lz4]
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ def _build(name: str, p: Path) -> None:
 
     if name == "tiny":
         hostile_logs.many_messages(p, 2_000_000)
+    elif name == "full":
+        hostile_logs.many_messages(p, 5_000_000)
     elif name == "many":
         hostile_logs.many_messages(p, 10_000_000)
     elif name == "paths":
@@ -87,7 +91,7 @@ def measure(cmd: list[str]) -> dict[str, object]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", type=Path, help="where to build the files (default: a temporary directory)")
-    ap.add_argument("--only", default="tiny,many,paths,lz4", help="comma-separated files to run")
+    ap.add_argument("--only", default="tiny,full,many,paths,lz4", help="comma-separated files to run")
     ap.add_argument("--build", nargs=2, metavar=("NAME", "PATH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.build:

@@ -93,6 +93,47 @@ def test_an_old_json_log_is_read_into_arrays_too(tmp_path: Path) -> None:
     assert ("pose.csv", n) in [(p.name, rows) for p, rows in written]
 
 
+def _example(cls: type, k: int) -> object:
+    """A message of ``cls`` with every float field a different value."""
+    msg = cls()
+    names = bag.flat_getter(cls)[0]  # type: ignore[index]
+    for i, name in enumerate(names):
+        *path, last = name.replace("[", ".[").split(".")
+        obj = msg
+        for part in path:
+            obj = obj[int(part[1:-1])] if part.startswith("[") else getattr(obj, part)
+        if last.startswith("["):
+            obj[int(last[1:-1])] = 0.5 * i + k
+        elif isinstance(getattr(obj, last), float):
+            setattr(obj, last, 0.25 * i - k)
+        elif isinstance(getattr(obj, last), str):
+            setattr(obj, last, f"frame{k}" * (k + 1))
+        else:
+            setattr(obj, last, 1000 * k + i)
+    return msg
+
+
+@pytest.mark.parametrize("cls", sorted(bag._FLAT_RAW, key=lambda c: c.__name__), ids=lambda c: c.__name__)
+def test_values_read_without_building_the_message_are_the_messages(cls: type) -> None:
+    # What the streaming readers take straight from the CDR is what the
+    # decoded message gives, to the bit.
+    for k in range(3):
+        msg = _example(cls, k)
+        payload = bag.encode(msg)
+        flat = bag.flat_getter(cls)
+        assert flat is not None and bag.flat_values(cls, payload) == tuple(bag.flatten(msg).values()) == flat[1](msg)
+        planar = bag.planar_values(cls, payload)
+        decoded = bag.decode(cls, payload)
+        if isinstance(decoded, msgs.PoseStamped | msgs.Odometry):
+            st = decoded.header.stamp
+            assert planar == (st.sec, st.nanosec, *bag.planar_pose(decoded))
+        elif isinstance(decoded, msgs.Twist | msgs.TwistStamped):
+            assert planar == bag.planar_command(decoded)
+        else:
+            assert planar is None
+    assert bag.flat_values(cls, b"\x00\x01\x00\x00") is None  # too short: left to the decoder
+
+
 # --------------------------------------------------------------------------
 # The message budget
 # --------------------------------------------------------------------------

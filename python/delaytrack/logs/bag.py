@@ -821,6 +821,55 @@ _PLANAR: dict[type[Any], Callable[[bytes], tuple[float, ...]]] = {
 }
 
 
+def _raw_header(b: bytes) -> tuple[tuple[Any, ...], int]:
+    sec, nanosec, _ = _TIME_LEN.unpack_from(b, 4)
+    frame, pos = _string(b, 12)
+    return (sec, nanosec, frame), pos
+
+
+def _raw_stamped(doubles: struct.Struct, child: bool) -> Callable[[bytes], tuple[Any, ...]]:
+    def read(b: bytes) -> tuple[Any, ...]:
+        head, pos = _raw_header(b)
+        if child:
+            frame, pos = _string(b, pos)
+            head = (*head, frame)
+        pos = _align8(pos)
+        _end(b, pos + doubles.size)
+        return head + doubles.unpack_from(b, pos)
+
+    return read
+
+
+def _raw_twist(b: bytes) -> tuple[Any, ...]:
+    _end(b, 4 + 48)
+    return _D6.unpack_from(b, 4)
+
+
+_FLAT_RAW: dict[type[Any], Callable[[bytes], tuple[Any, ...]]] = {
+    msgs.Twist: _raw_twist,
+    msgs.PoseStamped: _raw_stamped(_D7, False),
+    msgs.TwistStamped: _raw_stamped(_D6, False),
+    msgs.Vector3Stamped: _raw_stamped(_D3, False),
+    msgs.Odometry: _raw_stamped(struct.Struct("<85d"), True),
+}
+"""The fields of the commonest fixed-shape types straight from plain CDR,
+in :func:`flatten`'s order (which is the CDR's: it is positional)."""
+
+
+def flat_values(cls: type[Any], payload: bytes) -> tuple[Any, ...] | None:
+    """The values of :func:`flat_getter`'s fields of a message of ``cls``,
+    read straight from its plain CDR without building it (the same values:
+    ``tests/test_log_budgets.py`` compares them); ``None`` for another class
+    or bytes not in the plain layout."""
+    fast = _FLAT_RAW.get(cls)
+    if fast is None or payload[:2] != _CDR_LE:
+        return None
+    try:
+        return fast(payload)
+    except (_NotFast, struct.error, UnicodeDecodeError):
+        return None
+
+
 def planar_values(cls: type[Any], payload: bytes) -> tuple[float, ...] | None:
     """What :func:`planar_pose` and :func:`stamp_seconds` (or
     :func:`planar_command`) take from a message, read straight from its
@@ -860,7 +909,8 @@ class MessageSink(Protocol):
         """One decoded message: its topic, log time (ns) and message. (A
         sink with a method ``add_planar(topic, log_time, cls, values)`` is
         given a pose's or command's :func:`planar_values` there instead,
-        when the payload is plain CDR.)"""
+        when the payload is plain CDR; one with ``add_flat(topic, log_time,
+        cls, values)``, the :func:`flat_values` of the commonest types.)"""
 
     def mark(self) -> Any:
         """A point :meth:`rollback` can return to."""
@@ -925,8 +975,13 @@ class _Reader(walker.Walker):
         self.routes: dict[int, tuple[str, type[Any] | None, Callable[[bytes], tuple[float, ...]] | None]] = {}
         self.delivered = 0
         # A sink that takes planar values (add_planar) is given them for the
-        # poses and commands, read without building the message.
-        self.planar: Callable[[str, int, type[Any], tuple[float, ...]], None] | None = getattr(sink, "add_planar", None)
+        # poses and commands, one that takes flat values (add_flat) the
+        # fields of the commonest types, read without building the message.
+        self.raw: Callable[[str, int, type[Any], tuple[Any, ...]], None] | None = getattr(sink, "add_planar", None)
+        self.readers: dict[type[Any], Callable[[bytes], tuple[Any, ...]]] = _PLANAR
+        if self.raw is None:
+            self.raw = getattr(sink, "add_flat", None)
+            self.readers = _FLAT_RAW
 
     def decoder(self, cid: int) -> type[Any] | None:
         """The class that decodes channel ``cid``'s messages, or ``None``
@@ -962,18 +1017,18 @@ class _Reader(walker.Walker):
         route = self.routes.get(cid)
         if route is None:
             route = self.routes[cid] = self._route(cid)
-        topic, cls, planar = route
+        topic, cls, raw = route
         if cls is None:
             return
         if cls is msgs.Path:
             self._path_budget(cid, topic, payload, offset)
-        if planar is not None and payload[:2] == _CDR_LE:
+        if raw is not None and payload[:2] == _CDR_LE:
             try:
-                values = planar(payload)
+                values = raw(payload)
             except (_NotFast, struct.error, UnicodeDecodeError):
                 pass
             else:
-                self.planar(topic, log_time, cls, values)  # type: ignore[misc]
+                self.raw(topic, log_time, cls, values)  # type: ignore[misc]
                 self.delivered += 1
                 return
         try:
@@ -989,8 +1044,8 @@ class _Reader(walker.Walker):
         for, or skipped) and its planar reader, if the sink takes one."""
         topic = self.channels[cid][1]
         cls = self.decoder(cid) if self._wanted(cid, topic) else None
-        planar = _PLANAR.get(cls) if cls is not None and self.planar is not None else None
-        return topic, cls, planar
+        raw = self.readers.get(cls) if cls is not None and self.raw is not None else None
+        return topic, cls, raw
 
     def _wanted(self, cid: int, topic: str) -> bool:
         if self.want is None:

@@ -305,13 +305,24 @@ class _Columns:
         """The columns in log-time order (messages of equal log time in the
         order of the file, as a stable sort of the file's order gives)."""
         t = _ints(self.t)
-        order = np.argsort(t, kind="stable")
         flat = np.frombuffer(self.flat, dtype=np.float64) if len(self.flat) else np.zeros(0)
-        rows = flat.reshape(-1, self.width)[order]
+        rows = flat.reshape(-1, self.width)
+        if self.in_order():
+            # Views of the arrays as they are (the usual case: a bag is
+            # written in log-time order), no copy.
+            return t, _ints(self.order), [rows[:, k] for k in range(self.width)]
+        order = np.argsort(t, kind="stable")
+        rows = rows[order]
         return t[order], _ints(self.order)[order], [rows[:, k].copy() for k in range(self.width)]
+
+    def in_order(self) -> bool:
+        t = _ints(self.t)
+        return bool(np.all(t[1:] >= t[:-1]))
 
     def sorted_stamps(self) -> npt.NDArray[np.int64]:
         """The header stamps (ns) in the order of :meth:`sorted`."""
+        if self.in_order():
+            return _ints(self.stamp)
         return _ints(self.stamp)[np.argsort(_ints(self.t), kind="stable")]
 
 
@@ -875,6 +886,16 @@ class _Exporter:
     def __init__(self, out: Path, path: Path):
         self.out, self.path = out, path
         self.spools: dict[str, _Spool] = {}
+
+    def add_flat(self, topic: str, log_time: int, cls: type[Any], values: tuple[Any, ...]) -> None:
+        """A message's :func:`delaytrack.logs.bag.flat_values`, read without building it."""
+        flat = rosbag.flat_getter(cls)
+        assert flat is not None  # the classes flat_values reads are of fixed shape
+        names = flat[0]
+        spool = self.spools.get(topic)
+        row = (log_time * 1e-9, *values)
+        if spool is None or not spool.add_fixed(log_time, names, row):
+            self.row(topic, log_time, dict(zip(("t", *names), row, strict=True)))
 
     def add(self, topic: str, log_time: int, msg: Any) -> None:
         flat = rosbag.flat_getter(type(msg))

@@ -29,6 +29,33 @@ from delaytrack.logs.logdata import Run, load_run
 from delaytrack.plots import path_figure, plt, save
 from delaytrack.scenario import Scenario
 
+MAX_DRAWN = 100_000
+"""The most points a curve of the figures is drawn with (a figure is
+700 pixels wide): longer ones are thinned first (:func:`thin_path`,
+:func:`envelope`), so a run of millions of samples draws in the memory of
+a short one."""
+
+
+def thin_path(xy: np.ndarray, limit: int = MAX_DRAWN) -> np.ndarray:
+    """An (N, 2) path with at most ``limit`` (+ 1) of its points: every k-th,
+    and the last."""
+    if len(xy) <= limit:
+        return xy
+    k = -(-len(xy) // limit)
+    return np.concatenate([xy[::k], xy[-1:]])
+
+
+def envelope(t: np.ndarray, y: np.ndarray, limit: int = MAX_DRAWN) -> tuple[np.ndarray, np.ndarray]:
+    """A time series drawn with at most ``limit`` points: split into
+    ``limit // 2`` runs of equal length, each drawn as its lowest and its
+    highest value at its first time (the curve's envelope at the figure's
+    resolution: no spike lost)."""
+    if len(t) <= limit:
+        return t, y
+    starts = np.arange(0, len(t), -(-len(t) // (limit // 2)))
+    lo, hi = np.minimum.reduceat(y, starts), np.maximum.reduceat(y, starts)
+    return np.repeat(t[starts], 2), np.column_stack([lo, hi]).ravel()
+
 
 def scenario_errors(run: Run, scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The scenario's reference and the tracking errors (34) of the run's
@@ -88,16 +115,16 @@ def plot_log(
     elif not len(run.error_t):
         source = "none in the log: give --scenario"
 
-    paths = {"robot (measured)": measured}
+    paths = {"robot (measured)": thin_path(measured)}
     if len(run.predicted):
-        paths["predicted (t + h)"] = np.column_stack([run.predicted.x, run.predicted.y])
-    fig = path_figure(ref_xy, paths, title, start=measured[0] if len(measured) else None)
+        paths["predicted (t + h)"] = thin_path(np.column_stack([run.predicted.x, run.predicted.y]))
+    fig = path_figure(thin_path(ref_xy), paths, title, start=measured[0] if len(measured) else None)
     written = [save(fig, out / "xy.png")]
 
     fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.4), sharex=True)
     for k, (ax, label) in enumerate(zip(axes, ("e_s1 [m]", "e_s2 [m]", "e_s3 [rad]"), strict=True)):
         if len(err_t):
-            ax.plot(err_t, err[:, k], "b-", lw=1.0)
+            ax.plot(*envelope(err_t, err[:, k]), "b-", lw=1.0)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t [s]")
@@ -107,10 +134,14 @@ def plot_log(
     fig, axes = plt.subplots(2, 1, figsize=(7.0, 4.8), sharex=True)
     if len(run.cmd_t):
         t = run.cmd_t - t0
-        axes[0].step(t, run.v, "b-", where="post", lw=1.0)
-        axes[1].step(t, run.omega, "r-", where="post", lw=1.0)
+        axes[0].step(*envelope(t, run.v), "b-", where="post", lw=1.0)
+        axes[1].step(*envelope(t, run.omega), "r-", where="post", lw=1.0)
         if run.reason is not None:
-            stopped = np.array([r != "track" for r in run.reason])
+            # A safety stop is any reason but tracking, the wait for the first pose and the shutdown's zero.
+            stopped = np.array([r not in ("track", "waiting for the first pose", "shutdown") for r in run.reason], dtype=bool)
+            if len(t) > MAX_DRAWN:  # a run is shaded where any of its commands was a stop
+                starts = np.arange(0, len(t), -(-len(t) // MAX_DRAWN))
+                t, stopped = t[starts], np.logical_or.reduceat(stopped, starts)
             for ax in axes:
                 lo, hi = ax.get_ylim()
                 ax.fill_between(t, lo, hi, where=stopped, step="post", color="0.85", lw=0, label="safety stop")
