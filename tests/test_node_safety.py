@@ -85,6 +85,30 @@ def test_a_source_clock_stepped_back_is_followed_again_after_ten_consistent_samp
     assert abs(verdicts[-1].stamp - (wall + 0.01 * (10 + RESYNC_SAMPLES + 4))) < 0.01
 
 
+def test_stamps_that_come_to_lag_past_the_horizon_are_followed_again_after_ten_consistent_samples():
+    # A fresh source (3 ms old) whose stamps then fall behind 5 ms more at
+    # every sample (10 ms apart: still in order). Past the chain's horizon
+    # (0.12 s) the tracker could use none of them.
+    gate = PoseGate(source=SOURCE, max_age=0.12)
+    wall = 1.7e9
+    verdicts = []
+    for k in range(60):
+        lag = 0.003 + 0.005 * max(0, k - 10)
+        verdicts.append(gate.screen(wall + 0.01 * k - lag, 0.0, 0.0, UNIT, wall + 0.01 * k, SOURCE))
+    first_stale = next(k for k in range(60) if 0.003 + 0.005 * max(0, k - 10) > 0.12)
+    assert all(v is not None for v in verdicts[:first_stale])
+    assert all(v is None for v in verdicts[first_stale : first_stale + RESYNC_SAMPLES - 1])
+    assert gate.refused[PoseGate.STALE] >= RESYNC_SAMPLES - 1 and gate.resyncs >= 1  # it keeps falling behind: again later
+    assert any("lag the node's clock by" in e and "resynchronised" in e for e in gate.events)
+    # Corrected to the smallest lag seen from the source: young enough again.
+    back = verdicts[first_stale + RESYNC_SAMPLES - 1]
+    assert back is not None and back.age < 0.12
+    # A source that was never fresh is left to the tracker (its too_old).
+    never = PoseGate(source=SOURCE, max_age=0.12)
+    assert all(never.screen(wall + 0.01 * k - 0.3, 0.0, 0.0, UNIT, wall + 0.01 * k, SOURCE) is not None for k in range(5))
+    assert never.resyncs == 0
+
+
 def test_old_stamps_out_of_order_never_resynchronise():
     # Replayed or reordered samples (stamps before the last, not in a run
     # that keeps pace with the node's clock) stay refused.

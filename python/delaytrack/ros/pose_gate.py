@@ -229,28 +229,41 @@ class PoseGate:
         self._min_lag = min(self._min_lag, max(0.0, wall - stamp))
         return Screened(stamp, x, y, theta, max(0.0, wall - stamp))
 
+    @staticmethod
+    def _run_complete(run: list[tuple[float, float]], stamp: float, lag: float) -> bool:
+        """Adds the sample (``stamp``, ``lag`` = receipt less stamp) to
+        ``run``, which it restarts unless the sample is after the run's last
+        and as far behind the node's clock as its first (within
+        :data:`RESYNC_TOLERANCE`); whether the run now has
+        :data:`RESYNC_SAMPLES` samples."""
+        if run and not (stamp > run[-1][0] and abs(lag - run[0][1]) <= RESYNC_TOLERANCE):
+            run.clear()
+        run.append((stamp, lag))
+        return len(run) >= RESYNC_SAMPLES
+
+    def _resync(self, run: list[tuple[float, float]], delta: float, what: str) -> float:
+        """The source's stamps corrected by ``delta`` more (s) from now on; the
+        run cleared, counted and said (``what``, then the correction)."""
+        self._correction += delta
+        run.clear()
+        self.resyncs += 1
+        self.events.append(
+            f"{what}: resynchronised after {RESYNC_SAMPLES} consistent samples, its stamps corrected by {self._correction:+.6g} s"
+        )
+        return delta
+
     def _behind_last(self, stamp: float, x: float, y: float, theta: float, wall: float) -> Screened | None:
         """A sample stamped before the last accepted one: refused, unless it
         completes a run that shows the source's clock stepped back."""
         assert self._last is not None
         lag = wall - stamp
-        if self._behind and not (stamp > self._behind[-1][0] and abs(lag - self._behind[0][1]) <= RESYNC_TOLERANCE):
-            self._behind.clear()
-        self._behind.append((stamp, lag))
-        if len(self._behind) < RESYNC_SAMPLES:
+        if not self._run_complete(self._behind, stamp, lag):
             self._refuse(self.OLDER, f"{self._last[0] - stamp:.6g} s before it")
             return None
         # From now on the source's stamps read as the node's clock, less the
         # smallest lag of the run (the pose's transport delay).
         delta = min(lag for _, lag in self._behind)
-        step = delta - self._last_lag
-        self._correction += delta
-        self._behind.clear()
-        self.resyncs += 1
-        self.events.append(
-            f"pose source clock stepped back {step:.6g} s: resynchronised after {RESYNC_SAMPLES} consistent samples, "
-            f"its stamps corrected by {self._correction:+.6g} s"
-        )
+        self._resync(self._behind, delta, f"pose source clock stepped back {delta - self._last_lag:.6g} s")
         return self._accept(stamp + delta, x, y, theta, wall)
 
     def _lagging(self, stamp: float, x: float, y: float, theta: float, wall: float) -> Screened | None:
@@ -258,19 +271,10 @@ class PoseGate:
         refused, unless it completes a run that shows the source's clock
         lags (it is then corrected to the smallest lag seen)."""
         lag = wall - stamp
-        if self._stale and not (stamp > self._stale[-1][0] and abs(lag - self._stale[0][1]) <= RESYNC_TOLERANCE):
-            self._stale.clear()
-        self._stale.append((stamp, lag))
-        if len(self._stale) < RESYNC_SAMPLES:
+        if not self._run_complete(self._stale, stamp, lag):
             self._refuse(self.STALE, f"{lag:.6g} s old by its stamp, the chain's horizon is {self.max_age:g} s")
             return None
-        base = self._min_lag if math.isfinite(self._min_lag) else 0.0
-        delta = min(lag for _, lag in self._stale) - base
-        self._correction += delta
-        self._stale.clear()
-        self.resyncs += 1
-        self.events.append(
-            f"pose stamps lag the node's clock by {lag:.6g} s, more than the chain's horizon of {self.max_age:g} s, while poses "
-            f"keep arriving: resynchronised after {RESYNC_SAMPLES} consistent samples, its stamps corrected by {self._correction:+.6g} s"
-        )
+        delta = min(lag for _, lag in self._stale) - self._min_lag
+        horizon = f"more than the chain's horizon of {self.max_age:g} s"
+        self._resync(self._stale, delta, f"pose stamps lag the node's clock by {lag:.6g} s, {horizon}, while poses keep arriving")
         return self._accept(stamp + delta, x, y, theta, wall)
