@@ -178,7 +178,9 @@ def _parser() -> argparse.ArgumentParser:
     smap.add_argument("--stages", type=_count, default=1, metavar="N", help="stages n of the (λ, h̄) map, h = n·h̄ (default 1)")
     smap.add_argument("--delay", type=_positive, metavar="H", help="make a (λ, n) map at this delay h, s, over n = 1..--max-stages")
     smap.add_argument("--max-stages", type=_count, default=20, metavar="N", help="largest n of a (λ, n) map (default 20)")
-    smap.add_argument("--duration", type=_positive, default=20.0, metavar="S", help="length of each run, s (default 20)")
+    smap.add_argument(
+        "--duration", type=_positive, metavar="S", help="length of each run, s (default max(20, 60/λ) per λ, as design --simulate)"
+    )
     smap.add_argument("--step", type=_positive, default=0.005, metavar="S", help="RK4 step, s (default 0.005)")
     smap.add_argument("--tolerance", type=_positive, default=1e-6, help="convergence threshold of the prediction error (default 1e-6)")
     smap.add_argument("--scenario", type=Path, help="base scenario (default: the paper's)")
@@ -315,6 +317,7 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
         metavar="BYTES",
         help="refuse a path sample of more bytes, before decoding it (default 4000000)",
     )
+    node.add_argument("--quiet", action="store_true", help="no status line once a second on stderr (warnings still)")
     node.add_argument(
         "--no-motion-check",
         action="store_true",
@@ -507,6 +510,7 @@ def _node(args: argparse.Namespace) -> int:
             max_path_bytes=args.max_path_bytes,
             max_path_jump=args.max_path_jump,
             motion_check=not args.no_motion_check,
+            quiet=args.quiet,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
         )
@@ -520,20 +524,21 @@ def _node(args: argparse.Namespace) -> int:
 def _check_reference_limits(scenario: Scenario, max_linear: float, max_angular: float) -> None:
     """Refuses a reference whose peak ``vd`` or ``|ωd|`` over the run exceeds
     the node's limits (a robot cannot follow it); warns, one line each, above
-    80 % of one (the law needs room to correct)."""
-    from delaytrack.design import reference_peaks
+    80 % of one (the law needs room to correct), and of a waypoints path that
+    strays from its polyline. The peaks are the core's, as ``simulate`` and
+    ``design`` state them (``Scenario.reference_peaks``)."""
+    from delaytrack.scenario import reference_warnings
 
-    peaks = reference_peaks(scenario, scenario.duration + scenario.delay)
-    for what, peak, at, limit, unit in (
-        ("vd", peaks["peak_v"], peaks["peak_v_at"], max_linear, "m/s"),
-        ("|ωd|", peaks["peak_omega"], peaks["peak_omega_at"], max_angular, "rad/s"),
-    ):
-        where = f"its peak {what} = {peak:.4f} {unit} at t = {at:.3f} s"
+    peaks = scenario.reference_peaks()
+    for name, limit, unit in (("peak_v", max_linear, "m/s"), ("peak_omega", max_angular, "rad/s")):
+        peak, where = peaks[name], f"its {peaks[name + '_text']}"
         if peak > limit:
             raise scenario_error("reference", f"{where} exceeds the node's limit of {limit:g} {unit}; slow the path down")
         if peak > 0.8 * limit:
             share = f"{100 * peak / limit:.0f} % of the node's limit of {limit:g} {unit}"
             print(f"delaytrack: warning: reference: {where} is {share}", file=sys.stderr)
+    for line in reference_warnings(scenario):
+        print(f"delaytrack: warning: {line}", file=sys.stderr)
 
 
 def _sim_robot(args: argparse.Namespace) -> int:
@@ -677,10 +682,20 @@ def _identify(args: argparse.Namespace) -> int:
         basis = "from publication to the poses' receipt"
     print(f"delay d = {result['delay'] * 1e3:.1f} ± {result['delay_stderr'] * 1e3:.1f} ms{lag} ({basis})")
     print(f"residual: {result['residual'] * 1e3:.2f} mm, {result['residual_heading'] * 1e3:.2f} mrad RMS over {result['samples']} poses")
+    n, n_min, periods = result["suggested_stages"], result["n_min"], round(result["suggested_input_delay"] / result["control_period"])
+    if n > n_min:
+        why = (
+            f"more than the design tool's n_min = {n_min} because h̄ = h/n must be a whole number of control periods: "
+            f"the least n >= {n_min} that divides the delay's {periods} periods is {n}"
+        )
+    elif n < n_min:
+        why = f"fewer than the design tool's n_min = {n_min}: h̄ cannot be shorter than one control period; raise the rate"
+    else:
+        why = f"the design tool's n_min = {n_min}"
     print(
         f"suggested: delay.input = {result['suggested_input_delay']:.6g} s (injected {result['injected_delay']:g} s, the delay, "
         f"the pose latency, on the {result['control_period'] * 1e3:.6g} ms control grid), "
-        f"predictor.stages = {result['suggested_stages']} (the design tool's n_min = {result['n_min']})"
+        f"predictor.stages = {n} ({why})"
     )
     return 0
 
@@ -769,7 +784,8 @@ def _stability_map(args: argparse.Namespace) -> int:
         print(f"delaytrack: {e}", file=sys.stderr)
         return 1
     runs = m.converged.size
-    print(f"{runs} runs of {m.duration:g} s in {m.wall_time:.2f} s; {int(m.converged.sum())} converged")
+    span = f"{m.durations.min():g}" if m.durations.min() == m.durations.max() else f"{m.durations.min():g}–{m.durations.max():g}"
+    print(f"{runs} runs of {span} s in {m.wall_time:.2f} s; {int(m.converged.sum())} converged")
     if m.axis == "hbar":
         emp = m.empirical_boundary()
         ok = np.isfinite(emp) & (emp < m.values[-1])

@@ -56,7 +56,9 @@ class Console:
             self._fd: int | None = self._stream.fileno()
         except (OSError, ValueError, AttributeError):
             self._fd = None  # a stream in memory (a test's): written as text
-        self._queue: queue.Queue[str | None] = queue.Queue(maxsize=capacity)
+        #: On a terminal a status line is redrawn in place; elsewhere it is a line of its own.
+        self.tty = self._fd is not None and os.isatty(self._fd)
+        self._queue: queue.Queue[tuple[str, bool] | None] = queue.Queue(maxsize=capacity)
         #: Lines dropped because the queue was full.
         self.dropped = 0
         self._dropped_said = 0
@@ -72,6 +74,12 @@ class Console:
         if self.dropped > self._dropped_said and self._offer(f"{self.dropped - self._dropped_said} console lines dropped (stderr full)"):
             self._dropped_said = self.dropped
         if not self._offer(line):
+            self.dropped += 1
+
+    def status(self, line: str) -> None:
+        """The status line: redrawn in place on a terminal (the next line
+        said replaces it), a line of its own elsewhere; dropped when full."""
+        if not self._offer(line, status=True):
             self.dropped += 1
 
     def limited(self, kind: str, line: str, now: float | None = None) -> bool:
@@ -98,9 +106,9 @@ class Console:
         self._closing.set()  # the writer ends once the queue is empty
         self._thread.join(timeout)
 
-    def _offer(self, line: str) -> bool:
+    def _offer(self, line: str, status: bool = False) -> bool:
         try:
-            self._queue.put_nowait(line)
+            self._queue.put_nowait((line, status))
         except queue.Full:
             return False
         return True
@@ -115,7 +123,12 @@ class Console:
                 continue
             if line is None:
                 return
-            text = f"{self.prefix}{line}\n"
+            said, status = line
+            if self.tty:
+                # Over the status line in place: cleared first; a status line ends without a newline.
+                text = f"\r\x1b[K{self.prefix}{said}" + ("" if status else "\n")
+            else:
+                text = f"{self.prefix}{said}\n"
             try:
                 if self._fd is None:
                     self._stream.write(text)

@@ -120,8 +120,9 @@ from typing import TYPE_CHECKING, Any, cast
 
 from delaytrack.logs import logdata
 from delaytrack.logs.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
-from delaytrack.ros import live_delay, motion_check, msgs, path_source, raw_take
+from delaytrack.ros import graph, live_delay, motion_check, msgs, path_source, raw_take
 from delaytrack.ros.console import Console
+from delaytrack.ros.graph import Graph, did_you_mean
 from delaytrack.ros.motion_check import MotionCheck
 from delaytrack.ros.path_source import PathLimits, PathSource
 from delaytrack.ros.pose_gate import PoseGate, Screened
@@ -203,6 +204,8 @@ class NodeConfig:
     max_path_bytes: int = path_source.MAX_BYTES
     #: A path starting farther from the robot is refused, m.
     max_path_jump: float = path_source.MAX_JUMP
+    #: No status line once a second on stderr (warnings still).
+    quiet: bool = False
     #: Stop when the poses do not move as the commands ask (:mod:`delaytrack.ros.motion_check`);
     #: off for a robot on blocks or a pose that is held still on purpose.
     motion_check: bool = True
@@ -292,6 +295,10 @@ def make_tracker(scenario: Scenario, period: float, timeout: float = 0.5) -> Tra
 RING_SIZE = 4096
 #: The node exits (status 1) when every tick has failed for this long, s.
 FAILING_FOR = 1.0
+#: While no pose has come, the node warns every this many seconds, s.
+WAITING_WARN = 2.0
+#: The status line's RMS tracking error is over this many seconds, s.
+STATUS_RMS_WINDOW = 5.0
 #: An adapted chain that stops the robot within this many seconds of taking
 #: over is undone (:meth:`ControllerNode._revert`), s.
 REVERT_WITHIN = 5.0
@@ -430,6 +437,17 @@ class ControllerNode:
             max_angular_speed=config.max_angular_speed,
             any_source=config.any_path_source,
         )
+        # The console's status line and the warning while no pose comes.
+        self._started = self._next_status = time.monotonic()
+        self._next_waiting_warn = WAITING_WARN
+        self._status_counts = (0, 0, 0)
+        self._errors: collections.deque[tuple[float, float]] = collections.deque(maxlen=round(STATUS_RMS_WINDOW * config.rate) + 1)
+        self._last_total: float | None = None
+        self._pose_type_name = graph.ros_type(self._pose_type.__idl_typename__)
+        try:
+            self.graph: Graph | None = Graph(self._dp)
+        except Exception:  # noqa: BLE001 - a binding without built-in readers: no hints
+            self.graph = None
         #: The live path, read and fitted by a thread of its own (:mod:`delaytrack.ros.path_source`).
         self.paths = PathSource(self._take_path_samples, self._path_context, limits)
         self.log = self._open_log(config) if config.log else None
@@ -756,6 +774,48 @@ class ControllerNode:
             self._delay_tick(arrival)
         if self.log:
             self.log.flush_due()
+        if arrival >= self._next_status:
+            self._next_status = max(self._next_status + 1.0, arrival)
+            self._console_tick(arrival)
+
+    # -- the console ------------------------------------------------------------
+
+    def _console_tick(self, now: float) -> None:
+        """Once a second: the status line (unless ``--quiet``) and, while no
+        pose has come for :data:`WAITING_WARN` s, a warning every
+        :data:`WAITING_WARN` s naming the topic awaited and the pose-like
+        topics the DDS graph holds."""
+        g, s = self.gate, self.stats
+        accepted, refused, commands = g.accepted, sum(g.refused.values()), s.commands
+        last = self._status_counts
+        self._status_counts = (accepted, refused, commands)
+        if self._t0 is None and now - self._started >= self._next_waiting_warn:
+            self._next_waiting_warn += WAITING_WARN
+            hint = ""
+            if self.graph is not None:
+                try:
+                    self.graph.poll()
+                    hint = "; " + did_you_mean(self.config.pose_topic, self._pose_type_name, self.graph.pose_like())
+                except Exception as e:  # noqa: BLE001 - a hint must not stop the node
+                    hint = f"; the DDS graph cannot be read ({type(e).__name__})"
+            self._warn(
+                f"NO POSE for {now - self._started:.0f} s on {self.config.pose_topic} ({self._pose_type_name}){hint}", kind="waiting"
+            )
+        if self.config.quiet:
+            return
+        if self._stopped_for is None:
+            state = "tracking"
+        elif self._stopped_for == WAITING:
+            state = f"waiting for a pose on {self.config.pose_topic}"
+        else:
+            state = f"stopped: {self._stopped_for[:100]}"
+        recent = [e2 for t, e2 in self._errors if t >= now - STATUS_RMS_WINDOW]
+        rms = f"{math.sqrt(sum(recent) / len(recent)) * 1e3:.1f} mm" if recent else "-"
+        delay = f"{self._last_total:.3f} s" if self._last_total is not None else "-"
+        self.console.status(
+            f"{state} | poses {accepted - last[0]}/s, {refused - last[1]} refused/s | commands {commands - last[2]}/s | "
+            f"RMS {STATUS_RMS_WINDOW:g} s {rms} | delay {delay} (h {self.scenario.delay:.3f} s)"
+        )
 
     # -- the live delay estimate ----------------------------------------------
 
@@ -783,6 +843,7 @@ class ControllerNode:
         else:
             self._no_estimate_logged = ""
             self._event(live_delay.estimate_text(result, self.scenario.delay))
+            self._last_total = result.total
             now_ns = time.time_ns()
             stamp = msgs.Time(sec=now_ns // 1_000_000_000, nanosec=now_ns % 1_000_000_000)
             vector = msgs.Vector3(x=result.delay, y=result.delay_stderr, z=result.total)
@@ -981,6 +1042,8 @@ class ControllerNode:
         v = max(-self.config.max_linear_speed, min(self.config.max_linear_speed, v))
         w = max(-self.config.max_angular_speed, min(self.config.max_angular_speed, w))
         self._log_state(t, pose, capture, predicted, wall)
+        e = self.tracker.tracking_error(capture, pose)
+        self._errors.append((arrival, e[0] * e[0] + e[1] * e[1]))
         if self.window is not None:
             # The pose's age at this tick: what the chain's h must cover besides the input delay.
             self.window.add_latency(arrival, arrival - (received - screened.age))
@@ -1055,6 +1118,8 @@ class ControllerNode:
         next_tick = start
         failing_since: float | None = None
         self._event("node up")
+        self._started = time.monotonic()
+        self._next_status = self._started + 1.0
         try:
             while not self.stop_event.is_set():
                 begun = time.monotonic()
@@ -1132,6 +1197,7 @@ class ControllerNode:
     def shutdown(self) -> None:
         """Zero velocity and the log closed (idempotent)."""
         self._queue.clear()
+        self.paths.close()
         if self._estimator is not None:
             self._estimator.close()
         if not self._tracker_summed:
