@@ -91,7 +91,8 @@ def limited_circle(radius: float) -> dt.Scenario:
 
 
 def test_a_reference_over_a_limit_is_refused_and_one_near_it_warns(tmp_path):
-    with pytest.raises(dt.ScenarioError, match=r"^reference: .*peak vd = 0\.3000 m/s at t = .* exceeds robot\.max_linear_speed = 0\.26"):
+    # A circle's vd is constant: the message says so, with no time of its own.
+    with pytest.raises(dt.ScenarioError, match=r"^reference: its vd = 0\.3000 m/s \(constant\) exceeds robot\.max_linear_speed = 0\.26"):
         dt.simulate(limited_circle(0.6))
     with pytest.warns(FeasibilityWarning, match=r"92 % of robot\.max_linear_speed"):
         dt.simulate(limited_circle(0.48))
@@ -176,4 +177,4 @@ def test_the_node_refuses_a_reference_it_cannot_drive(tmp_path):
     p = run("node", "--scenario", str(path), "--duration", "1")
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and "reference: its peak vd = 0.3000 m/s" in lines[0] and "limit of 0.26 m/s" in lines[0], p.stderr
+    assert len(lines) == 1 and "reference: its vd = 0.3000 m/s (constant)" in lines[0] and "limit of 0.26 m/s" in lines[0], p.stderr

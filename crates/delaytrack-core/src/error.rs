@@ -18,8 +18,9 @@ pub struct ConfigError {
 
 impl ConfigError {
     /// Builds an error for `key` with the given explanation (its long
-    /// numbers written with an exponent: a refused `1e300` reads `1e300`,
-    /// not 301 digits; the key as [`shown_key`] writes it).
+    /// numbers written as people write them, to four significant digits:
+    /// `h/n = 0.06667 s`, not `0.06666666666666667`; a refused `1e300` reads
+    /// `1e300`, not 301 digits; the key as [`shown_key`] writes it).
     pub fn new(key: impl Into<String>, problem: impl Into<String>) -> Self {
         Self { key: shown_key(&key.into()), problem: compact_numbers(problem.into()) }
     }
@@ -38,10 +39,11 @@ pub fn shown_key(name: &str) -> String {
 }
 
 /// `text` with every number written in more than 16 characters rewritten
-/// with an exponent: Rust's `{}` writes a double in full positional form
-/// (a refused `1e300` as 301 digits, `1e-300` as 302), which would bury the
-/// message. Both forms read back to the same double. Shorter numbers, and
-/// runs of digits and dots that are not a number, stay as they are.
+/// to four significant digits ([`readable`]): Rust's `{}` writes a double
+/// in full (`1/15` as `0.06666666666666667`, a refused `1e300` as 301
+/// digits), which buries the message. Shorter numbers (the values a file
+/// gave, as it gave them), and runs of digits and dots that are not a
+/// number, stay as they are.
 fn compact_numbers(text: String) -> String {
     let is_part = |c: char| c.is_ascii_digit() || c == '.';
     if !text.split(|c: char| !is_part(c)).any(|run| run.len() > 16) {
@@ -54,7 +56,7 @@ fn compact_numbers(text: String) -> String {
         let run_len = rest[start..].find(|c: char| !is_part(c)).unwrap_or(rest.len() - start);
         let run = &rest[start..start + run_len];
         match run.parse::<f64>() {
-            Ok(v) if run.len() > 16 => out.push_str(&format!("{v:e}")),
+            Ok(v) if run.len() > 16 => out.push_str(&readable(v)),
             _ => out.push_str(run),
         }
         rest = &rest[start + run_len..];
@@ -63,9 +65,46 @@ fn compact_numbers(text: String) -> String {
     out
 }
 
+/// `v` to four significant digits as C's `%.4g` writes it, without its
+/// trailing zeros: positional from 1e-4 to below 1e4 (`0.06667`, `1235`),
+/// else with an exponent (`1.235e5`, `1e300`, `2.5e-20`).
+pub fn readable(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let sci = format!("{v:.3e}");
+    let (mantissa, exp) = sci.split_once('e').unwrap_or((&sci, "0"));
+    let exp: i32 = exp.parse().unwrap_or(0);
+    let trim = |s: &str| if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s.to_string() };
+    if (-4..4).contains(&exp) {
+        trim(&format!("{v:.*}", (3 - exp) as usize))
+    } else {
+        format!("{}e{exp}", trim(mantissa))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn readable_writes_four_significant_digits() {
+        for (v, want) in [
+            (1.0 / 15.0, "0.06667"),
+            (0.1 + 0.2, "0.3"),
+            (1234.6, "1235"),
+            (12346.0, "1.235e4"),
+            (9.99996, "10"),
+            (-0.000123456, "-0.0001235"),
+            (0.0000123456, "1.235e-5"),
+            (1e300, "1e300"),
+            (0.0, "0"),
+        ] {
+            assert_eq!(readable(v), want, "{v:e}");
+        }
+        let e = ConfigError::new("simulation.step", format!("does not divide h/n = {} s", 0.2 / 3.0));
+        assert_eq!(e.problem, "does not divide h/n = 0.06667 s");
+    }
 
     #[test]
     fn long_numbers_in_a_message_get_an_exponent() {

@@ -51,7 +51,7 @@ pub use control::{CommandLimits, ErrorDefinition, TrackingLaw};
 pub use error::{ConfigError, SimError};
 pub use plant::{Drive, PlantSpec};
 pub use predictor::{InitialPrediction, NoPredictor, Past, Predictor, PredictorKind, SubpredictorChain};
-pub use reference::{Circle, Joined, Lemniscate, RefPoint, Reference, ReferenceSpec, Samples, WaypointOptions, Waypoints};
+pub use reference::{Circle, Joined, Lemniscate, Peak, RefPoint, Reference, ReferenceSpec, Samples, WaypointOptions, Waypoints};
 pub use sampled::SampledRun;
 pub use scenario::{reference_of_section, DeploySpec, SimulationMode, Timestamps, ValidScenario, PAPER_TOML};
 pub use scenario::{simulate, PredictorSpec, Scenario};

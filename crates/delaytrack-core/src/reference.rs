@@ -579,9 +579,19 @@ impl ReferenceSpec {
     }
 
     /// The largest `vd` and `|ωd|` over `[t0, t1]`, sampled every `dt` s,
-    /// with the times they occur: `((v, t_v), (ω, t_ω))`.
+    /// with the times they occur: `((v, t_v), (ω, t_ω))` ([`Self::peak_report`]).
     pub fn peaks(&self, t0: f64, t1: f64, dt: f64) -> ((f64, f64), (f64, f64)) {
-        let mut best = ((0.0f64, t0), (0.0f64, t0));
+        let (v, w) = self.peak_report(t0, t1, dt);
+        ((v.value, v.at), (w.value, w.at))
+    }
+
+    /// The largest `vd` and `|ωd|` over `[t0, t1]`, sampled every `dt` s:
+    /// each with the first time the path comes within rounding
+    /// ([`PEAK_ROUNDING`]) of it, and whether it holds that value over the
+    /// whole span (a circle's `vd`: "constant", no time of its own).
+    pub fn peak_report(&self, t0: f64, t1: f64, dt: f64) -> (Peak, Peak) {
+        let mut v = PeakTally::new(t0);
+        let mut w = PeakTally::new(t0);
         let steps = ((t1 - t0) / dt).ceil().max(0.0) as usize;
         let mut block = vec![RefPoint::default(); 256];
         let mut k = 0;
@@ -591,16 +601,74 @@ impl ReferenceSpec {
             self.sample(start, dt, &mut block[..len]);
             for (i, r) in block[..len].iter().enumerate() {
                 let t = start + i as f64 * dt;
-                if r.v > best.0 .0 {
-                    best.0 = (r.v, t);
-                }
-                if r.omega.abs() > best.1 .0 {
-                    best.1 = (r.omega.abs(), t);
-                }
+                v.add(r.v, t);
+                w.add(r.omega.abs(), t);
             }
             k += len;
         }
-        best
+        (v.peak(), w.peak())
+    }
+}
+
+/// Two samples of a peak closer than this, relative to it, are the same
+/// value (rounding: a circle's `vd` wobbles by ~1e-16 of itself).
+pub const PEAK_ROUNDING: f64 = 1e-9;
+
+/// A peak of `vd` or `|ωd|` over a span ([`ReferenceSpec::peak_report`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    /// The largest value, m/s or rad/s.
+    pub value: f64,
+    /// The first time the path comes within rounding of it, s.
+    pub at: f64,
+    /// The path holds it over the whole span, within rounding.
+    pub constant: bool,
+}
+
+impl Peak {
+    /// The peak in words, as every message writes it: `peak vd = 0.3000
+    /// m/s at t = 1.250 s`, or `vd = 0.4000 m/s (constant)` for one the
+    /// path holds throughout.
+    pub fn describe(&self, what: &str, unit: &str) -> String {
+        if self.constant {
+            format!("{what} = {:.4} {unit} (constant)", self.value)
+        } else {
+            format!("peak {what} = {:.4} {unit} at t = {:.3} s", self.value, self.at)
+        }
+    }
+}
+
+/// A running peak: the largest value, the time and value of the sample
+/// that set it (later samples within rounding of that one keep its time),
+/// the smallest value (for "constant").
+struct PeakTally {
+    best: f64,
+    at: f64,
+    at_value: f64,
+    least: f64,
+}
+
+impl PeakTally {
+    fn new(t0: f64) -> Self {
+        Self { best: 0.0, at: t0, at_value: 0.0, least: f64::INFINITY }
+    }
+
+    fn add(&mut self, x: f64, t: f64) {
+        if x > self.best {
+            if x - self.at_value > PEAK_ROUNDING * x {
+                self.at = t;
+                self.at_value = x;
+            }
+            self.best = x;
+        }
+        if x < self.least {
+            self.least = x;
+        }
+    }
+
+    fn peak(&self) -> Peak {
+        let constant = self.best > 0.0 && self.best - self.least <= PEAK_ROUNDING * self.best;
+        Peak { value: self.best, at: self.at, constant }
     }
 }
 

@@ -25,6 +25,7 @@ use crate::trajectory::{Field, Recorder, Table, TableRecorder, Trajectory};
 // The scenario's path and predictor kinds live with the paths and the
 // predictors; here too, as the scenario's fields use them.
 pub use crate::predictor::PredictorKind;
+use crate::reference::Peak;
 pub use crate::reference::ReferenceSpec;
 
 /// `[predictor]`.
@@ -184,30 +185,36 @@ impl Scenario {
         if linear.is_none() && angular.is_none() {
             return Ok(Vec::new());
         }
-        // The run's span, or the path's own where it is shorter (one lap of
-        // a path that repeats: later laps have the same peaks), sampled at
-        // most FEASIBILITY_SAMPLES times, so that the check's work is
-        // bounded whatever the duration.
-        let horizon = (self.duration + self.delay).min(self.reference.horizon().max(FEASIBILITY_STEP));
-        let dt = FEASIBILITY_STEP.min(horizon / 16.0).max(horizon / FEASIBILITY_SAMPLES);
-        let ((v, tv), (w, tw)) = self.reference.peaks(0.0, horizon, dt);
+        let (_, v, w) = self.reference_peaks();
         let mut warnings = Vec::new();
-        for (peak, at, lim, what, unit) in [(v, tv, linear, "vd", "m/s"), (w, tw, angular, "|ωd|", "rad/s")] {
+        for (peak, lim, what, unit) in [(v, linear, "vd", "m/s"), (w, angular, "|ωd|", "rad/s")] {
             let Some((lim, key)) = lim else { continue };
-            if peak > lim {
-                return Err(ConfigError::new(
-                    "reference",
-                    format!("its peak {what} = {peak:.4} {unit} at t = {at:.3} s exceeds {key} = {lim} {unit}; slow the path down"),
-                ));
+            let said = peak.describe(what, unit);
+            if peak.value > lim {
+                return Err(ConfigError::new("reference", format!("its {said} exceeds {key} = {lim} {unit}; slow the path down")));
             }
-            if peak > FEASIBILITY_MARGIN * lim {
+            if peak.value > FEASIBILITY_MARGIN * lim {
                 warnings.push(format!(
-                    "reference: its peak {what} = {peak:.4} {unit} at t = {at:.3} s is {:.0} % of {key} = {lim} {unit}; the law has little room to correct",
-                    100.0 * peak / lim
+                    "reference: its {said} is {:.0} % of {key} = {lim} {unit}; the law has little room to correct",
+                    100.0 * peak.value / lim
                 ));
             }
         }
         Ok(warnings)
+    }
+
+    /// The reference's peak `vd` and `|ωd|` over the run as every check
+    /// states them (this one computation: [`Scenario::feasibility`], the
+    /// design tool, the node's check of its scenario): `(span, vd, |ωd|)`.
+    /// The span is the run's, `[0, duration + h]`, or the path's own where
+    /// that is shorter (one lap of a path that repeats: later laps have the
+    /// same peaks), sampled every 5 ms and at most 2·10⁶ times, so that the work is bounded whatever
+    /// the duration.
+    pub fn reference_peaks(&self) -> (f64, Peak, Peak) {
+        let horizon = (self.duration + self.delay).min(self.reference.horizon().max(FEASIBILITY_STEP));
+        let dt = FEASIBILITY_STEP.min(horizon / 16.0).max(horizon / FEASIBILITY_SAMPLES);
+        let (v, w) = self.reference.peak_report(0.0, horizon, dt);
+        (horizon, v, w)
     }
 
     /// [`Scenario::validate`], with the tracker a sampled scenario's check

@@ -102,6 +102,26 @@ impl PyScenario {
         cfg(py, self.inner.feasibility().map(<[String]>::to_vec))
     }
 
+    /// The reference's peak `vd` and `|ωd|` over the run, as the core's
+    /// check of it computes them (the one computation; the span is the
+    /// run's, or one lap of a path that repeats): a dict of `horizon` (s),
+    /// `peak_v` (m/s), `peak_v_at` (s, the first time within rounding),
+    /// `peak_v_constant` (held over the whole span), `peak_v_text` (the
+    /// peak in the checks' words), and the same for `peak_omega` (`|ωd|`,
+    /// rad/s).
+    fn reference_peaks<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let (horizon, v, w) = py.detach(|| self.scenario().reference_peaks());
+        let d = PyDict::new(py);
+        d.set_item("horizon", horizon)?;
+        for (name, what, unit, p) in [("peak_v", "vd", "m/s", v), ("peak_omega", "|ωd|", "rad/s", w)] {
+            d.set_item(name, p.value)?;
+            d.set_item(format!("{name}_at"), p.at)?;
+            d.set_item(format!("{name}_constant"), p.constant)?;
+            d.set_item(format!("{name}_text"), p.describe(what, unit))?;
+        }
+        Ok(d)
+    }
+
     fn __repr__(&self) -> String {
         format!("Scenario(name={:?})", self.scenario().name)
     }

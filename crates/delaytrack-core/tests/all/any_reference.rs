@@ -266,10 +266,31 @@ fn a_reference_over_a_limit_is_refused_and_one_near_it_warned_of() {
     };
     let over = with(0.6).feasibility().unwrap_err();
     assert_eq!(over.key, "reference");
-    assert!(over.problem.contains("peak vd = 0.3000 m/s") && over.problem.contains("robot.max_linear_speed = 0.26"), "{}", over.problem);
+    // A circle's vd is constant: no time of its own.
+    assert!(
+        over.problem.contains("its vd = 0.3000 m/s (constant)") && over.problem.contains("robot.max_linear_speed = 0.26"),
+        "{}",
+        over.problem
+    );
     assert!(with(0.6).simulate().is_err());
     let near = with(0.48);
     assert_eq!(near.feasibility().unwrap().len(), 1);
     assert!(near.feasibility().unwrap()[0].contains("92 %"), "{:?}", near.feasibility());
     assert!(with(0.2).feasibility().unwrap().is_empty());
+}
+
+#[test]
+fn a_peak_is_constant_or_timed_where_the_path_first_reaches_it() {
+    use delaytrack_core::{Circle, Lemniscate};
+    // A circle holds vd = R·|rate| = 0.4 m/s and |ωd| = 0.5 rad/s throughout.
+    let circle = ReferenceSpec::Circle(Circle { center: [0.0, 0.0], radius: 0.8, rate: 0.5, phase: 0.0 });
+    let (v, w) = circle.peak_report(0.0, 20.0, 0.005);
+    assert!(v.constant && w.constant && v.at == 0.0, "{v:?} {w:?}");
+    assert_eq!(v.describe("vd", "m/s"), "vd = 0.4000 m/s (constant)");
+    // The paper's lemniscate: vd = p·√(A² sin² pt + 4B² cos² 2pt) peaks at
+    // t = 10 s (pt = π/2), first of the lap's two peaks (t = 10 s, 30 s).
+    let lemniscate = ReferenceSpec::Lemniscate(Lemniscate::PAPER);
+    let (v, _) = lemniscate.peak_report(0.0, 40.0, 0.005);
+    assert!(!v.constant && (v.at - 10.0).abs() < 1e-9, "{v:?}");
+    assert_eq!(v.describe("vd", "m/s"), "peak vd = 0.1670 m/s at t = 10.000 s");
 }
