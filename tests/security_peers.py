@@ -101,29 +101,31 @@ def flood(seconds: float, rate: float) -> dict:
         header=msgs.Header(frame_id="map"), poses=[msgs.PoseStamped(pose=msgs.Pose(position=msgs.Point(x=float(i)))) for i in range(3)]
     )
     turn = msgs.Twist(linear=msgs.Vector3(x=0.26), angular=msgs.Vector3(z=1.82))
-    period = 1.0 / rate
+    # Written in bursts of 10 ms (RATE/100 samples of each), so the flooder
+    # wakes 100 times a second, not RATE: the same rate for less of the CPU
+    # the node and the robot share with it.
+    burst = max(1, round(rate / 100))
     t0 = time.monotonic()
     k = 0
-    while (now := time.monotonic()) < t0 + seconds:
-        stamp = msgs.Time.from_seconds(time.time())
-        pose = msgs.PoseStamped(
-            header=msgs.Header(stamp=stamp, frame_id="map"),
-            pose=msgs.Pose(position=msgs.Point(x=2.0 + 0.1 * math.sin(k / 50), y=-1.0), orientation=msgs.quaternion_from_yaw(0.3)),
-        )
-        for name, message in (("pose", pose), ("path", path), ("cmd_vel", turn)):
-            w = writers[name]
-            if w is not None:
-                w.write(message)
-                written[name] += 1
-        if k % 50 == 0:
-            for name, r in readers.items():
-                if r is not None:
-                    received[name] += sum(1 for s in r.take(N=256) if type(s).__name__ != "InvalidSample" and s != turn)
-        k += 1
-        delay = t0 + k * period - time.monotonic()
+    while time.monotonic() < t0 + seconds:
+        for _ in range(burst):
+            stamp = msgs.Time.from_seconds(time.time())
+            pose = msgs.PoseStamped(
+                header=msgs.Header(stamp=stamp, frame_id="map"),
+                pose=msgs.Pose(position=msgs.Point(x=2.0 + 0.1 * math.sin(k / 50), y=-1.0), orientation=msgs.quaternion_from_yaw(0.3)),
+            )
+            for name, message in (("pose", pose), ("path", path), ("cmd_vel", turn)):
+                w = writers[name]
+                if w is not None:
+                    w.write(message)
+                    written[name] += 1
+            k += 1
+        for name, r in readers.items():
+            if r is not None:
+                received[name] += sum(1 for s in r.take(N=256) if type(s).__name__ != "InvalidSample" and s != turn)
+        delay = t0 + k / rate - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        del now
     report.update(written=written, received=received, seconds=time.monotonic() - t0)
     return report
 

@@ -36,6 +36,11 @@ PEERS = [str(ROOT / "tests" / "security_peers.py")]
 PY11 = str(ROOT / ".venv" / "bin" / "python")
 START = "0.7,0.0,1.5707963267948966"
 #: Node run length, s, and the window its RMS is taken over (the last seconds).
+#: Two runs of this loop side by side, secured or not, differ in that RMS by
+#: 0.01 to 0.9 mm on this 2-core host (22 pairs: the node's ticks against the
+#: robot's 100 Hz steps and the 0.01 grid of its commands, under the host's
+#: load); a longer run or window does not narrow it (20 s and 10 s: 0.15 to
+#: 0.6 mm), nor a slower path.
 RUN, WINDOW = 12.0, 6.0
 
 # Not a skip: this file is collected only for the secure stack, and must fail loudly elsewhere.
@@ -76,14 +81,15 @@ def peer_report(proc: subprocess.Popen, timeout: float) -> tuple[dict, str]:
 
 class Run:
     """A sim-robot and the node on one domain (secured with ``store``, or
-    not), as tests/test_ros.py starts them: the robot first, the node
-    logging for RUN s."""
+    not), as tests/test_ros.py starts them: the robot first, the node with
+    0.12 s of delay injected, logging for RUN s."""
 
     def __init__(self, tmp: Path, domain: int, store: Path | None):
         self.log = tmp / f"run{domain}.mcap"
         self.domain, self.store = domain, store
         robot_args = ["sim-robot", "--initial-pose", START, "--duration", str(RUN + 5)]
-        node_args = ["node", "--scenario", str(SCENARIO), "--rate", "50", "--duration", str(RUN), "--log", str(self.log)]
+        node_args = ["node", "--scenario", str(SCENARIO), "--rate", "50", "--inject-delay", "0.12", "--duration", str(RUN)]
+        node_args += ["--log", str(self.log)]
         if store is not None:
             robot_args += ["--security-enclave", "/delaytrack/sim_robot"]
             node_args += ["--security-enclave", "/delaytrack/node"]
@@ -174,6 +180,7 @@ def test_an_authenticated_robot_is_tracked_as_an_unsecured_one(tmp_path):
     plain.finish()
     secure.finish()
     rms_plain, rms_secure = plain.rms(), secure.rms()
+    print(f"RMS over the last {WINDOW:g} s: secured {rms_secure * 1e3:.3f} mm, unsecured {rms_plain * 1e3:.3f} mm")
     assert rms_secure < 0.01 and rms_plain < 0.01, (rms_plain, rms_secure)
     assert abs(rms_secure - rms_plain) < 0.0005, f"RMS secured {rms_secure * 1e3:.3f} mm, unsecured {rms_plain * 1e3:.3f} mm"
     s = summary(secure.stdout)
@@ -200,7 +207,12 @@ def test_an_unauthenticated_flood_of_poses_paths_and_cmd_vel_changes_nothing(tmp
     # The robot obeyed the node alone (the flood's 15,000 turns never reached it).
     assert robot_commands(robot_out) <= robot_commands(clean.robot_stdout) + 100
     rms_clean, rms_flood = clean.rms(), flooded.rms()
-    assert abs(rms_flood - rms_clean) < 0.0005, f"RMS flooded {rms_flood * 1e3:.3f} mm, clean {rms_clean * 1e3:.3f} mm"
+    print(f"RMS over the last {WINDOW:g} s: flooded {rms_flood * 1e3:.3f} mm, clean {rms_clean * 1e3:.3f} mm")
+    # Within 1 mm: with the flooder's CPU on this 2-core host besides the two
+    # pairs, the difference measured -0.70 to +0.90 mm over 12 runs, the clean
+    # run the worse in 8: the spread of two runs, not the flood reaching the
+    # loop, which the counts above check exactly.
+    assert abs(rms_flood - rms_clean) < 0.001, f"RMS flooded {rms_flood * 1e3:.3f} mm, clean {rms_clean * 1e3:.3f} mm"
 
 
 def intruder_run(tmp_path: Path, store: Path, domain: int, intruder_env: dict[str, str]) -> tuple[dict, str, dict, float]:
