@@ -449,6 +449,32 @@ def test_a_corrupt_chunk_takes_back_what_it_delivered(tmp_path: Path) -> None:
     assert sorted(f.name for f in (tmp_path / "csv").iterdir()) == ["cmd_vel.csv"]
 
 
+def test_extreme_values_read_without_a_crash(tmp_path: Path) -> None:
+    # Log times are u64 (up to 2^64 − 1 ns); a JSON integer may be too
+    # large for a float. Neither may take a reader down with an OverflowError.
+    top = 2**64 - 1
+    records = h.message(1, 0, top - 1, h.twist(0.1, 0.0)) + h.message(2, 0, top, h.pose_stamped(h.T0, 1.0, 2.0))
+    log = tmp_path / "late.mcap"
+    log.write_bytes(h.preamble() + h.chunk(records, top - 1, top) + h.closing())
+    run = logdata.load_run(log)
+    assert run.cmd_t.tolist() == [(top - 1) * 1e-9] and run.x.tolist() == [1.0]
+    written, _, _ = logdata.export_csv(log, tmp_path / "csv")
+    assert sorted(rows for _, rows in written) == [1, 1]
+    import json
+
+    def pose(k: int) -> bytes:
+        x = 10**400 if k == 5 else 0.001 * k
+        return json.dumps({"t": k * 0.01, "stamp": k * 0.01, "x": x, "y": 0.0, "theta": 0.0, "valid": True}).encode()
+
+    old = tmp_path / "old.mcap"
+    head = h.MAGIC + h.header("", "delaytrack") + h.channel(1, 0, "/pose", "json")
+    old.write_bytes(head + h.chunk(b"".join(h.message(1, k, h.T0 + k, pose(k)) for k in range(20)), h.T0, h.T0 + 19) + h.closing())
+    run = logdata.load_run(old)
+    assert run.kind == "json" and run.x[5] == np.inf and len(run.x) == 20
+    p = cli("identify", str(old))
+    assert one_line(p), p.stderr
+
+
 def test_a_budget_is_a_value_of_its_own() -> None:
     b = dataclasses.replace(walker.DEFAULT_BUDGET, messages=7)
     assert b.messages == 7 and walker.DEFAULT_BUDGET.messages == 5_000_000

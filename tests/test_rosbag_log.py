@@ -117,7 +117,10 @@ def test_the_run_holds_every_command_with_its_reason_and_the_reference_on_the_no
     stopped = np.array([r != "track" for r in run.reason])
     assert np.all(run.v[stopped] == 0.0) and np.any(run.v[~stopped] != 0.0)
     texts = [e for _, e in run.events]
-    assert texts[-1] == "shutdown" and "start: first valid pose" in texts and any(e.startswith("stop: no pose") for e in texts)
+    # The stop is for want of poses: "no pose for 0.2 s", or "the tracker
+    # accepted no pose for 0.2 s" when the last poses came but were not taken.
+    assert texts[-1] == "shutdown" and "start: first valid pose" in texts
+    assert any(e.startswith("stop: ") and "no pose for" in e for e in texts), texts
     # The reference is the scenario's lemniscate at each tick's time on the
     # node's clock, recovered from the stamps to the last digit.
     scenario = load_scenario(SCENARIO)

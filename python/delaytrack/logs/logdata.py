@@ -31,6 +31,7 @@ from __future__ import annotations
 import collections
 import csv
 import io
+import math
 import os
 import stat
 import tempfile
@@ -287,7 +288,7 @@ class _Columns:
     __slots__ = ("t", "order", "stamp", "width", "flat")
 
     def __init__(self, width: int):
-        self.t = array("q")
+        self.t = array("Q")  # log times are u64
         self.order = array("q")
         self.stamp = array("q")
         """Header stamps (ns), exactly, for the topics that have them."""
@@ -301,10 +302,10 @@ class _Columns:
     def truncate(self, n: int) -> None:
         del self.t[n:], self.order[n:], self.stamp[n:], self.flat[n * self.width :]
 
-    def sorted(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], list[FloatArray]]:
+    def sorted(self) -> tuple[npt.NDArray[np.uint64], npt.NDArray[np.int64], list[FloatArray]]:
         """The columns in log-time order (messages of equal log time in the
         order of the file, as a stable sort of the file's order gives)."""
-        t = _ints(self.t)
+        t = _uints(self.t)
         flat = np.frombuffer(self.flat, dtype=np.float64) if len(self.flat) else np.zeros(0)
         rows = flat.reshape(-1, self.width)
         if self.in_order():
@@ -316,18 +317,22 @@ class _Columns:
         return t[order], _ints(self.order)[order], [rows[:, k].copy() for k in range(self.width)]
 
     def in_order(self) -> bool:
-        t = _ints(self.t)
+        t = _uints(self.t)
         return bool(np.all(t[1:] >= t[:-1]))
 
     def sorted_stamps(self) -> npt.NDArray[np.int64]:
         """The header stamps (ns) in the order of :meth:`sorted`."""
         if self.in_order():
             return _ints(self.stamp)
-        return _ints(self.stamp)[np.argsort(_ints(self.t), kind="stable")]
+        return _ints(self.stamp)[np.argsort(_uints(self.t), kind="stable")]
 
 
 def _ints(a: array[int]) -> npt.NDArray[np.int64]:
     return np.frombuffer(a, dtype=np.int64) if len(a) else np.zeros(0, dtype=np.int64)
+
+
+def _uints(a: array[int]) -> npt.NDArray[np.uint64]:
+    return np.frombuffer(a, dtype=np.uint64) if len(a) else np.zeros(0, dtype=np.uint64)
 
 
 class _Collector:
@@ -444,16 +449,16 @@ def _wanted(pose_topic: str | None, cmd_topic: str | None, types: tuple[str, ...
     return want
 
 
-def _seconds(ns: npt.NDArray[np.int64]) -> FloatArray:
+def _seconds(ns: npt.NDArray[np.uint64] | npt.NDArray[np.int64]) -> FloatArray:
     """Times in ns as seconds."""
     return np.asarray(ns, dtype=np.float64) * 1e-9
 
 
-def _series(c: _Columns | None) -> tuple[Series, npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+def _series(c: _Columns | None) -> tuple[Series, npt.NDArray[np.uint64], npt.NDArray[np.int64]]:
     """A pose topic's columns as a :class:`Series`, with each pose's log
     time and header stamp in ns."""
     if c is None or not len(c):
-        return Series(), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return Series(), np.zeros(0, dtype=np.uint64), np.zeros(0, dtype=np.int64)
     t, _, (stamp, x, y, th) = c.sorted()
     return Series(_seconds(t), stamp, x, y, th), t, c.sorted_stamps()
 
@@ -500,7 +505,7 @@ def _from_bag(
     if cmds is not None and len(cmds):
         ct, corder, (v, w) = cmds.sorted()
     else:
-        ct, corder, v, w = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+        ct, corder, v, w = np.zeros(0, dtype=np.uint64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
     run.cmd_t, run.v, run.omega = _seconds(ct), v, w
     origin_ns: int | None = None
     events: list[tuple[int, int, str]] = []
@@ -518,7 +523,7 @@ def _from_bag(
     if ours:
         rs = sorted((r for r in got.reasons if r[3] == NODE_NAME), key=lambda r: r[0])
         if rs and len(ct):
-            rt = np.array([r[0] for r in rs], dtype=np.int64)
+            rt = np.array([r[0] for r in rs], dtype=np.uint64)
             ro = np.array([r[1] for r in rs], dtype=np.int64)
             # The reason lines before each command: log time first, then file order.
             keys_t = np.concatenate([rt, ct])
@@ -578,6 +583,15 @@ _JSON_COLUMNS = {
 """The numbers :func:`load_run` takes from an old JSON log's channels."""
 
 
+def _number(v: Any) -> float:
+    """A JSON number as a float; an integer too large for one as ±inf
+    (which the tools refuse as not finite), never an OverflowError."""
+    try:
+        return float(v)
+    except OverflowError:
+        return math.inf if v > 0 else -math.inf
+
+
 class _JsonCollector:
     """The :class:`delaytrack.logs.log.LogSink` behind :func:`load_run` for
     an old JSON log: each channel's numbers in one growing array, the
@@ -597,7 +611,7 @@ class _JsonCollector:
     def add(self, topic: str, msg: dict[str, Any]) -> None:
         columns = _JSON_COLUMNS.get(topic)
         if columns is not None:
-            self.flat[topic].extend([float(msg[k]) for k in columns])
+            self.flat[topic].extend([_number(msg[k]) for k in columns])
             if topic == "/cmd_vel":
                 reason = str(msg["reason"])
                 self.reasons.append(self.names.setdefault(reason, reason))
@@ -608,10 +622,11 @@ class _JsonCollector:
                 raise walker.OverBudget(
                     0, "path_poses", f"{self.path}: a /reference_path of over {self.budget.path_poses} points, the budget of a path"
                 )
-            self.paths.append((float(msg["t"]), np.array(msg["x"], dtype=float), np.array(msg["y"], dtype=float)))
+            xs = np.array([_number(v) for v in msg["x"]], dtype=float)
+            self.paths.append((_number(msg["t"]), xs, np.array([_number(v) for v in msg["y"]], dtype=float)))
         elif topic == "/event":
             if len(self.events) < MAX_EVENTS:
-                self.events.append((float(msg["t"]), str(msg["message"])))
+                self.events.append((_number(msg["t"]), str(msg["message"])))
             else:
                 self.dropped_events += 1
 
@@ -788,7 +803,7 @@ class _Spool:
         self.names: tuple[str, ...] | None = None
         """The fixed-shape columns (after ``t``) this topic's rows have had."""
         self.starts = array("q")
-        self.times = array("q")
+        self.times = array("Q")
         self.widths = array("q")
         self.pos = 0
 
@@ -851,7 +866,7 @@ class _Spool:
         into.write(_csv_line(list(self.columns)))
         width = len(self.columns)
         n = len(self.starts)
-        order = np.argsort(np.frombuffer(self.times, dtype=np.int64), kind="stable") if n else np.zeros(0, dtype=np.int64)
+        order = np.argsort(np.frombuffer(self.times, dtype=np.uint64), kind="stable") if n else np.zeros(0, dtype=np.int64)
         in_order = bool(np.all(order == np.arange(n)))
         ends = list(self.starts[1:]) + [self.pos]
         self.file.seek(0)

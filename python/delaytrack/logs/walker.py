@@ -612,7 +612,7 @@ class Walker:
                     met(cid, seq, where)
                     d = due.get(cid)
                     if d is None:
-                        d = due[cid] = (array("q"), array("q"))
+                        d = due[cid] = (array("Q"), array("q"))  # log times are u64
                     d[0].append(log_time)
                     d[1].append(start - 9)
                     if lo is None or log_time < lo:
@@ -652,7 +652,7 @@ class Walker:
         n = b.u32()
         if n % 16:
             raise Corrupt(offset, "MessageIndex entries are not 16 bytes each")
-        due = self.index_due.get(cid, (array("q"), array("q")))
+        due = self.index_due.get(cid, (array("Q"), array("q")))
         if n // 16 != len(due[0]):
             raise Corrupt(offset, f"MessageIndex for channel {cid} does not describe the chunk before it")
         entries = [(b.u64(), b.u64()) for _ in range(n // 16)]
