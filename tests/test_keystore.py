@@ -185,7 +185,9 @@ def test_the_roles_topics_are_those_of_the_node_and_sim_robot_configs():
 
 def endpoints_of(participant, watcher, wait: float = 8.0) -> tuple[set[str], set[str]]:
     """The topics of ``participant``'s writers and readers, as another
-    participant discovers them (DCPSPublication, DCPSSubscription)."""
+    participant discovers them (DCPSPublication, DCPSSubscription); its
+    readers of the built-in topics (``DCPS*``, local to the process, which
+    no permissions govern) left out."""
     from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication, BuiltinTopicDcpsSubscription
 
     pubs = BuiltinDataReader(watcher, BuiltinTopicDcpsPublication)
@@ -203,7 +205,7 @@ def endpoints_of(participant, watcher, wait: float = 8.0) -> tuple[set[str], set
             read |= {s.topic_name for s in subs.take(N=100) if s.participant_key == key}
             break
         time.sleep(0.05)
-    return written, read
+    return written, {t for t in read if not t.startswith("DCPS")}
 
 
 def test_the_roles_grant_exactly_the_topics_the_node_and_sim_robot_open(monkeypatch):
