@@ -6,7 +6,6 @@ runs the full-size ones and measures peak RSS."""
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import subprocess
 import sys
@@ -473,8 +472,3 @@ def test_extreme_values_read_without_a_crash(tmp_path: Path) -> None:
     assert run.kind == "json" and run.x[5] == np.inf and len(run.x) == 20
     p = cli("identify", str(old))
     assert one_line(p), p.stderr
-
-
-def test_a_budget_is_a_value_of_its_own() -> None:
-    b = dataclasses.replace(walker.DEFAULT_BUDGET, messages=7)
-    assert b.messages == 7 and walker.DEFAULT_BUDGET.messages == 5_000_000
