@@ -319,6 +319,12 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
     node.add_argument("--quiet", action="store_true", help="no status line once a second on stderr (warnings still)")
     node.add_argument(
+        "--ros-distro",
+        choices=("jazzy", "humble"),
+        default="jazzy",
+        help="the ROS 2 graph layout to publish (ros_discovery_info): jazzy (Iron on, default) or humble",
+    )
+    node.add_argument(
         "--no-motion-check",
         action="store_true",
         help="do not stop when the poses do not move as the commands ask (a robot on blocks, a pose held still)",
@@ -511,6 +517,7 @@ def _node(args: argparse.Namespace) -> int:
             max_path_jump=args.max_path_jump,
             motion_check=not args.no_motion_check,
             quiet=args.quiet,
+            ros_distro=args.ros_distro,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
         )

@@ -50,15 +50,21 @@ import numpy as np
 
 from delaytrack import _core
 from delaytrack.progress import Progress, bar
-from delaytrack.scenario import Scenario, ScenarioError, as_scenario, paper_scenario, scenario_error
+from delaytrack.scenario import (
+    OVERSHOOT_TOLERANCE,
+    Scenario,
+    ScenarioError,
+    as_scenario,
+    paper_scenario,
+    scenario_error,
+    waypoint_overshoot,
+)
 
 if TYPE_CHECKING:
-    from matplotlib.figure import Figure
-
     from delaytrack._core import _BatchSummaries, _Theorem1
 
 DEFAULT_DURATION = 20.0
-"""Length of each simulated run, s."""
+"""The shortest simulated run, s (:func:`run_duration`)."""
 DEFAULT_STEP = 0.005
 """RK4 step of the simulated runs, s (every h̄ of a map is a multiple of it)."""
 DEFAULT_TOLERANCE = 1e-6
@@ -97,13 +103,24 @@ def _base(scenario: Scenario | str | Path | None) -> Scenario:
     return s
 
 
+def run_duration(lam: Any) -> Any:
+    """The length (s) of a simulated run whose smallest predictor gain is
+    ``lam`` (1/s; a number or an array): ``max(20, 60/λ)``. The prediction
+    error falls as ``exp(−λ t)`` at best, so it needs ``ln(10⁶)/λ ≈ 14/λ`` s to
+    reach the default tolerance of 10⁻⁶, and more near the stability
+    boundary, where it decays slowly; 60/λ leaves room for that. The one
+    rule of :func:`design` and :func:`stability_map` (per row of λ), and so
+    of ``delaytrack design`` and ``delaytrack stability-map``."""
+    return np.maximum(DEFAULT_DURATION, 60.0 / np.asarray(lam, dtype=float)) if np.ndim(lam) else max(DEFAULT_DURATION, 60.0 / lam)
+
+
 def _stage_step(hbar: np.ndarray, step: float) -> np.ndarray:
     """The largest step ≤ ``step`` that divides each ``h̄`` into whole steps."""
     return hbar / np.maximum(1, np.ceil(hbar / step * (1 - 1e-12)))
 
 
-def _whole_duration(duration: float, steps: np.ndarray) -> np.ndarray:
-    """``duration`` rounded up to a whole number of each run's step."""
+def _whole_duration(duration: float | np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """``duration`` (one, or one per run) rounded up to a whole number of each run's step."""
     return steps * np.ceil(duration / steps * (1 - 1e-12))
 
 
@@ -147,12 +164,11 @@ class DesignReport:
         How the empirical bound was found, and whether the full chain with
         ``n_min`` stages converged at ``h``.
     reference : dict or None
-        The reference against the robot's limits over the horizon:
-        ``peak_v`` (m/s) and ``peak_v_at`` (s), ``peak_omega`` (largest
-        ``|ωd|``, rad/s) and ``peak_omega_at``, ``max_linear_speed`` and
-        ``max_angular_speed`` (the scenario's robot limits, None where
-        unset). A peak above a limit is refused by ``simulate`` and the node;
-        above 80 % of one they warn.
+        The reference against the robot's limits over the run, as
+        ``simulate`` and the node check it (:func:`reference_peaks`: the
+        peaks, when they occur or that they are constant, the limits, a
+        waypoints path's overshoot of its polyline). A peak above a limit
+        is refused by ``simulate`` and the node; above 80 % of one they warn.
     """
 
     delay: float
@@ -232,7 +248,7 @@ class DesignReport:
             verdict = "converged" if sim["converged_at_n_min"] else "did NOT converge"
             lines.append(f"  The full chain with n = {self.n_min} stages at h = {self.delay:g} s {verdict} in simulation.")
         if self.reference is not None:
-            lines.append(_describe_reference(self.reference, self.horizon))
+            lines.append(_describe_reference(self.reference))
         lines.append(
             f"Theorem 1 reaches Corollary 1 ({self.hbar_max_theorem1 / self.hbar_max_corollary1:.4f} of it); both are "
             f"sufficient conditions, {self.hbar_max_scalar / self.hbar_max_corollary1:.2f} times below the exact scalar margin."
@@ -240,35 +256,52 @@ class DesignReport:
         return "\n".join(lines)
 
 
-def reference_peaks(scenario: Scenario, horizon: float, step: float = 0.005) -> dict[str, Any]:
-    """The largest ``vd`` and ``|ωd|`` of the scenario's reference over
-    ``[0, horizon]`` (sampled every ``step`` s, as the run's feasibility
-    check does), when they occur, and the robot's limits."""
-    t = np.arange(0.0, horizon + step / 2, step)
-    pts = scenario.reference_at(t)
-    iv, iw = int(np.argmax(pts.v)), int(np.argmax(np.abs(pts.omega)))
-    return {
-        "peak_v": float(pts.v[iv]),
-        "peak_v_at": float(t[iv]),
-        "peak_omega": float(abs(pts.omega[iw])),
-        "peak_omega_at": float(t[iw]),
-        "max_linear_speed": scenario.max_linear_speed,
-        "max_angular_speed": scenario.max_angular_speed,
-    }
+def reference_peaks(scenario: Scenario) -> dict[str, Any]:
+    """The reference's peak ``vd`` and ``|ωd|`` over the run as the core's
+    check of it computes them (``Scenario.reference_peaks``: the one
+    computation, which ``simulate`` and the node use too), with the robot's
+    limits and how far a waypoints path strays from its polyline.
+
+    Returns
+    -------
+    dict
+        ``horizon`` (the span sampled, s), ``peak_v`` (m/s), ``peak_v_at``
+        (s, the first time within rounding of it), ``peak_v_constant``
+        (held over the whole span: a circle's), ``peak_v_text`` (the peak in
+        the checks' words); the same for ``peak_omega`` (``|ωd|``, rad/s);
+        ``max_linear_speed``, ``max_angular_speed`` (the scenario's limits,
+        None where unset); ``overshoot`` (m, a waypoints path's largest
+        distance from the polyline through its points, else None) and
+        ``overshoot_at`` (t, x, y: s, m, m).
+    """
+    out = dict(scenario.reference_peaks())
+    out["max_linear_speed"] = scenario.max_linear_speed
+    out["max_angular_speed"] = scenario.max_angular_speed
+    over = waypoint_overshoot(scenario)
+    out["overshoot"] = None if over is None else over.distance
+    out["overshoot_at"] = None if over is None else [over.t, over.x, over.y]
+    return out
 
 
-def _describe_reference(r: Mapping[str, Any], horizon: float) -> str:
+def _describe_reference(r: Mapping[str, Any]) -> str:
     def against(peak: float, limit: float | None, unit: str) -> str:
         if limit is None:
             return "no robot limit set"
         verdict = "OVER the limit: refused" if peak > limit else ("above 80 %: warned" if peak > 0.8 * limit else "within")
         return f"{100 * peak / limit:.0f} % of the robot's {limit:g} {unit}, {verdict}"
 
-    return (
-        f"Reference over {horizon:.4g} s: peak vd = {r['peak_v']:.4g} m/s at t = {r['peak_v_at']:.4g} s "
-        f"({against(r['peak_v'], r['max_linear_speed'], 'm/s')}); peak |ωd| = {r['peak_omega']:.4g} rad/s at "
-        f"t = {r['peak_omega_at']:.4g} s ({against(r['peak_omega'], r['max_angular_speed'], 'rad/s')})."
+    text = (
+        f"Reference over {r['horizon']:.4g} s: {r['peak_v_text']} ({against(r['peak_v'], r['max_linear_speed'], 'm/s')}); "
+        f"{r['peak_omega_text']} ({against(r['peak_omega'], r['max_angular_speed'], 'rad/s')})."
     )
+    if r.get("overshoot") is not None:
+        t, x, y = r["overshoot_at"]
+        verdict = "more than" if r["overshoot"] > OVERSHOOT_TOLERANCE else "within"
+        text += (
+            f"\nWaypoints: the path strays up to {r['overshoot']:.3f} m from the polyline through its points "
+            f"({verdict} the {OVERSHOOT_TOLERANCE:g} m tolerance), at t = {t:.2f} s, (x, y) = ({x:.3f}, {y:.3f}) m."
+        )
+    return text
 
 
 def design(
@@ -296,8 +329,9 @@ def design(
         Also find the empirical bound by simulation (:func:`empirical_hbar_max`)
         and run the full chain with ``n_min`` stages at ``h``.
     duration : float, optional
-        Length of the simulated runs, s (default ``max(20, 60/min λ)``: the
-        error must have time to fall by 10⁻⁶).
+        Length of the simulated runs, s (default :func:`run_duration` of the
+        smallest gain, ``max(20, 60/min λ)``: the error must have time to
+        fall by 10⁻⁶).
     step : float
         Largest RK4 step of the runs, s.
     tolerance : float
@@ -333,11 +367,11 @@ def design(
         n_min_frozen_omega=int(d["n_min_frozen_omega"]),
         theorem1=d["theorem1"].copy(),
         horizon=d["horizon"],
-        reference=reference_peaks(base, d["horizon"]),
+        reference=reference_peaks(base),
     )
     if not simulate:
         return report
-    duration = max(DEFAULT_DURATION, 60.0 / min(gains)) if duration is None else _positive("duration", duration)
+    duration = run_duration(min(gains)) if duration is None else _positive("duration", duration)
     emp = empirical_hbar_max(gains, scenario=base, duration=duration, step=step, tolerance=tolerance, upper=1.5 * d["hbar_max_scalar"])
     n = report.n_min
     chain = _runs(
@@ -505,7 +539,12 @@ class StabilityMap:
         The reference's largest ``|ωd|``, rad/s.
     stages, delay : int or None, float or None
         The fixed one of the two.
-    duration, step, tolerance : float
+    duration : float
+        The longest run, s.
+    durations : ndarray, shape (L,)
+        Each row's run length, s (:func:`run_duration` of its λ unless one
+        duration was given).
+    step, tolerance : float
         How the runs were made.
     wall_time : float
         Seconds the simulations took.
@@ -530,6 +569,7 @@ class StabilityMap:
     stages: int | None
     delay: float | None
     duration: float
+    durations: np.ndarray
     step: float
     tolerance: float
     wall_time: float
@@ -589,12 +629,6 @@ class StabilityMap:
         _core.write_csv(path, header, np.ascontiguousarray(np.column_stack(cols)))
         return path
 
-    def plot(self) -> Figure:
-        """The map with the bounds overlaid (:func:`delaytrack.plots.stability_map`)."""
-        from delaytrack import plots
-
-        return plots.stability_map(self)
-
 
 def _grid(name: str, values: Any) -> np.ndarray:
     try:
@@ -615,7 +649,7 @@ def stability_map(
     stages: int | Sequence[int] | np.ndarray | None = None,
     delay: float | None = None,
     scenario: Scenario | str | Path | None = None,
-    duration: float = DEFAULT_DURATION,
+    duration: float | None = None,
     step: float = DEFAULT_STEP,
     tolerance: float = DEFAULT_TOLERANCE,
     progress: Progress | bool | None = None,
@@ -641,8 +675,11 @@ def stability_map(
     scenario : Scenario or path, optional
         The base run, or a scenario file's path (default: the paper's, whose
         ``initial = "zero"`` gives the predictor an error to remove).
-    duration, step, tolerance : float
-        Run length (s), RK4 step (s), convergence threshold.
+    duration : float, optional
+        Length of every run, s (default: per row, :func:`run_duration` of
+        its λ, ``max(20, 60/λ)``, as :func:`design` simulates).
+    step, tolerance : float
+        RK4 step (s), convergence threshold.
     progress : callable(done, total) or bool, optional
         Called after each chunk; ``True`` draws a bar on stderr
         (:func:`delaytrack.progress.bar`).
@@ -660,10 +697,11 @@ def stability_map(
     StabilityMap
     """
     base = _base(scenario)
-    duration = _positive("duration", duration)
+    fixed_duration = None if duration is None else _positive("duration", duration)
     step = _positive("step", step)
     tolerance = _positive("tolerance", tolerance)
     lam = _grid("lambdas", np.linspace(1.0, 20.0, 100) if lambdas is None else lambdas)
+    durations = run_duration(lam) if fixed_duration is None else np.full(len(lam), fixed_duration)
     if delay is None:
         if stages is None:
             stages = 1
@@ -709,7 +747,7 @@ def stability_map(
         "predictor.stages": column_major(n_grid).astype(np.int64),
         "predictor.gains": gains,
         "simulation.step": steps,
-        "simulation.duration": _whole_duration(duration, steps),
+        "simulation.duration": _whole_duration(np.tile(durations, H), steps),
     }
     total = L * H
     if chunks is None:
@@ -741,7 +779,8 @@ def stability_map(
         omega_max=omega_max,
         stages=n_fixed,
         delay=fixed_delay,
-        duration=duration,
+        duration=float(durations.max()),
+        durations=durations,
         step=step,
         tolerance=tolerance,
         wall_time=wall,
@@ -760,5 +799,7 @@ __all__ = [
     "StabilityMap",
     "design",
     "empirical_hbar_max",
+    "reference_peaks",
+    "run_duration",
     "stability_map",
 ]

@@ -515,6 +515,88 @@ def paper_scenario() -> Scenario:
     return Scenario(_core.paper_document())
 
 
+OVERSHOOT_TOLERANCE = 0.02
+"""How far (m) a waypoints path may stray from the polyline through its
+points before the tools warn (:func:`waypoint_overshoot`): 2 cm, a tenth of
+a Turtlebot3 Waffle Pi's width."""
+
+#: At most this many (sample, segment) pairs are measured by
+#: :func:`waypoint_overshoot`: a course of many points is sampled more
+#: coarsely, so that the check stays within tens of milliseconds.
+_OVERSHOOT_WORK = 4e7
+
+
+class Overshoot(NamedTuple):
+    """Where a waypoints path strays furthest from the polyline through its
+    points: ``distance`` (m), the time ``t`` (s) and the point ``x``, ``y``
+    (m) of the path there."""
+
+    distance: float
+    t: float
+    x: float
+    y: float
+
+    def describe(self, tolerance: float = OVERSHOOT_TOLERANCE) -> str:
+        """The warning's words."""
+        return (
+            f"reference: the waypoints path strays up to {self.distance:.3f} m from the polyline through its points "
+            f"(more than {tolerance:g} m), at t = {self.t:.2f} s, (x, y) = ({self.x:.3f}, {self.y:.3f}) m: "
+            "the spline bulges past its corners; add points near them to keep it closer"
+        )
+
+
+def _polyline_distance(px: np.ndarray, py: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """The distance (m) of each point ``(px, py)`` to the polyline through
+    ``corners`` (an (N, 2) array, in order): the least over its segments."""
+    best = np.full(px.shape, np.inf)
+    for (ax, ay), (bx, by) in zip(corners[:-1], corners[1:], strict=True):
+        dx, dy = bx - ax, by - ay
+        length2 = dx * dx + dy * dy
+        u = np.zeros_like(px) if length2 == 0 else np.clip(((px - ax) * dx + (py - ay) * dy) / length2, 0.0, 1.0)
+        np.minimum(best, np.hypot(px - (ax + u * dx), py - (ay + u * dy)), out=best)
+    return best
+
+
+def waypoint_overshoot(scenario: Scenario, step: float = 0.01) -> Overshoot | None:
+    """The largest distance from a waypoints path to the polyline through
+    its points (closing the last to the first for ``closed = true``), and
+    where it occurs, over the span the run follows (one lap of a closed
+    course, as the reference check samples it: ``Scenario.reference_peaks``);
+    None for any other kind of path.
+
+    The path is sampled every ``step`` s (coarser for courses of very many
+    points); the distance is to the nearest point of the polyline, so a
+    spline that swings outside a corner or wide of a side is measured by
+    how far it leaves the drawn course. Users see it as a warning when it
+    exceeds :data:`OVERSHOOT_TOLERANCE` (:func:`reference_warnings`).
+    """
+    ref = scenario.reference
+    if not isinstance(ref, Waypoints) or len(ref.points) < 2:
+        return None
+    corners = np.asarray(ref.points, dtype=float)
+    if ref.closed:
+        corners = np.vstack([corners, corners[:1]])
+    horizon = float(scenario.reference_peaks()["horizon"])
+    samples = max(2.0, min(horizon / step, _OVERSHOOT_WORK / max(1, len(corners) - 1)))
+    t = np.linspace(0.0, horizon, int(samples) + 1)
+    pts = scenario.reference_at(t)
+    d = _polyline_distance(pts.x, pts.y, corners)
+    k = int(np.argmax(d))
+    return Overshoot(float(d[k]), float(t[k]), float(pts.x[k]), float(pts.y[k]))
+
+
+def reference_warnings(scenario: Scenario, tolerance: float = OVERSHOOT_TOLERANCE) -> list[str]:
+    """The warnings about the scenario's path that are not its peaks (the
+    core's :meth:`Scenario.feasibility` states those): a waypoints path that
+    strays more than ``tolerance`` m from the polyline through its points
+    (:func:`waypoint_overshoot`). One line each; ``simulate``, ``design
+    --scenario`` and the node's check of its scenario print them."""
+    over = waypoint_overshoot(scenario)
+    if over is not None and over.distance > tolerance:
+        return [over.describe(tolerance)]
+    return []
+
+
 KEY_PAGE_HEAD = """# Scenario files
 
 A scenario file is TOML: one table per section, every quantity in SI units

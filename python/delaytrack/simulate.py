@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from delaytrack import _core
-from delaytrack.scenario import Scenario, as_scenario
+from delaytrack.scenario import Scenario, as_scenario, reference_warnings
 
 SimulationError = _core.SimulationError
 
@@ -220,10 +220,12 @@ def simulate(scenario: Scenario | str | Path, record: Iterable[str] | None = Non
     -----
     FeasibilityWarning
         The reference comes within 80 % of a robot limit: it runs, with
-        little room for the law to correct.
+        little room for the law to correct. Or a waypoints path strays more
+        than :data:`delaytrack.scenario.OVERSHOOT_TOLERANCE` from the
+        polyline through its points (:func:`delaytrack.scenario.reference_warnings`).
     """
     scenario = as_scenario(scenario)
-    for line in scenario.feasibility():
+    for line in [*scenario.feasibility(), *reference_warnings(scenario)]:
         warnings.warn(line, FeasibilityWarning, stacklevel=2)
     names = None if record is None else [record] if isinstance(record, str) else list(record)
     for name in names or ():
@@ -301,7 +303,7 @@ def summarize(
         As :func:`simulate`.
     """
     scenario = as_scenario(scenario)
-    for line in scenario.feasibility():
+    for line in [*scenario.feasibility(), *reference_warnings(scenario)]:
         warnings.warn(line, FeasibilityWarning, stacklevel=2)
     out = _core.summarize(scenario, tolerance=tolerance, final_window=final_window, settle_radius=settle_radius, blow_up=blow_up, tail=tail)
     settling, diverged = float(out["settling_time"][0]), float(out["diverged_at"][0])
