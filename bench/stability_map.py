@@ -1,6 +1,6 @@
 """Wall time of a 100 × 100 stability map of 20 s runs.
 
-``delaytrack.stability_map()`` with its defaults: λ = 1..20 1/s (100 values)
+``delaytrack.stability_map(duration=20.0)``, its defaults otherwise: λ = 1..20 1/s (100 values)
 × h̄ = 5..500 ms (100 multiples of the 5 ms step), one stage (h = h̄), the
 paper's scenario otherwise, 20 s per run: 10,000 closed-loop runs on the
 core's batch runner (rayon, GIL released). Prints the wall time of the
@@ -12,7 +12,7 @@ into SIMD lanes, so every run runs alone. The two alternate in this process
 and the bench prints the ratio. It also runs the map in 50 chunks, its
 default before it took one per ``MAP_CHUNK_RUNS`` runs (ten), and prints
 that ratio too. Writes ``bench/results/stability_map.json``; ``--figure PATH`` also
-draws the map (the README's ``docs/stability_map.png``). It also times building the
+draws the map with its default run lengths, max(20, 60/λ) s (``docs/stability_map.png``). It also times building the
 map's runs from its columns (each run two steps).
 
     .venv/bin/python bench/stability_map.py [--repeat N] [--figure PATH]
@@ -98,13 +98,13 @@ def main() -> None:
     for _ in range(args.repeat):
         s0, c0 = _steal_seconds(), time.process_time()
         t0 = time.perf_counter()
-        m = delaytrack.stability_map()
+        m = delaytrack.stability_map(duration=20.0)
         calls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
         s1 = _steal_seconds()
         steals.append(None if s0 is None or s1 is None else s1 - s0)
         sims.append(m.wall_time)
-        fifty = delaytrack.stability_map(chunks=50)
+        fifty = delaytrack.stability_map(duration=20.0, chunks=50)
         assert np.array_equal(fifty.converged, m.converged), "the chunks do not change a run"
         fifties.append(fifty.wall_time)
         alone_s, alone_converged = _lambda_first_seconds(m)
@@ -183,7 +183,9 @@ def main() -> None:
         from delaytrack import plots
 
         args.figure.parent.mkdir(parents=True, exist_ok=True)
-        print(f"wrote {plots.save(m.plot(), args.figure)}")
+        # The figure is the map as delaytrack stability-map draws it: each
+        # row's runs max(20, 60/λ) s long (design.run_duration), not the 20 s timed above.
+        print(f"wrote {plots.save(plots.stability_map(delaytrack.stability_map()), args.figure)}")
 
 
 if __name__ == "__main__":

@@ -376,14 +376,14 @@ def reproduce(out: str | Path, log: Callable[[str], None] = print) -> dict[str, 
                 if cond == "delay +10 %" and method.label != "none":
                     rows.append(_identified_row(h, method, r))
 
+    shown = [label for label in ("alvarez-aguirre [25]", "chain n = 1", "chain n = 3") if label in long_runs]
+    names = {label: f"{label}: {long_runs[label][0].condition.split(':')[0]}" for label in shown}
     fig13 = plots.xy_comparison(
-        {
-            f"{label}: {long_runs[label][0].condition.split(':')[0]}": long_runs[label][1]
-            for label in ("alvarez-aguirre [25]", "chain n = 1", "chain n = 3")
-            if label in long_runs
-        },
+        {names[label]: long_runs[label][1] for label in shown},
         f"Fig. 13 — X–Y paths at h = {LONG_DELAY:g} s, {TABLE_DURATION:g} s: [25] and the chain at n = 1, 3\n"
         "gains: the largest below each method's Corollary 1 bound; law (37), k = (1, 5, 2)",
+        # One style per method, as in fig13_equal_gains.
+        styles={names[label]: FIG13_STYLES[label] for label in shown},
     )
     written["fig13_xy_long_delay"] = plots.save(fig13, out / "fig13_xy_long_delay.png")
     log(f"wrote {written['fig13_xy_long_delay']}")

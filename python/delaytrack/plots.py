@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 import numpy as np
@@ -42,28 +42,39 @@ def describe(result: SimulationResult) -> str:
 
 
 def path_figure(
-    reference_xy: np.ndarray, paths: Mapping[str, np.ndarray], title: str, start: Sequence[float] | np.ndarray | None = None
+    reference_xy: np.ndarray,
+    paths: Mapping[str, np.ndarray],
+    title: str,
+    start: Sequence[float] | np.ndarray | None = None,
+    styles: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Figure:
     """Desired path and travelled paths in the X–Y plane (m).
 
     ``reference_xy`` and each value of ``paths`` (keyed by legend label) are
     (N, ≥2) arrays of x, y (a reference of no rows, a log's without one,
     is left out of the figure and its legend); ``start`` an optional (x, y)
-    marked with a dot.
+    marked with a dot; ``styles`` the line style of a path by its label
+    (matplotlib keywords: ``color``, ``ls``, ``lw``), so that a method is
+    drawn alike in every figure; the others take the next of five styles.
     """
     fig, ax = plt.subplots(figsize=(6.8, 5.2))
     if len(reference_xy):
         ax.plot(reference_xy[:, 0], reference_xy[:, 1], "r-", lw=1.6, label="desired (virtual robot)")
     # Five line styles: a sixth path and beyond are not drawn.
     for (label, xy), style in zip(paths.items(), ["b--", "g-.", "m:", "c--", "k-."], strict=False):
-        ax.plot(xy[:, 0], xy[:, 1], style, lw=1.2, label=label)
+        own = (styles or {}).get(label)
+        if own is None:
+            ax.plot(xy[:, 0], xy[:, 1], style, lw=1.2, label=label)
+        else:
+            ax.plot(xy[:, 0], xy[:, 1], label=label, **{"lw": 1.2, **own})
     if start is not None:
         ax.plot(start[0], start[1], "ko", ms=4, label="start")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    # Below the plot, never over the paths.
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8, frameon=False)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return fig
@@ -98,8 +109,10 @@ def references_figure(scenarios: Sequence[str | Path] | None = None) -> Figure:
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_title(f"{r.scenario.reference.kind} ({path.name}), h = {r.scenario.delay:g} s", fontsize=9)
-        ax.legend(loc="best", fontsize=7)
-    fig.tight_layout()
+    # One legend for all, below the plots, never over a path.
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
     return fig
 
 
@@ -170,10 +183,11 @@ def fig8_commands(result: SimulationResult) -> Figure:
     return fig
 
 
-def xy_comparison(results: dict[str, SimulationResult], title: str) -> Figure:
-    """Desired path and several runs' paths in the X–Y plane (Figs. 12, 13)."""
+def xy_comparison(results: dict[str, SimulationResult], title: str, styles: Mapping[str, Mapping[str, Any]] | None = None) -> Figure:
+    """Desired path and several runs' paths in the X–Y plane (Figs. 12, 13);
+    ``styles`` as :func:`path_figure`'s."""
     first = next(iter(results.values()))
-    return path_figure(first.reference, {label: r.pose for label, r in results.items()}, title, start=first.pose[0])
+    return path_figure(first.reference, {label: r.pose for label, r in results.items()}, title, start=first.pose[0], styles=styles)
 
 
 def fig12_xy(result: SimulationResult) -> Figure:
@@ -200,7 +214,7 @@ def stability_map(m: StabilityMap) -> Figure:
     cls = np.where(m.converged, 0, np.where(decaying, 1, np.where(blown, 3, 2)))
     colours = ["#66bd63", "#fee08b", "#fdae61", "#d73027"]
     labels = ["converged", "decaying, not yet converged", "not converging", "blew up"]
-    fig, ax = plt.subplots(figsize=(7.4, 5.2))
+    fig, ax = plt.subplots(figsize=(9.6, 5.2))
     x, y = m.lambdas, m.values.astype(float)
 
     def edges(v: np.ndarray) -> np.ndarray:
@@ -218,7 +232,8 @@ def stability_map(m: StabilityMap) -> Figure:
     every = max(1, len(x) // 12)
     ax.plot(x[::every], b["theorem1"][::every], "o", ms=5, mfc="white", mec="k")
     # The empirical boundary on the cell edges: above the last converged h̄,
-    # or below the least converged n.
+    # or below the least converged n; across each λ's whole cell, from the
+    # grid's left edge to its right one.
     emp = m.empirical_boundary()
     ye = edges(y)
     at = np.full(len(x), np.nan)
@@ -226,8 +241,9 @@ def stability_map(m: StabilityMap) -> Figure:
         if np.isfinite(v):
             k = int(np.argmin(np.abs(y - v)))
             at[i] = ye[k + 1] if m.axis == "hbar" else ye[k]
-    ax.step(x, at, where="mid", color="white", lw=3.2)
-    ax.step(x, at, where="mid", color="k", lw=1.0)
+    bx, by = np.repeat(edges(x), 2)[1:-1], np.repeat(at, 2)
+    ax.plot(bx, by, color="white", lw=3.2)
+    ax.plot(bx, by, color="k", lw=1.0)
     if m.axis == "hbar":
         ax.set_ylabel("per-stage delay h̄ = h/n [s]")
         if x[0] <= 4.0 <= x[-1] and y[0] <= 0.04 <= y[-1]:
@@ -240,8 +256,10 @@ def stability_map(m: StabilityMap) -> Figure:
     ax.set_xlim(edges(x)[0], edges(x)[-1])
     ax.set_ylim(edges(y)[0], edges(y)[-1])
     gains = tuple(m.base.controller_gains)
+    lo, hi = float(m.durations.min()), float(m.durations.max())
+    runs = f"{lo:g} s runs" if lo == hi else f"max(20, 60/λ) s runs ({lo:g}–{hi:g} s)"
     ax.set_title(
-        f"{m.base.name}: {head}, k = {gains}; {m.duration:g} s runs at {m.step * 1e3:g} ms,\n"
+        f"{m.base.name}: {head}, k = {gains}; {runs} at {m.step * 1e3:g} ms,\n"
         f"converged = prediction error < {m.tolerance:g} over the final second",
         fontsize=9,
     )
@@ -255,7 +273,8 @@ def stability_map(m: StabilityMap) -> Figure:
     ]
     if m.axis == "hbar" and any(isinstance(h, Line2D) and h.get_marker() == "*" for h in ax.lines):
         handles.append(Line2D([], [], ls="none", marker="*", ms=11, mfc="m", mec="k", label="paper: λ = 4, h̄ = 0.04 s"))
-    ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.92)
+    # Beside the map, never over its cells.
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=7)
     fig.tight_layout()
     return fig
 
