@@ -208,6 +208,15 @@ def endpoints_of(participant, watcher, wait: float = 8.0) -> tuple[set[str], set
     return written, {t for t in read if not t.startswith("DCPS")}
 
 
+def assert_granted_exactly(written: set[str], read: set[str], grants: keystore.Grants) -> None:
+    """Every topic the participant opens is granted (its ROS topics by the
+    role, ``ros_discovery_info`` by the rule every permissions file holds),
+    and every ROS topic the role grants is one it opens."""
+    pub, sub = keystore.dds_topics(grants)
+    assert written <= set(pub) | {"ros_discovery_info"} and read <= set(sub) | {"ros_discovery_info"}, (written, read)
+    assert {t for t in written if t.startswith("rt/")} == set(pub) and {t for t in read if t.startswith("rt/")} == set(sub), (written, read)
+
+
 def test_the_roles_grant_exactly_the_topics_the_node_and_sim_robot_open(monkeypatch):
     from cyclonedds.domain import DomainParticipant
 
@@ -219,12 +228,10 @@ def test_the_roles_grant_exactly_the_topics_the_node_and_sim_robot_open(monkeypa
     watcher = DomainParticipant(domain_for("roles"))
     node = ControllerNode(NodeConfig(scenario=load_scenario(SCENARIO), rate=50.0))
     written, read = endpoints_of(node._dp, watcher)
-    pub, sub = keystore.dds_topics(keystore.node_grants())
-    assert written == set(pub) and read == set(sub), (written, read)
+    assert_granted_exactly(written, read, keystore.node_grants())
     robot = SimRobot(RobotConfig())
     written, read = endpoints_of(robot._dp, watcher)
-    pub, sub = keystore.dds_topics(keystore.robot_grants())
-    assert written == set(pub) and read == set(sub), (written, read)
+    assert_granted_exactly(written, read, keystore.robot_grants())
 
 
 def test_bad_names_and_places_are_keystore_errors(tmp_path):
