@@ -122,6 +122,7 @@ from delaytrack.logs import logdata
 from delaytrack.logs.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
 from delaytrack.ros import graph, live_delay, motion_check, msgs, path_source, raw_take
 from delaytrack.ros.console import Console
+from delaytrack.ros.discovery import DISTROS, GraphPublisher, type_hash_qos
 from delaytrack.ros.graph import Graph, did_you_mean
 from delaytrack.ros.motion_check import MotionCheck
 from delaytrack.ros.path_source import PathLimits, PathSource
@@ -204,6 +205,8 @@ class NodeConfig:
     max_path_bytes: int = path_source.MAX_BYTES
     #: A path starting farther from the robot is refused, m.
     max_path_jump: float = path_source.MAX_JUMP
+    #: The ROS 2 distribution whose graph layout the node publishes ("jazzy": Iron on; "humble").
+    ros_distro: str = "jazzy"
     #: No status line once a second on stderr (warnings still).
     quiet: bool = False
     #: Stop when the poses do not move as the commands ask (:mod:`delaytrack.ros.motion_check`);
@@ -211,6 +214,8 @@ class NodeConfig:
     motion_check: bool = True
 
     def __post_init__(self) -> None:
+        if self.ros_distro not in DISTROS:
+            raise ValueError(f"--ros-distro must be one of {', '.join(DISTROS)}, not {self.ros_distro!r}")
         if self.pose_type not in ("pose", "odom"):
             raise ValueError(f"--pose-type must be pose or odom, not {self.pose_type!r}")
         positive = (
@@ -295,6 +300,8 @@ def make_tracker(scenario: Scenario, period: float, timeout: float = 0.5) -> Tra
 RING_SIZE = 4096
 #: The node exits (status 1) when every tick has failed for this long, s.
 FAILING_FOR = 1.0
+#: The node's name in the ROS 2 graph (namespace "/").
+NODE_NAME = "delaytrack"
 #: While no pose has come, the node warns every this many seconds, s.
 WAITING_WARN = 2.0
 #: The status line's RMS tracking error is over this many seconds, s.
@@ -411,22 +418,22 @@ class ControllerNode:
         self._dp = DomainParticipant(domain_id(), qos=participant_qos())
         self._pose_type: type[msgs.PoseStamped] | type[msgs.Odometry] = msgs.PoseStamped if config.pose_type == "pose" else msgs.Odometry
         pose_topic = Topic(self._dp, dds_topic_name(config.pose_topic), self._pose_type)
-        self._pose_reader = DataReader(self._dp, pose_topic, qos=POSE_READER_QOS)
+        self._pose_reader = DataReader(self._dp, pose_topic, qos=self._ros_qos(POSE_READER_QOS, self._pose_type))
         self._take_poses: Callable[[], list[tuple[bytes, Any]]] = lambda: _take_raw(self._pose_reader, POSE_BATCH)
         cmd_type = msgs.TwistStamped if config.stamped else msgs.Twist
         cmd_topic = Topic(self._dp, dds_topic_name(config.cmd_topic), cmd_type)
-        self._cmd_writer = DataWriter(self._dp, cmd_topic, qos=COMMAND_QOS)
+        self._cmd_writer = DataWriter(self._dp, cmd_topic, qos=self._ros_qos(COMMAND_QOS, cmd_type))
         # Only to see who else publishes commands (its samples are never taken).
         self._cmd_monitor = DataReader(self._dp, cmd_topic, qos=MONITOR_QOS)
         self._own_cmd_writer = _handle(self._cmd_writer.instance_handle)
         self._cmd_publishers: set[int] = set()
         self._watch_failed = False
         path_topic = Topic(self._dp, dds_topic_name(PATH_TOPIC), msgs.Path)
-        self._path_readers = [DataReader(self._dp, path_topic, qos=qos) for qos in (PATH_QOS, PATH_VOLATILE_QOS)]
+        self._path_readers = [DataReader(self._dp, path_topic, qos=self._ros_qos(q, msgs.Path)) for q in (PATH_QOS, PATH_VOLATILE_QOS)]
         preview_topic = Topic(self._dp, dds_topic_name(REFERENCE_PATH_TOPIC), msgs.Path)
-        self._preview_writer = DataWriter(self._dp, preview_topic, qos=PATH_QOS)
+        self._preview_writer = DataWriter(self._dp, preview_topic, qos=self._ros_qos(PATH_QOS, msgs.Path))
         predicted_topic = Topic(self._dp, dds_topic_name(PREDICTED_POSE_TOPIC), msgs.PoseStamped)
-        self._predicted_writer = DataWriter(self._dp, predicted_topic, qos=STATE_QOS)
+        self._predicted_writer = DataWriter(self._dp, predicted_topic, qos=self._ros_qos(STATE_QOS, msgs.PoseStamped))
         self._timing = self._path_timing(config)
         limits = PathLimits(
             max_poses=config.max_path_poses,
@@ -481,6 +488,7 @@ class ControllerNode:
         #: The tracker warming up for --adapt-delay: it, its scenario, when it takes over (s), why.
         self._warming: tuple[Tracker, Scenario, float, str] | None = None
         self._delay_setup(config, Topic, DataWriter)
+        self._publish_graph()
 
     def _delay_setup(self, config: NodeConfig, topic: Any, writer: Any) -> None:
         """The live delay estimate (:mod:`delaytrack.ros.live_delay`): its
@@ -508,8 +516,28 @@ class ControllerNode:
         segment = min(5.0, config.delay_window / 2.0)
         self._estimator = live_delay.EstimatorThread(max_delay, segment, self._chains if config.adapt_delay else None)
         self._estimate_writer = writer(
-            self._dp, topic(self._dp, dds_topic_name(live_delay.DELAY_ESTIMATE_TOPIC), msgs.Vector3Stamped), qos=STATE_QOS
+            self._dp,
+            topic(self._dp, dds_topic_name(live_delay.DELAY_ESTIMATE_TOPIC), msgs.Vector3Stamped),
+            qos=self._ros_qos(STATE_QOS, msgs.Vector3Stamped),
         )
+
+    def _ros_qos(self, qos: Any, msg_type: type) -> Any:
+        """``qos`` with the user data a ROS 2 endpoint of ``msg_type`` carries
+        in the node's distribution (its type hash from Iron on)."""
+        return qos + type_hash_qos(graph.ros_type(msg_type.__idl_typename__), self.config.ros_distro)  # type: ignore[attr-defined]
+
+    def _publish_graph(self) -> None:
+        """The node in ``ros_discovery_info`` (:mod:`delaytrack.ros.discovery`):
+        its readers and writers (the watch on the command topic is not the node's)."""
+        readers = [self._pose_reader, *self._path_readers]
+        writers = [self._cmd_writer, self._preview_writer, self._predicted_writer]
+        if self.window is not None:
+            writers.append(self._estimate_writer)
+        try:
+            self._graph_publisher = GraphPublisher(self._dp, self.config.ros_distro)
+            self._graph_publisher.publish("/", NODE_NAME, readers, writers)
+        except Exception as e:  # noqa: BLE001 - the graph is for tools: the node tracks without it
+            self._warn(f"not in the ROS 2 graph: ros_discovery_info cannot be written ({type(e).__name__}: {e})")
 
     @staticmethod
     def _path_timing(config: NodeConfig) -> dict[str, Any]:

@@ -284,7 +284,8 @@ def participant_qos(environ: Mapping[str, str] | None = None, override: str | No
     cyclone_compat.install()
     found = check(environ, override)
     if found is None:
-        return Qos()
+        # As rmw_cyclonedds: every ROS 2 participant names its enclave, "/" unsecured.
+        return Qos(Policy.Userdata(b"enclave=/;"))
     where = plugin_dir()
     policies: list[Any] = [Policy.Property(key, value) for key, value in found.properties(where)]
     policies.append(Policy.Userdata(f"enclave={found.enclave};".encode()))
