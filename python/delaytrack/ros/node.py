@@ -83,9 +83,9 @@ estimate (:meth:`ControllerNode._rebuild`), never past ``--max-delay``
 ``--pose-timeout``, and undoes a chain that cannot run
 (:meth:`ControllerNode._revert`).
 
-Log (``--log FILE.mcap``): a rosbag2 MCAP (:class:`delaytrack.ros.bag.BagWriter`)
+Log (``--log FILE.mcap``): a rosbag2 MCAP (:class:`delaytrack.logs.bag.BagWriter`)
 that ``ros2 bag play``, RViz and Foxglove replay and
-:func:`delaytrack.ros.logdata.load_run` reads: the pose topic as received,
+:func:`delaytrack.logs.logdata.load_run` reads: the pose topic as received,
 the command topic as published, ``/delaytrack/predicted_pose``,
 ``/delaytrack/reference_pose`` and ``/delaytrack/tracking_error`` (e1, e2,
 e3 of eq. (34)) each tick, ``/delaytrack/reference_path`` each preview,
@@ -128,6 +128,7 @@ from delaytrack.ros.motion_check import MotionCheck
 from delaytrack.ros.path_source import PathLimits, PathSource
 from delaytrack.ros.pose_gate import PoseGate, Screened
 from delaytrack.ros.raw_take import take_raw
+from delaytrack.live_view import LiveView
 from delaytrack.ros.security import participant_qos
 from delaytrack.ros.topics import (
     COMMAND_QOS,
@@ -212,6 +213,8 @@ class NodeConfig:
     #: Stop when the poses do not move as the commands ask (:mod:`delaytrack.ros.motion_check`);
     #: off for a robot on blocks or a pose that is held still on purpose.
     motion_check: bool = True
+    #: ``[HOST:]PORT`` to serve the run live to Foxglove on (:mod:`delaytrack.live_view`), or None.
+    foxglove: str | None = None
 
     def __post_init__(self) -> None:
         if self.ros_distro not in DISTROS:
@@ -415,6 +418,8 @@ class ControllerNode:
         )
         # A path over the byte cap is dropped by DDS itself, before the reader holds it.
         limit_sample_size(config.max_path_bytes + SAMPLE_MARGIN)
+        # Before the participant: a port in use is refused with nothing on DDS yet.
+        self.live = None if config.foxglove is None else LiveView(config.foxglove, name="delaytrack node")
         self._dp = DomainParticipant(domain_id(), qos=participant_qos())
         self._pose_type: type[msgs.PoseStamped] | type[msgs.Odometry] = msgs.PoseStamped if config.pose_type == "pose" else msgs.Odometry
         pose_topic = Topic(self._dp, dds_topic_name(config.pose_topic), self._pose_type)
@@ -577,6 +582,8 @@ class ControllerNode:
 
     def _event(self, message: str, level: int = msgs.Log.INFO) -> None:
         self._rosout(level, message)
+        if self.live is not None:
+            self.live.log(level, message, time.time())
 
     def _warn(self, message: str, kind: str | None = None) -> None:
         """On stderr (through :attr:`console`, never waiting; at most one
@@ -765,6 +772,8 @@ class ControllerNode:
         self.paths.accepted(ready)
         self.stats.paths_accepted += 1
         self._event(f"path accepted: {ready.poses} poses ({ready.table_kind}), from t = {start:.3f} s")
+        if self.live is not None:
+            self.live.sampled_path(self.tracker.reference, start, PREVIEW_LENGTH, PREVIEW_STEP, self._wall0_ns * 1e-9 + start)
 
     def _predicted_pose(self) -> tuple[float, float, float]:
         """The chain's prediction of the world pose at t + h (x, y, θ)."""
@@ -788,6 +797,8 @@ class ControllerNode:
         header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=self._frame)
         path = msgs.Path(header=header, poses=poses)
         self._preview_writer.write(path)
+        if self.live is not None:
+            self.live.path(xs, ys, wall)
         if self.log:
             self.log.write(logdata.REFERENCE_PATH_TOPIC, path, time.time_ns())
 
@@ -1070,6 +1081,9 @@ class ControllerNode:
         v = max(-self.config.max_linear_speed, min(self.config.max_linear_speed, v))
         w = max(-self.config.max_angular_speed, min(self.config.max_angular_speed, w))
         self._log_state(t, pose, capture, predicted, wall)
+        if self.live is not None:
+            stamp = self._wall0_ns * 1e-9 + t  # the tick's stamp in the log
+            self.live.tick(stamp, pose, predicted, self.tracker.reference(t), self.tracker.tracking_error(capture, pose), (v, w), self._last_total, t)
         e = self.tracker.tracking_error(capture, pose)
         self._errors.append((arrival, e[0] * e[0] + e[1] * e[1]))
         if self.window is not None:
@@ -1240,6 +1254,8 @@ class ControllerNode:
                 self._event("shutdown")
                 self.log.close()
                 self.log = None
+            if self.live is not None:
+                self.live.close()
 
 
 def main(config: NodeConfig) -> int:
