@@ -242,6 +242,12 @@ def _keystore(args: argparse.Namespace) -> int:
 def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     """``node``, ``sim-robot`` and ``plot`` (the ROS 2 side; see delaytrack.ros.node)."""
     node = sub.add_parser("node", help="run the tracker as a ROS 2 node over DDS (needs delaytrack[ros])")
+    node.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE.toml",
+        help="every option from a TOML file under the flags' own names (rate = 100); flags override it (scenarios/node.toml)",
+    )
     node.add_argument("--scenario", type=Path, required=True, help="scenario TOML (gains, delay, reference)")
     node.add_argument("--pose-topic", type=_topic, default="/vrpn_mocap/turtlebot3/pose", help="pose input topic")
     node.add_argument(
@@ -868,6 +874,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``delaytrack`` command; returns the exit status."""
     parser = _parser()
     try:
+        _config_file(parser, list(sys.argv[1:] if argv is None else argv))
         args = parser.parse_args(argv)
         if args.command is None:
             raise UsageError("a command is required (simulate, design, stability-map, sweep, paper); see delaytrack --help")
@@ -910,6 +917,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"delaytrack: internal error: {type(e).__name__}: {_one_line(e)} (DELAYTRACK_TRACEBACK=1 shows where)", file=sys.stderr)
         return 1
+
+
+def _config_file(parser: argparse.ArgumentParser, argv: list[str]) -> None:
+    """``node --config FILE``: the file's options become the node flags'
+    defaults before the command line is read (delaytrack.config_file)."""
+    if argv[:1] != ["node"]:
+        return
+    path = next((argv[k + 1] for k, a in enumerate(argv[:-1]) if a == "--config"), None)
+    path = next((a.split("=", 1)[1] for a in argv if a.startswith("--config=")), path)
+    if path is None:
+        return
+    from delaytrack.config_file import ConfigFileError, apply
+
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    try:
+        apply(subparsers.choices["node"], Path(path))
+    except ConfigFileError as e:
+        raise UsageError(str(e)) from None
 
 
 def _one_line(e: BaseException) -> str:
