@@ -191,3 +191,22 @@ def test_design_never_imports_the_figures():
     names = {a.name for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names}
     names |= {f"{node.module}.{a.name}" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) for a in node.names}
     assert not any("plots" in n or "matplotlib" in n for n in names), names
+
+
+# --- identify says why its stages exceed n_min ------------------------------
+
+
+def test_identify_says_why_it_suggests_more_stages_than_n_min(tmp_path):
+    # tests/test_identify.py's run: 0.22 s of delay on the 20 ms grid, 11
+    # periods. With the paper's λ = 4, Corollary 1 allows h̄ < 0.0920 s, so
+    # n_min = 3 (0.22/2 = 0.11 s is over it, 0.22/3 = 0.0733 s under); 11 is
+    # prime, so the least n >= 3 dividing 11 periods is 11.
+    from test_identify import _identify, _run, _write_bag
+
+    bag = _write_bag(tmp_path / "run.mcap", _run(0.22))
+    status, out, err = _identify(str(bag))
+    assert status == 0, err
+    assert (
+        "predictor.stages = 11 (more than the design tool's n_min = 3 because h̄ = h/n must be a whole number of "
+        "control periods: the least n >= 3 that divides the delay's 11 periods is 11)"
+    ) in out, out
