@@ -141,6 +141,15 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("scenario", type=Path, help="scenario TOML file")
     sim.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
     sim.add_argument("--plot", action="store_true", help="also draw DIR/xy.png (desired and travelled paths)")
+    sim.add_argument("--live", action="store_true", help="then play the run in Foxglove at real time x --speed (see --foxglove)")
+    sim.add_argument(
+        "--foxglove",
+        type=_foxglove_address,
+        default="127.0.0.1:8765",
+        metavar="[HOST:]PORT",
+        help="with --live: the Foxglove WebSocket address to serve (default %(default)s; docs/deploying.md)",
+    )
+    sim.add_argument("--speed", type=_positive, default=1.0, help="with --live: times real time (default 1)")
 
     des = sub.add_parser("design", help="how many sub-predictors a delay needs, and every delay bound")
     des.add_argument("--delay", type=_positive, required=True, metavar="H", help="input delay h, s")
@@ -264,6 +273,9 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
         help="delay added to the commands before publication (the paper's programmed delay)",
     )
     node.add_argument("--log", type=Path, metavar="FILE.mcap", help="MCAP flight log")
+    node.add_argument(
+        "--foxglove", type=_foxglove_address, metavar="[HOST:]PORT", help="serve the run live to Foxglove here (host default 127.0.0.1)"
+    )
     node.add_argument("--duration", type=_positive, metavar="S", help="stop after this many seconds")
     node.add_argument(
         "--pose-timeout", type=_positive, default=0.2, metavar="S", help="zero velocity when no pose for this long (default 0.2)"
@@ -377,6 +389,12 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
     robot.add_argument("--lag", type=_positive, metavar="TAU", help="first-order actuator lag on the body velocities, time constant s")
     robot.add_argument("--seed", type=int, default=0, help="seed of the pose noise (default 0)")
+    robot.add_argument(
+        "--foxglove",
+        type=_foxglove_address,
+        metavar="[HOST:]PORT",
+        help="serve the robot's pose live to Foxglove here (host default 127.0.0.1)",
+    )
     plot = sub.add_parser("plot", help="draw a run's figures from a node's log or any rosbag2 MCAP with poses and cmd_vel")
     plot.add_argument("log", type=Path, help="FILE.mcap (delaytrack node --log, ros2 bag record) or a bag directory")
     plot.add_argument("--out", type=Path, required=True, help="output directory")
@@ -523,6 +541,7 @@ def _node(args: argparse.Namespace) -> int:
             max_path_jump=args.max_path_jump,
             motion_check=not args.no_motion_check,
             quiet=args.quiet,
+            foxglove=args.foxglove,
             ros_distro=args.ros_distro,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
@@ -531,6 +550,7 @@ def _node(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
     _check_reference_limits(scenario, config.max_linear_speed, config.max_angular_speed)
     _security(args)
+    _check_foxglove(args.foxglove)
     return node_main(config)
 
 
@@ -571,10 +591,12 @@ def _sim_robot(args: argparse.Namespace) -> int:
         pose_noise=args.pose_noise,
         lag=args.lag,
         seed=args.seed,
+        foxglove=args.foxglove,
     )
     if args.initial_pose is not None:
         config.initial_pose = tuple(args.initial_pose)
     _security(args)
+    _check_foxglove(args.foxglove)
     return robot_main(config)
 
 
@@ -818,6 +840,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
     scenario = _scenario_file(args.scenario)
     _output_directory(args.out)
+    view = _live_view(args.foxglove) if args.live else None
     import warnings
 
     try:
@@ -840,7 +863,53 @@ def _simulate(args: argparse.Namespace) -> int:
     except OSError as e:
         print(f"delaytrack: {e}", file=sys.stderr)
         return 1
+    if view is not None:
+        _play(view, result, args.speed)
     return 0
+
+
+def _foxglove_address(text: str) -> str:
+    """argparse type: ``[HOST:]PORT`` (delaytrack.live_view.parse_address)."""
+    from delaytrack.live_view import LiveViewError, parse_address
+
+    try:
+        parse_address(text)
+    except LiveViewError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix(f"--foxglove {text!r}: ")) from None
+    return text
+
+
+def _check_foxglove(address: str | None) -> None:
+    """A ``--foxglove`` port in use: one line, exit 2, before any DDS participant exists."""
+    if address is not None:
+        from delaytrack.live_view import LiveViewError, check_address
+
+        try:
+            check_address(address)
+        except LiveViewError as e:
+            raise UsageError(str(e)) from None
+
+
+def _live_view(address: str) -> Any:
+    from delaytrack.live_view import LiveView, LiveViewError
+
+    try:
+        view = LiveView(address, name="delaytrack simulate")
+    except LiveViewError as e:
+        raise UsageError(str(e)) from None
+    print(f"serving the run to Foxglove on ws://{view.host}:{view.port} (docs/deploying.md, Live view in Foxglove)", flush=True)
+    return view
+
+
+def _play(view: Any, result: Any, speed: float) -> None:
+    """``simulate --live``: the run at real time x ``speed`` (delaytrack.live_view.stream)."""
+    from delaytrack.live_view import stream
+
+    try:
+        sent = stream(view, result, speed=speed)
+        print(f"played {sent} ticks live", flush=True)
+    finally:
+        view.close()
 
 
 def _sweep(args: argparse.Namespace) -> int:

@@ -54,6 +54,8 @@ __all__ = [
     "VALUES_SCHEMA",
     "check_address",
     "parse_address",
+    "stream",
+    "world_prediction",
 ]
 
 #: The host bound when an address gives only a port.
@@ -66,6 +68,8 @@ SCENE_PERIOD = 0.1
 TRAIL_STEP = 0.01
 #: Trail points kept (the oldest go first): 20 m at :data:`TRAIL_STEP`.
 TRAIL_POINTS = 2000
+#: The longest :meth:`LiveView.close` waits for the server to stop, s.
+CLOSE_WAIT = 2.0
 #: The Turtlebot3 Waffle Pi's footprint, length × width × height, m.
 FOOTPRINT = (0.281, 0.306, 0.141)
 
@@ -308,6 +312,16 @@ class LiveView:
         except Exception as e:
             self._failed(e)
 
+    def sampled_path(self, reference: Any, t0: float, length: float, step: float, stamp: float) -> None:
+        """The path ``reference(t)`` → (x, y, θ) (m, m, rad) from ``t0`` over
+        ``length`` s every ``step`` s, as :meth:`path`; ``stamp``: wall clock, s."""
+        try:
+            n = max(1, round(length / step))
+            points = [reference(t0 + k * step) for k in range(n + 1)]
+            self.path([p[0] for p in points], [p[1] for p in points], stamp)
+        except Exception as e:
+            self._failed(e)
+
     def _send_path(self, message: Any, entity: Any, log_time: int) -> None:
         from foxglove.messages import SceneUpdate
 
@@ -409,14 +423,44 @@ class LiveView:
         entities = [robot, SceneEntity(timestamp=ts, frame_id=self.frame, id="trail", lines=[trail])]
         self._scene.log(SceneUpdate(entities=entities), log_time=log_time)
 
-    def log(self, level: str, message: str, stamp: float) -> None:
-        """A log line (``level``: debug, info, warn, error or fatal);
-        ``stamp``: wall clock, s."""
+    def robot(self, stamp: float, pose: tuple[float, float, float]) -> None:
+        """The robot alone (``sim-robot``: no tracker, so no prediction,
+        reference or error): ``/tf``, ``/pose`` and the scene's footprint and
+        trail; ``stamp``: wall clock, s; ``pose``: world (x, y, θ), m, m, rad."""
+        try:
+            if self._closed:
+                return
+            from foxglove.messages import FrameTransform, Pose, PoseInFrame, Vector3
+
+            ts = _timestamp(stamp)
+            log_time = round(stamp * 1e9)
+            x, y, theta = pose
+            if self._tf.has_sinks():
+                transform = FrameTransform(
+                    timestamp=ts,
+                    parent_frame_id=self.frame,
+                    child_frame_id="base_link",
+                    translation=Vector3(x=x, y=y, z=0.0),
+                    rotation=_quaternion(theta),
+                )
+                self._tf.log(transform, log_time=log_time)
+            if self._pose.has_sinks():
+                p = Pose(position=Vector3(x=x, y=y, z=0.0), orientation=_quaternion(theta))
+                self._pose.log(PoseInFrame(timestamp=ts, frame_id=self.frame, pose=p), log_time=log_time)
+            self._scene_tick(stamp, ts, log_time, x, y)
+        except Exception as e:
+            self._failed(e)
+
+    def log(self, level: str | int, message: str, stamp: float) -> None:
+        """A log line (``level``: debug, info, warn, error or fatal, or a
+        rcl_interfaces/Log level, 10 to 50); ``stamp``: wall clock, s."""
         try:
             if self._closed or not self._log.has_sinks():
                 return
             from foxglove.messages import Log, LogLevel
 
+            if isinstance(level, int):
+                level = ("debug", "info", "warn", "error", "fatal")[min(4, max(0, level // 10 - 1))]
             line = Log(
                 timestamp=_timestamp(stamp),
                 level=getattr(LogLevel, _LEVELS.get(level.lower(), "Unknown")),
@@ -428,11 +472,83 @@ class LiveView:
             self._failed(e)
 
     def close(self) -> None:
-        """Stops the server (idempotent)."""
+        """Stops the server (idempotent), waiting :data:`CLOSE_WAIT` s at
+        most: the SDK's stop waits for every connection, and one that never
+        finished its handshake would hold it for ever; then the server is
+        left to the process's exit (counted in :attr:`failures`)."""
         if self._closed:
             return
         self._closed = True
-        try:
-            self._server.stop()
-        except Exception as e:
-            self._failed(e)
+
+        def stop() -> None:
+            try:
+                self._server.stop()
+            except Exception as e:
+                self._failed(e)
+
+        stopper = threading.Thread(target=stop, name="live view stop", daemon=True)
+        stopper.start()
+        stopper.join(CLOSE_WAIT)
+        if stopper.is_alive():
+            self._failed(TimeoutError(f"the server did not stop within {CLOSE_WAIT:g} s (a client that never finished its handshake)"))
+
+
+def world_prediction(body: Sequence[float]) -> tuple[float, float, float]:
+    """A body-frame prediction ŵn = (xr, yr, θr) (4) as the world pose
+    (x, y, θ) it stands for: x = cos θ·xr − sin θ·yr, y = sin θ·xr + cos θ·yr."""
+    xr, yr, th = float(body[0]), float(body[1]), float(body[2])
+    c, s = math.cos(th), math.sin(th)
+    return c * xr - s * yr, s * xr + c * yr, th
+
+
+#: The most path points ``stream`` sends (the reference thinned to them).
+STREAM_PATH_POINTS = 2000
+
+
+def stream(
+    view: LiveView,
+    result: Any,
+    speed: float = 1.0,
+    rate: float = 50.0,
+    stop: threading.Event | None = None,
+    clock: Any = None,
+) -> int:
+    """Plays a finished run (:class:`delaytrack.SimulationResult`) on
+    ``view`` at real time × ``speed``: one :meth:`LiveView.tick` each
+    ``1/rate`` s of run time (``rate`` in Hz, at most one per recorded row),
+    stamped with the wall clock it is shown at, ``t`` the run's time (s),
+    so ``/values.t`` names the trajectory CSV's row. The whole reference
+    path first. Returns the ticks sent; ``stop`` ends it early."""
+    import time
+
+    sleep, now = (time.sleep, time.time) if clock is None else clock
+    t, pose, command = result.t, result.pose, result.command
+    reference, error, prediction = result.reference, result.tracking_error, result.prediction
+    delay = float(result.scenario.delay)
+    every = max(1, round(1.0 / (rate * float(result.row_step))))
+    thin = max(1, math.ceil(len(t) / STREAM_PATH_POINTS))
+    start = now()
+    view.path(reference[::thin, 0].tolist(), reference[::thin, 1].tolist(), start)
+    view.log("info", f"simulate: {result.scenario.name}, {float(t[-1]):g} s at x{speed:g}, h = {delay:g} s", start)
+    sent = 0
+    for k in range(0, len(t), every):
+        if stop is not None and stop.is_set():
+            break
+        run_time = float(t[k])
+        due = start + (run_time - float(t[0])) / speed
+        wait = due - now()
+        if wait > 0:
+            sleep(wait)
+        view.tick(
+            due,
+            (float(pose[k, 0]), float(pose[k, 1]), float(pose[k, 2])),
+            world_prediction(prediction[k]),
+            (float(reference[k, 0]), float(reference[k, 1]), float(reference[k, 2])),
+            (float(error[k, 0]), float(error[k, 1]), float(error[k, 2])),
+            (float(command[k, 0]), float(command[k, 1])),
+            delay,
+            run_time,
+        )
+        sent += 1
+    view.log("info", f"simulate: end of the run, {sent} ticks", now())
+    return sent

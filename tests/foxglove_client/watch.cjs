@@ -113,7 +113,7 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
   result.counts[entry.topic] = (result.counts[entry.topic] || 0) + 1;
   if (!(entry.topic in result.first)) result.first[entry.topic] = Date.now() / 1000;
   if (keep.has(entry.topic)) {
-    (result.messages[entry.topic] = result.messages[entry.topic] || []).push({ timestamp: Number(timestamp), value });
+    (result.messages[entry.topic] = result.messages[entry.topic] || []).push({ timestamp: timestamp.toString(), value });
   }
 });
 ws.on("close", (code, reason) => {

@@ -118,6 +118,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
+from delaytrack.live_view import LiveView
 from delaytrack.logs import logdata
 from delaytrack.logs.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
 from delaytrack.ros import graph, live_delay, motion_check, msgs, path_source, raw_take
@@ -128,7 +129,6 @@ from delaytrack.ros.motion_check import MotionCheck
 from delaytrack.ros.path_source import PathLimits, PathSource
 from delaytrack.ros.pose_gate import PoseGate, Screened
 from delaytrack.ros.raw_take import take_raw
-from delaytrack.live_view import LiveView
 from delaytrack.ros.security import participant_qos
 from delaytrack.ros.topics import (
     COMMAND_QOS,
@@ -1083,7 +1083,9 @@ class ControllerNode:
         self._log_state(t, pose, capture, predicted, wall)
         if self.live is not None:
             stamp = self._wall0_ns * 1e-9 + t  # the tick's stamp in the log
-            self.live.tick(stamp, pose, predicted, self.tracker.reference(t), self.tracker.tracking_error(capture, pose), (v, w), self._last_total, t)
+            self.live.tick(
+                stamp, pose, predicted, self.tracker.reference(t), self.tracker.tracking_error(capture, pose), (v, w), self._last_total, t
+            )
         e = self.tracker.tracking_error(capture, pose)
         self._errors.append((arrival, e[0] * e[0] + e[1] * e[1]))
         if self.window is not None:

@@ -101,6 +101,8 @@ class RobotConfig:
     #: Actuator time constant τ, s, or None.
     lag: float | None = None
     seed: int = 0
+    #: ``[HOST:]PORT`` to serve the true pose to Foxglove on (delaytrack.live_view), or None.
+    foxglove: str | None = None
 
 
 class RobotModel:
@@ -223,6 +225,12 @@ class SimRobot:
 
         self.config = config
         self.model = RobotModel(config)
+        # Before the participant: a port in use is refused with nothing on DDS yet.
+        self.live = None
+        if config.foxglove is not None:
+            from delaytrack.live_view import LiveView
+
+            self.live = LiveView(config.foxglove, name="delaytrack sim-robot", frame=config.frame_id)
         self._dp = DomainParticipant(domain_id(), qos=participant_qos())
         self._cmd_reader = DataReader(self._dp, Topic(self._dp, dds_topic_name(config.cmd_topic), msgs.Twist), qos=COMMAND_QOS)
         self._pose_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.pose_topic), msgs.PoseStamped), qos=SENSOR_QOS)
@@ -315,11 +323,16 @@ class SimRobot:
             k += 1
             if k % pose_every == 0 or k % odom_every == 0:
                 self._publish(wall_start + k * dt, k % pose_every == 0, k % odom_every == 0)
+                if self.live is not None and k % pose_every == 0:
+                    x, y, th = self.model.pose
+                    self.live.robot(wall_start + k * dt, (x, y, th))
             late = time.monotonic() - (start + k * dt)
             if late < 0:
                 time.sleep(-late)
             elif late > MAX_CATCH_UP:
                 k += int(late / dt)  # too far behind: skip the pause
+        if self.live is not None:
+            self.live.close()
 
     def close(self) -> None:
         self.stop_event.set()
