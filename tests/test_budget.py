@@ -61,8 +61,8 @@ def test_a_run_too_long_to_record_is_refused_at_once_and_still_valid():
 
 def test_every_shipped_scenario_is_well_inside_the_budgets():
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
-        if path.name.startswith("sweep"):
-            continue
+        if path.name.startswith(("sweep", "node")):
+            continue  # a sweep spec, the node's options (node --config): not scenarios
         s = delaytrack.load_scenario(path)
         assert s.stages * s.duration / s.step < MAX_STAGE_STEPS / 1000, path
         assert s.stages * s.delay / s.step < MAX_STAGE_HISTORY / 1000, path

@@ -225,6 +225,8 @@ def test_the_roles_grant_exactly_the_topics_the_node_and_sim_robot_open(monkeypa
     from delaytrack.scenario import load_scenario
 
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_for("roles")))
+    # The node adds its sample-size limit to CYCLONEDDS_URI: undone after the test.
+    monkeypatch.setenv("CYCLONEDDS_URI", os.environ["CYCLONEDDS_URI"])
     watcher = DomainParticipant(domain_for("roles"))
     node = ControllerNode(NodeConfig(scenario=load_scenario(SCENARIO), rate=50.0))
     written, read = endpoints_of(node._dp, watcher)

@@ -28,7 +28,7 @@ from delaytrack.logs.logdata import load_run
 from delaytrack.ros import msgs
 from delaytrack.ros.topics import PATH_QOS, PATH_TOPIC, SENSOR_QOS, dds_topic_name
 from delaytrack.scenario import load_scenario
-from test_ros import EXE, SCENARIO, domain_for, env, finish, read_log, reference_pose, start
+from test_ros import EXE, LOOPBACK, SCENARIO, domain_for, env, finish, read_log, reference_pose, start
 
 ROBOT_START = "0.7,0.0,1.5707963267948966"
 NODE = ["node", "--scenario", str(SCENARIO), "--rate", "50", "--inject-delay", "0.12"]
@@ -73,6 +73,8 @@ class Participant:
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
 
+        # The loopback configuration alone: an attacker sets no sample-size limit.
+        os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
         self.dp = DomainParticipant(domain)
         self.writer = DataWriter(self.dp, Topic(self.dp, dds_topic_name(PATH_TOPIC), msgs.Path), qos=PATH_QOS)
 

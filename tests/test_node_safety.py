@@ -13,6 +13,7 @@ helpers).
 from __future__ import annotations
 
 import math
+import os
 import signal
 import subprocess
 import threading
@@ -245,6 +246,8 @@ class Delegate:
 def make_node(tmp_path, monkeypatch):
     """A node on a domain of its own; ``script(tick, wall)`` gives each tick's samples."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_for(f"inproc{tmp_path.name}")))
+    # A node adds its sample-size limit to CYCLONEDDS_URI: undone after the test.
+    monkeypatch.setenv("CYCLONEDDS_URI", os.environ["CYCLONEDDS_URI"])
     made: list[ControllerNode] = []
 
     def make(script: Callable[[int, float], list[tuple[bytes, Any]]], **kw: Any) -> ControllerNode:

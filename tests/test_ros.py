@@ -164,7 +164,10 @@ def test_pose_stream_stopped_gives_zero_command_within_two_timeouts(tmp_path):
     # And nothing but zero after it.
     after = [c for c in data["/cmd_vel"] if c["t"] >= stops[0]["t"]]
     assert all(c["v"] == 0.0 and c["omega"] == 0.0 for c in after)
-    assert any("stop: no pose" in e["message"] for e in data["/event"])
+    # The log says why: the node's own timeout, or the tracker's, which runs
+    # from the pose's capture and so may come a few ms first (a stop is
+    # logged once, not again when its cause changes within a second).
+    assert any(m.startswith(("stop: no pose", "stop: the tracker accepted no pose")) for m in (e["message"] for e in data["/event"]))
 
 
 def test_sigterm_stops_the_robot_and_closes_the_log(tmp_path):

@@ -655,11 +655,13 @@ def _read_part(path: Path, screen: Screen) -> tuple[Any, str | None]:
         with open_regular(path, "sweep part") as f:
             if os.fstat(f.fileno()).st_size == 0:
                 return None, "empty file (0 bytes)"
-            pf = pq.ParquetFile(f)
+            # Read in this thread, without prefetching: pyarrow reading a Python
+            # file from its own threads could outlive the file (and abort at exit).
+            pf = pq.ParquetFile(f, pre_buffer=False)
             reason = screen(pf)
             if reason is not None:
                 return None, reason
-            return pf.read(), None
+            return pf.read(use_threads=False), None
     except InputFileError as e:
         return None, e.problem
     except (pa.ArrowException, OSError) as e:
@@ -1012,7 +1014,7 @@ def read_runs(out: str | Path, *, warn: Warn | None = None) -> Any:
     out = Path(out)
     if out.exists():
         with open_regular(out, "sweep output") as f:
-            return pq.read_table(f)
+            return pq.read_table(f, use_threads=False, pre_buffer=False)  # in this thread: see _read_part
     chunk = _marker_chunk(_parts_dir(out))
     tables = []
     for path in sorted(_parts_dir(out).glob("part-*.parquet")):
