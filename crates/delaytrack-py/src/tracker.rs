@@ -168,30 +168,15 @@ impl PreparedReference {
 
     /// The largest `vd` and `|ωd|` over `[start, end]` sampled every `step`
     /// s (at most 10⁶ samples: a longer span is sampled more coarsely), and
-    /// when they occur: `(peak_v, at, peak_omega, at)` (m/s, s, rad/s, s).
-    /// The GIL is released while it samples.
+    /// when they occur: `(peak_v, at, peak_omega, at)` (m/s, s, rad/s, s),
+    /// as the core states every reference's peaks
+    /// (`ReferenceSpec::peak_report`). The GIL is released while it samples.
     fn peaks(&self, py: Python<'_>, start: f64, end: f64, step: f64) -> (f64, f64, f64, f64) {
-        use core::Reference;
-        let span = (end - start).max(0.0);
-        let step = if step > 0.0 { step.max(span / 1e6) } else { span / 1e6 };
-        py.detach(|| {
-            let n = if step > 0.0 { (span / step).ceil() as usize } else { 0 };
-            let mut best = (f64::NEG_INFINITY, start, f64::NEG_INFINITY, start);
-            for k in 0..=n {
-                let t = (start + k as f64 * step).min(end.max(start));
-                let p = self.spec.at(t);
-                // NaN compares false: a non-finite sample is kept as the peak.
-                if !(p.v <= best.0) {
-                    best.0 = p.v;
-                    best.1 = t;
-                }
-                if !(p.omega.abs() <= best.2) {
-                    best.2 = p.omega.abs();
-                    best.3 = t;
-                }
-            }
-            best
-        })
+        let end = end.max(start);
+        let least = ((end - start) / 1e6).max(1e-6);
+        let step = if step > 0.0 { step.max(least) } else { least };
+        let (v, w) = py.detach(|| self.spec.peak_report(start, end, step));
+        (v.value, v.at, w.value, w.at)
     }
 }
 
