@@ -60,8 +60,20 @@ lint: install
 test-rust:
 	cargo test --profile test-opt --quiet -p delaytrack-core
 
-test-python: install
+test-python: install foxglove-client
 	$(VENV)/bin/pytest -q
+
+# tests/test_live_view.py's client: Foxglove's own (@foxglove/ws-protocol) in
+# Node.js, as tests/foxglove_client/package-lock.json pins it; installed again
+# only when that file changes.
+FOXGLOVE_CLIENT := tests/foxglove_client/node_modules/.package-lock.json
+
+$(FOXGLOVE_CLIENT): tests/foxglove_client/package.json tests/foxglove_client/package-lock.json
+	cd tests/foxglove_client && npm ci --no-audit --no-fund
+	touch $@
+
+.PHONY: foxglove-client
+foxglove-client: $(FOXGLOVE_CLIENT)
 
 # The property tests of `make test`, each run for minutes instead of a
 # bounded number of examples: hypothesis (scenario files and dicts, sweep
@@ -103,6 +115,7 @@ bench: install bench-deps
 	$(PY) bench/node_latency.py
 	$(PY) bench/soak.py
 	$(PY) bench/log_memory.py
+	$(PY) bench/live_view_tick.py
 
 # The documentation site (mkdocs.yml) into site/; warnings are errors.
 .PHONY: docs

@@ -447,3 +447,21 @@ def test_the_node_streams_the_poses_it_acts_on_at_its_rate(tmp_path):
     assert matched >= 0.95 * len(poses)
     stamps = sorted(m["timestamp"] * 1e-9 for m in poses)
     assert (len(stamps) - 1) / (stamps[-1] - stamps[0]) >= 0.9 * 50
+
+
+def test_the_layout_in_docs_is_the_views_and_names_only_its_topics(repo_root):
+    text = (repo_root / "docs" / "foxglove-live-layout.json").read_text(encoding="utf-8")
+    assert text == live_view.layout_json()  # docs/deploying.md, "Live view in Foxglove", writes it
+    layout = json.loads(text)
+    panels = layout["configById"]
+    assert {key.split("!")[0] for key in panels} == {"3D", "Plot", "RosOut"}
+    named = set(panels["3D!live"]["topics"]) | {panels["RosOut!live"]["topicToRender"]}
+    named |= {p["value"].split(".")[0] for key, c in panels.items() if key.startswith("Plot") for p in c["paths"]}
+    assert named <= set(TOPICS) and set(TOPICS) - named == {"/tf"}  # /tf: the frames, not a topic setting
+    fields = {p["value"].split(".", 1)[1] for key, c in panels.items() if key.startswith("Plot") for p in c["paths"]}
+    assert fields == set(live_view.VALUES_SCHEMA["properties"]) - {"t"}
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)

@@ -236,6 +236,8 @@ class LiveView:
         self.refused = 0
         #: Late subscriptions answered with the path.
         self.resent = 0
+        #: Subscriptions seen, every client and channel.
+        self.subscriptions = 0
         self._lock = threading.Lock()
         self._path: tuple[Any, Any, int] | None = None  # PosesInFrame, SceneEntity, log time ns
         self._trail: deque[Any] = deque(maxlen=TRAIL_POINTS)
@@ -331,6 +333,7 @@ class LiveView:
     def _subscribed(self, topic: str) -> None:
         """A client subscribed (the SDK's thread): the path at once on the
         path's channels."""
+        self.subscriptions += 1
         try:
             if topic not in ("/reference_path", "/scene"):
                 return
@@ -552,3 +555,101 @@ def stream(
         sent += 1
     view.log("info", f"simulate: end of the run, {sent} ticks", now())
     return sent
+
+
+def layout_json() -> str:
+    """Foxglove's layout for the view (``docs/foxglove-live-layout.json`` is
+    this text; Layouts → Import from file): the 3D panel in the world frame
+    (the scene, the path, the robot's, predicted and reference poses), a
+    plot of the tracking error (34), one of the commands (v, ω) and the
+    delay estimate, and the log."""
+
+    def series(field: str, label: str) -> dict[str, Any]:
+        return {"value": f"/values.{field}", "enabled": True, "timestampMethod": "receiveTime", "label": label}
+
+    def plot(title: str, paths: list[dict[str, Any]]) -> dict[str, Any]:
+        return {
+            "title": title,
+            "paths": paths,
+            "showXAxisLabels": True,
+            "showYAxisLabels": True,
+            "showLegend": True,
+            "legendDisplay": "floating",
+            "showPlotValuesInLegend": True,
+            "isSynced": True,
+            "xAxisVal": "timestamp",
+            "followingViewWidth": 30,
+        }
+
+    def arrow(color: str, scale: float) -> dict[str, Any]:
+        return {"visible": True, "type": "arrow", "arrowScale": [scale, scale / 5, scale / 5], "color": color}
+
+    three_d = {
+        "cameraState": {
+            "perspective": False,
+            "distance": 3.5,
+            "phi": 0.01,
+            "thetaOffset": 90,
+            "target": [0, 0, 0],
+            "targetOffset": [0, 0, 0],
+            "targetOrientation": [0, 0, 0, 1],
+            "fovy": 45,
+            "near": 0.01,
+            "far": 5000,
+        },
+        "followMode": "follow-none",
+        "followTf": "world",
+        "scene": {"enableStats": False, "transforms": {"showLabel": False, "editable": False}},
+        "transforms": {"frame:base_link": {"visible": True}},
+        "topics": {
+            "/scene": {"visible": True},
+            "/reference_path": {"visible": True, "type": "line", "lineWidth": 0.01, "gradient": ["#1e88e5ff", "#1e88e566"]},
+            "/reference_pose": arrow("#1e88e5ff", 0.12),
+            "/pose": arrow("#f28c28ff", 0.15),
+            "/predicted_pose": arrow("#43a047ff", 0.12),
+        },
+        "layers": {
+            "grid": {
+                "visible": True,
+                "frameLocked": True,
+                "label": "Grid",
+                "instanceId": "grid",
+                "layerId": "foxglove.Grid",
+                "size": 4,
+                "divisions": 40,
+                "lineWidth": 1,
+                "color": "#9e9e9e80",
+                "position": [0, 0, 0],
+                "rotation": [0, 0, 0],
+                "order": 1,
+            }
+        },
+    }
+    layout = {
+        "configById": {
+            "3D!live": three_d,
+            "Plot!error": plot(
+                "tracking error (34): e1, e2 [m], e3 [rad]",
+                [series("error_x", "e1 [m]"), series("error_y", "e2 [m]"), series("error_theta", "e3 [rad]")],
+            ),
+            "Plot!commands": plot("commands: v [m/s], ω [rad/s]", [series("v", "v [m/s]"), series("omega", "ω [rad/s]")]),
+            "Plot!delay": plot("delay estimate [s]", [series("delay", "delay [s]")]),
+            "RosOut!live": {"searchTerms": [], "minLogLevel": 1, "topicToRender": "/log"},
+        },
+        "globalVariables": {},
+        "userNodes": {},
+        "linkedGlobalVariables": [],
+        "playbackConfig": {"speed": 1},
+        "layout": {
+            "direction": "row",
+            "first": {"direction": "column", "first": "3D!live", "second": "RosOut!live", "splitPercentage": 75},
+            "second": {
+                "direction": "column",
+                "first": "Plot!error",
+                "second": {"direction": "column", "first": "Plot!commands", "second": "Plot!delay", "splitPercentage": 50},
+                "splitPercentage": 40,
+            },
+            "splitPercentage": 55,
+        },
+    }
+    return json.dumps(layout, indent=2, ensure_ascii=False) + "\n"

@@ -8,7 +8,9 @@
 // JSON (checked against the JSON schema's required fields and types). With
 // "hostile" it also tries what a read-only view must refuse: advertising a
 // channel and publishing on it, getting and setting parameters, calling a
-// service. It writes what it saw to "out" as JSON.
+// service. With "count_only" it counts the messages without decoding them
+// (bench/live_view_tick.py's many clients). It writes what it saw to "out"
+// as JSON.
 "use strict";
 const fs = require("fs");
 const WebSocket = require("ws");
@@ -102,6 +104,10 @@ client.on("advertise", (channels) => {
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const entry = decoders.get(subscriptionId);
   if (!entry) return;
+  if (args.count_only) {
+    result.counts[entry.topic] = (result.counts[entry.topic] || 0) + 1;
+    return;
+  }
   const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
   let value;
   try {
