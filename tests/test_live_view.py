@@ -229,8 +229,9 @@ def test_a_late_client_gets_the_path_at_once_with_no_tick(tmp_path):
     assert view.resent == 2
 
 
-def test_the_view_is_read_only_a_client_that_writes_is_refused_and_the_ticks_go_on(tmp_path):
+def test_the_view_is_read_only_a_client_that_writes_is_refused_and_the_ticks_go_on(tmp_path, capfd):
     view = LiveView("127.0.0.1:0")
+    lines = live_view.SDK_LINES.count
     out = tmp_path / "hostile.json"
     try:
         client = watch(view.port, 2.5, out, hostile=True)
@@ -245,6 +246,9 @@ def test_the_view_is_read_only_a_client_that_writes_is_refused_and_the_ticks_go_
     assert view.refused == 0  # nothing reached the view's callbacks
     assert seen["errors"] == [] and seen["closed"] is None  # still served, to the end
     assert seen["counts"]["/pose"] >= 0.95 * len(sent)
+    # The SDK's complaint about the message on a channel it refused is counted, not printed.
+    assert live_view.SDK_LINES.count > lines and "unknown channel" in (live_view.SDK_LINES.last or "")
+    assert capfd.readouterr().err == ""
 
 
 def test_two_views_in_one_process_each_serve_their_own_robot(tmp_path):
@@ -310,8 +314,8 @@ def test_clients_that_never_read_or_never_finish_the_handshake_hold_neither_a_ti
             view.tick(time.time(), (k * 1e-3, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0), None)
             took.append(time.perf_counter() - start)
         took.sort()
-        # No client subscribed: each tick builds nothing. Median measured
-        # 6 µs here; pinned at 100 µs, and the 99th percentile (a shared
+        # No client subscribed: each tick builds nothing. Median 8.1 µs back
+        # to back (bench/live_view_tick.py); pinned at 100 µs, and the 99th percentile (a shared
         # 2-core machine's preemptions included) at a tenth of the node's
         # default 20 ms period.
         assert took[len(took) // 2] < 1e-4 and took[len(took) * 99 // 100] < 2e-3, (took[len(took) // 2], took[-30])

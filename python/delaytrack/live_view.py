@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import logging
 import math
 import socket
 import sys
@@ -91,6 +92,32 @@ VALUES_SCHEMA: dict[str, Any] = {
 }
 
 _LEVELS = {"debug": "Debug", "info": "Info", "warn": "Warning", "warning": "Warning", "error": "Error", "fatal": "Fatal"}
+
+
+class _SdkLines(logging.Handler):
+    """The SDK's own log lines (a client's bad handshake, a message on an
+    unknown channel...), counted and kept from stderr: a client must not be
+    able to fill the node's stderr. The last one is kept."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.count = 0
+        self.last: str | None = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.count += 1
+        self.last = record.getMessage()[:200]
+
+
+#: Every line the foxglove-sdk logged in this process (``SDK_LINES.count``, ``.last``).
+SDK_LINES = _SdkLines()
+
+
+def _quiet_sdk() -> None:
+    logger = logging.getLogger("foxglove")
+    if SDK_LINES not in logger.handlers:
+        logger.addHandler(SDK_LINES)
+        logger.propagate = False
 
 
 class LiveViewError(ValueError):
@@ -244,6 +271,7 @@ class LiveView:
         self._last_trail: tuple[float, float] | None = None
         self._next_scene = -math.inf
         self._closed = False
+        _quiet_sdk()
         # Kept: the channels and the server hold the context weakly.
         self._context = context = foxglove.Context()
         self._tf = channels.FrameTransformChannel("/tf", context=context)
