@@ -163,4 +163,4 @@ test-secure: install-secure
 	DELAYTRACK_SECURE_TESTS=1 $(SECURE_VENV)/bin/pytest -q tests/test_security_dds.py
 
 clean:
-	rm -rf $(VENV) target results
+	rm -rf $(VENV) .venv-secure target results
