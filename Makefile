@@ -56,9 +56,10 @@ lint: install
 	$(PY) -m mypy.stubtest delaytrack._core
 
 # The integration tests are one binary (tests/all), built with the
-# test-opt profile (Cargo.toml): optimised, not link-time optimised.
+# test-opt profile (Cargo.toml): optimised, not link-time optimised. The
+# examples are not built here: clippy --all-targets checks them.
 test-rust:
-	cargo test --profile test-opt --quiet -p delaytrack-core
+	cargo test --profile test-opt --quiet -p delaytrack-core --lib --tests
 
 test-python: install foxglove-client
 	$(VENV)/bin/pytest -q

@@ -123,12 +123,13 @@ def test_the_pages_have_examples():
     # its commands, and only the few marked blocks skipped.
     assert any(b.page.name == "README.md" for b in PYTHON)
     assert any(b.page.name == "README.md" for b in SHELL)
-    # (Nine: each needs a robot, a network, a node running or a recorded
+    # (Ten: each needs a robot, a network, a node running or a recorded
     # log, or is the paper's 20 s run; the ninth is the Turtlebot3
-    # quickstart's node on the robot; lines that are not delaytrack
+    # quickstart's node on the robot, the tenth the live view's stream,
+    # which holds a port until its run ends; lines that are not delaytrack
     # commands need no marker.)
     skipped = [b.id for b in ALL if b.skipped]
-    assert len(skipped) <= 9, skipped
+    assert len(skipped) <= 10, skipped
 
 
 def test_readme_is_short():
