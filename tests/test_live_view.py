@@ -373,7 +373,12 @@ def test_simulate_live_streams_the_logged_run_at_the_control_rate(tmp_path):
     run_time = {m["timestamp"]: m["value"]["t"] for m in seen["messages"]["/values"]}
     poses = seen["messages"]["/pose"]
     assert len(poses) > 50
-    for m in poses:
+    # Each pose against the logged row of its tick (named by the /values
+    # message of the same stamp: the client subscribes to the channels one
+    # after another, so a first pose or two may come before /values does).
+    matched = [m for m in poses if m["timestamp"] in run_time]
+    assert len(matched) >= len(poses) - 5, (len(matched), len(poses))
+    for m in matched:
         row = rows[round(run_time[m["timestamp"]], 6)]
         p = m["value"]["pose"]["position"]
         assert (p["x"], p["y"]) == (float(row["x"]), float(row["y"]))
