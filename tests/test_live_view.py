@@ -78,7 +78,7 @@ def free_port() -> int:
 
 def wait_subscribed(view: LiveView, topics: tuple[str, ...] = ("/pose", "/values"), timeout: float = 10.0) -> None:
     """Until the client has subscribed to `topics` (the view sends nothing for a channel without one)."""
-    channels = {"/pose": view._pose, "/values": view._values, "/reference_path": view._path_channel, "/scene": view._scene}
+    channels = {"/pose": view._pose, "/values": view._values, "/reference_path": view._path_channel, "/scene": view._scene, "/log": view._log}
     deadline = time.monotonic() + timeout
     while not all(channels[t].has_sinks() for t in topics):
         assert time.monotonic() < deadline, f"no subscription to {topics} in {timeout} s"
@@ -180,7 +180,9 @@ def test_foxglove_client_decodes_every_channel_and_the_values_are_the_ticks(tmp_
     try:
         client = watch(view.port, 3.0, out)
         view.path([0.0, 1.0, 2.0], [0.0, 0.5, 0.0], time.time())
-        wait_subscribed(view)
+        # The client subscribes channel by channel; a log line sent before
+        # its /log subscription is (rightly) sent to no one.
+        wait_subscribed(view, ("/pose", "/values", "/log"))
         view.log("warn", "a warning", time.time())
         view.log(40, "an error (ROS level)", time.time())
         sent = run_ticks(view, 1.5)
