@@ -61,7 +61,7 @@ lint: install
 test-rust:
 	cargo test --profile test-opt --quiet -p delaytrack-core --lib --tests
 
-test-python: install foxglove-client
+test-python: install foxglove-client fastdds-robot
 	$(VENV)/bin/pytest -q
 
 # tests/test_live_view.py's client: Foxglove's own (@foxglove/ws-protocol) in
@@ -75,6 +75,23 @@ $(FOXGLOVE_CLIENT): tests/foxglove_client/package.json tests/foxglove_client/pac
 
 .PHONY: foxglove-client
 foxglove-client: $(FOXGLOVE_CLIENT)
+
+# tests/test_fastdds_robot.py's robot: a Fast DDS participant in C++
+# (tests/fastdds_robot), built against Debian bookworm's libfastrtps-dev 2.9
+# and libfastcdr-dev into tests/fastdds_robot/build/, again only when its
+# sources change. The packages (and g++, and iproute2 for the tests' network
+# namespace) are installed with apt-get only when missing, as root or through
+# sudo. The type support fastddsgen generated is committed beside its IDL.
+FASTDDS_ROBOT := tests/fastdds_robot/build/fastdds_robot
+FASTDDS_PACKAGES := libfastrtps-dev libfastcdr-dev g++ iproute2
+SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
+
+$(FASTDDS_ROBOT): tests/fastdds_robot/fastdds_robot.cpp tests/fastdds_robot/Makefile $(wildcard tests/fastdds_robot/gen/*)
+	dpkg -s $(FASTDDS_PACKAGES) >/dev/null 2>&1 || { $(SUDO) apt-get update && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends $(FASTDDS_PACKAGES); }
+	$(MAKE) -C tests/fastdds_robot
+
+.PHONY: fastdds-robot
+fastdds-robot: $(FASTDDS_ROBOT)
 
 # The property tests of `make test`, each run for minutes instead of a
 # bounded number of examples: hypothesis (scenario files and dicts, sweep
