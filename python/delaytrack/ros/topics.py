@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import os
+import re
 
 from cyclonedds.core import Policy, Qos
 from cyclonedds.util import duration
@@ -28,6 +30,76 @@ def limit_sample_size(max_bytes: int) -> None:
     current = os.environ.get("CYCLONEDDS_URI", "")
     if fragment not in current:
         os.environ["CYCLONEDDS_URI"] = f"{current},{fragment}" if current else fragment
+
+
+#: Cyclone DDS's RTPS vendor id (the OMG's list: 1.16); every other vendor
+#: id 1.N Cyclone can list (1 < N <= 32) is a foreign vendor's: OpenDDS 1.3,
+#: Fast DDS 1.15, Dust DDS 1.20, … (RTI's, 1.1, is outside what it lists).
+CYCLONE_VENDOR = "1.16"
+FOREIGN_VENDORS = ",".join(f"1.{n}" for n in range(2, 33) if f"1.{n}" != CYCLONE_VENDOR)
+_IGNORE_ELEMENT = "IgnoreTypeInformation"
+
+
+def _configured_elsewhere(uri: str, element: str) -> bool:
+    """Whether the configuration ``uri`` (``CYCLONEDDS_URI``: inline XML and
+    files, comma-separated, as Cyclone reads it) names ``element``
+    (case-insensitively; XML comments left out). An unreadable file names
+    nothing here: Cyclone refuses it itself when the participant starts."""
+    texts = [uri]
+    for token in uri.split(","):
+        token = token.strip()
+        if not token or token.startswith("<"):
+            continue
+        path = token[len("file://") :] if token.startswith("file://") else token
+        try:
+            with open(path, encoding="utf-8", errors="replace") as f:
+                texts.append(f.read(1 << 20))
+        except OSError:
+            continue
+    pattern = re.compile(r"<\s*" + re.escape(element) + r"\b", re.IGNORECASE)
+    return any(pattern.search(re.sub(r"<!--.*?-->", "", t, flags=re.DOTALL)) for t in texts)
+
+
+@functools.cache
+def _library_knows(element: str) -> bool:
+    """Whether the loaded Cyclone C library has the configuration element
+    ``element`` (its name is in the library's table of elements; Cyclone
+    refuses a configuration with an element it does not know, so 0.10's
+    participant would not start with one of 11's)."""
+    try:
+        from cyclonedds.__library__ import library_path
+
+        with open(library_path, "rb") as f:
+            return element.encode() in f.read()
+    except (ImportError, OSError):
+        return False
+
+
+def ignore_foreign_type_information() -> bool:
+    """Makes Cyclone DDS, in this process, match other vendors' readers and
+    writers on their type names alone, as ROS 2's own Cyclone layer does:
+    the XTypes type information in their discovery data is ignored
+    (``Compatibility/IgnoreTypeInformation`` for every vendor id but
+    Cyclone's, :data:`FOREIGN_VENDORS`, added to ``CYCLONEDDS_URI`` as an
+    XML fragment after the user's configuration, like
+    :func:`limit_sample_size`). Without it a writer whose type information
+    differs from the node's and whose vendor answers no type lookup stays
+    unmatched (Dust DDS 0.16: no pose ever arrives).
+
+    Nothing is added when the user's configuration names the element
+    itself (their setting stands, an empty one included) or when the
+    loaded C library does not know it (Cyclone 0.10, the secure stack's).
+    Returns whether it was added. Applies to participants created after
+    the call, and only to the first of a domain in a process
+    (docs/deploying.md, "Other DDS vendors")."""
+    current = os.environ.get("CYCLONEDDS_URI", "")
+    if _configured_elsewhere(current, _IGNORE_ELEMENT) or not _library_knows(_IGNORE_ELEMENT):
+        return False
+    fragment = (
+        f"<CycloneDDS><Domain><Compatibility><{_IGNORE_ELEMENT}>{FOREIGN_VENDORS}</{_IGNORE_ELEMENT}></Compatibility></Domain></CycloneDDS>"
+    )
+    os.environ["CYCLONEDDS_URI"] = f"{current},{fragment}" if current else fragment
+    return True
 
 
 def domain_id() -> int:
