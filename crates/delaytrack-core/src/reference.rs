@@ -9,10 +9,12 @@ use std::sync::Arc;
 
 use crate::model::Pose;
 
+mod followed;
 mod joined;
 mod samples;
 mod waypoints;
 
+pub use followed::{Followed, Recording};
 pub use joined::Joined;
 pub use samples::{Samples, MAX_FILE_SPEED, MIN_FILE_ROWS};
 pub use waypoints::{WaypointOptions, Waypoints};
@@ -275,6 +277,27 @@ pub trait Reference {
     /// The path's position, velocity and acceleration at `t`: `[p, ṗ, p̈]`,
     /// each `[x, y]` (m, m/s, m/s²).
     fn jet(&self, t: f64) -> [[f64; 2]; 3];
+
+    /// Whether the virtual robot's inputs are smooth in time, so that the
+    /// continuous loop may interpolate its commands between grid points.
+    /// Not so for a robot's recorded run ([`Followed`]), whose inputs jump
+    /// and kink where that robot's do: the loop then evaluates the law at
+    /// every step's midpoint.
+    fn smooth(&self) -> bool {
+        true
+    }
+
+    /// The times (s, ascending) at which the virtual robot's inputs jump;
+    /// none for a path given as a function of time.
+    fn input_jumps(&self) -> &[f64] {
+        &[]
+    }
+
+    /// The virtual robot just before `t`: its left limit where its inputs
+    /// jump at `t` ([`Reference::input_jumps`]), elsewhere [`Reference::at`].
+    fn before(&self, t: f64) -> RefPoint {
+        self.at(t)
+    }
 }
 
 /// The lemniscate of the paper (§V): `xd = A cos(pt)`, `yd = B sin(2pt)`.

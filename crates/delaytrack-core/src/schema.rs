@@ -43,7 +43,7 @@ impl Value {
     }
 
     /// What kind of value this is, for messages ("a string \"x\"").
-    fn describe(&self) -> String {
+    pub(crate) fn describe(&self) -> String {
         match self {
             Self::Bool(b) => format!("a boolean {b}"),
             Self::Int(i) => format!("an integer {i}"),

@@ -102,6 +102,18 @@ pub trait Observer {
     /// Takes one row; `ControlFlow::Break(())` ends the run after it (the
     /// run then returns `Ok`, as if it had reached its last step).
     fn observe(&mut self, sample: &Sample<'_>) -> ControlFlow<()>;
+
+    /// Whether the observer takes every step's midpoint
+    /// ([`Observer::observe_step`]); the loop then computes it, on the
+    /// portable integrator.
+    const STEPS: bool = false;
+
+    /// Takes step `index`'s midpoint, after the row of its start: the
+    /// body-frame pose there (the Hermite midpoint of the plant's state,
+    /// O(Δ⁴)) and the step's commands `[u(t_k), u(t_k + Δ/2), u(t_{k+1}⁻)]`,
+    /// the last the left limit at its end. What a platoon records of a
+    /// followed robot (`reference::Recording`).
+    fn observe_step(&mut self, _index: usize, _mid_body: &Pose, _commands: &[Command; 3]) {}
 }
 
 /// Where in the current step an evaluation sits: the offset, in half
@@ -259,7 +271,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         // The paper's loop (the unicycle, measured exactly, and a chain)
         // runs in SIMD lanes where the CPU has them.
         #[cfg(target_arch = "x86_64")]
-        if Pl::KINEMATIC_UNICYCLE && M::EXACT && grid.delay_steps > 0 {
+        if Pl::KINEMATIC_UNICYCLE && M::EXACT && grid.delay_steps > 0 && !O::STEPS && self.reference.smooth() {
             if let Some(chain) = self.predictor.as_chain().filter(|c| c.len() <= lanes::MAX_STAGES) {
                 if let Some(result) = lanes::run(self.law, self.reference, chain, initial_pose, grid, observer) {
                     return result;
@@ -338,9 +350,17 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         self.predictor.initial_state(&body0, &mut v!(y)[p..]);
 
         let mut store = Store::new(q, delay.max(self.predictor.max_lag()) + 2, &r!(y)[p..]);
-        let jumps = jump_schedule(self.predictor.derivative_jumps(), delay);
+        // The steps at which the law's target ξd(t + h) jumps (a followed
+        // robot's recorded inputs), where the command itself jumps.
+        let target_jumps = target_jump_steps(self.reference.input_jumps(), horizon, dt, grid.steps);
+        let jumps = jump_schedule_with(self.predictor.derivative_jumps(), delay, &target_jumps);
         let mut next_jump = 0;
-        let mut cubic = CubicSteps::new::<M>(&jumps, self.predictor.max_lag());
+        let mut next_target_jump = 0;
+        // A reference whose inputs kink where a recorded robot's do: the law
+        // at every midpoint (the cubic of the commands is O(Δ⁴) only on one
+        // smooth piece).
+        let stepwise = M::STEPWISE || !self.reference.smooth();
+        let mut cubic = CubicSteps::with_stepwise(&jumps, self.predictor.max_lag(), stepwise);
 
         // The law's targets ξd(t + h) on the half-step grid, sampled a block
         // of `REF_BLOCK` steps at a time: `refs[2s]` for step `i0 + s`,
@@ -381,12 +401,17 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                 self.reference.sample(t + horizon, half_dt, &mut refs);
             }
             let (r_mid, r_end) = (refs[2 * s + 1], refs[2 * s + 2]);
+            // Where the target jumps at the step's end, the step's own end
+            // stages take its left limit (the next step starts from r_end).
+            let target_jump = target_jumps[next_target_jump] == i + 1;
+            next_target_jump += target_jump as usize;
+            let r_end_left = if target_jump { self.reference.before(t + dt + horizon) } else { r_end };
             axpy(v!(tmp), r!(y), half_dt, r!(k1));
             self.rates(meas, &store, delay, i, Sub::Mid, r!(tmp), &r_mid, v!(k2));
             axpy(v!(tmp), r!(y), half_dt, r!(k2));
             self.rates(meas, &store, delay, i, Sub::Mid, r!(tmp), &r_mid, v!(k3));
             axpy(v!(tmp), r!(y), dt, r!(k3));
-            self.rates(meas, &store, delay, i, Sub::End, r!(tmp), &r_end, v!(k4));
+            self.rates(meas, &store, delay, i, Sub::End, r!(tmp), &r_end_left, v!(k4));
             // The new state, its predictor part also written as the next
             // grid row of the past (written where it is kept: a copy would
             // read back, as vectors, numbers just stored one by one, and
@@ -416,7 +441,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
             let jump = jumps[next_jump] == i + 1;
             next_jump += jump as usize;
             let (end_slope, u_end): (&[f64], Command) = if jump || M::STEPWISE {
-                let u_end = self.rates(meas, &store, delay, i, Sub::End, r!(y_next), &r_end, v!(d1));
+                let u_end = self.rates(meas, &store, delay, i, Sub::End, r!(y_next), &r_end_left, v!(d1));
                 (r!(d1), u_end)
             } else {
                 (r!(k1_next), u_next)
@@ -437,6 +462,13 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                 self.law.command(&self.predictor.prediction(&body, store.w_row(2 * i + 1)), &r_mid)
             };
             store.u_slots(i)[1] = u_mid;
+            if O::STEPS {
+                for (k, m) in v!(tmp)[..p].iter_mut().enumerate() {
+                    *m = hermite_mid(now[k], s1[k], next[k], end_slope[k], dt);
+                }
+                let mid_body = self.plant.body_pose(&r!(tmp)[..p]);
+                observer.observe_step(i, &mid_body, &[u_i, u_mid, u_end]);
+            }
 
             std::mem::swap(&mut y, &mut y_next);
             std::mem::swap(&mut k1, &mut k1_next);
@@ -459,6 +491,36 @@ fn jump_schedule(mut jumps: Vec<usize>, delay: usize) -> Vec<usize> {
     jumps.dedup();
     jumps.push(usize::MAX);
     jumps
+}
+
+/// [`jump_schedule`] with the command's jumps at the steps `target_jumps`
+/// too (where the law's target jumps): each reaches the delayed inputs at
+/// the same lags as the jump at t = 0, and the command itself at once.
+fn jump_schedule_with(lags: Vec<usize>, delay: usize, target_jumps: &[usize]) -> Vec<usize> {
+    let mut jumps = jump_schedule(lags, delay);
+    if target_jumps.len() > 1 {
+        let reach: Vec<usize> = std::iter::once(0).chain(jumps.iter().copied().filter(|&k| k != usize::MAX)).collect();
+        jumps.pop();
+        for &c in target_jumps.iter().filter(|&&c| c != usize::MAX) {
+            jumps.extend(reach.iter().map(|&l| c + l));
+        }
+        jumps.sort_unstable();
+        jumps.dedup();
+        jumps.push(usize::MAX);
+    }
+    jumps
+}
+
+/// The steps (ascending, then a sentinel) at which a reference whose inputs
+/// jump at `times` (s) makes the law's target ξd(t + horizon) jump: `t_c =
+/// time − horizon`, on the step grid `dt`; jumps at or before t = 0, or
+/// past the run's `steps`, are none of the run's.
+fn target_jump_steps(times: &[f64], horizon: f64, dt: f64, steps: usize) -> Vec<usize> {
+    let mut out: Vec<usize> =
+        times.iter().map(|&t| ((t - horizon) / dt).round()).filter(|&c| c >= 1.0 && c <= steps as f64).map(|c| c as usize).collect();
+    out.dedup();
+    out.push(usize::MAX);
+    out
 }
 
 /// The law's targets ξd(t_k + h) of the last `ahead` steps: the observer's

@@ -35,6 +35,8 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("schema", &["schema"]),
     // A scenario file's values, validated; builds every loop above from them.
     ("scenario", &["scenario"]),
+    // Robots following one another, each run on the continuous loop.
+    ("platoon", &["platoon"]),
     // Many scenarios, summarised.
     ("batch", &["batch"]),
 ];

@@ -13,4 +13,5 @@ mod deploy;
 mod fuzz_scenario;
 mod fuzz_tracker;
 mod one_wording;
+mod platoon;
 mod tracker_config;

@@ -1,0 +1,282 @@
+//! A follower's reference in a platoon: the path of the robot it follows, a
+//! time gap τ later and offset by d to its left (docs/platoon.md, "Exact
+//! semantics"; the paper's Remark 6).
+//!
+//! With f the followed robot, `(v_f, ω_f)(s)` the input f has *applied* at s
+//! (its command sent at `s − h_f`; zero before its first arrives):
+//!
+//! ```text
+//! xd(t) = x_f(t − τ) − d sin θ_f(t − τ)     vd(t) = v_f(t − τ) − d ω_f(t − τ)
+//! yd(t) = y_f(t − τ) + d cos θ_f(t − τ)     ωd(t) = ω_f(t − τ)
+//! θd(t) = θ_f(t − τ)
+//! ```
+//!
+//! and before its t = 0 f stands at rest at its initial pose. The parallel
+//! path is exact for the unicycle: `d/dt (x_f − d sin θ_f) = (v_f − d ω_f)
+//! cos θ_f`, and likewise for y.
+//!
+//! The values come from a [`Recording`] of f's run on the continuous loop's
+//! half-step grid (its pose at each grid point and step midpoint, its
+//! commands per step), so on that grid they are f's own numbers, not an
+//! interpolation of them: τ is a whole number of steps.
+
+use std::sync::Arc;
+
+use crate::model::{Command, Pose};
+use crate::reference::{RefPoint, Reference};
+
+/// A robot's run on the continuous loop's half-step grid, kept for the
+/// robots that follow it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// The step Δ, s.
+    step: f64,
+    /// The delay the robot's plant applies, in steps: its applied input at
+    /// step k is its command of step `k − delay_steps`.
+    delay_steps: usize,
+    /// The world pose (m, m, rad; θ continuous) at rest before t = 0.
+    initial: Pose,
+    /// World poses on the half-step grid: `poses[2k]` at `t_k`,
+    /// `poses[2k + 1]` at the midpoint of step k.
+    poses: Vec<Pose>,
+    /// Per step k, the commands computed at `t_k`, at its midpoint, and the
+    /// left limit at `t_{k+1}` (m/s, rad/s).
+    commands: Vec<[Command; 3]>,
+}
+
+impl Recording {
+    /// An empty recording of a run at step `step` (s) whose plant delays
+    /// its commands by `delay_steps` steps, from rest at world pose
+    /// `initial`; room for `steps` steps.
+    pub fn new(step: f64, delay_steps: usize, initial: Pose, steps: usize) -> Self {
+        Self { step, delay_steps, initial, poses: Vec::with_capacity(2 * steps + 1), commands: Vec::with_capacity(steps) }
+    }
+
+    /// Appends the world pose at grid point `t_k` (every row, in order).
+    pub fn push_grid_pose(&mut self, pose: Pose) {
+        self.poses.push(pose);
+    }
+
+    /// Closes step k: its world pose at the midpoint and its three commands
+    /// (after [`Recording::push_grid_pose`] of `t_k`, before that of
+    /// `t_{k+1}`).
+    pub fn push_step(&mut self, mid_pose: Pose, commands: [Command; 3]) {
+        self.poses.push(mid_pose);
+        self.commands.push(commands);
+    }
+
+    /// The step Δ, s.
+    pub fn step(&self) -> f64 {
+        self.step
+    }
+
+    /// Number of closed steps.
+    pub fn steps(&self) -> usize {
+        self.commands.len()
+    }
+
+    /// The world pose at half-step `half` (`t = half·Δ/2`): the initial
+    /// pose before t = 0, the last recorded one past the end.
+    fn pose(&self, half: i64) -> Pose {
+        if half < 0 || self.poses.is_empty() {
+            return self.initial;
+        }
+        self.poses[(half as usize).min(self.poses.len() - 1)]
+    }
+
+    /// The command of step `k` at slot `sub` (0 start, 1 midpoint, 2 left
+    /// limit at its end); zero before t = 0 (and past the end, which no
+    /// follower reaches: h ≤ τ).
+    fn command(&self, k: i64, sub: usize) -> Command {
+        if k < 0 {
+            return [0.0; 2];
+        }
+        self.commands.get(k as usize).map_or([0.0; 2], |c| c[sub])
+    }
+
+    /// The input applied at half-step `half`; `left`: its left limit (the
+    /// value just before a grid point, where the applied input may jump).
+    fn applied(&self, half: i64, left: bool) -> Command {
+        let k = half.div_euclid(2) - self.delay_steps as i64;
+        match (half.rem_euclid(2), left) {
+            (0, false) => self.command(k, 0),
+            (0, true) => self.command(k - 1, 2),
+            _ => self.command(k, 1),
+        }
+    }
+
+    /// The steps (ascending) at which the robot's command jumps: where the
+    /// left limit at `t_k` differs from the value there (t = 0 too, from the
+    /// zero history).
+    pub fn command_jumps(&self) -> Vec<usize> {
+        let mut out = Vec::new();
+        let mut before = [0.0; 2];
+        for (k, c) in self.commands.iter().enumerate() {
+            if c[0] != before {
+                out.push(k);
+            }
+            before = c[2];
+        }
+        out
+    }
+}
+
+/// The path of a recorded robot, `gap_steps` steps later and `offset` m to
+/// its left: a follower's reference.
+#[derive(Debug, Clone)]
+pub struct Followed {
+    recording: Arc<Recording>,
+    /// τ in steps.
+    gap_steps: usize,
+    /// d, m (negative: to the right).
+    offset: f64,
+    /// Where the inputs jump, s (ascending).
+    jumps: Vec<f64>,
+}
+
+impl Followed {
+    /// The path of `recording`'s robot `gap_steps` steps (τ = gap_steps·Δ)
+    /// later, `offset` m to its left.
+    pub fn new(recording: Arc<Recording>, gap_steps: usize, offset: f64) -> Self {
+        let shift = recording.delay_steps + gap_steps;
+        let jumps = recording.command_jumps().iter().map(|&k| (k + shift) as f64 * recording.step).collect();
+        Self { recording, gap_steps, offset, jumps }
+    }
+
+    /// The virtual robot at half-step `half` of the follower's time; `left`:
+    /// its left limit there.
+    fn point(&self, half: i64, left: bool) -> RefPoint {
+        let half = half - 2 * self.gap_steps as i64;
+        let [x, y, theta] = self.recording.pose(half);
+        let [v, omega] = self.recording.applied(half, left);
+        self.offset_point(x, y, theta, v, omega)
+    }
+
+    /// The point offset `d` to the left of the robot at `(x, y, θ)` moving
+    /// at `(v, ω)`.
+    fn offset_point(&self, x: f64, y: f64, theta: f64, v: f64, omega: f64) -> RefPoint {
+        let (s, c) = crate::fastmath::sin_cos(theta);
+        let d = self.offset;
+        RefPoint::with_heading(x - d * s, y + d * c, crate::model::wrap_angle(theta), c, s, v - d * omega, omega)
+    }
+
+    /// `t` (s) as a half-step index, where it is one (to within rounding).
+    fn half_index(&self, t: f64) -> Option<i64> {
+        let h = 2.0 * t / self.recording.step;
+        let k = h.round();
+        ((h - k).abs() < 1e-6).then_some(k as i64)
+    }
+}
+
+impl Reference for Followed {
+    fn at(&self, t: f64) -> RefPoint {
+        if let Some(k) = self.half_index(t) {
+            return self.point(k, false);
+        }
+        // Off the grid (a sampled tracker's tick, a plot): the cubic
+        // Hermite of the pose between the two half steps about t, with the
+        // unicycle's rates from the applied inputs, and the inputs of the
+        // earlier point.
+        let half_dt = 0.5 * self.recording.step;
+        let h = t / half_dt;
+        let k = h.floor() as i64;
+        let s = h - k as f64;
+        let (a, b) = (self.point(k, false), self.point(k + 1, true));
+        let world = |p: &RefPoint| [p.x, p.y];
+        let rates = |p: &RefPoint| [p.v * p.cos_theta, p.v * p.sin_theta];
+        let (pa, pb, ra, rb) = (world(&a), world(&b), rates(&a), rates(&b));
+        let xy: [f64; 2] = std::array::from_fn(|i| crate::history::hermite(pa[i], ra[i], pb[i], rb[i], half_dt, s));
+        let theta = a.theta + s * crate::model::wrap_angle(b.theta - a.theta);
+        let (sn, cs) = crate::fastmath::sin_cos(theta);
+        RefPoint::with_heading(xy[0], xy[1], crate::model::wrap_angle(theta), cs, sn, a.v, a.omega)
+    }
+
+    fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        match (self.half_index(t0), (dt / (0.5 * self.recording.step) - 1.0).abs() < 1e-9) {
+            (Some(k0), true) => {
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = self.point(k0 + j as i64, false);
+                }
+            }
+            _ => {
+                for (k, o) in out.iter_mut().enumerate() {
+                    *o = self.at(t0 + k as f64 * dt);
+                }
+            }
+        }
+    }
+
+    fn jet(&self, t: f64) -> [[f64; 2]; 3] {
+        // Position and velocity of the offset path; its acceleration by a
+        // central difference of the velocity over a half step.
+        let p = self.at(t);
+        let vel = |p: &RefPoint| [p.v * p.cos_theta, p.v * p.sin_theta];
+        let e = 0.5 * self.recording.step;
+        let (a, b) = (vel(&self.at(t - e)), vel(&self.at(t + e)));
+        [[p.x, p.y], vel(&p), [(b[0] - a[0]) / (2.0 * e), (b[1] - a[1]) / (2.0 * e)]]
+    }
+
+    fn smooth(&self) -> bool {
+        false
+    }
+
+    fn input_jumps(&self) -> &[f64] {
+        &self.jumps
+    }
+
+    fn before(&self, t: f64) -> RefPoint {
+        match self.half_index(t) {
+            Some(k) => self.point(k, true),
+            None => self.at(t),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A robot that drove straight along x at 0.5 m/s from t = Δ on (its
+    /// command jumps at step 0, delay 1 step).
+    fn straight(steps: usize) -> Recording {
+        let dt = 0.1;
+        let mut r = Recording::new(dt, 1, [0.0, 0.0, 0.0], steps);
+        for k in 0..steps {
+            let x = |t: f64| 0.5 * (t - dt).max(0.0);
+            r.push_grid_pose([x(k as f64 * dt), 0.0, 0.0]);
+            r.push_step([x((k as f64 + 0.5) * dt), 0.0, 0.0], [[0.5, 0.0]; 3]);
+        }
+        r.push_grid_pose([0.5 * ((steps - 1) as f64 * dt), 0.0, 0.0]);
+        r
+    }
+
+    #[test]
+    fn the_path_is_the_robots_a_gap_later_offset_to_its_left_and_at_rest_before_its_start() {
+        let f = Followed::new(Arc::new(straight(50)), 10, 0.3);
+        // Before f's t = 0 (t < τ = 1 s): its initial pose, offset, at rest.
+        let p = f.at(0.5);
+        assert_eq!((p.x, p.y, p.v, p.omega), (0.0, 0.3, 0.0, 0.0));
+        // t = 3 s: f at 2 s, x = 0.5·(2 − 0.1).
+        let p = f.at(3.0);
+        assert!((p.x - 0.95).abs() < 1e-12 && (p.y - 0.3).abs() < 1e-12 && p.v == 0.5, "{p:?}");
+        // f's command jumps at step 0, applied one step later: the follower's
+        // input jumps at (0 + 1 + 10)·Δ, with the zero left limit there.
+        assert_eq!(f.input_jumps().len(), 1);
+        assert!((f.input_jumps()[0] - 1.1).abs() < 1e-12);
+        assert_eq!((f.before(1.1).v, f.at(1.1).v), (0.0, 0.5));
+        // Off the grid, between the half steps: on the line, between them.
+        let p = f.at(3.02);
+        assert!((p.x - 0.96).abs() < 1e-9 && (p.y - 0.3).abs() < 1e-12, "{p:?}");
+    }
+
+    #[test]
+    fn a_sample_on_the_half_step_grid_is_the_recorded_points() {
+        let f = Followed::new(Arc::new(straight(50)), 10, -0.2);
+        let mut out = [RefPoint::default(); 9];
+        f.sample(2.0, 0.05, &mut out);
+        for (j, o) in out.iter().enumerate() {
+            assert_eq!(*o, f.point(40 + j as i64, false));
+            assert!((o.y + 0.2).abs() < 1e-15);
+        }
+    }
+}
