@@ -61,7 +61,7 @@ lint: install
 test-rust:
 	cargo test --profile test-opt --quiet -p delaytrack-core --lib --tests
 
-test-python: install foxglove-client fastdds-robot
+test-python: install foxglove-client fastdds-robot dustdds-robot
 	$(VENV)/bin/pytest -q
 
 # tests/test_live_view.py's client: Foxglove's own (@foxglove/ws-protocol) in
@@ -92,6 +92,21 @@ $(FASTDDS_ROBOT): tests/fastdds_robot/fastdds_robot.cpp tests/fastdds_robot/Make
 
 .PHONY: fastdds-robot
 fastdds-robot: $(FASTDDS_ROBOT)
+
+# tests/test_dustdds_robot.py's robot: a Dust DDS 0.16 participant in Rust
+# (tests/dustdds_robot), a Cargo project of its own outside the workspace (its
+# own Cargo.lock, and its target dir tests/dustdds_robot/target/), built again
+# only when its sources change. From a clean target dir: 2 min 41 s on a
+# shared 2-core machine under a load of 5, 1 min 34 s of CPU (`time cargo build
+# --release --locked --manifest-path ... --target-dir ...`, as below).
+DUSTDDS_ROBOT := tests/dustdds_robot/target/release/dustdds-robot
+
+$(DUSTDDS_ROBOT): tests/dustdds_robot/Cargo.toml tests/dustdds_robot/Cargo.lock tests/dustdds_robot/src/main.rs
+	nice -n 10 cargo build --release --locked --manifest-path tests/dustdds_robot/Cargo.toml --target-dir tests/dustdds_robot/target
+	touch $@
+
+.PHONY: dustdds-robot
+dustdds-robot: $(DUSTDDS_ROBOT)
 
 # The property tests of `make test`, each run for minutes instead of a
 # bounded number of examples: hypothesis (scenario files and dicts, sweep
