@@ -41,8 +41,9 @@ DELAY = 0.12
 #: Node run length and the window its RMS is taken over (the last seconds).
 RUN, WINDOW = 12.0, 6.0
 #: The bound on that RMS, m. Measured over the last 6 s of 12 s against this
-#: robot: 2.5 to 3.4 mm (8 runs of the first test on a shared 2-core host);
-#: the bound leaves room for that host's load.
+#: robot: 2.75 to 3.34 mm (7 runs of the first test on a shared 2-core host
+#: under a load of 5 to 6, ``pytest -s -k tracks_a_dust``); the bound leaves
+#: room for that host's load.
 BOUND = 0.006
 #: The tests' loopback file and multicast discovery allowed (Dust DDS sends
 #: its participant's announcements to 239.255.0.1 only): discovery only,
@@ -154,6 +155,7 @@ def test_without_the_default_the_dust_dds_writer_stays_unmatched(tmp_path: Path)
     loop = run_in_namespace(tmp_path, "dustdds-no-ignore", plain_uri(NO_IGNORE), [], run=5.0)
     poses, _ = loop.node_counts()
     robot = loop.robot()
+    print(f"{poses} poses in, {robot['received']} commands received; the robot: {robot}")
     assert poses == 0 and robot["received"] == 0, (loop.node_stdout, robot)
     # Discovery itself worked: Dust DDS, which ignores the node's type
     # information, matched the node's reader and writer on its side.
@@ -167,6 +169,7 @@ def test_the_type_information_is_what_keeps_them_apart(tmp_path: Path) -> None:
     loop = run_in_namespace(tmp_path, "dustdds-no-typeinfo", plain_uri(NO_IGNORE), ["--type-information", "off"], run=5.0)
     poses, sent = loop.node_counts()
     robot = loop.robot()
+    print(f"{poses} poses in, {sent} commands sent, {robot['received']} received")
     assert poses > 200 and sent > 100 and sent - 1 <= robot["received"] <= sent, (loop.node_stdout, robot)
 
 
