@@ -64,7 +64,8 @@ def test_the_node_is_in_the_graph_of_its_distribution_only(distro: str) -> None:
     gids = {g[:32] for g in node_info["writers"]}
     cmd = [w for w in seen[distro]["cmd_writers"] if w[:24] == node_info["participant"][:24]]
     assert cmd and cmd[0] in gids, (cmd, gids)
-    assert len(node_info["writers"]) == 4 and len(node_info["readers"]) == 3
+    # cmd_vel, the reference path, the predicted pose, the delay estimate, and for followers ~/command and ~/input_delay.
+    assert len(node_info["writers"]) == 6 and len(node_info["readers"]) == 3
     # Its type hash from Iron on (ros2 topic info -v shows it); none in Humble.
     twist = f"typehash={rihs01('geometry_msgs/msg/Twist')};"
     assert seen[distro]["cmd_user_data"] == ([twist] if distro == "jazzy" else [""]), seen[distro]["cmd_user_data"]

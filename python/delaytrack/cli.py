@@ -97,6 +97,39 @@ def _topic(text: str) -> str:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+def _topic_as_given(text: str) -> str:
+    """argparse type: a ROS 2 topic name kept as given (relative, absolute or
+    private ``~/x``), put in the node's namespace once that is known."""
+    from delaytrack.ros.names import TopicNameError
+    from delaytrack.ros.namespace import check_topic
+
+    try:
+        return check_topic(text)
+    except TopicNameError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _finite(text: str) -> float:
+    """argparse type: a finite number."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, not {text!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"must be a finite number, not {text!r}")
+    return x
+
+
+def _fleet_robot(text: str) -> Any:
+    """argparse type: ``NAME,DELAY,X,Y,THETA`` (delaytrack.ros.sim_fleet)."""
+    from delaytrack.ros.sim_fleet import FleetError, parse_robot
+
+    try:
+        return parse_robot(text)
+    except FleetError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _count(text: str) -> int:
     """argparse type: an integer >= 1."""
     try:
@@ -258,11 +291,37 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
         help="every option from a TOML file under the flags' own names (rate = 100); flags override it (scenarios/node.toml)",
     )
     node.add_argument("--scenario", type=Path, required=True, help="scenario TOML (gains, delay, reference)")
-    node.add_argument("--pose-topic", type=_topic, default="/vrpn_mocap/turtlebot3/pose", help="pose input topic")
+    node.add_argument(
+        "--pose-topic",
+        type=_topic_as_given,
+        default="vrpn_mocap/turtlebot3/pose",
+        help="pose input topic (relative: in --namespace; default %(default)s)",
+    )
     node.add_argument(
         "--pose-type", choices=("pose", "odom"), default="pose", help="PoseStamped (vrpn_mocap) or Odometry (turtlebot3_node)"
     )
-    node.add_argument("--cmd-topic", type=_topic, default="/cmd_vel", help="command output topic")
+    node.add_argument(
+        "--cmd-topic", type=_topic_as_given, default="cmd_vel", help="command output topic (relative: in --namespace; default %(default)s)"
+    )
+    node.add_argument(
+        "--namespace",
+        default="/",
+        metavar="NAME",
+        help="the node's ROS namespace: relative topics and its own ~/ topics go under /NAME (default: the root)",
+    )
+    node.add_argument("--follow", metavar="NAME", help="follow the robot whose node runs in namespace NAME (docs/platoon.md)")
+    node.add_argument(
+        "--time-gap", type=_finite, metavar="S", help="with --follow: the time gap τ behind it, s (at least this robot's delay.input)"
+    )
+    node.add_argument(
+        "--offset", type=_finite, default=0.0, metavar="M", help="with --follow: lateral offset d to the left of its path, m (default 0)"
+    )
+    node.add_argument(
+        "--follow-pose-topic",
+        type=_topic_as_given,
+        metavar="TOPIC",
+        help="with --follow: the followed robot's pose topic (default: --pose-topic, relative, in its namespace)",
+    )
     node.add_argument("--stamped", action="store_true", help="publish TwistStamped instead of Twist")
     node.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="control rate (default 50, at most 1000)")
     node.add_argument(
@@ -356,19 +415,30 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
     robot.add_argument("--network-delay", type=_nonnegative, default=0.0, metavar="S", help="delay on the command path (default 0)")
     robot.add_argument(
+        "--robot",
+        type=_fleet_robot,
+        action="append",
+        default=[],
+        metavar="NAME,DELAY,X,Y,THETA",
+        help="one robot of several in this process, in namespace /NAME, its command delay s and start pose (repeatable)",
+    )
+    robot.add_argument(
+        "--truth", type=Path, metavar="FILE.csv", help="with --robot: each robot's true pose and velocities at the pose rate"
+    )
+    robot.add_argument(
         "--pose-topic",
-        type=_topic,
-        default="/vrpn_mocap/turtlebot3/pose",
+        type=_topic_as_given,
+        default="vrpn_mocap/turtlebot3/pose",
         metavar="TOPIC",
         help="where the robot's pose is published, geometry_msgs/PoseStamped (default: %(default)s)",
     )
     robot.add_argument(
-        "--odom-topic", type=_topic, default="/odom", metavar="TOPIC", help="its odometry, nav_msgs/Odometry (default: %(default)s)"
+        "--odom-topic", type=_topic_as_given, default="odom", metavar="TOPIC", help="its odometry, nav_msgs/Odometry (default: %(default)s)"
     )
     robot.add_argument(
         "--cmd-topic",
-        type=_topic,
-        default="/cmd_vel",
+        type=_topic_as_given,
+        default="cmd_vel",
         metavar="TOPIC",
         help="the commands it obeys, geometry_msgs/Twist (default: %(default)s)",
     )
@@ -543,6 +613,11 @@ def _node(args: argparse.Namespace) -> int:
             quiet=args.quiet,
             foxglove=args.foxglove,
             ros_distro=args.ros_distro,
+            namespace=args.namespace,
+            follow=args.follow,
+            time_gap=args.time_gap,
+            offset=args.offset,
+            follow_pose_topic=args.follow_pose_topic,
             max_linear_speed=scenario.max_linear_speed or NodeConfig.max_linear_speed,
             max_angular_speed=scenario.max_angular_speed or NodeConfig.max_angular_speed,
         )
@@ -580,11 +655,13 @@ def _sim_robot(args: argparse.Namespace) -> int:
         from delaytrack.ros.sim_robot import main as robot_main
     except ImportError as e:
         raise UsageError(f"sim-robot needs the extra delaytrack[ros] (cyclonedds): {e}") from None
+    from delaytrack.ros.namespace import expand_topic
+
     config = RobotConfig(
         network_delay=args.network_delay,
-        pose_topic=args.pose_topic,
-        odom_topic=args.odom_topic,
-        cmd_topic=args.cmd_topic,
+        pose_topic=expand_topic(args.pose_topic),
+        odom_topic=expand_topic(args.odom_topic),
+        cmd_topic=expand_topic(args.cmd_topic),
         duration=args.duration,
         plant=args.plant,
         network_delay_changes=tuple(args.network_delay_change),
@@ -595,9 +672,30 @@ def _sim_robot(args: argparse.Namespace) -> int:
     )
     if args.initial_pose is not None:
         config.initial_pose = tuple(args.initial_pose)
+    if args.robot:
+        return _sim_fleet(args, config)
+    if args.truth is not None:
+        raise UsageError("--truth needs --robot NAME,DELAY,X,Y,THETA (a fleet, of one robot or more)")
     _security(args)
     _check_foxglove(args.foxglove)
     return robot_main(config)
+
+
+def _sim_fleet(args: argparse.Namespace, config: Any) -> int:
+    """``sim-robot --robot ...``: several robots in one process (delaytrack.ros.sim_fleet)."""
+    from delaytrack.ros.sim_fleet import FleetError, robot_configs
+    from delaytrack.ros.sim_fleet import main as fleet_main
+
+    if args.initial_pose is not None or args.network_delay != 0.0 or args.foxglove is not None:
+        raise UsageError("with --robot, each robot's delay and start pose are in its --robot; --foxglove shows a single robot")
+    try:
+        configs = robot_configs(config, args.robot, (args.pose_topic, args.odom_topic, args.cmd_topic))
+    except FleetError as e:
+        raise UsageError(str(e)) from None
+    if args.truth is not None and not args.truth.parent.is_dir():
+        raise UsageError(f"--truth {args.truth}: no such directory {args.truth.parent}")
+    _security(args)
+    return fleet_main(configs, [r.namespace for r in args.robot], args.truth)
 
 
 def _log_path(args: argparse.Namespace) -> None:

@@ -96,7 +96,9 @@ def node_grants(pose_topic: str | None = None, cmd_topic: str | None = None, *, 
     second publisher) and :data:`~delaytrack.ros.topics.PATH_TOPIC`; it
     publishes the command topic,
     :data:`~delaytrack.ros.topics.REFERENCE_PATH_TOPIC`,
-    :data:`~delaytrack.ros.topics.PREDICTED_POSE_TOPIC` and, with a delay
+    :data:`~delaytrack.ros.topics.PREDICTED_POSE_TOPIC`, for its followers
+    :data:`~delaytrack.ros.follow.COMMAND_TOPIC` and
+    :data:`~delaytrack.ros.follow.INPUT_DELAY_TOPIC`, and, with a delay
     window, :data:`~delaytrack.ros.live_delay.DELAY_ESTIMATE_TOPIC`.
     Defaults: the node's default topics (:class:`~delaytrack.ros.node.NodeConfig`)."""
     from delaytrack.ros.names import ros_topic_name
@@ -104,7 +106,7 @@ def node_grants(pose_topic: str | None = None, cmd_topic: str | None = None, *, 
 
     pose = ros_topic_name(pose_topic or DEFAULT_POSE_TOPIC)
     cmd = ros_topic_name(cmd_topic or DEFAULT_CMD_TOPIC)
-    publish = [cmd, REFERENCE_PATH_TOPIC, PREDICTED_POSE_TOPIC]
+    publish = [cmd, REFERENCE_PATH_TOPIC, PREDICTED_POSE_TOPIC, "/delaytrack/command", "/delaytrack/input_delay"]
     if delay_estimate:
         publish.append(DELAY_ESTIMATE_TOPIC)
     return Grants(tuple(publish), (pose, cmd, PATH_TOPIC), role="node")

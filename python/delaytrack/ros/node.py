@@ -121,11 +121,12 @@ from typing import TYPE_CHECKING, Any, cast
 from delaytrack.live_view import LiveView
 from delaytrack.logs import logdata
 from delaytrack.logs.bag import COMMAND_LINE, QOS_LATCHED, QOS_ROSOUT, QOS_SENSOR, SCENARIO, BagWriter
-from delaytrack.ros import graph, live_delay, motion_check, msgs, path_source, raw_take
+from delaytrack.ros import follow, graph, live_delay, motion_check, msgs, path_source, raw_take
 from delaytrack.ros.console import Console
 from delaytrack.ros.discovery import DISTROS, GraphPublisher, type_hash_qos
 from delaytrack.ros.graph import Graph, did_you_mean
 from delaytrack.ros.motion_check import MotionCheck
+from delaytrack.ros.namespace import check_namespace, expand_topic
 from delaytrack.ros.path_source import PathLimits, PathSource
 from delaytrack.ros.pose_gate import PoseGate, Screened
 from delaytrack.ros.raw_take import take_raw
@@ -172,9 +173,11 @@ class NodeConfig:
     """Parameters of the node (see the README's table)."""
 
     scenario: Scenario
-    pose_topic: str = "/vrpn_mocap/turtlebot3/pose"
+    #: Topic names as ROS 2 takes them: relative ones are put under ``namespace``
+    #: (:mod:`delaytrack.ros.namespace`); full names once the config is made.
+    pose_topic: str = "vrpn_mocap/turtlebot3/pose"
     pose_type: str = "pose"  # "pose": PoseStamped; "odom": nav_msgs/Odometry
-    cmd_topic: str = "/cmd_vel"
+    cmd_topic: str = "cmd_vel"
     stamped: bool = False
     rate: float = 50.0
     inject_delay: float = 0.0
@@ -216,8 +219,30 @@ class NodeConfig:
     motion_check: bool = True
     #: ``[HOST:]PORT`` to serve the run live to Foxglove on (:mod:`delaytrack.live_view`), or None.
     foxglove: str | None = None
+    #: The node's namespace (``/`` the root): its relative and private topics go under it.
+    namespace: str = "/"
+    #: Follow the robot in this namespace (:mod:`delaytrack.ros.follow`), with a
+    #: time gap (s), a lateral offset (m) and its pose topic (default: ``pose_topic``, relative, in its namespace).
+    follow: str | None = None
+    time_gap: float | None = None
+    offset: float = 0.0
+    follow_pose_topic: str | None = None
 
     def __post_init__(self) -> None:
+        self.namespace = check_namespace(self.namespace)
+        given = self.pose_topic
+        self.pose_topic = expand_topic(given, self.namespace)
+        self.cmd_topic = expand_topic(self.cmd_topic, self.namespace)
+        self.following: follow.FollowConfig | None = None
+        if self.follow is None and (self.time_gap is not None or self.offset != 0.0 or self.follow_pose_topic is not None):
+            raise ValueError("--time-gap, --offset and --follow-pose-topic need --follow NAME")
+        if self.follow is not None:
+            if self.time_gap is None:
+                raise ValueError(f"--follow {self.follow} needs --time-gap S (at least the input delay h = {self.scenario.delay:g} s)")
+            self.following = follow.follow_config(
+                self.follow, self.time_gap, self.offset, self.namespace, given, self.pose_topic, self.scenario.delay, self.follow_pose_topic
+            )
+            self.follow_pose_topic = self.following.pose_topic
         if self.ros_distro not in DISTROS:
             raise ValueError(f"--ros-distro must be one of {', '.join(DISTROS)}, not {self.ros_distro!r}")
         if self.pose_type not in ("pose", "odom"):
@@ -436,12 +461,18 @@ class ControllerNode:
         self._own_cmd_writer = _handle(self._cmd_writer.instance_handle)
         self._cmd_publishers: set[int] = set()
         self._watch_failed = False
-        path_topic = Topic(self._dp, dds_topic_name(PATH_TOPIC), msgs.Path)
+        ns = config.namespace
+        path_topic = Topic(self._dp, dds_topic_name(follow.own_topic(PATH_TOPIC, ns)), msgs.Path)
         self._path_readers = [DataReader(self._dp, path_topic, qos=self._ros_qos(q, msgs.Path)) for q in (PATH_QOS, PATH_VOLATILE_QOS)]
-        preview_topic = Topic(self._dp, dds_topic_name(REFERENCE_PATH_TOPIC), msgs.Path)
+        preview_topic = Topic(self._dp, dds_topic_name(follow.own_topic(REFERENCE_PATH_TOPIC, ns)), msgs.Path)
         self._preview_writer = DataWriter(self._dp, preview_topic, qos=self._ros_qos(PATH_QOS, msgs.Path))
-        predicted_topic = Topic(self._dp, dds_topic_name(PREDICTED_POSE_TOPIC), msgs.PoseStamped)
+        predicted_topic = Topic(self._dp, dds_topic_name(follow.own_topic(PREDICTED_POSE_TOPIC, ns)), msgs.PoseStamped)
         self._predicted_writer = DataWriter(self._dp, predicted_topic, qos=self._ros_qos(STATE_QOS, msgs.PoseStamped))
+        #: The commands sent and their delay, for followers (:mod:`delaytrack.ros.follow`).
+        self._echo = follow.CommandEcho(
+            self._dp, ns, self._ros_qos(COMMAND_QOS, msgs.TwistStamped), self._ros_qos(PATH_QOS, follow.Float64)
+        )
+        self._echo.delay(config.scenario.delay - config.inject_delay)
         self._timing = self._path_timing(config)
         limits = PathLimits(
             max_poses=config.max_path_poses,
@@ -496,6 +527,21 @@ class ControllerNode:
         #: The tracker warming up for --adapt-delay: it, its scenario, when it takes over (s), why.
         self._warming: tuple[Tracker, Scenario, float, str] | None = None
         self._delay_setup(config, Topic, DataWriter)
+        #: The robot this one follows (--follow), or None.
+        self.follower: follow.Follower | None = None
+        if config.following is not None:
+            self.follower = follow.Follower(
+                config.following,
+                self._dp,
+                self._ros_qos,
+                lambda: (self._t0, self.scenario.delay, self.scenario),
+                pose_timeout=config.pose_timeout,
+                max_clock_skew=config.max_clock_skew,
+                workspace=config.workspace,
+                max_pose_speed=config.max_pose_speed,
+                max_linear_speed=config.max_linear_speed,
+                max_angular_speed=config.max_angular_speed,
+            )
         self._publish_graph()
 
     def _delay_setup(self, config: NodeConfig, topic: Any, writer: Any) -> None:
@@ -525,7 +571,7 @@ class ControllerNode:
         self._estimator = live_delay.EstimatorThread(max_delay, segment, self._chains if config.adapt_delay else None)
         self._estimate_writer = writer(
             self._dp,
-            topic(self._dp, dds_topic_name(live_delay.DELAY_ESTIMATE_TOPIC), msgs.Vector3Stamped),
+            topic(self._dp, dds_topic_name(follow.own_topic(live_delay.DELAY_ESTIMATE_TOPIC, config.namespace)), msgs.Vector3Stamped),
             qos=self._ros_qos(STATE_QOS, msgs.Vector3Stamped),
         )
 
@@ -537,13 +583,13 @@ class ControllerNode:
     def _publish_graph(self) -> None:
         """The node in ``ros_discovery_info`` (:mod:`delaytrack.ros.discovery`):
         its readers and writers (the watch on the command topic is not the node's)."""
-        readers = [self._pose_reader, *self._path_readers]
-        writers = [self._cmd_writer, self._preview_writer, self._predicted_writer]
+        readers = [self._pose_reader, *self._path_readers, *(self.follower.readers if self.follower else [])]
+        writers = [self._cmd_writer, self._preview_writer, self._predicted_writer, *self._echo.writers]
         if self.window is not None:
             writers.append(self._estimate_writer)
         try:
             self._graph_publisher = GraphPublisher(self._dp, self.config.ros_distro)
-            self._graph_publisher.publish("/", NODE_NAME, readers, writers)
+            self._graph_publisher.publish(self.config.namespace, NODE_NAME, readers, writers)
         except Exception as e:  # noqa: BLE001 - the graph is for tools: the node tracks without it
             self._warn(f"not in the ROS 2 graph: ros_discovery_info cannot be written ({type(e).__name__}: {e})")
 
@@ -574,6 +620,8 @@ class ControllerNode:
         bag.add_topic(logdata.REFERENCE_PATH_TOPIC, msgs.Path, QOS_LATCHED)
         bag.add_topic(logdata.REFUSED_POSE_TOPIC, self._pose_type, QOS_SENSOR)
         bag.add_topic(logdata.ROSOUT, msgs.Log, QOS_ROSOUT)
+        if config.following is not None:
+            bag.add_topic(follow.FOLLOW_REFERENCE_TOPIC, msgs.PoseStamped)
         return bag
 
     def _rosout(self, level: int, message: str, now_ns: int | None = None) -> None:
@@ -607,6 +655,7 @@ class ControllerNode:
             header = msgs.Header(stamp=msgs.Time.from_seconds(time.time()), frame_id="base_link")
             cmd = msgs.TwistStamped(header=header, twist=twist)
         self._cmd_writer.write(cmd)
+        self._echo.sent(twist, time.time())
         self.stats.commands += 1
         if self.window is not None:
             now = time.monotonic()
@@ -966,6 +1015,7 @@ class ControllerNode:
         self._tracker_seen = dict(warm)
         self.rebuilds.append((t, old_h, old_n, scenario.delay, scenario.stages))
         self.monitor.rebuilt(scenario.delay)
+        self._echo.delay(scenario.delay - self.config.inject_delay)
         self.gate.max_age = tracker.horizon
         self.motion.delay = scenario.delay
         self._warn(f"delay adapted: h {old_h:.3f} s, n {old_n} -> h {scenario.delay:.3f} s, n {scenario.stages} {why}")
@@ -986,6 +1036,7 @@ class ControllerNode:
         self.scenario = scenario
         self._tracker_seen = {}
         self.monitor.rebuilt(scenario.delay)
+        self._echo.delay(scenario.delay - self.config.inject_delay)
         self.gate.max_age = self.tracker.horizon
         self.motion.delay = scenario.delay
         self.rebuilds.append((t, failed, failed_n, scenario.delay, scenario.stages))
@@ -1011,8 +1062,8 @@ class ControllerNode:
     def _control(self, arrival: float, wall: float) -> None:
         problem = self._read_poses(arrival, wall)
         self._watch_cmd_publishers()
-        if self._t0 is not None:
-            self._read_paths(arrival - self._t0)
+        if self._t0 is not None and self.follower is None:
+            self._read_paths(arrival - self._t0)  # a follower's path is the robot it follows
         if problem is not None:
             self._stop(problem)
             return
@@ -1033,6 +1084,11 @@ class ControllerNode:
             # Stamped with the origin's wall time: a reader maps the tick
             # stamps back to the reference clock with it.
             self._rosout(msgs.Log.INFO, "start: first valid pose", self._wall0_ns)
+        if self.follower is not None:
+            why = self.follower.check(arrival, arrival - self._t0, self.scenario.delay, self._follow_hand_over, self._warn)
+            if why is not None:
+                self._stop(why)
+                return
         if self._stopped_for is not None:
             if self._stopped_for != WAITING:
                 # Hysteresis: a few good ticks in a row before the robot moves again.
@@ -1135,6 +1191,13 @@ class ControllerNode:
         e = self.tracker.tracking_error(capture, pose)
         error = msgs.Vector3Stamped(header=header, vector=msgs.Vector3(x=e[0], y=e[1], z=e[2]))
         self.log.write(logdata.TRACKING_ERROR_TOPIC, error, now_ns)
+        if self.follower is not None:
+            follow.log_reference(self.log, self.tracker, t, self.scenario.delay, self._wall0_ns, self._frame, now_ns)
+
+    def _follow_hand_over(self, reference: PreparedReference, start: float, blend: float) -> None:
+        """A reference built from the followed robot becomes the tracker's (:mod:`delaytrack.ros.follow`)."""
+        self.tracker.set_prepared_reference(reference, start, blend)
+        self._path_reference = (reference, start)
 
     # -- running ------------------------------------------------------------
 
@@ -1223,6 +1286,8 @@ class ControllerNode:
             median, p99 = quantile(tt, 0.5) * 1e3, quantile(tt, 0.99) * 1e3
             ticks += f"; tick time median {median:.3f} ms, p99 {p99:.3f} ms, max {tt[-1] * 1e3:.3f} ms"
         lines.append(ticks + f"; other command publishers {s.cmd_publishers}")
+        if self.follower is not None:
+            lines.append(self.follower.summary())
         if self.monitor is not None:
             m = self.monitor
             lines.append(
@@ -1245,6 +1310,8 @@ class ControllerNode:
         """Zero velocity and the log closed (idempotent)."""
         self._queue.clear()
         self.paths.close()
+        if self.follower is not None:
+            self.follower.close()
         if self._estimator is not None:
             self._estimator.close()
         if not self._tracker_summed:

@@ -40,8 +40,10 @@ TYPE_IDS = {
 #: Added to a type id: a fixed array, a bounded sequence, an unbounded sequence.
 ARRAY, BOUNDED_SEQUENCE, SEQUENCE = 48, 96, 144
 
-#: Definitions besides the logged ones: ROS 2's graph message (rmw_dds_common, Iron on).
+#: Definitions besides the logged ones: ROS 2's graph message (rmw_dds_common, Iron on)
+#: and std_msgs/Float64 (a node's input delay for its followers, delaytrack.ros.follow).
 EXTRA_TEXT = {
+    "std_msgs/msg/Float64": "float64 data\n",
     "rmw_dds_common/msg/Gid": "char[16] data\n",
     "rmw_dds_common/msg/NodeEntitiesInfo": (
         "string<=256 node_namespace\nstring<=256 node_name\nrmw_dds_common/Gid[] reader_gid_seq\nrmw_dds_common/Gid[] writer_gid_seq\n"
