@@ -22,10 +22,10 @@
 
 use std::{
     collections::VecDeque,
-    sync::atomic::{AtomicBool, Ordering},
     fs::File,
     io::{BufWriter, Write},
     process::ExitCode,
+    sync::atomic::{AtomicBool, Ordering},
     time::{Instant, SystemTime, UNIX_EPOCH},
 };
 
@@ -35,9 +35,7 @@ use dust_dds::{
     infrastructure::{
         listener::NO_LISTENER,
         qos::{DataReaderQos, DataWriterQos, QosKind},
-        qos_policy::{
-            HistoryQosPolicy, HistoryQosPolicyKind, ReliabilityQosPolicy, ReliabilityQosPolicyKind,
-        },
+        qos_policy::{HistoryQosPolicy, HistoryQosPolicyKind, ReliabilityQosPolicy, ReliabilityQosPolicyKind},
         sample_info::{ANY_INSTANCE_STATE, ANY_SAMPLE_STATE, ANY_VIEW_STATE},
         status::NO_STATUS,
         time::{Duration, DurationKind},
@@ -238,9 +236,7 @@ fn run(o: &Options) -> Result<String, String> {
         .enable_type_information(o.type_information)
         .build()
         .map_err(dds("configuration"))?;
-    let participant = factory
-        .create_participant(o.domain, QosKind::Default, NO_LISTENER, NO_STATUS)
-        .map_err(dds("participant"))?;
+    let participant = factory.create_participant(o.domain, QosKind::Default, NO_LISTENER, NO_STATUS).map_err(dds("participant"))?;
     let pose_topic = participant
         .create_topic::<PoseStamped>(&o.pose_topic, POSE_TYPE, QosKind::Default, NO_LISTENER, NO_STATUS)
         .map_err(dds("pose topic"))?;
@@ -267,9 +263,8 @@ fn run(o: &Options) -> Result<String, String> {
         history: HistoryQosPolicy { kind: HistoryQosPolicyKind::KeepLast(10) },
         ..Default::default()
     };
-    let writer = publisher
-        .create_datawriter(&pose_topic, QosKind::Specific(writer_qos), NO_LISTENER, NO_STATUS)
-        .map_err(dds("pose writer"))?;
+    let writer =
+        publisher.create_datawriter(&pose_topic, QosKind::Specific(writer_qos), NO_LISTENER, NO_STATUS).map_err(dds("pose writer"))?;
     let reader = subscriber
         .create_datareader::<Twist>(&cmd_topic, QosKind::Specific(reader_qos), NO_LISTENER, NO_STATUS)
         .map_err(dds("command reader"))?;
