@@ -15,7 +15,7 @@
 // instant it holds.
 //
 // At exit (the duration reached, SIGINT or SIGTERM) it prints one line:
-//   fastdds robot: N commands received, M obeyed, final pose X Y THETA
+//   fastdds robot: N commands received (K not finite, Q queued at exit), final pose X Y THETA
 // and, with --csv FILE, has written every published pose:
 //   t,stamp,x,y,theta,v,omega (s since start, wall-clock s, m, m, rad, m/s, rad/s).
 // Bad options: one line on stderr, exit status 2; a participant or an
@@ -280,7 +280,7 @@ int main(int argc, char** argv) {
     const int pose_every = 10;  // 100 Hz
     double x = o.x, y = o.y, th = o.theta;
     double v = 0.0, w = 0.0, command_time = -1e300;
-    long received = 0, obeyed = 0;
+    long received = 0, nonfinite = 0;
     std::deque<Pending> pending;
     auto start = std::chrono::steady_clock::now();
     double wall_start = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -304,7 +304,7 @@ int main(int argc, char** argv) {
             const Pending& p = pending.front();
             v = p.finite ? p.v : 0.0;
             w = p.finite ? p.w : 0.0;
-            obeyed += p.finite ? 1 : 0;
+            nonfinite += p.finite ? 0 : 1;
             command_time = t;
             pending.pop_front();
         }
@@ -339,6 +339,7 @@ int main(int argc, char** argv) {
     if (csv) csv.close();
     dp->delete_contained_entities();
     factory->delete_participant(dp);
-    std::printf("fastdds robot: %ld commands received, %ld obeyed, final pose %.6f %.6f %.6f\n", received, obeyed, x, y, th);
+    std::printf("fastdds robot: %ld commands received (%ld not finite, %zu queued at exit), final pose %.6f %.6f %.6f\n", received,
+                nonfinite, pending.size(), x, y, th);
     return 0;
 }
