@@ -166,8 +166,12 @@ def run_lemniscate(tmp_path: Path, name: str, attack: Callable[[int, subprocess.
 
 
 @pytest.fixture(scope="module")
-def clean_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, str, dict]:
-    return run_lemniscate(tmp_path_factory.mktemp("clean"), "hostile-clean", None)
+def clean_run(clean_lemniscate_run) -> tuple[str, str, dict]:
+    """run_lemniscate without an attack: the session's clean run
+    (conftest.clean_lemniscate_run, the same node and sim-robot options)."""
+    r = clean_lemniscate_run
+    assert r.rc == 0, r.err
+    return r.out, r.err, r.log
 
 
 def far_and_fast_and_big(domain: int, node: subprocess.Popen[str]) -> None:

@@ -114,24 +114,12 @@ def finish(proc: subprocess.Popen, timeout: float) -> tuple[int, str, str]:
     return proc.returncode, out, err
 
 
-def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(tmp_path):
-    domain = domain_for("lemniscate")
-    log = tmp_path / "run.mcap"
-    robot = start(["sim-robot", "--initial-pose", "0.7,0.0,1.5707963267948966", "--duration", "40"], domain)
-    try:
-        time.sleep(1.0)
-        node = subprocess.run(
-            [*EXE, "node", "--scenario", str(SCENARIO), "--rate", "50", "--inject-delay", "0.12", "--duration", "31", "--log", str(log)],
-            env=env(domain),
-            capture_output=True,
-            text=True,
-            timeout=90,
-        )
-    finally:
-        robot.send_signal(signal.SIGINT)
-        finish(robot, 10)
-    assert node.returncode == 0, node.stderr
-    data = read_log(log)
+def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(clean_lemniscate_run):
+    # The run (conftest.clean_lemniscate_run): 31 s of the node at 50 Hz
+    # with 0.12 s injected, sim-robot from (0.7, 0, π/2).
+    node = clean_lemniscate_run
+    assert node.rc == 0, node.err
+    data = node.log
     scenario = load_scenario(SCENARIO)
     rms = rms_last(data, scenario, 10.0)
     # Measured 1.4 mm here (two runs: 1.46, 1.35), with the tracker sending
@@ -142,7 +130,7 @@ def test_lemniscate_over_dds_converges_and_the_log_holds_every_command(tmp_path)
     assert rms < 0.01, f"RMS over the last 10 s: {rms * 1e3:.1f} mm"
     assert len([p for p in data["/pose"] if p["valid"]]) > 2000  # 100 Hz for 30 s
     # Every command sent is in the log: the node's own count matches.
-    sent = int(node.stdout.split(" commands")[0].rsplit(" ", 1)[-1])
+    sent = int(node.out.split(" commands")[0].rsplit(" ", 1)[-1])
     assert len(data["/cmd_vel"]) == sent > 1400
     assert data["/cmd_vel"][-1]["reason"] == "shutdown" and data["/cmd_vel"][-1]["v"] == 0.0
 
