@@ -95,6 +95,13 @@ HOLD = 0.5
 #: A reference's peaks are checked over this span from t + h, s: the
 #: longest it is used before the next one takes over, with room.
 USED = 1.0
+#: Below this speed along its heading f counts as standing still, m/s.
+REST = 1e-3
+#: While f stands still its path creeps forward along its heading at this
+#: speed, m/s, so that the spline's tangent, the reference's heading, is
+#: f's heading (a path that does not move has none); the creep is taken
+#: back at half f's speed once it moves (:func:`creep`).
+CREEP = 1e-4
 #: The longest time gap, s (the poses kept grow with it).
 MAX_TIME_GAP = 60.0
 #: The largest |offset|, m.
@@ -247,6 +254,7 @@ class FollowReference:
 
     reference: Any  # delaytrack._core.PreparedReference
     known: float
+    first: float  # f's motion known from here (s, reference clock, f's time; -inf: it stood still before)
     points: int
     dead_reckoned: float  # s of f's motion dead-reckoned beyond its newest pose
 
@@ -260,6 +268,25 @@ class FollowStats:
     references: int = 0
     references_refused: int = 0
     refused: collections.Counter[str] = field(default_factory=collections.Counter)
+
+
+def creep(c: float, previous: tuple[float, float, float, float], pose: tuple[float, float, float, float]) -> float:
+    """The creep (m) at ``pose`` = (s, x, y, θ) after ``previous``, given
+    ``c`` at it: grown by :data:`CREEP` × dt while f moves slower than
+    :data:`REST` along its heading, taken back at half its speed (never
+    below 0) while it moves."""
+    dt = pose[0] - previous[0]
+    if dt <= 0:
+        return c
+    along = ((pose[1] - previous[1]) * math.cos(pose[3]) + (pose[2] - previous[2]) * math.sin(pose[3])) / dt
+    if abs(along) < REST:
+        return c + CREEP * dt
+    return max(0.0, c - 0.5 * abs(along) * dt)
+
+
+def _crept(c: float, pose: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    s, x, y, th = pose
+    return s, x + c * math.cos(th), y + c * math.sin(th), th
 
 
 def _arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
@@ -348,6 +375,10 @@ class Follower:
         self._lock = threading.Lock()
         # The thread's own: f's accepted poses (capture on the monotonic clock, x, y, θ) and commands (sent, v, ω).
         self._poses: collections.deque[tuple[float, float, float, float]] = collections.deque()
+        self._creep: collections.deque[float] = collections.deque()  # the creep at each pose, m
+        #: Whether f stood still at its first two poses (then it is known to have stood there before).
+        self._at_rest_first = False
+        self._first: float | None = None  # the first pose's capture, monotonic s
         self._commands: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=MAX_COMMANDS)
         self._command_source: int | None = None
         self._delay_source: int | None = None
@@ -404,6 +435,8 @@ class Follower:
         if self.current is None:
             return f"following {name}: no reference built yet"
         need = t + h - self.config.time_gap
+        if need < self.current.first:
+            return f"followed robot {name}: its motion at t + h - τ is not known (before its first pose, which found it moving)"
         if need > self.current.known + 1e-9:
             return f"followed robot {name}: its motion at t + h - τ is not known (known to {self.current.known:.3f} s, needed {need:.3f} s)"
         return None
@@ -465,7 +498,14 @@ class Follower:
             self._last_refusal = ""
             self.stats.poses += 1
             accepted = now - (wall - screened.stamp)  # its stamp on the monotonic clock
-            self._poses.append((accepted, screened.x, screened.y, screened.theta))
+            pose = (accepted, screened.x, screened.y, screened.theta)
+            if self._first is None:
+                self._first = accepted
+            elif len(self._poses) == 1 and self._poses[0][0] == self._first and accepted > self._first:
+                moved = math.hypot(pose[1] - self._poses[0][1], pose[2] - self._poses[0][2]) / (accepted - self._first)
+                self._at_rest_first = moved < REST
+            self._creep.append(creep(self._creep[-1], self._poses[-1], pose) if self._poses else 0.0)
+            self._poses.append(pose)
             with self._lock:
                 self._refused = None
         for message in self.gate.events:
@@ -479,6 +519,7 @@ class Follower:
         horizon = now - self.config.time_gap - HISTORY - 1.0
         while len(self._poses) > 2 and self._poses[0][0] < horizon:
             self._poses.popleft()
+            self._creep.popleft()
 
     def _take_commands(self, now: float, wall: float) -> None:
         for data, info in raw_take.take_raw(self._delay_reader, 4):
@@ -527,11 +568,21 @@ class Follower:
         """f's path (monotonic s, x, y, θ), how far it is known (s) and how
         much of it is dead-reckoned (s)."""
         points: list[tuple[float, float, float, float]] = []
-        for p in self._poses:
+        for p, c in zip(self._poses, self._creep, strict=True):
             if not points or p[0] - points[-1][0] >= SAMPLE_STEP - 1e-9:
-                points.append(p)
-        newest = self._poses[-1]
-        if points[-1] is not newest:
+                points.append(_crept(c, p))
+        if self._at_rest_first:
+            # f stood still when its first pose came: it stood there before
+            # (as a platoon starts), creeping as the rest does.
+            s0, x0, y0, th0 = self._poses[0]
+            c0 = self._creep[0]
+            span = max(0.0, s0 - (now - self.config.time_gap - HISTORY - 1.0))
+            n = math.ceil(span / SAMPLE_STEP)
+            before = [_crept(c0 - CREEP * k * SAMPLE_STEP, (s0 - k * SAMPLE_STEP, x0, y0, th0)) for k in range(n, 0, -1)]
+            points = before + points
+        c, raw = self._creep[-1], self._poses[-1]
+        newest = _crept(c, raw)
+        if points[-1] != newest:
             if newest[0] - points[-1][0] < 0.5 * SAMPLE_STEP and len(points) > 1:
                 points[-1] = newest
             else:
@@ -541,24 +592,31 @@ class Follower:
         commands = list(self._commands)
         if self.delay is not None and commands:
             until = commands[-1][0] + self.delay
-            tail = dead_reckon(newest, commands, self.delay, until, SAMPLE_STEP)
+            tail = dead_reckon(raw, commands, self.delay, until, SAMPLE_STEP)
             if tail:
                 known = until
                 dead = until - newest[0]
-                points += tail
-                last = points[-1]
                 _, v, w = commands[-1]
-                points += dead_reckon(last, [(last[0] - self.delay, v, w)], self.delay, last[0] + HOLD, SAMPLE_STEP)
+                tail += dead_reckon(tail[-1], [(tail[-1][0] - self.delay, v, w)], self.delay, tail[-1][0] + HOLD, SAMPLE_STEP)
+                previous = raw
+                for pose in tail:  # the creep goes on as it would over poses
+                    c = creep(c, previous, pose)
+                    previous = pose
+                    points.append(_crept(c, pose))
         if known == newest[0] and len(points) > 1:
             # No input known past the newest pose: its motion since the pose
             # before, held (never known; a stop here would bend the spline).
-            (s0, x0, y0, th0), (s1, x1, y1, th1) = points[-2], points[-1]
-            dt = s1 - s0
+            (s0, x0, y0, th0), (s1, x1, y1, th1) = self._poses[-2], raw
+            dt = max(s1 - s0, 1e-6)
             v = math.hypot(x1 - x0, y1 - y0) / dt
             if math.cos(math.atan2(y1 - y0, x1 - x0) - th1) < 0:
                 v = -v
             w = math.remainder(th1 - th0, math.tau) / dt
-            points += dead_reckon(points[-1], [(s1, v, w)], 0.0, s1 + HOLD, SAMPLE_STEP)
+            previous = raw
+            for pose in dead_reckon(raw, [(s1, v, w)], 0.0, s1 + HOLD, SAMPLE_STEP):
+                c = creep(c, previous, pose)
+                previous = pose
+                points.append(_crept(c, pose))
         return points, known, dead
 
     def _update(self, now: float) -> None:
@@ -598,7 +656,8 @@ class Follower:
                     return
         self.stats.references += 1
         with self._lock:
-            self._ready = FollowReference(prepared, known - t0, len(points), dead)
+            first = -math.inf if self._at_rest_first or self._first is None else self._first - t0
+            self._ready = FollowReference(prepared, known - t0, first, len(points), dead)
 
 
 def log_reference(log: Any, tracker: Any, t: float, h: float, wall0_ns: int, frame: str, now_ns: int) -> None:
