@@ -103,7 +103,7 @@ def expand_topic(text: str, namespace: str = "/", node: str = NODE_NAME) -> str:
         if key == "node":
             return node
         if key in ("ns", "namespace"):
-            return namespace.rstrip("/") or ""
+            return namespace.rstrip("/")  # "{ns}/x": "/NS/x", "/x" in the root
         raise refuse(f"unknown substitution {{{key}}} (ROS 2 knows {{node}}, {{ns}} and {{namespace}})")
 
     name = _SUBSTITUTION.sub(substitute, text)
