@@ -191,8 +191,9 @@ $(SECURE_STAMP): requirements-secure.txt | $(STAMP)
 
 install-secure: $(SECURE_STAMP)
 
-# The DDS tests of the secure stack (tests/test_security_dds.py), loopback only.
-test-secure: install-secure
+# The DDS tests of the secure stack (tests/test_security_dds.py), loopback only
+# (those with the Fast DDS robot in a network namespace of their own).
+test-secure: install-secure fastdds-robot
 	DELAYTRACK_SECURE_TESTS=1 $(SECURE_VENV)/bin/pytest -q tests/test_security_dds.py
 
 clean:

@@ -40,6 +40,12 @@ RUN, WINDOW = 12.0, 6.0
 #: docs/safety.md); the bound leaves room for that host's load.
 BOUND = 0.006
 
+#: Cyclone on loopback with multicast: a plain configuration for the namespace.
+CYCLONE_MULTICAST = (
+    '<CycloneDDS><Domain id="any"><General><Interfaces><NetworkInterface name="lo" multicast="true"/>'
+    "</Interfaces></General></Domain></CycloneDDS>"
+)
+
 # Not a skip: make test builds the robot first (make fastdds-robot).
 assert ROBOT.exists(), f"{ROBOT} is missing; make fastdds-robot builds it"
 
@@ -49,7 +55,9 @@ class Loop:
     """What one run in the namespace left: the node's stdout, the robot's
     summary line and the node's log."""
 
+    returncode: int
     node_stdout: str
+    node_stderr: str
     robot_stdout: str
     log: Path
     poses_csv: Path
@@ -66,23 +74,33 @@ class Loop:
         return int(m.group(1))
 
     def __str__(self) -> str:
-        return f"node:\n{self.node_stdout}\nrobot:\n{self.robot_stdout}"
+        return f"exit {self.returncode}; node:\n{self.node_stdout}\n{self.node_stderr[-2000:]}\nrobot:\n{self.robot_stdout}"
 
     def rms(self) -> float:
         return rms_last(read_log(self.log), load_scenario(SCENARIO), WINDOW)
 
 
-def run_in_namespace(tmp: Path, name: str, cyclone: str, robot_args: list[str], *, multicast: bool) -> Loop:
-    """The robot (started first) and the node for RUN s in a network
-    namespace holding only loopback (with multicast on it or not); the
-    node's Cyclone configuration is the text ``cyclone``."""
-    domain = domain_for(name)
+def run_in_namespace(
+    tmp: Path,
+    domain: int,
+    cyclone: str,
+    robot_args: list[str],
+    *,
+    multicast: bool,
+    node_args: tuple[str, ...] = (),
+    env: dict[str, str] | None = None,
+    run: float = RUN,
+) -> Loop:
+    """The robot (started first) and the node (this Python's) for ``run`` s
+    on ``domain`` in a network namespace holding only loopback (with
+    multicast on it or not); the node's Cyclone configuration is the text
+    ``cyclone``, its environment ``env`` (default this process's)."""
     config = tmp / "cyclone.xml"
     config.write_text(cyclone)
     log, poses, robot_out = tmp / "run.mcap", tmp / "poses.csv", tmp / "robot.out"
-    robot = [str(ROBOT), "--domain", str(domain), "--delay", str(DELAY), "--duration", str(RUN + 20), "--csv", str(poses), *robot_args]
-    node = [sys.executable, "-m", "delaytrack.cli", "node", "--scenario", str(SCENARIO), "--duration", str(RUN), "--quiet"]
-    node += ["--log", str(log)]
+    robot = [str(ROBOT), "--domain", str(domain), "--delay", str(DELAY), "--duration", str(run + 20), "--csv", str(poses), *robot_args]
+    node = [sys.executable, "-m", "delaytrack.cli", "node", "--scenario", str(SCENARIO), "--duration", str(run), "--quiet"]
+    node += ["--log", str(log), *node_args]
     q = shlex.join
     script = "\n".join(
         [
@@ -102,16 +120,16 @@ def run_in_namespace(tmp: Path, name: str, cyclone: str, robot_args: list[str], 
             "exit $rc",
         ]
     )
-    env = {**os.environ, "CYCLONEDDS_URI": f"file://{config}", "ROS_DOMAIN_ID": str(domain)}
-    p = subprocess.run(["unshare", "-n", "sh", "-c", script], env=env, capture_output=True, text=True, timeout=RUN + 60)
+    environ = {**(os.environ if env is None else env), "CYCLONEDDS_URI": f"file://{config}", "ROS_DOMAIN_ID": str(domain)}
+    p = subprocess.run(["unshare", "-n", "sh", "-c", script], env=environ, capture_output=True, text=True, timeout=run + 60)
     robot_stdout = robot_out.read_text() if robot_out.exists() else ""
-    assert p.returncode == 0, f"exit {p.returncode}: {p.stderr}\nrobot: {robot_stdout}"
-    return Loop(p.stdout, robot_stdout, log, poses)
+    return Loop(p.returncode, p.stdout, p.stderr, robot_stdout, log, poses)
 
 
 def check_tracked(loop: Loop) -> None:
     """The robot obeyed every command the node sent, the node heard the
     robot's own poses, and tracked it within BOUND."""
+    assert loop.returncode == 0, str(loop)
     sent, received = loop.node_commands(), loop.robot_commands()
     # 50 Hz for 12 s once the first pose came: about 500 commands, all
     # delivered (reliable); at most the last one still in flight at exit.
@@ -137,11 +155,7 @@ def test_the_node_tracks_a_fast_dds_robot(tmp_path: Path) -> None:
     # Both on their defaults but the interface: Fast DDS as a robot runs it
     # (no profile: multicast discovery, every interface), Cyclone on lo with
     # multicast.
-    cyclone = (
-        '<CycloneDDS><Domain id="any"><General><Interfaces><NetworkInterface name="lo" multicast="true"/>'
-        "</Interfaces></General></Domain></CycloneDDS>"
-    )
-    check_tracked(run_in_namespace(tmp_path, "fastdds-multicast", cyclone, [], multicast=True))
+    check_tracked(run_in_namespace(tmp_path, domain_for("fastdds-multicast"), CYCLONE_MULTICAST, [], multicast=True))
 
 
 def test_the_quickstart_peers_files_discover_across_vendors(tmp_path: Path) -> None:
@@ -154,4 +168,4 @@ def test_the_quickstart_peers_files_discover_across_vendors(tmp_path: Path) -> N
     cyclone = (ROOT / "dds" / "lab-peers.xml").read_text()
     assert 'name="wlan0"' in cyclone and "192.168.1.20" in cyclone
     cyclone = cyclone.replace('name="wlan0"', 'name="lo"').replace("192.168.1.20", "127.0.0.1")
-    check_tracked(run_in_namespace(tmp_path, "fastdds-peers", cyclone, ["--profile", str(profile)], multicast=False))
+    check_tracked(run_in_namespace(tmp_path, domain_for("fastdds-peers"), cyclone, ["--profile", str(profile)], multicast=False))

@@ -9,12 +9,15 @@ wire check use ``.venv``'s PyPI binding 11. ``tests/conftest.py`` collects
 this file only with ``DELAYTRACK_SECURE_TESTS=1`` (set by ``make
 test-secure``). Every participant runs with CYCLONEDDS_URI pointing at the
 project's loopback-only configuration (dds/loopback.xml), on a domain of
-its own; every process here is bounded in time.
+its own, but the Fast DDS robot (tests/fastdds_robot), which binds every
+interface, and the node beside it: they run in a network namespace of their
+own, holding only loopback; every process here is bounded in time.
 """
 
 from __future__ import annotations
 
 import datetime
+import hashlib
 import json
 import re
 import signal
@@ -25,6 +28,7 @@ from pathlib import Path
 
 import pytest
 
+import test_fastdds_robot as fastdds
 from delaytrack import keystore
 from delaytrack.ros import security
 from delaytrack.scenario import load_scenario
@@ -290,3 +294,59 @@ def test_the_secure_node_refuses_or_warns_without_its_enclave(tmp_path, strategy
     lines = [line for line in r.stderr.splitlines() if "security" in line]
     assert len(lines) == 1 and "enclaves/robot2 does not exist" in lines[0], r.stderr
     assert r.returncode == (2 if strategy == "Enforce" else 0), r.stderr
+
+
+def participant_key(enclave: str) -> bytes:
+    """The first 6 bytes of the GUID prefix a secured participant of
+    ``enclave`` takes (DDS Security 1.1, 9.3.3, as Cyclone and Fast DDS
+    derive it): the top bit set, then the first 47 bits of the SHA-256 of
+    its certificate's subject name (``CN=<enclave>``, DER)."""
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+
+    digest = hashlib.sha256(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, enclave)]).public_bytes()).digest()
+    return (1 << 47 | int.from_bytes(digest[:6], "big") >> 1).to_bytes(6, "big")
+
+
+def fastdds_run(tmp: Path, domain: int, store: Path, robot_enclave: str, run: float) -> fastdds.Loop:
+    """The Fast DDS robot (tests/fastdds_robot) in ``robot_enclave``
+    (the sim-robot's grants) and the secured node in ``/delaytrack/node``,
+    in a network namespace of their own (tests/test_fastdds_robot.py)."""
+    keystore.create_enclave(store, robot_enclave, keystore.robot_grants(), domain=domain)
+    robot_dir = store / keystore.ENCLAVES / robot_enclave.lstrip("/")
+    return fastdds.run_in_namespace(
+        tmp,
+        domain,
+        fastdds.CYCLONE_MULTICAST,
+        ["--security-enclave", str(robot_dir)],
+        multicast=True,
+        node_args=("--security-enclave", "/delaytrack/node"),
+        env=secured(domain, store),
+        run=run,
+    )
+
+
+def test_a_fast_dds_robot_with_dds_security_is_tracked(tmp_path):
+    # Fast DDS 2.9's builtin plugins (PKI-DH, Access-Permissions,
+    # AES-GCM-GMAC) with the keystore's files, as rmw_fastrtps sets them,
+    # against the node on Cyclone 0.10.2: authenticated, tracked as without security.
+    domain = domain_for("fastdds-secure")
+    store = lab(tmp_path / "ks", domain)
+    assert participant_key("/delaytrack/node") < participant_key("/delaytrack/sim_robot")  # the node begins the handshake
+    loop = fastdds_run(tmp_path, domain, store, "/delaytrack/sim_robot", fastdds.RUN)
+    fastdds.check_tracked(loop)
+
+
+def test_a_fast_dds_robot_that_begins_the_handshake_is_not_authenticated(tmp_path):
+    # The participant of the lower GUID begins the authentication handshake.
+    # Begun by Fast DDS 2.9 (its key agreement DH+MODP-2048-256), Cyclone
+    # 0.10.2 cannot read the request's dh1 and the two never match. Measured
+    # over 11 pairs of enclaves: the 8 where the robot's key was the lower
+    # never matched, the 3 where the node's was authenticated and tracked.
+    domain = domain_for("fastdds-secure-reversed")
+    store = lab(tmp_path / "ks", domain)
+    assert participant_key("/robot") < participant_key("/delaytrack/node")
+    loop = fastdds_run(tmp_path, domain, store, "/robot", 5.0)
+    assert "delaytrack node: 0 poses" in loop.node_stdout, str(loop)
+    assert "fastdds robot: 0 commands received" in loop.robot_stdout, str(loop)
+    assert "Begin handshake reply failed: Failed to convert octet sequence to ASN1 integer" in loop.node_stderr, str(loop)
