@@ -47,6 +47,7 @@ nav:
       - paper.md
       - Full comparison table: paper/results.md
   - Deploying: deploying.md
+  - Platoons: platoon.md
   - Quickstart, a Turtlebot3: quickstart-turtlebot3.md
   - Safety and security: safety.md
   - Identifying the delay: identify.md

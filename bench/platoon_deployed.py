@@ -100,8 +100,12 @@ def main() -> int:
                 continue
             me, f = truth["/" + name], truth["/" + followed]
             d = share * args.offset
-            deployed, heading = pt.deployed_against_exact(files[name], f, args.time_gap, d, start + args.since, end)
-            tracking = pt.tracking_against_exact(me, f, args.time_gap, d, end - 10.0, end)
+            deployed, heading = pt.deployed_against_exact(
+                files[name], f, args.time_gap, d, start + args.since, min(end, start + 1.0 + args.duration)
+            )
+            # The nodes ran `duration` s from about a second after the robots: their last 10 s.
+            finish = min(end, start + 1.0 + args.duration)
+            tracking = pt.tracking_against_exact(me, f, args.time_gap, d, finish - 10.0, finish)
             gap = pt.spacing(me, f, start + args.since, end)
             print(f"/{name} follows /{followed}: deployed reference against exact: {deployed}; heading max {heading * 1e3:.3f} mrad")
             print(f"/{name}: true position against the exact reference, last 10 s: {tracking}; least spacing {gap:.3f} m")
