@@ -34,10 +34,11 @@ ROBOT = ROOT / "tests" / "fastdds_robot" / "build" / "fastdds_robot"
 DELAY = 0.12
 #: Node run length and the window its RMS is taken over (the last seconds).
 RUN, WINDOW = 12.0, 6.0
-#: The bound on that RMS, m. Measured over the last 6 s of 12 s: 2.8 to 3.6 mm
-#: against this robot (both tests, 10 runs each on a shared 2-core host), as
-#: against the Cyclone sim-robot in the same loop (2.5 to 3.6 mm,
-#: docs/safety.md); the bound leaves room for that host's load.
+#: The bound on that RMS, m. Measured over the last 6 s of 12 s: 2.42 to
+#: 3.40 mm against this robot (27 runs of the two tests on a shared 2-core
+#: host), as against the Cyclone sim-robot in the same loop (its
+#: --network-delay 0.12 for the robot's delay: 2.79 to 3.08 mm, 5 runs); the
+#: bound leaves room for that host's load.
 BOUND = 0.006
 
 #: Cyclone on loopback with multicast: a plain configuration for the namespace.
