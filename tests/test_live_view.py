@@ -78,7 +78,13 @@ def free_port() -> int:
 
 def wait_subscribed(view: LiveView, topics: tuple[str, ...] = ("/pose", "/values"), timeout: float = 10.0) -> None:
     """Until the client has subscribed to `topics` (the view sends nothing for a channel without one)."""
-    channels = {"/pose": view._pose, "/values": view._values, "/reference_path": view._path_channel, "/scene": view._scene, "/log": view._log}
+    channels = {
+        "/pose": view._pose,
+        "/values": view._values,
+        "/reference_path": view._path_channel,
+        "/scene": view._scene,
+        "/log": view._log,
+    }
     deadline = time.monotonic() + timeout
     while not all(channels[t].has_sinks() for t in topics):
         assert time.monotonic() < deadline, f"no subscription to {topics} in {timeout} s"
