@@ -102,6 +102,7 @@ def run_in_namespace(
     *,
     multicast: bool,
     link: bool = False,
+    link_late: float = 0.0,
     node_args: tuple[str, ...] = (),
     env: dict[str, str] | None = None,
     run: float = RUN,
@@ -111,7 +112,8 @@ def run_in_namespace(
     with ``link`` each in a namespace of its own, joined by a veth pair
     (the robot at :data:`ROBOT_ADDRESS` on ``va``, the node at
     :data:`NODE_ADDRESS` on ``vb``) as two machines on one network; with
-    multicast on that network or not. The node's Cyclone configuration is
+    multicast on that network or not. The robot starts once the link is
+    up, or with ``link_late`` that many seconds before it comes up. The node's Cyclone configuration is
     the text ``cyclone``, its environment ``env`` (default this process's)."""
     config = tmp / "cyclone.xml"
     config.write_text(cyclone)
@@ -142,6 +144,7 @@ def run_in_namespace(
                 "ip link set lo up",
                 f"ip addr add {NODE_ADDRESS}/24 dev vb",
                 f"ip link set vb multicast {mc}",
+                f"sleep {link_late}",
                 "ip link set vb up",
                 "sleep 1",
                 "set +e",
@@ -161,7 +164,11 @@ def run_in_namespace(
             "ip link set va up",
             # A robot starts on a network that is up: Fast DDS announces the
             # addresses of the interfaces running when its participant starts.
-            f"i=0; until ip link show va | grep -q LOWER_UP; do sleep 0.05; i=$((i+1)); [ $i -lt {tries} ] || exit 4; done",
+            *(
+                []
+                if link_late
+                else [f"i=0; until ip link show va | grep -q LOWER_UP; do sleep 0.05; i=$((i+1)); [ $i -lt {tries} ] || exit 4; done"]
+            ),
             *start_robot,
             "set +e",
             "wait $node",
@@ -249,3 +256,13 @@ def test_with_multicast_off_discovery_needs_a_peers_file_on_either_side(tmp_path
         assert accepted > 200 and received > 100, str(loop)
     else:
         assert accepted == 0 and received == 0, str(loop)
+
+
+def test_a_fast_dds_robot_started_before_its_link_is_up_is_not_found(tmp_path: Path) -> None:
+    # Fast DDS 2.9 announces the addresses of the interfaces up when its
+    # participant starts: started 2 s before the link came up, the robot
+    # (on the quickstart's peers files, multicast off) is never found.
+    _, peers, profile = quickstart_files(tmp_path)
+    domain = domain_for("fastdds-late-link")
+    loop = run_in_namespace(tmp_path, domain, peers, ["--profile", str(profile)], multicast=False, link=True, link_late=2.0, run=6.0)
+    assert "delaytrack node: 0 poses" in loop.node_stdout and loop.robot_commands() == 0, str(loop)
