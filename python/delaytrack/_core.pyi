@@ -14,6 +14,8 @@ from typing_extensions import disjoint_base
 
 __version__: str
 __all__ = [
+    "MAX_ROBOTS",
+    "Platoon",
     "PreparedReference",
     "Scenario",
     "ScenarioError",
@@ -31,7 +33,9 @@ __all__ = [
     "schema",
     "sections",
     "simulate",
+    "simulate_platoon",
     "summarize",
+    "summarize_platoons",
     "write_csv",
 ]
 
@@ -109,6 +113,40 @@ class _Table(TypedDict):
 
 def simulate(scenario: Scenario, record: Sequence[str] | None = None) -> _Table: ...
 def write_csv(path: str | PathLike[str], header: list[str], table: _FloatArray) -> None: ...
+
+class _Link(TypedDict):
+    """How a follower follows."""
+
+    follows: str
+    time_gap: float
+    offset: float
+
+@final
+class Platoon:
+    """A platoon file validated once by the core: the leader and its followers."""
+
+    def __new__(cls, document: _Document) -> Platoon: ...
+    @property
+    def names(self) -> list[str]: ...
+    def links(self) -> list[_Link | None]: ...
+    def documents(self) -> list[dict[str, Any]]: ...
+    def warnings(self) -> list[str]: ...
+    def shift_from_leader(self, index: int) -> tuple[float, float]: ...
+    def __len__(self) -> int: ...
+
+MAX_ROBOTS: int
+
+def simulate_platoon(platoon: Platoon, record: Sequence[str] | None = None) -> list[_Table]: ...
+
+class _RobotSummary(TypedDict):
+    """One robot of a platoon, summarised."""
+
+    rms_error: float
+    error_norm: float
+    min_spacing: float
+    string_ratio: float
+
+def summarize_platoons(platoons: list[Platoon], window: float) -> list[list[_RobotSummary] | str]: ...
 
 class _Theorem1(TypedDict):
     hbar_max: float

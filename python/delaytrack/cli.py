@@ -153,6 +153,11 @@ def _numbers(count: int, what: str) -> Callable[[str], tuple[float, ...]]:
     return parse
 
 
+def _list_of_positive(text: str) -> tuple[float, ...]:
+    """argparse type: one or more comma-separated finite numbers > 0."""
+    return tuple(_positive(p.strip()) for p in text.split(","))
+
+
 def _grid(text: str) -> tuple[float, float, int]:
     """argparse type: ``MIN,MAX,N`` with 0 < MIN <= MAX and N >= 1."""
     parts = [p.strip() for p in text.split(",")]
@@ -185,20 +190,30 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--speed", type=_positive, default=1.0, help="with --live: times real time (default 1)")
 
     des = sub.add_parser("design", help="how many sub-predictors a delay needs, and every delay bound")
-    des.add_argument("--delay", type=_positive, required=True, metavar="H", help="input delay h, s")
+    des.add_argument("--delay", type=_positive, metavar="H", help="input delay h, s (required unless --scenario is a platoon)")
     des.add_argument(
         "--gains",
         type=_numbers(3, "three numbers L1,L2,L3"),
-        required=True,
         metavar="L1,L2,L3",
-        help="sub-predictor gains λj1, λj2, λj3 (1/s), the same for every stage",
+        help="sub-predictor gains λj1, λj2, λj3 (1/s), the same for every stage (required unless --scenario is a platoon)",
     )
     des.add_argument("--json", action="store_true", help="print one JSON object instead of words")
     des.add_argument("--simulate", action="store_true", help="also find the largest h̄ by simulating the closed loop")
-    des.add_argument("--scenario", type=Path, help="base scenario for the reference and the simulations (default: the paper's)")
+    des.add_argument(
+        "--scenario",
+        type=Path,
+        help="base scenario for the reference and the simulations (default: the paper's); a platoon file: every robot's design",
+    )
     des.add_argument("--duration", type=_positive, metavar="S", help="length of each simulated run, s (default max(20, 60/min λ))")
     des.add_argument("--step", type=_positive, default=0.005, metavar="S", help="largest RK4 step of the runs, s (default 0.005)")
     des.add_argument("--tolerance", type=_positive, default=1e-6, help="convergence threshold of the prediction error (default 1e-6)")
+
+    pmap = sub.add_parser("platoon-map", help="a platoon's string stability over a grid of time gaps and delays")
+    pmap.add_argument("platoon", type=Path, help="platoon file (a scenario file with [[follower]] tables)")
+    pmap.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    pmap.add_argument("--time-gaps", type=_list_of_positive, required=True, metavar="T1,T2,...", help="time gaps τ, s")
+    pmap.add_argument("--delays", type=_list_of_positive, required=True, metavar="H1,H2,...", help="followers' input delays h, s")
+    pmap.add_argument("--window", type=_positive, default=None, metavar="S", help="RMS error window, s (default min(10, duration/2))")
 
     smap = sub.add_parser("stability-map", help="simulate a (λ, h̄) or (λ, n) grid and draw it with the bounds")
     smap.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
@@ -862,6 +877,17 @@ def _base_scenario(path: Path | None) -> Scenario | None:
 def _design(args: argparse.Namespace) -> int:
     from delaytrack.design import design
 
+    platoon = _platoon_file(args.scenario) if args.scenario is not None else None
+    if platoon is not None:
+        from delaytrack.platoon_design import design_platoon
+
+        if args.delay is not None or args.gains is not None or args.simulate:
+            raise UsageError("--scenario names a platoon: each robot's delay and gains are its own (drop --delay, --gains, --simulate)")
+        plan = design_platoon(platoon)
+        print(json.dumps(plan.to_dict()) if args.json else plan.describe())
+        return 0
+    if args.delay is None or args.gains is None:
+        raise UsageError("design needs --delay and --gains (or --scenario naming a platoon file)")
     report = design(
         args.delay,
         args.gains,
@@ -933,9 +959,102 @@ def _stability_map(args: argparse.Namespace) -> int:
     return 0
 
 
+def _platoon_file(path: Path) -> Any:
+    """The platoon file ``path`` (one with ``[[follower]]`` tables), or
+    None for a file without them; a refusal names the file, then the key."""
+    from delaytrack.platoon import Platoon, is_platoon
+    from delaytrack.scenario import resolve_paths
+    from delaytrack.textfile import read_toml
+
+    try:
+        doc = read_toml(path, "scenario file")
+        if not is_platoon(doc):
+            return None
+        return Platoon(resolve_paths(doc, path.parent), source=path)
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: {e}" if str(path) not in str(e) else str(e)) from None
+
+
+def _simulate_platoon(args: argparse.Namespace, platoon: Any) -> int:
+    """``simulate`` of a platoon file: every robot's rows in one CSV, a
+    column group per robot; the followers' metrics; ``--plot``: the paths
+    and formation, the spacings, the errors."""
+    import warnings
+
+    from delaytrack.platoon import simulate_platoon
+    from delaytrack.simulate import SimulationError
+
+    if args.live:
+        raise UsageError("--live plays one robot's run; a platoon's is not streamed yet (docs/platoon.md)")
+    _output_directory(args.out)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = simulate_platoon(platoon)
+        for w in caught:
+            print(f"delaytrack: warning: {w.message}", file=sys.stderr)
+    except SimulationError as e:
+        print(f"delaytrack: {args.scenario}: {e}", file=sys.stderr)
+        return 1
+    try:
+        print(f"wrote {result.to_csv(args.out / 'trajectory.csv')}")
+        if args.plot:
+            from delaytrack import platoon_plots, plots
+
+            for figure, name in [
+                (platoon_plots.formation_paths, "xy.png"),
+                (platoon_plots.spacing, "spacing.png"),
+                (platoon_plots.follower_errors, "errors.png"),
+            ]:
+                print(f"wrote {plots.save(figure(result), args.out / name)}")
+    except OSError as e:
+        print(f"delaytrack: {e}", file=sys.stderr)
+        return 1
+    for m in result.metrics():
+        ratio = "inf" if m.string_ratio == float("inf") else f"{m.string_ratio:.3g}"
+        print(
+            f"{m.name} (follows {m.follows}): RMS error {m.rms_error * 1e3:.3g} mm over the last {m.window:g} s, "
+            f"minimum spacing {m.min_spacing:.3f} m, string ratio {ratio}"
+        )
+    return 0
+
+
+def _platoon_map(args: argparse.Namespace) -> int:
+    """``platoon-map``: the string ratio over (τ, h), a CSV and its figure."""
+    import time
+
+    import numpy as np
+
+    from delaytrack import platoon_plots, plots
+    from delaytrack.platoon_map import string_map
+
+    platoon = _platoon_file(args.platoon)
+    if platoon is None:
+        raise UsageError(f"{args.platoon}: has no [[follower]] table: a string ratio needs a follower (docs/platoon.md)")
+    _output_directory(args.out)
+    t0 = time.perf_counter()
+    try:
+        m = string_map(platoon, args.time_gaps, args.delays, window=args.window)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    wall = time.perf_counter() - t0
+    try:
+        print(f"wrote {m.to_csv(args.out / 'string_map.csv')}")
+        print(f"wrote {plots.save(platoon_plots.string_map(m), args.out / 'string_map.png')}")
+    except OSError as e:
+        print(f"delaytrack: {e}", file=sys.stderr)
+        return 1
+    ran = int(np.isfinite(m.string_ratio).sum())
+    print(f"{ran} of {m.string_ratio.size} cells ran in {wall:.2f} s; {len(m.notes)} refused or diverged")
+    return 0
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from delaytrack.simulate import SimulationError, simulate
 
+    platoon = _platoon_file(args.scenario)
+    if platoon is not None:
+        return _simulate_platoon(args, platoon)
     scenario = _scenario_file(args.scenario)
     _output_directory(args.out)
     view = _live_view(args.foxglove) if args.live else None
@@ -1044,13 +1163,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         _config_file(parser, list(sys.argv[1:] if argv is None else argv))
         args = parser.parse_args(argv)
         if args.command is None:
-            raise UsageError("a command is required (simulate, design, stability-map, sweep, paper); see delaytrack --help")
+            raise UsageError("a command is required (simulate, design, stability-map, platoon-map, sweep, paper); see delaytrack --help")
         if args.command == "simulate":
             return _simulate(args)
         if args.command == "design":
             return _design(args)
         if args.command == "stability-map":
             return _stability_map(args)
+        if args.command == "platoon-map":
+            return _platoon_map(args)
         if args.command == "paper":
             return _paper(args)
         if args.command == "sweep":

@@ -29,7 +29,7 @@ use crate::scenario::{LoopVisitor, SimulationMode, ValidScenario};
 use crate::schema::Value;
 use crate::sim::{ClosedLoop, Grid, Observer, Sample};
 use crate::stability::{corollary1_hbar_max, min_stages};
-use crate::trajectory::{Recorder, Trajectory};
+use crate::trajectory::{Field, Table, TableRecorder};
 
 /// The name of the scenario file's own robot.
 pub const LEADER: &str = "leader";
@@ -247,30 +247,30 @@ impl Platoon {
         (lag, offset)
     }
 
-    /// Runs every robot on the continuous loop and records every step: one
-    /// trajectory per robot, in [`Platoon::robots`]' order.
-    pub fn simulate(&self) -> Result<Vec<Trajectory>, SimError> {
+    /// Runs every robot on the continuous loop and records `fields` of
+    /// every step: one table per robot, in [`Platoon::robots`]' order.
+    pub fn simulate(&self, fields: &[Field]) -> Result<Vec<Table>, SimError> {
         for robot in &self.robots {
             robot.scenario.feasibility().map_err(|e| SimError::Config(named(&robot.name, e)))?;
         }
         let followed: Vec<bool> =
             (0..self.robots.len()).map(|r| self.robots.iter().any(|x| x.link.as_ref().is_some_and(|l| l.follows == r))).collect();
         let mut recordings: Vec<Option<Arc<Recording>>> = vec![None; self.robots.len()];
-        let mut out: Vec<Option<Trajectory>> = vec![None; self.robots.len()];
+        let mut out: Vec<Option<Table>> = vec![None; self.robots.len()];
         for &r in &self.order {
             let robot = &self.robots[r];
             let v = &robot.scenario;
             let record = followed[r];
-            let (trajectory, recording) = match &robot.link {
-                None => run_one(v, &v.scenario().reference, record)?,
+            let (table, recording) = match &robot.link {
+                None => run_one(v, &v.scenario().reference, fields, record)?,
                 Some(link) => {
                     let rec = recordings[link.follows].clone().expect("the followed robot ran first");
                     let gap_steps = (link.time_gap / v.scenario().step).round() as usize;
-                    run_one(v, &Followed::new(rec, gap_steps, link.offset), record)?
+                    run_one(v, &Followed::new(rec, gap_steps, link.offset), fields, record)?
                 }
             };
             recordings[r] = recording.map(Arc::new);
-            out[r] = Some(trajectory);
+            out[r] = Some(table);
             // A recording is kept only while a robot that follows it is yet
             // to run.
             for (f, slot) in recordings.iter_mut().enumerate() {
@@ -414,11 +414,26 @@ impl FollowerTable {
             let pose = [x - self.offset * s, y + self.offset * c, theta];
             changes.push(("robot.initial_pose", Value::List(pose.iter().map(|&p| Value::Float(p)).collect())));
         }
-        let first = leader.with_values(&changes).map_err(|e| ConfigError::new(key(i, &e.key), e.problem))?;
-        if given("predictor.stages") || first.scenario().predictor.kind != PredictorKind::Subpredictor {
-            return Ok(first);
+        let build = |changes: &[(&str, Value)]| leader.with_values(changes).map_err(|e| ConfigError::new(key(i, &e.key), e.problem));
+        let leader_stages = leader.scenario().predictor.stages;
+        if given("predictor.stages") {
+            return build(&changes);
         }
-        let s = first.scenario();
+        // Its delay, gains and predictor as the rules read them: one stage
+        // (which any whole delay takes) and one gain triple.
+        let mut probe = changes.clone();
+        probe.push(("predictor.stages", Value::Int(1)));
+        if !given("predictor.gains") {
+            let g = leader.scenario().predictor.gains[0];
+            probe.push(("predictor.gains", Value::List(g.iter().map(|&x| Value::Float(x)).collect())));
+        }
+        let Ok(one) = leader.with_values(&probe) else {
+            return build(&changes); // refused either way: by its own keys
+        };
+        let s = one.scenario();
+        if s.predictor.kind != PredictorKind::Subpredictor {
+            return build(&changes);
+        }
         let gains = s.predictor.gains[0];
         let bound = corollary1_hbar_max(&gains).map_err(|e| ConfigError::new(key(i, "predictor.gains"), e.problem))?;
         let steps = (s.delay / s.step).round() as usize;
@@ -426,29 +441,26 @@ impl FollowerTable {
         while !steps.is_multiple_of(n) && n < steps {
             n += 1;
         }
-        if n == s.predictor.stages {
-            return Ok(first);
-        }
-        if s.predictor.gains.len() > 1 && !given("predictor.gains") {
+        if n != leader_stages && leader.scenario().predictor.gains.len() > 1 && !given("predictor.gains") {
             return Err(ConfigError::new(
                 key(i, "predictor.gains"),
                 format!(
-                    "the leader's per-stage gains are {} triples, but this follower needs {n} stages: give its own",
-                    s.predictor.gains.len()
+                    "the leader's per-stage gains are {} triples, but this follower takes {n} stages (n_min for its delay): give its own",
+                    leader.scenario().predictor.gains.len()
                 ),
             ));
         }
         changes.push(("predictor.stages", Value::Int(n as i64)));
-        leader.with_values(&changes).map_err(|e| ConfigError::new(key(i, &e.key), e.problem))
+        build(&changes)
     }
 }
 
 /// Runs one robot against `reference`, recording it for its followers when
 /// `record`.
-fn run_one<R: Reference>(v: &ValidScenario, reference: &R, record: bool) -> Result<(Trajectory, Option<Recording>), SimError> {
+fn run_one<R: Reference>(v: &ValidScenario, reference: &R, fields: &[Field], record: bool) -> Result<(Table, Option<Recording>), SimError> {
     let s = v.scenario();
     let grid = v.grid();
-    let run = RunOne { reference, law: v.law(), grid, pose: s.initial_pose, record };
+    let run = RunOne { reference, law: v.law(), grid, pose: s.initial_pose, fields, record };
     s.with_loop(&grid, run)?
 }
 
@@ -457,24 +469,25 @@ struct RunOne<'a, R> {
     law: &'a TrackingLaw,
     grid: Grid,
     pose: Pose,
+    fields: &'a [Field],
     record: bool,
 }
 
 impl<R: Reference> LoopVisitor for RunOne<'_, R> {
-    type Output = Result<(Trajectory, Option<Recording>), SimError>;
+    type Output = Result<(Table, Option<Recording>), SimError>;
     fn visit<Pl: Plant, Pr: Predictor, M: Measurement>(self, plant: &Pl, predictor: &Pr, meas: &M, _lag: usize) -> Self::Output {
         let rows = self.grid.steps + 1;
-        let recorder = Recorder::for_loop_reference(self.reference, self.law, predictor.stages(), rows);
+        let recorder = TableRecorder::new(self.reference, self.law, self.fields, predictor.stages(), rows);
         let cl = ClosedLoop { plant, predictor, reference: self.reference, law: self.law };
         if self.record {
             let recording = Recording::new(self.grid.step, self.grid.delay_steps, self.pose, self.grid.steps);
             let mut observer = Recorded { inner: recorder, recording };
             cl.run_measured(meas, &self.pose, self.grid, &mut observer)?;
-            Ok((observer.inner.trajectory, Some(observer.recording)))
+            Ok((observer.inner.table, Some(observer.recording)))
         } else {
             let mut observer = recorder;
             cl.run_measured(meas, &self.pose, self.grid, &mut observer)?;
-            Ok((observer.trajectory, None))
+            Ok((observer.table, None))
         }
     }
 }
@@ -497,4 +510,82 @@ impl<O: Observer> Observer for Recorded<O> {
         self.recording.push_step(body_to_world(mid_body), *commands);
         self.inner.observe_step(index, mid_body, commands);
     }
+}
+
+/// One robot's run of a platoon, summarised (docs/platoon.md, "Results").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotSummary {
+    /// RMS distance to its own reference over the last `window` s, m.
+    pub rms_error: f64,
+    /// `‖e‖₂`, the L2 norm over the run of its distance to its reference,
+    /// `sqrt(Σ e² Δ)`, m·s^½.
+    pub error_norm: f64,
+    /// The least distance to the robot it follows once in formation (from
+    /// its gaps from the leader summed on), m; NaN for the leader.
+    pub min_spacing: f64,
+    /// `‖e_i‖₂ / ‖e_f‖₂` against the robot it follows (∞ where that one's
+    /// is zero); NaN for the leader.
+    pub string_ratio: f64,
+}
+
+impl Platoon {
+    /// Runs the platoon and summarises each robot over the last `window`
+    /// s (at most the run), recording only the poses and references.
+    pub fn summarize(&self, window: f64) -> Result<Vec<RobotSummary>, SimError> {
+        crate::rules::positive("window", window)?;
+        let tables = self.simulate(&[Field::Pose, Field::Reference])?;
+        let s = self.robots[0].scenario.scenario();
+        let (dt, rows) = (s.step, tables[0].rows());
+        let tail_from = rows.saturating_sub((window / dt).round() as usize + 1);
+        let xy = |t: &Table, f: Field, i: usize| {
+            let (at, _) = t.columns(f).expect("recorded");
+            [t.data[i * t.width + at], t.data[i * t.width + at + 1]]
+        };
+        let errors: Vec<Vec<f64>> = tables
+            .iter()
+            .map(|t| {
+                (0..rows)
+                    .map(|i| {
+                        let ([x, y], [xd, yd]) = (xy(t, Field::Pose, i), xy(t, Field::Reference, i));
+                        (x - xd).hypot(y - yd)
+                    })
+                    .collect()
+            })
+            .collect();
+        let norm = |e: &[f64]| (e.iter().map(|x| x * x).sum::<f64>() * dt).sqrt();
+        Ok(self
+            .robots
+            .iter()
+            .enumerate()
+            .map(|(r, robot)| {
+                let e = &errors[r];
+                let tail = &e[tail_from..];
+                let rms_error = (tail.iter().map(|x| x * x).sum::<f64>() / tail.len() as f64).sqrt();
+                let error_norm = norm(e);
+                let (min_spacing, string_ratio) = match &robot.link {
+                    None => (f64::NAN, f64::NAN),
+                    Some(link) => {
+                        let from = (self.shift_from_leader(r).0 / dt - 1e-9).ceil() as usize;
+                        let spacing = (from..rows)
+                            .map(|i| {
+                                let ([x, y], [fx, fy]) = (xy(&tables[r], Field::Pose, i), xy(&tables[link.follows], Field::Pose, i));
+                                (x - fx).hypot(y - fy)
+                            })
+                            .fold(f64::INFINITY, f64::min);
+                        let followed = norm(&errors[link.follows]);
+                        (if from < rows { spacing } else { f64::NAN }, if followed > 0.0 { error_norm / followed } else { f64::INFINITY })
+                    }
+                };
+                RobotSummary { rms_error, error_norm, min_spacing, string_ratio }
+            })
+            .collect())
+    }
+}
+
+/// [`Platoon::summarize`] of every platoon on rayon's pool (a map of
+/// string stability over gaps and delays: docs/platoon.md, "String
+/// stability"), in the input's order.
+pub fn summarize_platoons(platoons: &[Platoon], window: f64) -> Vec<Result<Vec<RobotSummary>, SimError>> {
+    use rayon::prelude::*;
+    platoons.par_iter().map(|p| p.summarize(window)).collect()
 }

@@ -104,8 +104,7 @@ pub trait Observer {
     fn observe(&mut self, sample: &Sample<'_>) -> ControlFlow<()>;
 
     /// Whether the observer takes every step's midpoint
-    /// ([`Observer::observe_step`]); the loop then computes it, on the
-    /// portable integrator.
+    /// ([`Observer::observe_step`]).
     const STEPS: bool = false;
 
     /// Takes step `index`'s midpoint, after the row of its start: the
@@ -271,7 +270,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         // The paper's loop (the unicycle, measured exactly, and a chain)
         // runs in SIMD lanes where the CPU has them.
         #[cfg(target_arch = "x86_64")]
-        if Pl::KINEMATIC_UNICYCLE && M::EXACT && grid.delay_steps > 0 && !O::STEPS && self.reference.smooth() {
+        if Pl::KINEMATIC_UNICYCLE && M::EXACT && grid.delay_steps > 0 {
             if let Some(chain) = self.predictor.as_chain().filter(|c| c.len() <= lanes::MAX_STAGES) {
                 if let Some(result) = lanes::run(self.law, self.reference, chain, initial_pose, grid, observer) {
                     return result;
@@ -587,13 +586,10 @@ struct CubicSteps {
 }
 
 impl CubicSteps {
-    /// For a loop measured by `M`, with `jumps` from [`jump_schedule`] and
-    /// the predictor's largest lag `max_lag` (steps).
-    fn new<M: Measurement>(jumps: &[usize], max_lag: usize) -> Self {
-        Self::with_stepwise(jumps, max_lag, M::STEPWISE)
-    }
-
-    /// [`CubicSteps::new`] for a measurement that is stepwise or not.
+    /// For `jumps` from [`jump_schedule`] and the predictor's largest lag
+    /// `max_lag` (steps); `stepwise`: the law at every midpoint (a
+    /// measurement held over each step, [`Measurement::STEPWISE`], or a
+    /// reference that is not smooth).
     fn with_stepwise(jumps: &[usize], max_lag: usize, stepwise: bool) -> Self {
         let kinks = jumps.iter().copied().filter(|&k| k != usize::MAX).chain(std::iter::once(max_lag)).filter(|&k| k > 0);
         let mut refused: Vec<usize> = kinks

@@ -9,6 +9,7 @@
 mod convert;
 mod design;
 mod errors;
+mod platoon;
 mod scenario;
 mod tracker;
 
@@ -50,6 +51,11 @@ fn simulate<'py>(py: Python<'py>, scenario: PyRef<'py, PyScenario>, record: Opti
     let fields = chosen_fields(record)?;
     let valid = &scenario.inner;
     let table = py.detach(|| valid.simulate_table(&fields)).map_err(|e| sim_error(py, e))?;
+    table_dict(py, table)
+}
+
+/// A recorded run as `simulate` returns it: `table`, `fields`, `stages`.
+pub(crate) fn table_dict(py: Python<'_>, table: core::Table) -> PyResult<Bound<'_, PyDict>> {
     let out = PyDict::new(py);
     out.set_item("stages", table.stages)?;
     let columns = PyDict::new(py);
@@ -98,6 +104,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(write_csv, m)?)?;
     design::register(m)?;
+    platoon::register(m)?;
     tracker::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

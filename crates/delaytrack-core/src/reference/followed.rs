@@ -185,7 +185,9 @@ impl Reference for Followed {
         let world = |p: &RefPoint| [p.x, p.y];
         let rates = |p: &RefPoint| [p.v * p.cos_theta, p.v * p.sin_theta];
         let (pa, pb, ra, rb) = (world(&a), world(&b), rates(&a), rates(&b));
-        let xy: [f64; 2] = std::array::from_fn(|i| crate::history::hermite(pa[i], ra[i], pb[i], rb[i], half_dt, s));
+        // The cubic Hermite basis at s (the history module's, one layer up).
+        let (h00, h10, h01, h11) = ((1.0 + 2.0 * s) * (1.0 - s).powi(2), s * (1.0 - s).powi(2), s * s * (3.0 - 2.0 * s), s * s * (s - 1.0));
+        let xy: [f64; 2] = std::array::from_fn(|i| h00 * pa[i] + h10 * half_dt * ra[i] + h01 * pb[i] + h11 * half_dt * rb[i]);
         let theta = a.theta + s * crate::model::wrap_angle(b.theta - a.theta);
         let (sn, cs) = crate::fastmath::sin_cos(theta);
         RefPoint::with_heading(xy[0], xy[1], crate::model::wrap_angle(theta), cs, sn, a.v, a.omega)

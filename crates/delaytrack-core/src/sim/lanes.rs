@@ -38,10 +38,9 @@ use std::arch::x86_64::*;
 
 mod slope;
 
-use super::{jump_schedule, mid_command, CubicSteps, Grid, Observer, PastTargets, Sample, REF_BLOCK};
+use super::{jump_schedule_with, mid_command, target_jump_steps, CubicSteps, Grid, Observer, PastTargets, Sample, REF_BLOCK};
 use crate::control::TrackingLaw;
 use crate::error::SimError;
-use crate::measurement::Exact;
 use crate::model::{Command, Pose};
 use crate::predictor::{Predictor, SubpredictorChain};
 use crate::reference::{RefPoint, Reference};
@@ -530,9 +529,14 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
     let lane_rows = Ring::new(2 * span, lanes0);
     let mut last_rows = Ring::new(2 * span, last0);
     let mut u: Ring<[Command; 3]> = Ring::new(span, [[0.0; 2]; 3]);
-    // Where a lane's delayed input reaches the jump at t = 0.
-    let jumps = jump_schedule(chain.derivative_jumps(), delay);
-    let mut cubic = CubicSteps::new::<Exact>(&jumps, chain.max_lag());
+    // Where a lane's delayed input reaches the jump at t = 0, or a jump of
+    // the command where the law's target jumps (a followed robot's inputs).
+    let target_jumps = target_jump_steps(reference.input_jumps(), horizon, dt, grid.steps);
+    let mut next_target_jump = 0;
+    let jumps = jump_schedule_with(chain.derivative_jumps(), delay, &target_jumps);
+    // A reference that kinks where a recorded robot does: the law at every
+    // midpoint.
+    let mut cubic = CubicSteps::with_stepwise(&jumps, chain.max_lag(), !reference.smooth());
 
     let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
     reference.sample(horizon, half_dt, &mut refs);
@@ -611,12 +615,18 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
             reference.sample(t + horizon, half_dt, &mut refs);
         }
         let (r_mid, r_end) = (&refs[2 * s + 1], &refs[2 * s + 2]);
+        // Where the target jumps at the step's end, the step's own stages
+        // take its left limit, and so do the end slope and command that
+        // close the step (the next step starts from r_end).
+        let target_jump = target_jumps[next_target_jump] == i + 1;
+        next_target_jump += target_jump as usize;
+        let r_left = if target_jump { reference.before(t + dt + horizon) } else { *r_end };
         let feed = pass.feeds.at(i);
         let (lwd_mid, lwd_end) = (wiring.last_delayed(&last_rows, i, 1), wiring.last_delayed(&last_rows, i, 2));
         let inj = |r: F4, lwd: F4| wiring.last_injection(r, lwd);
         let (_, k2, _) = stage_law.slope(w, half_dt, &w_k1, r_mid, inj(feed.mid1, lwd_mid));
         let (_, k3, _) = stage_law.slope(w, half_dt, &k2, r_mid, inj(feed.mid2, lwd_mid));
-        let (_, k4, _) = stage_law.slope(w, dt, &k3, r_end, inj(feed.trial, lwd_end));
+        let (_, k4, _) = stage_law.slope(w, dt, &k3, &r_left, inj(feed.trial, lwd_end));
         // The RK4 update as `P + Δ/6 k4`: the slope at the new state then
         // forms its errors from P, one multiply–add after k4. The command
         // at t_{i+1} comes with it. The last stage's input is that command
@@ -629,7 +639,13 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
             return Err(SimError::Diverged { time: t + dt });
         }
         *last_rows.at_mut(2 * i + 2) = w_next;
-        let mid = w.hermite_mid(w_k1.rate, w_next, k1_next.rate, dt);
+        let (end_rate, u_end) = if target_jump {
+            let (_, k1_left, u_left) = stage_law.slope(p, sixth_dt, &k4, &r_left, inj(feed.end, lwd_end));
+            (k1_left.rate, u_left)
+        } else {
+            (k1_next.rate, u_next)
+        };
+        let mid = w.hermite_mid(w_k1.rate, w_next, end_rate, dt);
         *last_rows.at_mut(2 * i + 1) = mid;
         let u_mid = if cubic.interpolates(i) {
             let grid_u = |k: usize| u.at(k)[0];
@@ -639,8 +655,14 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         };
         let slots = u.at_mut(i);
         slots[1] = u_mid;
-        slots[2] = u_next;
+        slots[2] = u_end;
         u.at_mut(i + 1)[0] = u_next;
+        if O::STEPS {
+            // The plant's lane at the step's midpoint (its Hermite row).
+            let m = pass.rows.at(2 * i + 1);
+            let mid_body = [m.x.to_array()[0], m.y.to_array()[0], m.theta.to_array()[0]];
+            observer.observe_step(i, &mid_body, u.at(i));
+        }
 
         w = w_next;
         w_k1 = k1_next;

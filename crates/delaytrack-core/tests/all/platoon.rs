@@ -1,7 +1,7 @@
 //! Platoons (docs/platoon.md): the exact semantics of a follower's reference
 //! on the continuous loop, their accuracy, and the refusals.
 
-use delaytrack_core::{Platoon, Trajectory, PAPER_TOML};
+use delaytrack_core::{Field, Platoon, Table, PAPER_TOML};
 use proptest::prelude::*;
 
 /// The paper's file, `duration` s at `step` s, with the follower tables
@@ -21,16 +21,27 @@ fn refusal(followers: &str) -> (String, String) {
     (e.key, e.problem)
 }
 
-fn pose(tr: &Trajectory, i: usize) -> [f64; 3] {
-    let r = Trajectory::row(&tr.pose, 3, i);
+/// Every robot's run, every field recorded.
+fn run(p: &Platoon) -> Vec<Table> {
+    p.simulate(&Field::ALL).unwrap()
+}
+
+/// `width` numbers of `field` at row `i`.
+fn field(t: &Table, field: Field, i: usize) -> &[f64] {
+    let (at, width) = t.columns(field).expect("recorded");
+    &t.data[i * t.width + at..i * t.width + at + width]
+}
+
+fn pose(t: &Table, i: usize) -> [f64; 3] {
+    let r = field(t, Field::Pose, i);
     [r[0], r[1], r[2]]
 }
 
 /// The largest distance between the follower's pose at each row and the
 /// followed robot's `gap` rows earlier (its initial pose before its start),
 /// offset `d` to its left, and their headings' difference.
-fn retrace_error(follower: &Trajectory, followed: &Trajectory, gap: usize, d: f64) -> f64 {
-    (0..follower.len())
+fn retrace_error(follower: &Table, followed: &Table, gap: usize, d: f64) -> f64 {
+    (0..follower.rows())
         .map(|i| {
             let [x, y, th] = pose(followed, i.saturating_sub(gap));
             let [fx, fy, fth] = pose(follower, i);
@@ -66,12 +77,12 @@ proptest! {
              predictor.initial = \"measured\"\ncontroller.gains = [{k1:?}, {k2:?}, {k3:?}]\n"
         );
         let p = platoon(12.0, 0.001, &followers);
-        let runs = p.simulate().unwrap();
+        let runs = run(&p);
         let gap = (tau / 0.001).round() as usize;
         let err = retrace_error(&runs[1], &runs[0], gap, offset);
         prop_assert!(err < 1e-9, "h = {h}, τ = {tau}, d = {offset}: the follower is {err:e} off the followed path");
         // The leader did move (it is not a trivially resting platoon).
-        let travelled = (0..runs[0].len()).map(|i| pose(&runs[0], i)[0]).fold(f64::INFINITY, f64::min);
+        let travelled = (0..runs[0].rows()).map(|i| pose(&runs[0], i)[0]).fold(f64::INFINITY, f64::min);
         prop_assert!(travelled < 0.5);
     }
 }
@@ -85,19 +96,19 @@ fn platoon_errors(steps: &[f64], fine: f64) -> Vec<f64> {
     // leader's do, τ later, and at its own delays.
     let followers = "[[follower]]\nname = \"f1\"\nfollows = \"leader\"\ntime_gap = 0.4\noffset = 0.2\n\
                      delay.input = 0.2\npredictor.stages = 2\nrobot.initial_pose = [0.8, -0.1, 1.4]\n";
-    let states = |runs: &[Trajectory], i: usize| -> Vec<f64> {
+    let states = |runs: &[Table], i: usize| -> Vec<f64> {
         let mut v = pose(&runs[0], i).to_vec();
         v.extend_from_slice(&pose(&runs[1], i));
-        v.extend_from_slice(Trajectory::row(&runs[1].stage_states, 3 * runs[1].stages, i));
+        v.extend_from_slice(field(&runs[1], Field::StageStates, i));
         v
     };
-    let reference = platoon(2.0, fine, followers).simulate().unwrap();
+    let reference = run(&platoon(2.0, fine, followers));
     steps
         .iter()
         .map(|&dt| {
-            let runs = platoon(2.0, dt, followers).simulate().unwrap();
+            let runs = run(&platoon(2.0, dt, followers));
             let stride = (dt / fine).round() as usize;
-            (0..runs[0].len())
+            (0..runs[0].rows())
                 .map(|i| {
                     let (a, b) = (states(&runs, i), states(&reference, i * stride));
                     a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
@@ -139,7 +150,7 @@ fn a_follower_of_a_follower_follows_the_chain_and_each_default_is_the_leaders() 
     assert_eq!((a.delay, a.predictor.stages), (0.12, 2));
     let [x, y, th] = a.initial_pose;
     assert!((x - (0.7 - 0.3 * th.sin())).abs() < 1e-12 && (y - (-0.5 + 0.3 * th.cos())).abs() < 1e-12);
-    let runs = p.simulate().unwrap();
+    let runs = run(&p);
     assert_eq!(runs.len(), 3);
     // b starts on its reference, its prediction measured, and retraces a's
     // path a second later.
@@ -191,7 +202,7 @@ fn a_platoon_of_64_robots_runs_and_one_of_257_is_refused() {
         let prev = if i == 1 { "leader".to_string() } else { format!("r{}", i - 1) };
         followers += &format!("[[follower]]\nname = \"r{i}\"\nfollows = \"{prev}\"\ntime_gap = 0.5\n");
     }
-    let runs = platoon(1.0, 0.01, &followers).simulate().unwrap();
+    let runs = run(&platoon(1.0, 0.01, &followers));
     assert_eq!(runs.len(), 64);
     let mut many = String::new();
     for i in 1..=256 {
@@ -214,4 +225,50 @@ fn an_offset_past_the_paths_radius_of_curvature_is_a_warning_naming_when() {
     assert!(w[0].contains("\"wide\"") && w[0].contains("folds back") && w[0].contains("t = "), "{}", w[0]);
     let q = platoon(60.0, 0.01, "[[follower]]\nname = \"near\"\nfollows = \"leader\"\ntime_gap = 1.0\noffset = 0.05\n");
     assert!(q.warnings().is_empty(), "{:?}", q.warnings());
+}
+
+#[test]
+fn the_summary_is_its_definitions_on_the_recorded_rows() {
+    let followers = "[[follower]]\nname = \"f\"\nfollows = \"leader\"\ntime_gap = 2.0\noffset = 0.1\ndelay.input = 0.2\n";
+    let p = platoon(8.0, 0.002, followers);
+    let runs = run(&p);
+    let sums = p.summarize(3.0).unwrap();
+    let err = |t: &Table, i: usize| {
+        let (a, b) = (field(t, Field::Pose, i), field(t, Field::Reference, i));
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    };
+    let rows = runs[0].rows();
+    // The last 3 s: rows 2500..=4000 at 2 ms (1,501 rows).
+    let tail: Vec<f64> = (rows - 1501..rows).map(|i| err(&runs[1], i)).collect();
+    let rms = (tail.iter().map(|e| e * e).sum::<f64>() / tail.len() as f64).sqrt();
+    assert!((sums[1].rms_error - rms).abs() <= 1e-15 * rms.max(1.0));
+    let norm = |t: &Table| ((0..rows).map(|i| err(t, i).powi(2)).sum::<f64>() * 0.002).sqrt();
+    assert!((sums[1].string_ratio - norm(&runs[1]) / norm(&runs[0])).abs() < 1e-12);
+    // Spacing from t = 2 s (row 1000) on.
+    let spacing = (1000..rows)
+        .map(|i| {
+            let (a, b) = (pose(&runs[1], i), pose(&runs[0], i));
+            (a[0] - b[0]).hypot(a[1] - b[1])
+        })
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(sums[1].min_spacing, spacing);
+    assert!(sums[0].min_spacing.is_nan() && sums[0].string_ratio.is_nan());
+    // Run side by side on rayon: the same numbers.
+    let many = delaytrack_core::platoon::summarize_platoons(&[p.clone(), p], 3.0);
+    // (NaN of the leader's spacing and ratio compared by their text.)
+    assert_eq!(format!("{:?}", many[1].as_ref().unwrap()), format!("{sums:?}"));
+}
+
+#[test]
+fn the_portable_integrator_retraces_the_path_exactly_too() {
+    // A two-wheeled plant (`plant.drive = "differential"`, no wheel limit)
+    // is the unicycle, run on the portable integrator (the SIMD lanes take
+    // only the kinematic unicycle): the same property, the same bound.
+    let text = platoon_text(8.0, 0.001, "").replace("[simulation]", "[plant]\ndrive = \"differential\"\n\n[simulation]")
+        + "[[follower]]\nname = \"f\"\nfollows = \"leader\"\ntime_gap = 1.5\noffset = -0.2\ndelay.input = 0.3\n\
+           predictor.stages = 3\npredictor.initial = \"measured\"\n";
+    let p = Platoon::from_toml(&text).unwrap();
+    let runs = run(&p);
+    let err = retrace_error(&runs[1], &runs[0], 1500, -0.2);
+    assert!(err < 1e-9, "{err:e}");
 }
