@@ -178,3 +178,47 @@ def test_a_platoon_of_64_robots_runs():
     doc = tomllib.loads(BASE.replace("step = 0.001", "step = 0.01") + tables)
     r = simulate_platoon(Platoon(doc), record=["t", "pose"])
     assert len(r.runs) == 64 and all(run.pose.shape == (201, 3) for run in r.runs.values())
+
+
+def test_platoon_map_writes_the_grid_with_refused_cells_named(tmp_path):
+    f = tmp_path / "column.toml"
+    f.write_text((ROOT / "scenarios" / "platoon-column.toml").read_text().replace("duration = 60.0", "duration = 8.0"))
+    p = subprocess.run(
+        [*EXE, "platoon-map", str(f), "--out", str(tmp_path / "o"), "--time-gaps", "0.1,2", "--delays", "0.05,0.2"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    rows = (tmp_path / "o" / "string_map.csv").read_text().splitlines()
+    assert rows[0] == "time_gap,delay,string_ratio,rms_error,min_spacing,note" and len(rows) == 5
+    cells = {(float(r.split(",")[0]), float(r.split(",")[1])): r.split(",") for r in rows[1:]}
+    # τ = 0.1 s < h = 0.2 s: refused, named; the others ran, each a number.
+    assert cells[(0.1, 0.2)][2] == "nan" and "refused" in cells[(0.1, 0.2)][5]
+    assert all(math.isfinite(float(c[2])) and c[5] == "" for k, c in cells.items() if k != (0.1, 0.2))
+    assert (tmp_path / "o" / "string_map.png").stat().st_size > 10_000
+    assert "3 of 4 cells ran" in p.stdout
+    # The same numbers as the platoon run alone (the core's summary against
+    # the Python metrics of its recorded rows).
+    doc = tomllib.loads(f.read_text())
+    for table in doc["follower"]:
+        table["time_gap"], table["delay"] = 2.0, {"input": 0.05}
+    m = simulate_platoon(Platoon(doc)).metrics(window=4.0)
+    assert float(cells[(2.0, 0.05)][2]) == pytest.approx(max(x.string_ratio for x in m), rel=1e-9)
+
+
+def test_platoon_map_refuses_a_file_without_followers_and_a_bad_list(tmp_path):
+    p = subprocess.run(
+        [*EXE, "platoon-map", str(ROOT / "scenarios" / "paper.toml"), "--out", str(tmp_path), "--time-gaps", "1", "--delays", "0.1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and "[[follower]]" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    p = subprocess.run(
+        [*EXE, "platoon-map", str(WEDGE), "--out", str(tmp_path), "--time-gaps", "1,x", "--delays", "0.1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and "--time-gaps" in p.stderr, p.stderr
