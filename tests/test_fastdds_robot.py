@@ -39,7 +39,7 @@ DELAY = 0.12
 #: Node run length and the window its RMS is taken over (the last seconds).
 RUN, WINDOW = 12.0, 6.0
 #: The bound on that RMS, m. Measured over the last 6 s of 12 s on a shared
-#: 2-core host: 2.51 to 3.43 mm against this robot across the link (12 runs
+#: 2-core host: 2.51 to 3.50 mm against this robot across the link (14 runs
 #: of the two tracking tests), 2.42 to 3.40 mm with both on one loopback (27
 #: runs), as against the Cyclone sim-robot on one loopback (its
 #: --network-delay 0.12 for the robot's delay: 2.79 to 3.08 mm, 5 runs); the
@@ -187,7 +187,7 @@ def check_tracked(loop: Loop) -> None:
     assert loop.returncode == 0, str(loop)
     sent, received = loop.node_commands(), loop.robot_commands()
     # 50 Hz for 12 s once the first pose came: about 500 commands, reliable.
-    # Measured: every one received in 38 of 39 runs; one lost 19 of 575, the
+    # Measured: every one received in 40 of 41 runs; one lost 19 of 575, the
     # cause not seen (sent before the robot's reader matched the node's
     # writer, or the robot's process stalled past its reader's history of
     # 10, 0.2 s). So at most a second's worth (50) may be missing.
