@@ -39,7 +39,7 @@ DELAY = 0.12
 #: Node run length and the window its RMS is taken over (the last seconds).
 RUN, WINDOW = 12.0, 6.0
 #: The bound on that RMS, m. Measured over the last 6 s of 12 s on a shared
-#: 2-core host: 2.51 to 3.50 mm against this robot across the link (14 runs
+#: 2-core host: 2.51 to 3.50 mm against this robot across the link (15 runs
 #: of the two tracking tests), 2.42 to 3.40 mm with both on one loopback (27
 #: runs), as against the Cyclone sim-robot on one loopback (its
 #: --network-delay 0.12 for the robot's delay: 2.79 to 3.08 mm, 5 runs); the
@@ -182,15 +182,16 @@ def run_in_namespace(
 
 
 def check_tracked(loop: Loop) -> None:
-    """The robot obeyed every command the node sent, the node heard the
-    robot's own poses, and tracked it within BOUND."""
+    """The robot received the node's commands (all but LOST at most), the
+    node heard the robot's own poses, and tracked it within BOUND."""
     assert loop.returncode == 0, str(loop)
     sent, received = loop.node_commands(), loop.robot_commands()
     # 50 Hz for 12 s once the first pose came: about 500 commands, reliable.
-    # Measured: every one received in 40 of 41 runs; one lost 19 of 575, the
-    # cause not seen (sent before the robot's reader matched the node's
-    # writer, or the robot's process stalled past its reader's history of
-    # 10, 0.2 s). So at most a second's worth (50) may be missing.
+    # Measured: every one received in all runs but one of over 40, which
+    # lost 19 of 575, the cause not seen (sent before the robot's reader
+    # matched the node's writer, or the robot's process stalled past its
+    # reader's history of 10, 0.2 s). So up to a second's worth (50) may be
+    # missing.
     assert sent > 400 and sent - LOST <= received <= sent, (sent, received, str(loop))
     # Every pose the node logged is one the robot wrote (its stamp within
     # 0.1 ms: a wall-clock stamp as a double resolves 0.24 µs), to the digit.
