@@ -3,11 +3,15 @@ the node's clean lemniscate over loopback DDS; and the grouping of tests
 for ``pytest -n 2 --dist loadgroup`` (make test-python).
 
 Under pytest-xdist every module runs whole on one worker (its module-scoped
-fixtures run once), and every module that runs the node, sim-robot or a
-DDS participant of its own (``REALTIME``) is in one group, ``realtime``, run
-test after test on one worker: those tests hold real-time bounds (ticks,
-stops, tracking errors), and two of them at once would share the CPU and
-the loopback interface. The other worker runs the rest meanwhile.
+fixtures run once). The modules that run the node, sim-robot or a DDS
+participant of their own (``REALTIME``) are in two real-time lanes, each
+run test after test on one worker, so that at most two such tests run at
+once and never two with a CPU-bound test beside them until a lane is done:
+they hold real-time bounds (ticks, stops, tracking errors). The lanes
+never share a DDS domain: lane 2 holds only modules whose every domain is
+test_ros.domain_for's (``LANE_2``), which draws those from 201..232
+(``DELAYTRACK_TEST_DOMAINS``), a range no other test uses; lane 1 holds
+every other real-time module, whatever its domains (1..200 or fixed).
 """
 
 from __future__ import annotations
@@ -30,10 +34,16 @@ PAPER = ROOT / "scenarios" / "paper.toml"
 # .venv-secure): make test-secure collects it, with DELAYTRACK_SECURE_TESTS=1.
 collect_ignore = [] if os.environ.get("DELAYTRACK_SECURE_TESTS") == "1" else ["test_security_dds.py"]
 
-# A module whose source names one of these opens DDS participants or
-# starts the node or sim-robot (a domain of its own, a participant, the
-# sim-robot command, a robot's --domain): it runs in the realtime group.
-REALTIME = re.compile(r"domain_for|ROS_DOMAIN_ID|DomainParticipant|\"sim-robot\"|--domain")
+# A module whose source names one of these opens DDS participants (a
+# domain of its own, a participant, a robot's --domain): a real-time module.
+REALTIME = re.compile(r"domain_for|ROS_DOMAIN_ID|DomainParticipant|--domain")
+# Real-time modules whose every DDS domain is test_ros.domain_for's (none
+# fixed, none from a copy of it): lane 2, balanced against lane 1 by their
+# durations (pytest --durations=0: about 300 s each on a 2-core machine).
+LANE_2 = frozenset(
+    {"test_ros.py", "test_node_hostile.py", "test_node_reference.py", "test_rosbag_log.py", "test_node_console.py", "test_ros_graph.py"}
+)
+LANE_2_DOMAINS = "201-232"
 
 
 def _group(path: Path, cache: dict[Path, str]) -> str:
@@ -42,7 +52,7 @@ def _group(path: Path, cache: dict[Path, str]) -> str:
             realtime = REALTIME.search(path.read_text(encoding="utf-8")) is not None
         except OSError:
             realtime = False
-        cache[path] = "realtime" if realtime else path.name
+        cache[path] = ("realtime-2" if path.name in LANE_2 else "realtime-1") if realtime else path.name
     return cache[path]
 
 
@@ -51,6 +61,22 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(_group(item.path, cache)))
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        # The lanes first (with --no-loadscope-reorder, the order the
+        # workers are given groups): each worker starts on one, and the
+        # other modules fill in after them.
+        lane = {"realtime-2": 0, "realtime-1": 1}
+        items.sort(key=lambda item: lane.get(cache.get(item.path, ""), 2))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    # Before the test's fixtures: the domains test_ros.domain_for draws
+    # from, under pytest-xdist (a run without it has one test at a time).
+    if item.path.name in LANE_2 and "PYTEST_XDIST_WORKER" in os.environ:
+        os.environ["DELAYTRACK_TEST_DOMAINS"] = LANE_2_DOMAINS
+    else:
+        os.environ.pop("DELAYTRACK_TEST_DOMAINS", None)
 
 
 @pytest.fixture(scope="session")

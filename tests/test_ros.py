@@ -47,8 +47,11 @@ def env(domain: int) -> dict[str, str]:
 
 
 def domain_for(test: str) -> int:
-    # A domain per test and per run, so parallel runs never hear each other.
-    return 1 + (hash((test, os.getpid())) % 200)
+    # A domain per test and per run, so parallel runs never hear each other:
+    # from 1..200, or from the range DELAYTRACK_TEST_DOMAINS names ("201-232"
+    # for the second real-time lane of pytest -n 2: tests/conftest.py).
+    lo, hi = (int(b) for b in os.environ.get("DELAYTRACK_TEST_DOMAINS", "1-200").split("-"))
+    return lo + (hash((test, os.getpid())) % (hi - lo + 1))
 
 
 def test_topic_names_are_mangled_as_ros2_does():
