@@ -21,7 +21,7 @@ use std::sync::Arc;
 use crate::control::TrackingLaw;
 use crate::error::{ConfigError, SimError};
 use crate::measurement::Measurement;
-use crate::model::{body_to_world, Command, Pose};
+use crate::model::{Command, Pose};
 use crate::plant::Plant;
 use crate::predictor::{Predictor, PredictorKind};
 use crate::reference::{Followed, Recording, Reference};
@@ -502,12 +502,12 @@ impl<O: Observer> Observer for Recorded<O> {
     const STEPS: bool = true;
 
     fn observe(&mut self, sample: &Sample<'_>) -> std::ops::ControlFlow<()> {
-        self.recording.push_grid_pose(body_to_world(&sample.body));
+        self.recording.push_grid(&sample.body);
         self.inner.observe(sample)
     }
 
     fn observe_step(&mut self, index: usize, mid_body: &Pose, commands: &[Command; 3]) {
-        self.recording.push_step(body_to_world(mid_body), *commands);
+        self.recording.push_step(mid_body, *commands);
         self.inner.observe_step(index, mid_body, commands);
     }
 }

@@ -36,9 +36,10 @@ pub struct Recording {
     delay_steps: usize,
     /// The world pose (m, m, rad; θ continuous) at rest before t = 0.
     initial: Pose,
-    /// World poses on the half-step grid: `poses[2k]` at `t_k`,
-    /// `poses[2k + 1]` at the midpoint of step k.
-    poses: Vec<Pose>,
+    /// World poses on the half-step grid, with the sine and cosine of
+    /// their heading: `poses[2k]` at `t_k`, `poses[2k + 1]` at the midpoint
+    /// of step k.
+    poses: Vec<Placed>,
     /// Per step k, the commands computed at `t_k`, at its midpoint, and the
     /// left limit at `t_{k+1}` (m/s, rad/s).
     commands: Vec<[Command; 3]>,
@@ -52,16 +53,17 @@ impl Recording {
         Self { step, delay_steps, initial, poses: Vec::with_capacity(2 * steps + 1), commands: Vec::with_capacity(steps) }
     }
 
-    /// Appends the world pose at grid point `t_k` (every row, in order).
-    pub fn push_grid_pose(&mut self, pose: Pose) {
-        self.poses.push(pose);
+    /// Appends the body-frame pose ξr (4) at grid point `t_k` (every row,
+    /// in order).
+    pub fn push_grid(&mut self, body: &Pose) {
+        self.poses.push(Placed::of_body(body));
     }
 
-    /// Closes step k: its world pose at the midpoint and its three commands
-    /// (after [`Recording::push_grid_pose`] of `t_k`, before that of
+    /// Closes step k: its body-frame pose at the midpoint and its three
+    /// commands (after [`Recording::push_grid`] of `t_k`, before that of
     /// `t_{k+1}`).
-    pub fn push_step(&mut self, mid_pose: Pose, commands: [Command; 3]) {
-        self.poses.push(mid_pose);
+    pub fn push_step(&mut self, mid_body: &Pose, commands: [Command; 3]) {
+        self.poses.push(Placed::of_body(mid_body));
         self.commands.push(commands);
     }
 
@@ -77,9 +79,9 @@ impl Recording {
 
     /// The world pose at half-step `half` (`t = half·Δ/2`): the initial
     /// pose before t = 0, the last recorded one past the end.
-    fn pose(&self, half: i64) -> Pose {
+    fn pose(&self, half: i64) -> Placed {
         if half < 0 || self.poses.is_empty() {
-            return self.initial;
+            return Placed::of_world(&self.initial);
         }
         self.poses[(half as usize).min(self.poses.len() - 1)]
     }
@@ -121,6 +123,30 @@ impl Recording {
     }
 }
 
+/// A world pose (m, m, rad; θ continuous) with the sine and cosine of its
+/// heading, computed once where it is recorded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Placed {
+    x: f64,
+    y: f64,
+    theta: f64,
+    sin: f64,
+    cos: f64,
+}
+
+impl Placed {
+    /// The world pose of a body-frame state (4): the inverse rotation by θ.
+    fn of_body(body: &Pose) -> Self {
+        let (sin, cos) = crate::fastmath::sin_cos(body[2]);
+        Self { x: cos * body[0] - sin * body[1], y: sin * body[0] + cos * body[1], theta: body[2], sin, cos }
+    }
+
+    fn of_world(pose: &Pose) -> Self {
+        let (sin, cos) = crate::fastmath::sin_cos(pose[2]);
+        Self { x: pose[0], y: pose[1], theta: pose[2], sin, cos }
+    }
+}
+
 /// The path of a recorded robot, `gap_steps` steps later and `offset` m to
 /// its left: a follower's reference.
 #[derive(Debug, Clone)]
@@ -147,17 +173,11 @@ impl Followed {
     /// its left limit there.
     fn point(&self, half: i64, left: bool) -> RefPoint {
         let half = half - 2 * self.gap_steps as i64;
-        let [x, y, theta] = self.recording.pose(half);
+        let p = self.recording.pose(half);
         let [v, omega] = self.recording.applied(half, left);
-        self.offset_point(x, y, theta, v, omega)
-    }
-
-    /// The point offset `d` to the left of the robot at `(x, y, θ)` moving
-    /// at `(v, ω)`.
-    fn offset_point(&self, x: f64, y: f64, theta: f64, v: f64, omega: f64) -> RefPoint {
-        let (s, c) = crate::fastmath::sin_cos(theta);
+        // d to the left of the robot moving at (v, ω).
         let d = self.offset;
-        RefPoint::with_heading(x - d * s, y + d * c, crate::model::wrap_angle(theta), c, s, v - d * omega, omega)
+        RefPoint::with_heading(p.x - d * p.sin, p.y + d * p.cos, crate::model::wrap_angle(p.theta), p.cos, p.sin, v - d * omega, omega)
     }
 
     /// `t` (s) as a half-step index, where it is one (to within rounding).
@@ -245,10 +265,11 @@ mod tests {
         let mut r = Recording::new(dt, 1, [0.0, 0.0, 0.0], steps);
         for k in 0..steps {
             let x = |t: f64| 0.5 * (t - dt).max(0.0);
-            r.push_grid_pose([x(k as f64 * dt), 0.0, 0.0]);
-            r.push_step([x((k as f64 + 0.5) * dt), 0.0, 0.0], [[0.5, 0.0]; 3]);
+            // Heading 0: the body frame is the world's.
+            r.push_grid(&[x(k as f64 * dt), 0.0, 0.0]);
+            r.push_step(&[x((k as f64 + 0.5) * dt), 0.0, 0.0], [[0.5, 0.0]; 3]);
         }
-        r.push_grid_pose([0.5 * ((steps - 1) as f64 * dt), 0.0, 0.0]);
+        r.push_grid(&[0.5 * ((steps - 1) as f64 * dt), 0.0, 0.0]);
         r
     }
 
