@@ -474,6 +474,7 @@ def _ros_parsers(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
     robot.add_argument("--lag", type=_positive, metavar="TAU", help="first-order actuator lag on the body velocities, time constant s")
     robot.add_argument("--seed", type=int, default=0, help="seed of the pose noise (default 0)")
+    robot.add_argument("--quiet", action="store_true", help="no warning on stderr while no command comes")
     robot.add_argument(
         "--foxglove",
         type=_foxglove_address,
@@ -684,6 +685,7 @@ def _sim_robot(args: argparse.Namespace) -> int:
         lag=args.lag,
         seed=args.seed,
         foxglove=args.foxglove,
+        quiet=args.quiet,
     )
     if args.initial_pose is not None:
         config.initial_pose = tuple(args.initial_pose)

@@ -18,6 +18,11 @@ at the pose rate, each robot's true pose and the velocities it moved with
 over the step before: ``robot,t,x,y,theta,v,omega`` (t the pose's stamp,
 s since the epoch; m, m, rad; m/s, rad/s), the truth a platoon's errors are
 computed from.
+
+Each robot warns on its own while no command comes for it, as the single
+robot does (:class:`~delaytrack.ros.sim_robot.CommandWatch`), the line
+beginning with its namespace; the Twist-like topics named leave out the
+fleet's other robots' command topics.
 """
 
 from __future__ import annotations
@@ -27,14 +32,17 @@ import math
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
 from delaytrack.ros import msgs
+from delaytrack.ros.console import Console
+from delaytrack.ros.graph import Graph, did_you_mean_command
 from delaytrack.ros.namespace import check_namespace, expand_topic
 from delaytrack.ros.security import participant_qos
-from delaytrack.ros.sim_robot import MAX_CATCH_UP, RobotConfig, RobotModel
+from delaytrack.ros.sim_robot import MAX_CATCH_UP, CommandWatch, RobotConfig, RobotModel, open_graph
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
 
 #: The most robots one process simulates.
@@ -112,7 +120,9 @@ def robot_configs(base: RobotConfig, robots: list[FleetRobot], topics: tuple[str
 class _Unit:
     """One robot of the fleet on DDS: its model, its reader and writers."""
 
-    def __init__(self, name: str, config: RobotConfig, participant: Any):
+    def __init__(
+        self, name: str, config: RobotConfig, participant: Any, console: Console | None = None, hint: Callable[[_Unit], str] | None = None
+    ):
         from cyclonedds.pub import DataWriter
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
@@ -124,6 +134,8 @@ class _Unit:
         self.pose_writer = DataWriter(participant, Topic(participant, dds_topic_name(config.pose_topic), msgs.PoseStamped), qos=SENSOR_QOS)
         self.odom_writer = DataWriter(participant, Topic(participant, dds_topic_name(config.odom_topic), msgs.Odometry), qos=SENSOR_QOS)
         self.undecodable = 0
+        #: The warning while no command comes (``hint`` of this robot ends it: :meth:`SimFleet.hint`).
+        self.watch = CommandWatch(config.cmd_topic, console, None if hint is None else lambda: hint(self), who=f"{name}: ")
         self.physics: Any = None
         if config.plant == "mujoco":
             from delaytrack.mujoco_plant import MujocoRobot
@@ -142,6 +154,7 @@ class _Unit:
         for sample in samples:
             if isinstance(sample, msgs.Twist):
                 self.model.receive(now, float(sample.linear.x), float(sample.angular.z))
+                self.watch.received(now)
 
     def step(self, t: float, dt: float) -> None:
         model = self.model
@@ -182,9 +195,24 @@ class SimFleet:
 
         self.configs = configs
         self._dp = DomainParticipant(domain_id(), qos=participant_qos())
-        self.units = [_Unit(name, c, self._dp) for name, c in zip(names, configs, strict=True)]
+        #: stderr, written by a thread of its own (a step never waits for it).
+        self.console = Console("delaytrack sim-robot: ")
+        quiet = any(c.quiet for c in configs)
+        self.graph: Graph | None = None if quiet else open_graph(self._dp)
+        watch_console = None if quiet else self.console
+        self.units = [_Unit(name, c, self._dp, watch_console, self.hint) for name, c in zip(names, configs, strict=True)]
         self.truth = truth
         self.stop_event = threading.Event()
+
+    def hint(self, unit: _Unit) -> str:
+        """The end of ``unit``'s warning while no command comes for it: what
+        the DDS graph holds, the other robots' command topics left out."""
+        if self.graph is None:
+            return "the DDS graph cannot be read"
+        self.graph.poll()
+        matched = len(unit.cmd_reader.get_matched_publications())
+        others = [u.config.cmd_topic for u in self.units if u is not unit]
+        return did_you_mean_command(unit.config.cmd_topic, self.graph.command_like(), matched, option="", exclude=others)
 
     def run(self) -> None:
         """Steps every robot at 1 kHz on the monotonic clock until stopped,
@@ -194,6 +222,7 @@ class SimFleet:
         start, wall_start = time.monotonic(), time.time()
         for u in self.units:
             u.model.start = start
+            u.watch.start(start)
         pose_every = max(1, round(1.0 / (base.pose_rate * dt)))
         odom_every = max(1, round(1.0 / (base.odom_rate * dt)))
         out: TextIO | None = None
@@ -209,6 +238,7 @@ class SimFleet:
                 now = time.monotonic()
                 for u in self.units:
                     u.poll(now)
+                    u.watch.check(now)
                     u.step(t, dt)
                 k += 1
                 pose, odom = k % pose_every == 0, k % odom_every == 0
@@ -241,7 +271,10 @@ def main(configs: list[RobotConfig], names: list[str], truth: Path | None = None
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
-    fleet.run()
+    try:
+        fleet.run()
+    finally:
+        fleet.console.close()
     for u in fleet.units:
         m = u.model
         counts = f"{m.commands} commands, {m.nonfinite_commands} not finite (zero), {u.undecodable} undecodable"

@@ -45,6 +45,14 @@ before the truncation (1e307 and subnormals included; :func:`command_for`);
 a command with a value that is not finite, or a sample that fails to
 decode, stops the robot (zero) and is counted; the counts are printed at
 exit.
+
+While no command comes, :data:`WAITING_WARN` s after the start or after
+the last one, it warns on stderr, and again every :data:`WAITING_WARN` s
+while none comes (:class:`CommandWatch`): the topic and type it waits on
+and the Twist-like topics the DDS graph holds
+(:func:`delaytrack.ros.graph.did_you_mean_command`). The lines go through
+the node's console writer (:class:`delaytrack.ros.console.Console`), so
+a step never waits for stderr; ``quiet`` leaves them out.
 """
 
 from __future__ import annotations
@@ -55,10 +63,13 @@ import random
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from delaytrack.ros import msgs
+from delaytrack.ros.console import Console
+from delaytrack.ros.graph import TWIST, Graph, did_you_mean_command
 from delaytrack.ros.security import participant_qos
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
 from delaytrack.scenario import WAFFLE_PI
@@ -103,6 +114,8 @@ class RobotConfig:
     seed: int = 0
     #: ``[HOST:]PORT`` to serve the true pose to Foxglove on (delaytrack.live_view), or None.
     foxglove: str | None = None
+    #: No warning while no command comes.
+    quiet: bool = False
 
 
 class RobotModel:
@@ -212,6 +225,71 @@ class RobotModel:
 #: The longest pause of the process, s, that :meth:`SimRobot.run` makes up
 #: by running the missed steps at once.
 MAX_CATCH_UP = 1.0
+#: While no command has come for this long, s, the robot warns, and again
+#: every this many seconds while none comes (as the node does for poses).
+WAITING_WARN = 2.0
+
+
+class CommandWatch:
+    """The warning while no command comes on ``topic``, on ``console``
+    (None: never). Times in s on the monotonic clock.
+
+    :meth:`start` at the start of the run, :meth:`received` at each
+    command, :meth:`check` at each step: it costs a comparison until
+    :data:`WAITING_WARN` s have passed since the start or the last command,
+    then writes the warning (``who`` begins it, the text ``hint`` returns
+    ends it: the DDS graph's Twist-like topics) and again every
+    :data:`WAITING_WARN` s while none comes.
+    """
+
+    def __init__(self, topic: str, console: Console | None, hint: Callable[[], str] | None = None, who: str = ""):
+        self.topic = topic
+        self._console = console
+        self._hint = hint
+        self._who = who
+        self._start = 0.0
+        self._last: float | None = None
+        self._warn_at = math.inf
+        #: Commands received, warnings written.
+        self.received_count = self.warnings = 0
+
+    def start(self, now: float) -> None:
+        self._start = now
+        self._warn_at = now + WAITING_WARN if self._console is not None else math.inf
+
+    def received(self, now: float) -> None:
+        self._last = now
+        self.received_count += 1
+        if self._console is not None:
+            self._warn_at = now + WAITING_WARN
+
+    def check(self, now: float) -> str | None:
+        """The warning written at ``now``, if one was due."""
+        if now < self._warn_at or self._console is None:
+            return None
+        self._warn_at = now + WAITING_WARN
+        if self._last is None:
+            since, which = self._start, "since the start"
+        else:
+            since, which = self._last, f"since the last one ({self.received_count} received)"
+        hint = ""
+        if self._hint is not None:
+            try:
+                hint = "; " + self._hint()
+            except Exception as e:  # noqa: BLE001 - a hint must not stop the robot
+                hint = f"; the DDS graph cannot be read ({type(e).__name__})"
+        line = f"{self._who}NO COMMAND for {now - since:.0f} s on {self.topic} ({TWIST}) {which}{hint}"
+        self._console.limited(f"no command {self._who}", line, now)
+        self.warnings += 1
+        return line
+
+
+def open_graph(participant: Any) -> Graph | None:
+    """The DDS graph of ``participant``; None where the binding has no built-in readers."""
+    try:
+        return Graph(participant)
+    except Exception:  # noqa: BLE001 - a binding without built-in readers: no hints
+        return None
 
 
 class SimRobot:
@@ -235,6 +313,10 @@ class SimRobot:
         self._cmd_reader = DataReader(self._dp, Topic(self._dp, dds_topic_name(config.cmd_topic), msgs.Twist), qos=COMMAND_QOS)
         self._pose_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.pose_topic), msgs.PoseStamped), qos=SENSOR_QOS)
         self._odom_writer = DataWriter(self._dp, Topic(self._dp, dds_topic_name(config.odom_topic), msgs.Odometry), qos=SENSOR_QOS)
+        #: stderr, written by a thread of its own (a step never waits for it).
+        self.console = Console("delaytrack sim-robot: ")
+        self.graph = None if config.quiet else open_graph(self._dp)
+        self.watch = CommandWatch(config.cmd_topic, None if config.quiet else self.console, self._hint)
         #: Samples that did not decode.
         self.undecodable = 0
         self._physics = None
@@ -261,6 +343,14 @@ class SimRobot:
     def nonfinite_commands(self) -> int:
         return self.model.nonfinite_commands
 
+    def _hint(self) -> str:
+        """The end of the warning while no command comes: what the DDS graph holds."""
+        if self.graph is None:
+            return "the DDS graph cannot be read"
+        self.graph.poll()
+        matched = len(self._cmd_reader.get_matched_publications())
+        return did_you_mean_command(self.config.cmd_topic, self.graph.command_like(), matched)
+
     def _cmd_poll(self, now: float) -> None:
         """Queue the commands received by ``now`` (monotonic s)."""
         try:
@@ -271,6 +361,7 @@ class SimRobot:
         for sample in samples:
             if isinstance(sample, msgs.Twist):
                 self.model.receive(now, float(sample.linear.x), float(sample.angular.z))
+                self.watch.received(now)
 
     def _publish(self, wall: float, pose: bool, odom: bool) -> None:
         header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=self.config.frame_id)
@@ -302,6 +393,7 @@ class SimRobot:
         dt = 0.001
         start, wall_start = time.monotonic(), time.time()
         self.model.start = start
+        self.watch.start(start)
         pose_every = max(1, round(1.0 / (self.config.pose_rate * dt)))
         odom_every = max(1, round(1.0 / (self.config.odom_rate * dt)))
         k = 0
@@ -311,7 +403,9 @@ class SimRobot:
                 break
             # Commands are queued when received (now), obeyed from the step
             # whose instant reaches their delivery time.
-            self._cmd_poll(time.monotonic())
+            now = time.monotonic()
+            self._cmd_poll(now)
+            self.watch.check(now)
             self.model.deliver(t)
             velocity = self.model.actuate(self.model.command(t), dt)
             if self._physics is not None:
@@ -346,6 +440,9 @@ def main(config: RobotConfig) -> int:
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
-    robot.run()
+    try:
+        robot.run()
+    finally:
+        robot.console.close()
     print(f"delaytrack sim-robot: {robot.commands} commands, {robot.nonfinite_commands} not finite (zero), {robot.undecodable} undecodable")
     return 0
