@@ -194,7 +194,11 @@ def test_sim_robot_warns_while_no_command_comes_names_the_twist_topics_and_stops
         other = _writer(dp, "/robot1/cmd_vel")
         named = err.wait(lambda s: "did you mean --cmd-topic /robot1/cmd_vel?" in s, first[0] + 5.0, after=first[0] + 0.1)
         assert named is not None, err.lines
-        assert "Twist-like topics here: /robot1/cmd_vel (geometry_msgs/msg/Twist)" in named[1] and "since the start" in named[1], named
+        seconds = "4" if named[0] < first[0] + 3.0 else "6"  # the next warning, or the one after when discovery was late
+        assert named[1] == (
+            f"delaytrack sim-robot: NO COMMAND for {seconds} s on /cmd_vel (geometry_msgs/msg/Twist) since the start; "
+            "Twist-like topics here: /robot1/cmd_vel (geometry_msgs/msg/Twist); did you mean --cmd-topic /robot1/cmd_vel?"
+        ), named
         gaps = [b - a for (a, _), (b, _) in zip(err.warnings(), err.warnings()[1:], strict=False)]
         assert gaps and all(1.8 < g < 2.5 for g in gaps), gaps
         # Commands on its topic, 20 Hz for 3 s: no warning from the first one on.
