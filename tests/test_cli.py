@@ -83,7 +83,9 @@ def test_sim_robot_help_gives_each_topic_its_type_and_default():
     p = run("sim-robot", "--help")
     text = " ".join(p.stdout.split())
     assert p.returncode == 0
-    for option, default in [("--pose-topic", "/vrpn_mocap/turtlebot3/pose"), ("--odom-topic", "/odom"), ("--cmd-topic", "/cmd_vel")]:
+    # Relative names (ROS 2's rules): /vrpn_mocap/turtlebot3/pose and so on in
+    # the root namespace, under /NAME for each robot of --robot NAME,...
+    for option, default in [("--pose-topic", "vrpn_mocap/turtlebot3/pose"), ("--odom-topic", "odom"), ("--cmd-topic", "cmd_vel")]:
         assert f"{option} TOPIC" in text and f"(default: {default})" in text, text
 
 
