@@ -61,8 +61,11 @@ lint: install
 test-rust:
 	cargo test --profile test-opt --quiet -p delaytrack-core --lib --tests
 
+# Two workers (pytest-xdist): the real-time tests in two lanes beside the
+# rest, then the solo tests alone, one at a time (tests/conftest.py).
 test-python: install foxglove-client fastdds-robot dustdds-robot
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q -n 2 --dist loadgroup --no-loadscope-reorder -m "not solo"
+	$(VENV)/bin/pytest -q -m solo
 
 # tests/test_live_view.py's client: Foxglove's own (@foxglove/ws-protocol) in
 # Node.js, as tests/foxglove_client/package-lock.json pins it; installed again

@@ -12,6 +12,10 @@ never share a DDS domain: lane 2 holds only modules whose every domain is
 test_ros.domain_for's (``LANE_2``), which draws those from 201..232
 (``DELAYTRACK_TEST_DOMAINS``), a range no other test uses; lane 1 holds
 every other real-time module, whatever its domains (1..200 or fixed).
+
+A module in ``SOLO`` needs the machine to itself: its tests are marked
+``solo``, which make test-python leaves out of the parallel run
+(``-m "not solo"``) and runs after it, one test at a time (``-m solo``).
 """
 
 from __future__ import annotations
@@ -44,6 +48,15 @@ LANE_2 = frozenset(
     {"test_ros.py", "test_node_hostile.py", "test_node_reference.py", "test_rosbag_log.py", "test_node_console.py", "test_ros_graph.py"}
 )
 LANE_2_DOMAINS = "201-232"
+# Real-time modules whose bounds need the machine to themselves: the
+# column of three robots (three nodes and a fleet's sim-robot at once)
+# held its 5 mm in every run alone and missed it (12.9 mm) in both runs
+# beside another worker.
+SOLO = frozenset({"test_platoon_node.py"})
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "solo: run with the machine to itself (make test-python runs these after the parallel run)")
 
 
 def _group(path: Path, cache: dict[Path, str]) -> str:
@@ -56,11 +69,14 @@ def _group(path: Path, cache: dict[Path, str]) -> str:
     return cache[path]
 
 
+@pytest.hookimpl(tryfirst=True)  # before -m selects by the marks set here
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     cache: dict[Path, str] = {}
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(_group(item.path, cache)))
+        if item.path.name in SOLO:
+            item.add_marker(pytest.mark.solo)
     if "PYTEST_XDIST_WORKER" in os.environ:
         # The lanes first (with --no-loadscope-reorder, the order the
         # workers are given groups): each worker starts on one, and the
