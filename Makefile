@@ -15,7 +15,7 @@ RUST_SOURCES := $(shell find crates -name '*.rs' -o -name Cargo.toml) Cargo.toml
 # Loopback-only DDS for anything that opens a participant (tests, benches).
 export CYCLONEDDS_URI := file://$(CURDIR)/dds/loopback.xml
 
-.PHONY: scenario-keys docs install demo test lint test-rust test-python fuzz bench bench-deps clean
+.PHONY: scenario-keys docs install demo test lint test-rust test-python test-python-parallel fuzz bench bench-deps clean
 
 DEPS := $(VENV)/.deps-installed
 
@@ -64,6 +64,14 @@ test-rust:
 # Two workers (pytest-xdist): the real-time tests in two lanes beside the
 # rest, then the solo tests alone, one at a time (tests/conftest.py).
 test-python: install foxglove-client fastdds-robot dustdds-robot
+	$(VENV)/bin/pytest -q
+
+# The suite on two workers (pytest-xdist): at most two real-time DDS tests
+# at once (tests/conftest.py's lanes), then the solo ones alone. 10 min 9 s
+# against 14 min 40 s serial on this 2-core machine under load; `make test`
+# stays serial, since a real-time test beside another misses its timing
+# bounds now and then (the platoon column always: hence solo).
+test-python-parallel: install foxglove-client fastdds-robot dustdds-robot
 	$(VENV)/bin/pytest -q -n 2 --dist loadgroup --no-loadscope-reorder -m "not solo"
 	$(VENV)/bin/pytest -q -m solo
 

@@ -1,6 +1,6 @@
 """Shared fixtures: the repository's scenario files, a cached paper run and
 the node's clean lemniscate over loopback DDS; and the grouping of tests
-for ``pytest -n 2 --dist loadgroup`` (make test-python).
+for ``pytest -n 2 --dist loadgroup`` (make test-python-parallel).
 
 Under pytest-xdist every module runs whole on one worker (its module-scoped
 fixtures run once). The modules that run the node, sim-robot or a DDS
@@ -14,7 +14,7 @@ test_ros.domain_for's (``LANE_2``), which draws those from 201..232
 every other real-time module, whatever its domains (1..200 or fixed).
 
 A module in ``SOLO`` needs the machine to itself: its tests are marked
-``solo``, which make test-python leaves out of the parallel run
+``solo``, which make test-python-parallel leaves out of the parallel run
 (``-m "not solo"``) and runs after it, one test at a time (``-m solo``).
 """
 
@@ -56,7 +56,7 @@ SOLO = frozenset({"test_platoon_node.py"})
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "solo: run with the machine to itself (make test-python runs these after the parallel run)")
+    config.addinivalue_line("markers", "solo: run with the machine to itself (make test-python-parallel runs these after the parallel run)")
 
 
 def _group(path: Path, cache: dict[Path, str]) -> str:

@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 import delaytrack
+from delaytrack.platoon import load_platoon
 
 ROOT = Path(__file__).resolve().parent.parent
 MAX_STAGE_STEPS = 1e9
@@ -63,9 +64,11 @@ def test_every_shipped_scenario_is_well_inside_the_budgets():
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
         if path.name.startswith(("sweep", "node")):
             continue  # a sweep spec, the node's options (node --config): not scenarios
-        s = delaytrack.load_scenario(path)
-        assert s.stages * s.duration / s.step < MAX_STAGE_STEPS / 1000, path
-        assert s.stages * s.delay / s.step < MAX_STAGE_HISTORY / 1000, path
+        # A platoon file: each of its robots' scenarios.
+        robots = load_platoon(path).scenarios if path.name.startswith("platoon") else [delaytrack.load_scenario(path)]
+        for s in robots:
+            assert s.stages * s.duration / s.step < MAX_STAGE_STEPS / 1000, (path, s.name)
+            assert s.stages * s.delay / s.step < MAX_STAGE_HISTORY / 1000, (path, s.name)
 
 
 def test_the_command_line_refuses_it_in_one_line(tmp_path, paper_path):
