@@ -57,6 +57,8 @@ SOLO = frozenset({"test_platoon_node.py"})
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "solo: run with the machine to itself (make test-python-parallel runs these after the parallel run)")
+    # pytest-xdist's own mark, known also where xdist is not installed (.venv-secure).
+    config.addinivalue_line("markers", "xdist_group(name): the tests of a group run on one worker (pytest-xdist)")
 
 
 def _group(path: Path, cache: dict[Path, str]) -> str:
