@@ -42,7 +42,7 @@ from delaytrack.ros.console import Console
 from delaytrack.ros.graph import Graph, did_you_mean_command
 from delaytrack.ros.namespace import check_namespace, expand_topic
 from delaytrack.ros.security import participant_qos
-from delaytrack.ros.sim_robot import MAX_CATCH_UP, CommandWatch, RobotConfig, RobotModel, open_graph
+from delaytrack.ros.sim_robot import MAX_CATCH_UP, CommandWatch, RobotConfig, RobotModel, open_graph, publish_state
 from delaytrack.ros.topics import COMMAND_QOS, SENSOR_QOS, dds_topic_name, domain_id
 
 #: The most robots one process simulates.
@@ -168,23 +168,7 @@ class _Unit:
             model.move(*velocity, dt)
 
     def publish(self, wall: float, pose: bool, odom: bool) -> None:
-        header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=self.config.frame_id)
-        if pose:
-            mx, my, mth = self.model.measured_pose()
-            measured = msgs.Pose(position=msgs.Point(x=mx, y=my), orientation=msgs.quaternion_from_yaw(mth))
-            self.pose_writer.write(msgs.PoseStamped(header=header, pose=measured))
-        if odom:
-            x, y, th = self.model.pose
-            p = msgs.Pose(position=msgs.Point(x=x, y=y), orientation=msgs.quaternion_from_yaw(th))
-            v, w = self.model.velocity
-            self.odom_writer.write(
-                msgs.Odometry(
-                    header=msgs.Header(stamp=header.stamp, frame_id="odom"),
-                    child_frame_id="base_footprint",
-                    pose=msgs.PoseWithCovariance(pose=p),
-                    twist=msgs.TwistWithCovariance(twist=msgs.twist(v, w)),
-                )
-            )
+        publish_state(self.model, self.config.frame_id, self.pose_writer if pose else None, self.odom_writer if odom else None, wall)
 
 
 class SimFleet:

@@ -364,23 +364,7 @@ class SimRobot:
                 self.watch.received(now)
 
     def _publish(self, wall: float, pose: bool, odom: bool) -> None:
-        header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=self.config.frame_id)
-        if pose:
-            mx, my, mth = self.model.measured_pose()
-            measured = msgs.Pose(position=msgs.Point(x=mx, y=my), orientation=msgs.quaternion_from_yaw(mth))
-            self._pose_writer.write(msgs.PoseStamped(header=header, pose=measured))
-        if odom:
-            x, y, th = self.model.pose
-            p = msgs.Pose(position=msgs.Point(x=x, y=y), orientation=msgs.quaternion_from_yaw(th))
-            v, w = self.model.velocity
-            self._odom_writer.write(
-                msgs.Odometry(
-                    header=msgs.Header(stamp=header.stamp, frame_id="odom"),
-                    child_frame_id="base_footprint",
-                    pose=msgs.PoseWithCovariance(pose=p),
-                    twist=msgs.TwistWithCovariance(twist=msgs.twist(v, w)),
-                )
-            )
+        publish_state(self.model, self.config.frame_id, self._pose_writer if pose else None, self._odom_writer if odom else None, wall)
 
     def run(self) -> None:
         """Step at 1 kHz on the monotonic clock until stopped. The simulated
@@ -446,3 +430,28 @@ def main(config: RobotConfig) -> int:
         robot.console.close()
     print(f"delaytrack sim-robot: {robot.commands} commands, {robot.nonfinite_commands} not finite (zero), {robot.undecodable} undecodable")
     return 0
+
+
+def publish_state(model: RobotModel, frame_id: str, pose_writer: Any, odom_writer: Any, wall: float) -> None:
+    """Publishes a simulated robot's state stamped ``wall`` (s since the
+    epoch): its measured pose as PoseStamped in ``frame_id`` on
+    ``pose_writer`` and its true pose and velocity as Odometry on
+    ``odom_writer``, each where the writer is not None (the pose and the
+    odometry have rates of their own)."""
+    header = msgs.Header(stamp=msgs.Time.from_seconds(wall), frame_id=frame_id)
+    if pose_writer is not None:
+        mx, my, mth = model.measured_pose()
+        measured = msgs.Pose(position=msgs.Point(x=mx, y=my), orientation=msgs.quaternion_from_yaw(mth))
+        pose_writer.write(msgs.PoseStamped(header=header, pose=measured))
+    if odom_writer is not None:
+        x, y, th = model.pose
+        p = msgs.Pose(position=msgs.Point(x=x, y=y), orientation=msgs.quaternion_from_yaw(th))
+        v, w = model.velocity
+        odom_writer.write(
+            msgs.Odometry(
+                header=msgs.Header(stamp=header.stamp, frame_id="odom"),
+                child_frame_id="base_footprint",
+                pose=msgs.PoseWithCovariance(pose=p),
+                twist=msgs.TwistWithCovariance(twist=msgs.twist(v, w)),
+            )
+        )
