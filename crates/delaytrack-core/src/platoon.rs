@@ -253,37 +253,32 @@ impl Platoon {
         for robot in &self.robots {
             robot.scenario.feasibility().map_err(|e| SimError::Config(named(&robot.name, e)))?;
         }
-        let followed: Vec<bool> =
-            (0..self.robots.len()).map(|r| self.robots.iter().any(|x| x.link.as_ref().is_some_and(|l| l.follows == r))).collect();
+        // How many followers of each robot are yet to run: a recording is
+        // made for a robot that has any and kept until the last has run.
+        let mut waiting = vec![0usize; self.robots.len()];
+        for link in self.robots.iter().filter_map(|x| x.link.as_ref()) {
+            waiting[link.follows] += 1;
+        }
         let mut recordings: Vec<Option<Arc<Recording>>> = vec![None; self.robots.len()];
         let mut out: Vec<Option<Table>> = vec![None; self.robots.len()];
         for &r in &self.order {
             let robot = &self.robots[r];
             let v = &robot.scenario;
-            let record = followed[r];
+            let record = waiting[r] > 0;
             let (table, recording) = match &robot.link {
                 None => run_one(v, &v.scenario().reference, fields, record)?,
                 Some(link) => {
                     let rec = recordings[link.follows].clone().expect("the followed robot ran first");
+                    waiting[link.follows] -= 1;
+                    if waiting[link.follows] == 0 {
+                        recordings[link.follows] = None;
+                    }
                     let gap_steps = (link.time_gap / v.scenario().step).round() as usize;
                     run_one(v, &Followed::new(rec, gap_steps, link.offset), fields, record)?
                 }
             };
             recordings[r] = recording.map(Arc::new);
             out[r] = Some(table);
-            // A recording is kept only while a robot that follows it is yet
-            // to run.
-            for (f, slot) in recordings.iter_mut().enumerate() {
-                let pending = self
-                    .order
-                    .iter()
-                    .skip_while(|&&x| x != r)
-                    .skip(1)
-                    .any(|&x| self.robots[x].link.as_ref().is_some_and(|l| l.follows == f));
-                if !pending {
-                    *slot = None;
-                }
-            }
         }
         Ok(out.into_iter().map(|t| t.expect("every robot ran")).collect())
     }
