@@ -1153,8 +1153,14 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"delaytrack: {e}", file=sys.stderr)
         return 1
     table = read_runs(out)
-    conv = int(sum(table.column("converged").to_pylist()))
-    print(f"wrote {out}: {table.num_rows} runs, {conv} converged")
+    if "converged" in table.column_names:
+        conv = int(sum(table.column("converged").to_pylist()))
+        print(f"wrote {out}: {table.num_rows} runs, {conv} converged")
+    else:
+        ratios = [r for r in table.column("string_ratio").to_pylist() if r == r]  # not NaN
+        failed = sum(1 for f in table.column("failure").to_pylist() if f)
+        stable = sum(1 for r in ratios if r < 1.0)
+        print(f"wrote {out}: {table.num_rows} platoon runs, {stable} string-stable (every follower's ratio < 1), {failed} failed")
     return 0
 
 

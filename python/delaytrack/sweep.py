@@ -54,6 +54,11 @@ refused, naming ``simulation.step``): draw it from ``choices`` on that grid
 instead, as above, where every choice is a multiple of ``n`` × 1 ms (the
 paper scenario's step) for each ``n`` drawn.
 
+A platoon file (a scenario with ``[[follower]]`` tables) is swept the
+same way, each run summarised per robot; its parameters may also name every
+follower's keys (``followers.time_gap``) or one follower's
+(``follower[2].delay.input``): see :mod:`delaytrack.platoon_sweep`.
+
 Output: a Parquet file, one row per run, in the sweep's order: ``run``
 (0..N−1), the parameters, then ``converged``, ``rms_position_error`` (m),
 ``settling_time`` (s; NaN when it does not settle), ``peak_linear_speed``
@@ -115,9 +120,10 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from delaytrack import _core
+from delaytrack import _core, platoon_sweep
+from delaytrack.platoon import Platoon, is_platoon
 from delaytrack.progress import Progress
-from delaytrack.scenario import KEYS, Scenario, ScenarioError, load_scenario, paper_scenario, scenario_error
+from delaytrack.scenario import KEYS, Scenario, ScenarioError, paper_scenario, parse_scenario, resolve_paths, scenario_error
 from delaytrack.textfile import InputFileError, open_regular, quote, read_text, read_toml
 
 # The run summaries a sweep keeps, in the order of its table's columns.
@@ -132,6 +138,8 @@ _Metric = Literal[
     "end_time",
 ]
 METRICS: tuple[_Metric, ...] = get_args(_Metric)
+#: The result columns of a sweep of one robot, and their kinds.
+SCENARIO_COLUMNS: tuple[tuple[str, str], ...] = tuple((m, "bool" if m == "converged" else "float") for m in METRICS)
 SUMMARY_KEYS = {"tolerance", "settle_radius", "final_window", "blow_up", "tail"}
 # The most runs one spec may ask for, checked before any run is drawn or
 # combined (each run is held as a dict and checked by the core, so the work
@@ -148,31 +156,36 @@ TOP_KEYS = {"scenario", "mode", "samples", "seed", "chunk", "summary", "paramete
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A validated sweep: the base scenario, the runs' parameter values, the
-    summary options and the chunk size.
+    """A validated sweep: the base scenario (or platoon), the runs' parameter
+    values, the summary options and the chunk size.
 
     Attributes
     ----------
-    base : Scenario
-        The scenario every run starts from.
+    base : Scenario or Platoon
+        The scenario, or the platoon (:mod:`delaytrack.platoon_sweep`), every
+        run starts from.
     keys : tuple of str
-        The swept scenario keys, in spec order.
+        The swept keys, in spec order.
     runs : list of dict
         One dict per run, key → value (a float, int, str or 3-tuple).
     summary : dict
-        Keyword options of ``_core.run_batch``.
+        Keyword options of ``_core.run_batch`` (a platoon's: ``tail``, its
+        RMS window in s, when the spec gives one).
     chunk : int
         Runs per task.
     digest : str
         A hash of all the above (a resumed sweep must match it).
+    columns : tuple of (name, kind)
+        The result columns of each row, after ``run`` and the parameters.
     """
 
-    base: Scenario
+    base: Scenario | Platoon
     keys: tuple[str, ...]
     runs: list[dict[str, Any]]
     summary: dict[str, float]
     chunk: int
     digest: str
+    columns: tuple[tuple[str, str], ...] = SCENARIO_COLUMNS
 
     def chunks(self) -> list[list[dict[str, Any]]]:
         """The runs in chunks of ``chunk``, in order."""
@@ -183,8 +196,9 @@ class SweepSpec:
 
 
 def _kind(key: str) -> str:
-    """The kind of one value of ``key`` (the schema's): float, int, str or triple."""
-    return str(KEYS[key]["kind"])
+    """The kind of one value of ``key`` (the schema's, or a follower's key's:
+    :func:`delaytrack.platoon_sweep.key_kind`): float, int, str or triple."""
+    return platoon_sweep.key_kind(key) or str(KEYS[key]["kind"])
 
 
 def _brief(v: Any) -> str:
@@ -301,15 +315,17 @@ def _parse_spec(doc: dict[str, Any], root: Path, max_work: float) -> SweepSpec:
     src = doc.get("scenario", "paper")
     if not isinstance(src, str) or not src or "\x00" in src:
         raise scenario_error("scenario", f'must be a path (string) or "paper", not {_brief(src)}')
+    base: Scenario | Platoon
     if src == "paper":
         base = paper_scenario()
     else:
         try:
-            base = load_scenario(root / src)
+            base = _load_base(root / src)
         except ScenarioError as e:
             raise scenario_error("scenario", str(e)) from None
         except (OSError, ValueError) as e:  # a name the OS refuses (too long, ...)
             raise scenario_error("scenario", f"cannot read {_brief(src)}: {e}") from None
+    platoon = base if isinstance(base, Platoon) else None
     mode = doc.get("mode", "grid")
     if not isinstance(mode, str) or mode not in ("grid", "random"):
         raise scenario_error("mode", f'must be "grid" or "random", not {_brief(mode)}')
@@ -321,6 +337,8 @@ def _parse_spec(doc: dict[str, Any], root: Path, max_work: float) -> SweepSpec:
     for k, v in summary_doc.items():
         if k not in SUMMARY_KEYS:
             raise scenario_error(f"summary.{k}", f"unknown key (expected one of: {', '.join(sorted(SUMMARY_KEYS))})")
+        if platoon is not None and k != "tail":
+            raise scenario_error(f"summary.{k}", "applies to a sweep of one robot; a platoon's runs are summarised over the last tail s")
         v = _value(f"summary.{k}", "float", v)
         if v <= 0:
             raise scenario_error(f"summary.{k}", f"must be > 0, not {_brief(v)}")
@@ -330,7 +348,11 @@ def _parse_spec(doc: dict[str, Any], root: Path, max_work: float) -> SweepSpec:
         raise scenario_error("parameters", "must be a non-empty table ([parameters]) of scenario keys")
     keys = tuple(params)
     for key in keys:
-        if not isinstance(key, str) or key not in KEYS or not KEYS[key]["sweep"]:
+        if isinstance(key, str) and platoon_sweep.split_key(key) is not None:
+            if platoon is None:
+                raise scenario_error(f"parameters.{key}", "names followers, and the scenario is not a platoon (no [[follower]] tables)")
+            platoon_sweep.check_key(key, len(platoon) - 1)
+        elif not isinstance(key, str) or key not in KEYS or not KEYS[key]["sweep"]:
             raise scenario_error(f"parameters.{key}", "is not a scenario key that can be swept")
     if mode == "grid":
         for k in ("samples", "seed"):
@@ -365,20 +387,39 @@ def _parse_spec(doc: dict[str, Any], root: Path, max_work: float) -> SweepSpec:
             continue
         seen.add(fp)
         try:
-            base.with_values(run)
+            if platoon is None:
+                assert isinstance(base, Scenario)
+                base.with_values(run)
+            else:
+                Platoon(platoon_sweep.run_document(platoon.document, run))
         except ScenarioError as e:
             key = getattr(e, "key", "")
             name = f"parameters.{key}" if key in keys else (key or "parameters")
             problem = getattr(e, "problem", str(e))
             shown = ", ".join(f"{k} = {list(v) if isinstance(v, tuple) else _brief(v)}" for k, v in run.items())
             raise scenario_error(name, f"{problem} (run {i}: {shown})") from None
-    blob = json.dumps({"base": base.document(), "runs": runs, "summary": summary, "chunk": chunk}, sort_keys=True, default=list)
-    return SweepSpec(base, keys, runs, summary, chunk, hashlib.sha256(blob.encode()).hexdigest()[:16])
+    document = base.document() if isinstance(base, Scenario) else base.document
+    blob = json.dumps({"base": document, "runs": runs, "summary": summary, "chunk": chunk}, sort_keys=True, default=list)
+    results = SCENARIO_COLUMNS if platoon is None else platoon_sweep.metric_columns(platoon.names)
+    return SweepSpec(base, keys, runs, summary, chunk, hashlib.sha256(blob.encode()).hexdigest()[:16], results)
 
 
-def work(base: Scenario, runs: list[dict[str, Any]]) -> float:
+def _load_base(path: Path) -> Scenario | Platoon:
+    """The scenario file a spec names, or the platoon when it has
+    ``[[follower]]`` tables (at least one)."""
+    doc = resolve_paths(read_toml(path, "scenario file"), path.parent)
+    if not is_platoon(doc):
+        return parse_scenario(doc, name=path.stem, source=path)
+    platoon = Platoon(doc, source=path)
+    if len(platoon) < 2:
+        raise scenario_error("follower", "a platoon sweep needs at least one [[follower]] table")
+    return platoon
+
+
+def work(base: Scenario | Platoon, runs: list[dict[str, Any]]) -> float:
     """The work of ``runs`` (each ``base`` with its values set), in steps:
-    the sum of ``simulation.duration / simulation.step`` over the runs.
+    the sum of ``simulation.duration / simulation.step`` over the runs and
+    their robots (one, or a platoon's).
 
     A value the core would refuse (not a positive finite number) counts as
     the base's; the core names it when the run is checked."""
@@ -387,19 +428,23 @@ def work(base: Scenario, runs: list[dict[str, Any]]) -> float:
         ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
         return float(v) if ok else default
 
+    one = base if isinstance(base, Scenario) else base.scenarios[0]
+    robots = 1 if isinstance(base, Scenario) else len(base)
     if not any("simulation.duration" in r or "simulation.step" in r for r in runs[:1]):
-        return float(len(runs) * base.duration / base.step)
-    return math.fsum(positive(r.get("simulation.duration"), base.duration) / positive(r.get("simulation.step"), base.step) for r in runs)
+        return float(robots * len(runs) * one.duration / one.step)
+    per_run = (positive(r.get("simulation.duration"), one.duration) / positive(r.get("simulation.step"), one.step) for r in runs)
+    return robots * math.fsum(per_run)
 
 
-def _check_work(base: Scenario, runs: list[dict[str, Any]], max_work: float, key: str) -> None:
+def _check_work(base: Scenario | Platoon, runs: list[dict[str, Any]], max_work: float, key: str) -> None:
     """Refuses ``runs`` whose :func:`work` is over ``max_work`` steps."""
     total = work(base, runs)
     if total > max_work:
         per = total / len(runs)
         raise scenario_error(
             key,
-            f"{len(runs):,} runs × {per:.3g} steps (simulation.duration / simulation.step) is {total:.3g} steps of work; "
+            f"{len(runs):,} runs × {per:.3g} steps (simulation.duration / simulation.step, over a run's robots) "
+            f"is {total:.3g} steps of work; "
             f"the budget is {max_work:.3g} steps (fewer or shorter runs, or raise it with --max-work)",
         )
 
@@ -515,7 +560,7 @@ def _schema(spec: SweepSpec) -> Any:
             fields += [pa.field(f"{key}_{c}", pa.float64()) for c in (1, 2, 3)]
         else:
             fields.append(pa.field(key, types[kind]))
-    fields += [pa.field(m, pa.bool_() if m == "converged" else pa.float64()) for m in METRICS]
+    fields += [pa.field(m, types[kind]) for m, kind in spec.columns]
     return pa.schema(fields)
 
 
@@ -789,7 +834,7 @@ def _part_problem(spec: SweepSpec, path: Path, table: Any, taken: dict[int, tupl
     if j != k or (a, b) != (lo, hi):
         claimed = f"chunk {k} ({_ids(lo, hi)})" if 0 <= lo < hi else f"chunk {k}, which this sweep does not have"
         return -1, f"holds chunk {j} ({_ids(a, b)}) but its name claims {claimed}"
-    inputs = pa.table(_inputs(spec, a, spec.runs[a:b]), schema=pa.schema([f for f in want if f.name not in METRICS]))
+    inputs = pa.table(_inputs(spec, a, spec.runs[a:b]), schema=pa.schema(list(want)[: len(want) - len(spec.columns)]))
     if not table.select(inputs.column_names).equals(inputs):
         return -1, f"its parameter values are not the spec's for {_ids(a, b)}"
     return k, None
@@ -907,15 +952,23 @@ def _finish(spec: SweepSpec, parts: Path, tables: list[Any], out: Path, warn: Wa
     return out
 
 
-def _local(
-    spec: SweepSpec, config: Scenario, todo: Iterable[int], chunks: list[list[dict[str, Any]]]
-) -> Iterable[tuple[int, dict[str, np.ndarray]]]:
+def _task(spec: SweepSpec, runs: list[dict[str, Any]]) -> tuple[Callable[..., dict[str, np.ndarray]], tuple[Any, ...]]:
+    """The function that runs one chunk, and its plain arguments (a Dask
+    worker is sent both): the core's batch runner for one robot, the platoon
+    runner (:func:`delaytrack.platoon_sweep.run_platoon_chunk`) for a platoon."""
+    if isinstance(spec.base, Platoon):
+        return platoon_sweep.run_platoon_chunk, (spec.base.document, runs, spec.summary.get("tail"))
+    return run_chunk, (spec.base, runs, spec.summary)
+
+
+def _local(spec: SweepSpec, todo: Iterable[int], chunks: list[list[dict[str, Any]]]) -> Iterable[tuple[int, dict[str, np.ndarray]]]:
     for k in todo:
-        yield k, run_chunk(config, chunks[k], spec.summary)
+        fn, args = _task(spec, chunks[k])
+        yield k, fn(*args)
 
 
 def _dask(
-    spec: SweepSpec, config: Scenario, todo: list[int], chunks: list[list[dict[str, Any]]], scheduler: Any
+    spec: SweepSpec, todo: list[int], chunks: list[list[dict[str, Any]]], scheduler: Any
 ) -> Iterable[tuple[int, dict[str, np.ndarray]]]:
     try:
         from distributed import Client, as_completed
@@ -923,7 +976,10 @@ def _dask(
         raise scenario_error("--scheduler", 'needs dask.distributed: pip install "delaytrack[cluster]"') from None
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler, timeout=30)
     try:
-        futures = {client.submit(run_chunk, config, chunks[k], spec.summary, pure=False, key=f"sweep-{spec.digest}-{k}"): k for k in todo}
+        futures = {}
+        for k in todo:
+            fn, args = _task(spec, chunks[k])
+            futures[client.submit(fn, *args, pure=False, key=f"sweep-{spec.digest}-{k}")] = k
         for fut in as_completed(futures):
             yield futures[fut], fut.result()
     finally:
@@ -985,14 +1041,13 @@ def run_sweep(
     out.parent.mkdir(parents=True, exist_ok=True)
     parts, done = _prepare(spec, out, warn)
     chunks = spec.chunks()
-    config = spec.base
     todo = [k for k in range(len(chunks)) if k not in done]
     total = len(spec.runs)
     count = sum(len(chunks[k]) for k in done)
     starts = list(itertools.accumulate([0] + [len(c) for c in chunks]))
     if progress:
         progress(count, total)
-    source = _local(spec, config, todo, chunks) if scheduler is None else _dask(spec, config, todo, chunks, scheduler)
+    source = _local(spec, todo, chunks) if scheduler is None else _dask(spec, todo, chunks, scheduler)
     for k, res in source:
         table = _stamped(_table(spec, starts[k], chunks[k], res), spec, k, starts[k])
         _write_durably(table, _part(parts, k))
