@@ -41,7 +41,7 @@ demo: install
 	$(VENV)/bin/delaytrack simulate scenarios/paper.toml --out results --plot
 	$(VENV)/bin/delaytrack paper --out results
 
-test: install lint docs test-rust test-python
+test: install lint docs test-rust test-python test-secure
 
 # Formatting, lints and types: rustfmt and clippy on the workspace (the
 # binding's build script asks PYO3_PYTHON which Python to build for), ruff
@@ -61,8 +61,8 @@ lint: install
 test-rust:
 	cargo test --profile test-opt --quiet -p delaytrack-core --lib --tests
 
-# Two workers (pytest-xdist): the real-time tests in two lanes beside the
-# rest, then the solo tests alone, one at a time (tests/conftest.py).
+# The suite, one test at a time (the real-time tests keep their timing
+# bounds only without a neighbour; test-python-parallel below is faster).
 test-python: install foxglove-client fastdds-robot dustdds-robot
 	$(VENV)/bin/pytest -q
 
@@ -177,9 +177,10 @@ docs: install
 # prefix of links to Debian's include, lib and bin), in a venv of its own,
 # .venv-secure, with the package from python/ (the extension make install
 # built) and requirements-secure.txt, and its own .venv-secure/bin/delaytrack.
-# Not part of make install: apt-get needs root and a Debian system, and the
+# Not part of make install, which a user without root or Debian can run: the
 # rest of the project runs on .venv's binding 11, which the secure stack
-# talks to unsecured on the wire.
+# talks to unsecured on the wire. make test installs it (as it installs the
+# Fast DDS robot's packages), so that CI runs the secure tests.
 SECURE_VENV := .venv-secure
 SECURE_STAMP := $(SECURE_VENV)/.secure-installed
 SECURE_HOME := $(CURDIR)/$(SECURE_VENV)/cyclonedds-home
@@ -187,7 +188,7 @@ SECURE_HOME := $(CURDIR)/$(SECURE_VENV)/cyclonedds-home
 .PHONY: install-secure test-secure
 
 $(SECURE_STAMP): requirements-secure.txt | $(STAMP)
-	dpkg -s cyclonedds-dev >/dev/null 2>&1 || { apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends cyclonedds-dev; }
+	dpkg -s cyclonedds-dev >/dev/null 2>&1 || { $(SUDO) apt-get update && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends cyclonedds-dev; }
 	test -x $(SECURE_VENV)/bin/python || $(PYTHON) -m venv $(SECURE_VENV)
 	mkdir -p $(SECURE_HOME)
 	ln -sfn /usr/include $(SECURE_HOME)/include
@@ -208,4 +209,4 @@ test-secure: install-secure fastdds-robot
 	DELAYTRACK_SECURE_TESTS=1 $(SECURE_VENV)/bin/pytest -q tests/test_security_dds.py
 
 clean:
-	rm -rf $(VENV) .venv-secure target results
+	rm -rf $(VENV) .venv-secure target results site tests/fastdds_robot/build tests/dustdds_robot/target tests/foxglove_client/node_modules

@@ -24,7 +24,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -40,12 +42,16 @@ PEERS = [str(ROOT / "tests" / "security_peers.py")]
 PY11 = str(ROOT / ".venv" / "bin" / "python")
 START = "0.7,0.0,1.5707963267948966"
 #: Node run length, s, and the window its RMS is taken over (the last seconds).
-#: Two runs of this loop side by side, secured or not, differ in that RMS by
-#: 0.01 to 0.9 mm on this 2-core host (22 pairs: the node's ticks against the
-#: robot's 100 Hz steps and the 0.01 grid of its commands, under the host's
-#: load); a longer run or window does not narrow it (20 s and 10 s: 0.15 to
-#: 0.6 mm), nor a slower path.
+#: The RMS of one run of this loop (about 3 mm) moves from run to run with
+#: the node's ticks against the robot's 100 Hz steps and the 0.01 grid of its
+#: commands: two runs side by side differed by 0.01 to 0.9 mm on this 2-core
+#: host (22 pairs), one after the other by 0.04 to 0.39 mm (6 pairs, a flood
+#: beside the second); a longer run, a longer window or a faster node does not
+#: narrow it (20 s and 10 s; 100 Hz). So a comparison runs the two loops in
+#: turn, twice each, A B B A (:func:`run_alone`), and compares their means.
 RUN, WINDOW = 12.0, 6.0
+#: The comparisons' bound on the mean RMS, m (the issue's "within 0.5 mm").
+SAME_RMS = 0.0005
 
 # Not a skip: this file is collected only for the secure stack, and must fail loudly elsewhere.
 assert security.has_plugins(), f"{sys.executable}: this Cyclone DDS has no security plugins; run make test-secure"
@@ -102,6 +108,7 @@ class Run:
             [*EXE, *robot_args], env=secured(domain, store), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
         self.node: subprocess.Popen | None = None
+        self.neighbour: dict | None = None
 
     def start_node(self) -> None:
         self.node = subprocess.Popen(
@@ -121,6 +128,25 @@ class Run:
 
     def rms(self) -> float:
         return rms_last(read_log(self.log), load_scenario(SCENARIO), WINDOW)
+
+
+def run_alone(tmp: Path, name: str, store_for: Callable[[Path, int], Path | None], beside: Callable[[int], Any] = lambda d: None) -> Run:
+    """One run of the loop, with no other at once, on a domain of its own
+    (``name``'s), with the keystore ``store_for(dir, domain)`` makes (None:
+    unsecured), and ``beside(domain)`` (a flood, say) started before its node,
+    its report kept as ``run.neighbour``."""
+    domain = domain_for(name)
+    run = Run(tmp, domain, store_for(tmp / f"ks_{name}", domain))
+    neighbour = beside(domain)
+    time.sleep(1.0)
+    run.start_node()
+    run.finish()
+    run.neighbour = None if neighbour is None else peer_report(neighbour, 30)[0]
+    return run
+
+
+def mean_rms(runs: list[Run]) -> float:
+    return sum(r.rms() for r in runs) / len(runs)
 
 
 def summary(stdout: str) -> dict[str, int]:
@@ -175,48 +201,41 @@ def test_two_secure_participants_exchange_and_the_pypi_wheel_is_refused(tmp_path
 
 
 def test_an_authenticated_robot_is_tracked_as_an_unsecured_one(tmp_path):
-    d_plain, d_secure = domain_for("plain-track"), domain_for("secure-track")
-    plain = Run(tmp_path, d_plain, None)
-    secure = Run(tmp_path, d_secure, lab(tmp_path / "ks", d_secure))
-    time.sleep(1.0)
-    plain.start_node()
-    secure.start_node()
-    plain.finish()
-    secure.finish()
-    rms_plain, rms_secure = plain.rms(), secure.rms()
-    print(f"RMS over the last {WINDOW:g} s: secured {rms_secure * 1e3:.3f} mm, unsecured {rms_plain * 1e3:.3f} mm")
+    # In turn, plain, secured, secured, plain: a drift of the host over the
+    # four cancels in the means.
+    plain, secure = [run_alone(tmp_path, "plain-track-0", lambda d, domain: None)], []
+    secure += [run_alone(tmp_path, f"secure-track-{k}", lab) for k in range(2)]
+    plain.append(run_alone(tmp_path, "plain-track-1", lambda d, domain: None))
+    rms_plain, rms_secure = mean_rms(plain), mean_rms(secure)
+    print(f"mean RMS over the last {WINDOW:g} s: secured {rms_secure * 1e3:.3f} mm, unsecured {rms_plain * 1e3:.3f} mm")
     assert rms_secure < 0.01 and rms_plain < 0.01, (rms_plain, rms_secure)
-    assert abs(rms_secure - rms_plain) < 0.0005, f"RMS secured {rms_secure * 1e3:.3f} mm, unsecured {rms_plain * 1e3:.3f} mm"
-    s = summary(secure.stdout)
-    assert s["poses"] > 0.8 * 100 * RUN, s  # the robot publishes at 100 Hz
+    assert abs(rms_secure - rms_plain) < SAME_RMS, f"RMS secured {rms_secure * 1e3:.3f} mm, unsecured {rms_plain * 1e3:.3f} mm"
+    for run in secure:
+        s = summary(run.stdout)
+        assert s["poses"] > 0.8 * 100 * RUN, s  # the robot publishes at 100 Hz
 
 
 def test_an_unauthenticated_flood_of_poses_paths_and_cmd_vel_changes_nothing(tmp_path):
-    d_clean, d_flood = domain_for("clean"), domain_for("flood")
-    clean = Run(tmp_path, d_clean, lab(tmp_path / "ks_clean", d_clean))
-    flooded = Run(tmp_path, d_flood, lab(tmp_path / "ks_flood", d_flood))
     # The neighbour: the PyPI wheel, no security, on the node's topics at 1 kHz each, from before the node starts.
-    flood = peer(PY11, ["flood", str(RUN + 3), "1000"], secured(d_flood, None))
-    time.sleep(1.0)
-    clean.start_node()
-    flooded.start_node()
-    clean.finish()
-    out, robot_out = flooded.finish()
-    report, _ = peer_report(flood, 30)
-    assert report["opened"] and not report.get("refused"), report
-    assert min(report["written"].values()) > 0.8 * 1000 * (RUN + 3), report  # it did flood
-    assert report["received"] == {"cmd_vel": 0, "predicted_pose": 0}, report  # and heard nothing of the node
-    s = summary(out)
-    assert s["foreign_writers"] == 0 and s["paths_accepted"] == 0 and s["paths_refused"] == 0 and s["cmd_publishers"] == 0, s
-    # The robot obeyed the node alone (the flood's 15,000 turns never reached it).
-    assert robot_commands(robot_out) <= robot_commands(clean.robot_stdout) + 100
-    rms_clean, rms_flood = clean.rms(), flooded.rms()
-    print(f"RMS over the last {WINDOW:g} s: flooded {rms_flood * 1e3:.3f} mm, clean {rms_clean * 1e3:.3f} mm")
-    # Within 1 mm: with the flooder's CPU on this 2-core host besides the two
-    # pairs, the difference measured -0.70 to +0.90 mm over 12 runs, the clean
-    # run the worse in 8: the spread of two runs, not the flood reaching the
-    # loop, which the counts above check exactly.
-    assert abs(rms_flood - rms_clean) < 0.001, f"RMS flooded {rms_flood * 1e3:.3f} mm, clean {rms_clean * 1e3:.3f} mm"
+    def flood(domain: int) -> subprocess.Popen:
+        return peer(PY11, ["flood", str(RUN + 3), "1000"], secured(domain, None))
+
+    # In turn, clean, flooded, flooded, clean (as above).
+    clean, flooded = [run_alone(tmp_path, "clean-0", lab)], []
+    flooded += [run_alone(tmp_path, f"flood-{k}", lab, beside=flood) for k in range(2)]
+    clean.append(run_alone(tmp_path, "clean-1", lab))
+    for run, quiet in zip(flooded, clean, strict=True):
+        report = run.neighbour
+        assert report is not None and report["opened"] and not report.get("refused"), report
+        assert min(report["written"].values()) > 0.8 * 1000 * (RUN + 3), report  # it did flood
+        assert report["received"] == {"cmd_vel": 0, "predicted_pose": 0}, report  # and heard nothing of the node
+        s = summary(run.stdout)
+        assert s["foreign_writers"] == 0 and s["paths_accepted"] == 0 and s["paths_refused"] == 0 and s["cmd_publishers"] == 0, s
+        # The robot obeyed the node alone (the flood's 15,000 turns never reached it).
+        assert robot_commands(run.robot_stdout) <= robot_commands(quiet.robot_stdout) + 100
+    rms_clean, rms_flood = mean_rms(clean), mean_rms(flooded)
+    print(f"mean RMS over the last {WINDOW:g} s: flooded {rms_flood * 1e3:.3f} mm, clean {rms_clean * 1e3:.3f} mm")
+    assert abs(rms_flood - rms_clean) < SAME_RMS, f"RMS flooded {rms_flood * 1e3:.3f} mm, clean {rms_clean * 1e3:.3f} mm"
 
 
 def intruder_run(tmp_path: Path, store: Path, domain: int, intruder_env: dict[str, str]) -> tuple[dict, str, dict, float]:
