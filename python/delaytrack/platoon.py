@@ -77,6 +77,7 @@ class Platoon:
 
     def __init__(self, document: Mapping[str, Any], source: Path | None = None) -> None:
         self._core = _core.Platoon(dict(document))
+        self._warnings: list[str] | None = None
         #: The document it was read from (a sweep varies it).
         self.document: dict[str, Any] = copy.deepcopy(dict(document))
         self.source = source
@@ -101,12 +102,15 @@ class Platoon:
     def warnings(self) -> list[str]:
         """The followers whose references fold back (an offset past the
         followed path's radius of curvature makes ``vd`` change sign), one
-        line each, naming when; and each robot's reference warnings."""
-        out = list(self._core.warnings())
-        for robot, s in zip(self.names, self.scenarios, strict=True):
-            if robot == LEADER:
-                out += [f"leader: {line}" for line in s.feasibility()]
-        return out
+        line each, naming when; and each robot's reference warnings.
+        Computed once (a platoon does not change)."""
+        if self._warnings is None:
+            out = list(self._core.warnings())
+            for robot, s in zip(self.names, self.scenarios, strict=True):
+                if robot == LEADER:
+                    out += [f"leader: {line}" for line in s.feasibility()]
+            self._warnings = out
+        return list(self._warnings)
 
     def shift_from_leader(self, name: str) -> tuple[float, float]:
         """A robot's time gap (s) and offset (m) from the leader's path,

@@ -203,23 +203,31 @@ impl Platoon {
     pub fn warnings(&self) -> Vec<String> {
         let leader = self.robots[0].scenario.scenario();
         let (duration, step) = (leader.duration, leader.step);
+        if self.robots.len() < 2 {
+            return Vec::new();
+        }
+        // The leader's inputs on the run's grid, sampled once for every
+        // follower (each is shifted by whole steps: its gaps are).
+        let n = ((duration / step).round() as usize).clamp(2, 200_000);
+        let dt = duration / n as f64;
+        let mut inputs = Vec::with_capacity(n + 1);
+        let mut block = [crate::reference::RefPoint::default(); 256];
+        for start in (0..=n).step_by(block.len()) {
+            let len = block.len().min(n + 1 - start);
+            leader.reference.sample(start as f64 * dt, dt, &mut block[..len]);
+            inputs.extend(block[..len].iter().map(|r| (r.v, r.omega)));
+        }
         let mut out = Vec::new();
         for (i, robot) in self.robots.iter().enumerate().skip(1) {
             let (lag, offset) = self.shift_from_leader(i);
-            // Sampled on the leader's time, over the follower's run.
-            let n = ((duration / step).round() as usize).clamp(2, 200_000);
-            let dt = duration / n as f64;
+            // On the leader's time, over the follower's run.
+            let shift = (lag / dt).round() as usize;
             let mut worst: Option<(f64, f64)> = None;
-            for k in 0..=n {
-                let t = k as f64 * dt - lag;
-                if t < 0.0 {
-                    continue;
-                }
-                let r = leader.reference.at(t);
-                if r.v > 0.0 && r.v - offset * r.omega < 0.0 {
-                    let radius = (r.v / r.omega).abs();
+            for (k, &(v, omega)) in inputs.iter().enumerate().take((n + 1).saturating_sub(shift)) {
+                if v > 0.0 && v - offset * omega < 0.0 {
+                    let radius = (v / omega).abs();
                     if worst.is_none_or(|(_, best)| radius < best) {
-                        worst = Some((t + lag, radius));
+                        worst = Some((k as f64 * dt + lag, radius));
                     }
                 }
             }
@@ -501,9 +509,9 @@ impl<O: Observer> Observer for Recorded<O> {
         self.inner.observe(sample)
     }
 
-    fn observe_step(&mut self, index: usize, mid_body: &Pose, commands: &[Command; 3]) {
-        self.recording.push_step(mid_body, *commands);
-        self.inner.observe_step(index, mid_body, commands);
+    fn observe_step(&mut self, index: usize, mid_body: &Pose, commands: &[Command; 3], interpolated: bool) {
+        self.recording.push_step(mid_body, *commands, interpolated);
+        self.inner.observe_step(index, mid_body, commands, interpolated);
     }
 }
 

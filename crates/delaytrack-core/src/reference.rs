@@ -278,13 +278,14 @@ pub trait Reference {
     /// each `[x, y]` (m, m/s, m/s²).
     fn jet(&self, t: f64) -> [[f64; 2]; 3];
 
-    /// Whether the virtual robot's inputs are smooth in time, so that the
-    /// continuous loop may interpolate its commands between grid points.
-    /// Not so for a robot's recorded run ([`Followed`]), whose inputs jump
-    /// and kink where that robot's do: the loop then evaluates the law at
-    /// every step's midpoint.
-    fn smooth(&self) -> bool {
-        true
+    /// The times (s, ascending) about which the virtual robot's inputs may
+    /// kink (a first or second derivative jumps), so that the continuous
+    /// loop does not interpolate its commands across them; `None`: anywhere
+    /// (the loop then evaluates the law at every step's midpoint). None for
+    /// a path given as a smooth function of time; a robot's recorded run
+    /// ([`Followed`]) kinks where that robot's commands do.
+    fn input_kinks(&self) -> Option<&[f64]> {
+        Some(&[])
     }
 
     /// The times (s, ascending) at which the virtual robot's inputs jump;

@@ -109,10 +109,12 @@ pub trait Observer {
 
     /// Takes step `index`'s midpoint, after the row of its start: the
     /// body-frame pose there (the Hermite midpoint of the plant's state,
-    /// O(Δ⁴)) and the step's commands `[u(t_k), u(t_k + Δ/2), u(t_{k+1}⁻)]`,
-    /// the last the left limit at its end. What a platoon records of a
-    /// followed robot (`reference::Recording`).
-    fn observe_step(&mut self, _index: usize, _mid_body: &Pose, _commands: &[Command; 3]) {}
+    /// O(Δ⁴)), the step's commands `[u(t_k), u(t_k + Δ/2), u(t_{k+1}⁻)]`,
+    /// the last the left limit at its end, and whether the midpoint command
+    /// was interpolated (else the law was evaluated there: the command may
+    /// kink about the step). What a platoon records of a followed robot
+    /// (`reference::Recording`).
+    fn observe_step(&mut self, _index: usize, _mid_body: &Pose, _commands: &[Command; 3], _interpolated: bool) {}
 }
 
 /// Where in the current step an evaluation sits: the offset, in half
@@ -352,14 +354,11 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         // The steps at which the law's target ξd(t + h) jumps (a followed
         // robot's recorded inputs), where the command itself jumps.
         let target_jumps = target_jump_steps(self.reference.input_jumps(), horizon, dt, grid.steps);
+        let lags = jump_schedule(self.predictor.derivative_jumps(), delay);
         let jumps = jump_schedule_with(self.predictor.derivative_jumps(), delay, &target_jumps);
         let mut next_jump = 0;
         let mut next_target_jump = 0;
-        // A reference whose inputs kink where a recorded robot's do: the law
-        // at every midpoint (the cubic of the commands is O(Δ⁴) only on one
-        // smooth piece).
-        let stepwise = M::STEPWISE || !self.reference.smooth();
-        let mut cubic = CubicSteps::with_stepwise(&jumps, self.predictor.max_lag(), stepwise);
+        let mut cubic = CubicSteps::new(&jumps, self.predictor.max_lag(), M::STEPWISE, &lags, self.reference, (horizon, dt, grid.steps));
 
         // The law's targets ξd(t + h) on the half-step grid, sampled a block
         // of `REF_BLOCK` steps at a time: `refs[2s]` for step `i0 + s`,
@@ -450,7 +449,8 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
             for (k, m) in store.w_row_mut(2 * i + 1).iter_mut().enumerate() {
                 *m = hermite_mid(now[p + k], s1[p + k], next[p + k], end_slope[p + k], dt);
             }
-            let u_mid = if cubic.interpolates(i) {
+            let interpolated = cubic.interpolates(i);
+            let u_mid = if interpolated {
                 let u = |k: usize| store.u[k & store.mask][0];
                 mid_command(u(i - 2), u(i - 1), u(i), u_next)
             } else {
@@ -466,7 +466,7 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
                     *m = hermite_mid(now[k], s1[k], next[k], end_slope[k], dt);
                 }
                 let mid_body = self.plant.body_pose(&r!(tmp)[..p]);
-                observer.observe_step(i, &mid_body, &[u_i, u_mid, u_end]);
+                observer.observe_step(i, &mid_body, &[u_i, u_mid, u_end], interpolated);
             }
 
             std::mem::swap(&mut y, &mut y_next);
@@ -574,8 +574,17 @@ impl PastTargets {
 ///   the command's second derivative jumps at h̄ (its last stage reads its
 ///   own state h̄ ago and the stage before, whose input u(t − h̄) jumps at
 ///   h̄), and for n = 1 also at h (the stage reads ξr); without a predictor
-///   its first derivative jumps at h and its second at 2h. A step too many
-///   costs one evaluation of the law.
+///   its first derivative jumps at h and its second at 2h;
+/// - about the law's target's own jumps and kinks (a followed robot's
+///   recorded run, [`Reference::input_kinks`]), shifted to the steps where
+///   the target ξd(t + h) has them: at a jump c the command jumps, so the
+///   steps c − 1, c and c + 1 (whose stencils hold c and a node on its
+///   other side); at a kink c, c and c + 1; and from either, the two steps
+///   about c + L and c + 2L for each lag L of the loop (the jump schedule's
+///   and the predictor's largest), as from t = 0 above;
+/// - everywhere when the target may kink anywhere (`input_kinks` None).
+///
+/// A step too many costs one evaluation of the law.
 struct CubicSteps {
     /// The steps refused (0 and 1 among them), ascending, then a sentinel.
     refused: Vec<usize>,
@@ -587,18 +596,59 @@ struct CubicSteps {
 
 impl CubicSteps {
     /// For `jumps` from [`jump_schedule`] and the predictor's largest lag
-    /// `max_lag` (steps); `stepwise`: the law at every midpoint (a
-    /// measurement held over each step, [`Measurement::STEPWISE`], or a
-    /// reference that is not smooth).
+    /// `max_lag` (steps), on a smooth reference; `stepwise`: the law at
+    /// every midpoint (a measurement held over each step,
+    /// [`Measurement::STEPWISE`]).
     fn with_stepwise(jumps: &[usize], max_lag: usize, stepwise: bool) -> Self {
+        Self::refusing(Self::own(jumps, max_lag), stepwise)
+    }
+
+    /// The steps refused for the loop's own jumps and lags (0 and 1 too).
+    fn own(jumps: &[usize], max_lag: usize) -> Vec<usize> {
         let kinks = jumps.iter().copied().filter(|&k| k != usize::MAX).chain(std::iter::once(max_lag)).filter(|&k| k > 0);
-        let mut refused: Vec<usize> = kinks
-            .flat_map(|k| [k, k.saturating_add(1), k.saturating_mul(2), k.saturating_mul(2).saturating_add(1)])
-            .chain([0, 1, usize::MAX])
-            .collect();
+        kinks.flat_map(|k| [k, k.saturating_add(1), k.saturating_mul(2), k.saturating_mul(2).saturating_add(1)]).chain([0, 1]).collect()
+    }
+
+    fn refusing(mut refused: Vec<usize>, stepwise: bool) -> Self {
+        refused.push(usize::MAX);
         refused.sort_unstable();
         refused.dedup();
         Self { next_at: refused[0], refused, next: 0, stepwise }
+    }
+
+    /// For `jumps` from [`jump_schedule_with`], the predictor's largest lag
+    /// `max_lag` (steps), the loop's own lags `lags` from [`jump_schedule`]
+    /// (a sentinel last), and `reference` sampled `horizon` s ahead on the
+    /// grid `(dt, steps)`; `stepwise`: the law at every midpoint (a
+    /// measurement held over each step, [`Measurement::STEPWISE`]).
+    fn new<R: Reference + ?Sized>(
+        jumps: &[usize],
+        max_lag: usize,
+        stepwise: bool,
+        lags: &[usize],
+        reference: &R,
+        (horizon, dt, steps): (f64, f64, usize),
+    ) -> Self {
+        let Some(target_kinks) = reference.input_kinks() else {
+            return Self::refusing(vec![0], true);
+        };
+        let mut refused = Self::own(jumps, max_lag);
+        let reach: Vec<usize> =
+            lags.iter().copied().filter(|&l| l != usize::MAX).chain(std::iter::once(max_lag)).filter(|&l| l > 0).collect();
+        let spread = |c: usize, refused: &mut Vec<usize>| {
+            for &l in &reach {
+                refused.extend([c + l, c + l + 1, c + 2 * l, c + 2 * l + 1]);
+            }
+        };
+        for &c in target_jump_steps(reference.input_jumps(), horizon, dt, steps).iter().filter(|&&c| c != usize::MAX) {
+            refused.extend([c - 1, c, c + 1]);
+            spread(c, &mut refused);
+        }
+        for &c in target_jump_steps(target_kinks, horizon, dt, steps).iter().filter(|&&c| c != usize::MAX) {
+            refused.extend([c, c + 1]);
+            spread(c, &mut refused);
+        }
+        Self::refusing(refused, stepwise)
     }
 
     /// Whether step `i` interpolates its midpoint command; asked once per

@@ -43,6 +43,10 @@ pub struct Recording {
     /// Per step k, the commands computed at `t_k`, at its midpoint, and the
     /// left limit at `t_{k+1}` (m/s, rad/s).
     commands: Vec<[Command; 3]>,
+    /// The steps (ascending) whose midpoint command the loop evaluated
+    /// rather than interpolated: about each of them the robot's command may
+    /// kink; elsewhere it is smooth.
+    evaluated: Vec<usize>,
 }
 
 impl Recording {
@@ -50,21 +54,44 @@ impl Recording {
     /// its commands by `delay_steps` steps, from rest at world pose
     /// `initial`; room for `steps` steps.
     pub fn new(step: f64, delay_steps: usize, initial: Pose, steps: usize) -> Self {
-        Self { step, delay_steps, initial, poses: Vec::with_capacity(2 * steps + 1), commands: Vec::with_capacity(steps) }
+        let (poses, commands) = (Vec::with_capacity(2 * steps + 1), Vec::with_capacity(steps));
+        Self { step, delay_steps, initial, poses, commands, evaluated: Vec::new() }
     }
 
     /// Appends the body-frame pose ξr (4) at grid point `t_k` (every row,
     /// in order).
     pub fn push_grid(&mut self, body: &Pose) {
-        self.poses.push(Placed::of_body(body));
+        self.push_pose(body);
     }
 
     /// Closes step k: its body-frame pose at the midpoint and its three
     /// commands (after [`Recording::push_grid`] of `t_k`, before that of
-    /// `t_{k+1}`).
-    pub fn push_step(&mut self, mid_body: &Pose, commands: [Command; 3]) {
-        self.poses.push(Placed::of_body(mid_body));
+    /// `t_{k+1}`); `interpolated`: whether the loop interpolated the
+    /// midpoint command (else it evaluated the law there, and the command
+    /// may kink about step k).
+    pub fn push_step(&mut self, mid_body: &Pose, commands: [Command; 3], interpolated: bool) {
+        if !interpolated {
+            self.evaluated.push(self.commands.len());
+        }
+        self.push_pose(mid_body);
         self.commands.push(commands);
+    }
+
+    /// Appends a body-frame pose, the sine and cosine of its heading turned
+    /// on from the last pose's by the small angle between them
+    /// ([`turned`]), computed afresh every [`FRESH_TRIG`] poses and after
+    /// any turn of more than [`SMALL_TURN`] (a half step's turn is some
+    /// 1e-3 rad at 1 ms): two rounding errors a pose, bounded by the fresh
+    /// ones at 2 × 1024 × 1.1e-16 ≈ 2.3e-13.
+    fn push_pose(&mut self, body: &Pose) {
+        let placed = match self.poses.last() {
+            Some(last) if !self.poses.len().is_multiple_of(FRESH_TRIG) && (body[2] - last.theta).abs() < SMALL_TURN => {
+                let (sin, cos) = turned(last.sin, last.cos, body[2] - last.theta);
+                Placed::rotated(body, sin, cos)
+            }
+            _ => Placed::of_body(body),
+        };
+        self.poses.push(placed);
     }
 
     /// The step Δ, s.
@@ -134,10 +161,37 @@ struct Placed {
     cos: f64,
 }
 
+/// Poses between two whose heading's sine and cosine are computed afresh.
+const FRESH_TRIG: usize = 1024;
+
+/// The largest turn between two recorded poses taken by [`turned`], rad.
+const SMALL_TURN: f64 = 0.01;
+
+/// `(sin(θ + δ), cos(θ + δ))` from `sin θ`, `cos θ` and a small `δ`
+/// (|δ| < [`SMALL_TURN`]): the angle-addition formulas with `sin δ`, `cos δ`
+/// by their Taylor series to δ⁷ and δ⁶ (the next terms, below 0.01⁸/8! ≈
+/// 2.5e-21, are far under a rounding of the result). Multiplications only:
+/// a division would cost more than the sine it saves.
+#[inline(always)]
+fn turned(sin: f64, cos: f64, delta: f64) -> (f64, f64) {
+    const S: [f64; 3] = [1.0 / 6.0, 1.0 / 20.0, 1.0 / 42.0];
+    const C: [f64; 3] = [1.0 / 2.0, 1.0 / 12.0, 1.0 / 30.0];
+    let d2 = delta * delta;
+    let sd = delta * (1.0 - d2 * S[0] * (1.0 - d2 * S[1] * (1.0 - d2 * S[2])));
+    let cd = 1.0 - d2 * C[0] * (1.0 - d2 * C[1] * (1.0 - d2 * C[2]));
+    (sin * cd + cos * sd, cos * cd - sin * sd)
+}
+
 impl Placed {
     /// The world pose of a body-frame state (4): the inverse rotation by θ.
     fn of_body(body: &Pose) -> Self {
         let (sin, cos) = crate::fastmath::sin_cos(body[2]);
+        Self::rotated(body, sin, cos)
+    }
+
+    /// [`Placed::of_body`] with the sine and cosine of its heading given.
+    #[inline(always)]
+    fn rotated(body: &Pose, sin: f64, cos: f64) -> Self {
         Self { x: cos * body[0] - sin * body[1], y: sin * body[0] + cos * body[1], theta: body[2], sin, cos }
     }
 
@@ -158,6 +212,8 @@ pub struct Followed {
     offset: f64,
     /// Where the inputs jump, s (ascending).
     jumps: Vec<f64>,
+    /// About where they may kink, s (ascending); None: anywhere.
+    kinks: Option<Vec<f64>>,
 }
 
 impl Followed {
@@ -165,8 +221,14 @@ impl Followed {
     /// later, `offset` m to its left.
     pub fn new(recording: Arc<Recording>, gap_steps: usize, offset: f64) -> Self {
         let shift = recording.delay_steps + gap_steps;
-        let jumps = recording.command_jumps().iter().map(|&k| (k + shift) as f64 * recording.step).collect();
-        Self { recording, gap_steps, offset, jumps }
+        let at = |k: usize| (k + shift) as f64 * recording.step;
+        let jumps = recording.command_jumps().into_iter().map(at).collect();
+        // The followed robot's command is smooth but about the steps whose
+        // midpoint it evaluated; where most are (a measurement held over
+        // each step), the follower evaluates every one too.
+        let evaluated = &recording.evaluated;
+        let kinks = (4 * evaluated.len() <= recording.steps()).then(|| evaluated.iter().map(|&k| at(k)).collect());
+        Self { recording, gap_steps, offset, jumps, kinks }
     }
 
     /// The virtual robot at half-step `half` of the follower's time; `left`:
@@ -238,8 +300,8 @@ impl Reference for Followed {
         [[p.x, p.y], vel(&p), [(b[0] - a[0]) / (2.0 * e), (b[1] - a[1]) / (2.0 * e)]]
     }
 
-    fn smooth(&self) -> bool {
-        false
+    fn input_kinks(&self) -> Option<&[f64]> {
+        self.kinks.as_deref()
     }
 
     fn input_jumps(&self) -> &[f64] {
@@ -267,7 +329,7 @@ mod tests {
             let x = |t: f64| 0.5 * (t - dt).max(0.0);
             // Heading 0: the body frame is the world's.
             r.push_grid(&[x(k as f64 * dt), 0.0, 0.0]);
-            r.push_step(&[x((k as f64 + 0.5) * dt), 0.0, 0.0], [[0.5, 0.0]; 3]);
+            r.push_step(&[x((k as f64 + 0.5) * dt), 0.0, 0.0], [[0.5, 0.0]; 3], k > 1);
         }
         r.push_grid(&[0.5 * ((steps - 1) as f64 * dt), 0.0, 0.0]);
         r
@@ -290,6 +352,25 @@ mod tests {
         // Off the grid, between the half steps: on the line, between them.
         let p = f.at(3.02);
         assert!((p.x - 0.96).abs() < 1e-9 && (p.y - 0.3).abs() < 1e-12, "{p:?}");
+    }
+
+    #[test]
+    fn the_headings_sine_and_cosine_turned_on_are_the_fresh_ones() {
+        // A robot turning at up to 6 rad/s at 1 ms (3e-3 rad a half step),
+        // with a turn of 0.5 rad once (computed afresh there).
+        let mut r = Recording::new(0.001, 1, [0.0; 3], 5000);
+        let theta = |k: usize| 1.0 + 3e-3 * (k as f64) * (1.0 + (k as f64 / 700.0).sin()) + if k > 3000 { 0.5 } else { 0.0 };
+        for k in 0..5000 {
+            r.push_grid(&[0.3, -0.2, theta(2 * k)]);
+            r.push_step(&[0.3, -0.2, theta(2 * k + 1)], [[0.0; 2]; 3], true);
+        }
+        let mut worst: f64 = 0.0;
+        for (k, p) in r.poses.iter().enumerate() {
+            let (s, c) = theta(k).sin_cos();
+            worst = worst.max((p.sin - s).abs()).max((p.cos - c).abs());
+            worst = worst.max((p.x - (c * 0.3 + s * 0.2)).abs()).max((p.y - (s * 0.3 - c * 0.2)).abs());
+        }
+        assert!(worst < 1e-13, "{worst:e}");
     }
 
     #[test]

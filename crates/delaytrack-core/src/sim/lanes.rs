@@ -38,7 +38,9 @@ use std::arch::x86_64::*;
 
 mod slope;
 
-use super::{jump_schedule_with, mid_command, target_jump_steps, CubicSteps, Grid, Observer, PastTargets, Sample, REF_BLOCK};
+use super::{
+    jump_schedule, jump_schedule_with, mid_command, target_jump_steps, CubicSteps, Grid, Observer, PastTargets, Sample, REF_BLOCK,
+};
 use crate::control::TrackingLaw;
 use crate::error::SimError;
 use crate::model::{Command, Pose};
@@ -534,9 +536,8 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
     let target_jumps = target_jump_steps(reference.input_jumps(), horizon, dt, grid.steps);
     let mut next_target_jump = 0;
     let jumps = jump_schedule_with(chain.derivative_jumps(), delay, &target_jumps);
-    // A reference that kinks where a recorded robot does: the law at every
-    // midpoint.
-    let mut cubic = CubicSteps::with_stepwise(&jumps, chain.max_lag(), !reference.smooth());
+    let lags = jump_schedule(chain.derivative_jumps(), delay);
+    let mut cubic = CubicSteps::new(&jumps, chain.max_lag(), false, &lags, reference, (horizon, dt, grid.steps));
 
     let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
     reference.sample(horizon, half_dt, &mut refs);
@@ -647,7 +648,8 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
         };
         let mid = w.hermite_mid(w_k1.rate, w_next, end_rate, dt);
         *last_rows.at_mut(2 * i + 1) = mid;
-        let u_mid = if cubic.interpolates(i) {
+        let interpolated = cubic.interpolates(i);
+        let u_mid = if interpolated {
             let grid_u = |k: usize| u.at(k)[0];
             mid_command(grid_u(i - 2), grid_u(i - 1), grid_u(i), u_next)
         } else {
@@ -661,7 +663,7 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
             // The plant's lane at the step's midpoint (its Hermite row).
             let m = pass.rows.at(2 * i + 1);
             let mid_body = [m.x.to_array()[0], m.y.to_array()[0], m.theta.to_array()[0]];
-            observer.observe_step(i, &mid_body, u.at(i));
+            observer.observe_step(i, &mid_body, u.at(i), interpolated);
         }
 
         w = w_next;

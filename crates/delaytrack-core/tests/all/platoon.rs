@@ -87,19 +87,16 @@ proptest! {
     }
 }
 
-/// The largest error over every row (both robots' poses and the
-/// follower's stages) of a two-robot platoon whose robots both start off
-/// their references, at steps `dt` against a run at `fine`.
-fn platoon_errors(steps: &[f64], fine: f64) -> Vec<f64> {
-    // The follower starts 0.1 m off its reference, with a zero initial
-    // prediction: its command and its stages jump and kink where the
-    // leader's do, τ later, and at its own delays.
-    let followers = "[[follower]]\nname = \"f1\"\nfollows = \"leader\"\ntime_gap = 0.4\noffset = 0.2\n\
-                     delay.input = 0.2\npredictor.stages = 2\nrobot.initial_pose = [0.8, -0.1, 1.4]\n";
+/// The largest error over every row (every robot's pose and every
+/// follower's stages) of a platoon of `followers` whose robots start off
+/// their references, at steps `dt` against a run at `fine`, over 2 s.
+fn platoon_errors(followers: &str, steps: &[f64], fine: f64) -> Vec<f64> {
     let states = |runs: &[Table], i: usize| -> Vec<f64> {
         let mut v = pose(&runs[0], i).to_vec();
-        v.extend_from_slice(&pose(&runs[1], i));
-        v.extend_from_slice(field(&runs[1], Field::StageStates, i));
+        for follower in &runs[1..] {
+            v.extend_from_slice(&pose(follower, i));
+            v.extend_from_slice(field(follower, Field::StageStates, i));
+        }
         v
     };
     let reference = run(&platoon(2.0, fine, followers));
@@ -118,6 +115,20 @@ fn platoon_errors(steps: &[f64], fine: f64) -> Vec<f64> {
         .collect()
 }
 
+/// The follower of [`rk4_is_fourth_order_on_a_platoon`]: 0.1 m off its
+/// reference, with a zero initial prediction, so that its command and its
+/// stages jump and kink where the leader's do, τ later, and at its own delays.
+const F1: &str = "[[follower]]\nname = \"f1\"\nfollows = \"leader\"\ntime_gap = 0.4\noffset = 0.2\n\
+                  delay.input = 0.2\npredictor.stages = 2\nrobot.initial_pose = [0.8, -0.1, 1.4]\n";
+
+/// Halving the step cuts every error at least 12× (16 for fourth order).
+fn assert_fourth_order(errors: &[f64]) {
+    for pair in errors.windows(2) {
+        let ratio = pair[0] / pair[1];
+        assert!(ratio >= 12.0, "halving the step cut the error only {ratio:.2}× ({errors:?})");
+    }
+}
+
 #[test]
 fn rk4_is_fourth_order_on_a_platoon() {
     // Over the first 2 s, where the leader's command jumps at t = 0 and its
@@ -125,13 +136,38 @@ fn rk4_is_fourth_order_on_a_platoon() {
     // τ + h = 0.52 s and its own command then (and kinks where the leader's
     // does, τ later). Steps of 5, 2.5 and 1.25 ms (every delay and gap is a
     // whole number of them) against 0.15625 ms. An unhandled jump in the
-    // reference makes a step first order there (ratios near 2 or 4).
-    let errors = platoon_errors(&[0.005, 0.0025, 0.00125], 0.00015625);
+    // reference makes a step first order there (ratios near 2 or 4); an
+    // interpolated midpoint across one of its kinks, third order (near 8).
+    let errors = platoon_errors(F1, &[0.005, 0.0025, 0.00125], 0.00015625);
     eprintln!("platoon errors over the first 2 s: {errors:?}");
-    for pair in errors.windows(2) {
-        let ratio = pair[0] / pair[1];
-        assert!(ratio >= 12.0, "halving the step cut the error only {ratio:.2}× ({errors:?})");
-    }
+    assert_fourth_order(&errors);
+}
+
+#[test]
+fn rk4_is_fourth_order_down_a_chain_of_followers() {
+    // f2 follows f1, which follows the leader: f2's reference kinks where
+    // f1's command does, and f1's both where the leader's does and at its
+    // own delays, each carried down the chain by the recorded run.
+    let f2 = "[[follower]]\nname = \"f2\"\nfollows = \"f1\"\ntime_gap = 0.3\noffset = -0.1\n\
+              delay.input = 0.1\npredictor.stages = 2\nrobot.initial_pose = [0.9, -0.3, 1.3]\n";
+    let errors = platoon_errors(&format!("{F1}{f2}"), &[0.005, 0.0025, 0.00125], 0.00015625);
+    eprintln!("chain errors over the first 2 s: {errors:?}");
+    assert_fourth_order(&errors);
+}
+
+#[test]
+fn rk4_is_fourth_order_behind_a_follower_whose_command_kinks() {
+    // f1 without a predictor: its command's first derivative jumps at its
+    // delay h = 0.2 s (where its applied input reaches its own start) and
+    // its second at 2h, so f2's reference kinks there, τ + h later. A
+    // midpoint interpolated across such a kink is off by O(Δ), and the
+    // method is then second order about it.
+    let f1 = F1.replace("predictor.stages = 2\n", "predictor.kind = \"none\"\npredictor.stages = 1\n");
+    let f2 = "[[follower]]\nname = \"f2\"\nfollows = \"f1\"\ntime_gap = 0.3\n\
+              delay.input = 0.1\npredictor.stages = 2\nrobot.initial_pose = [0.9, -0.3, 1.3]\n";
+    let errors = platoon_errors(&format!("{f1}{f2}"), &[0.005, 0.0025, 0.00125], 0.00015625);
+    eprintln!("errors behind a kinking follower over the first 2 s: {errors:?}");
+    assert_fourth_order(&errors);
 }
 
 #[test]
