@@ -236,6 +236,40 @@ def test_the_roles_grant_exactly_the_topics_the_node_and_sim_robot_open(monkeypa
     assert_granted_exactly(written, read, keystore.robot_grants())
 
 
+def test_a_namespaced_follower_and_a_fleet_are_granted_exactly_the_topics_they_open(monkeypatch):
+    from cyclonedds.domain import DomainParticipant
+
+    from delaytrack.ros.node import ControllerNode, NodeConfig
+    from delaytrack.ros.sim_fleet import SimFleet, parse_robot, robot_configs
+    from delaytrack.ros.sim_robot import RobotConfig
+    from delaytrack.scenario import load_scenario
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_for("platoon-roles")))
+    monkeypatch.setenv("CYCLONEDDS_URI", os.environ["CYCLONEDDS_URI"])
+    watcher = DomainParticipant(domain_for("platoon-roles"))
+    config = NodeConfig(scenario=load_scenario(SCENARIO), rate=50.0, namespace="/r1", follow="/r0", time_gap=3.0)
+    node = ControllerNode(config)
+    grants = keystore.node_grants(namespace="/r1", follow="/r0")
+    written, read = endpoints_of(node._dp, watcher)
+    assert_granted_exactly(written, read, grants)
+    assert "rt/r1/cmd_vel" in keystore.dds_topics(grants)[0] and "rt/r0/delaytrack/command" in keystore.dds_topics(grants)[1]
+    robots = [parse_robot(r) for r in ("r0,0,0.7,0,1.57", "r1,0.1,0.7,-0.25,1.57")]
+    fleet = SimFleet(robot_configs(RobotConfig(), robots, ("vrpn_mocap/turtlebot3/pose", "odom", "cmd_vel")), ["r0", "r1"])
+    written, read = endpoints_of(fleet._dp, watcher)
+    assert_granted_exactly(written, read, keystore.robot_grants(robots=["/r0", "r1,0.1,0.7,-0.25,1.57"]))
+
+
+def test_a_follower_or_fleet_that_cannot_be_named_is_a_keystore_error():
+    with pytest.raises(keystore.KeystoreError, match="give --follow-pose-topic"):
+        keystore.node_grants("/pose", follow="/r0")
+    with pytest.raises(keystore.KeystoreError, match="must be relative"):
+        keystore.robot_grants("/pose", robots=["r0"])
+    with pytest.raises(keystore.KeystoreError, match="--follow"):
+        keystore.node_grants(follow="/1r")
+    subscribed = keystore.dds_topics(keystore.node_grants("/pose", follow="/r0", follow_pose_topic="/r0/pose"))[1]
+    assert {"rt/pose", "rt/r0/pose", "rt/r0/delaytrack/command", "rt/r0/delaytrack/input_delay"} <= set(subscribed)
+
+
 def test_bad_names_and_places_are_keystore_errors(tmp_path):
     for bad in ("node", "/a//b", "/1a", "/a/", "/a-b"):
         with pytest.raises(KeystoreError, match="enclave name"):

@@ -369,3 +369,60 @@ def test_a_fast_dds_robot_that_begins_the_handshake_is_not_authenticated(tmp_pat
     assert "delaytrack node: 0 poses" in loop.node_stdout, str(loop)
     assert "fastdds robot: 0 commands received" in loop.robot_stdout, str(loop)
     assert "Begin handshake reply failed: Failed to convert octet sequence to ASN1 integer" in loop.node_stderr, str(loop)
+
+
+def test_a_secured_column_tracks_with_the_grants_the_keystore_makes_for_it(tmp_path):
+    # /r0 on the lemniscate, /r1 following it 3.5 s behind (tests/test_platoon_node.py's
+    # column, two robots): each node in an enclave granted its namespaced topics
+    # and, for /r1, /r0's pose and commands; the fleet in one granted both robots'.
+    from delaytrack.ros import platoon_truth as pt
+    from test_platoon_node import scenario
+
+    domain = domain_for("secure-column")
+    store = lab(tmp_path / "ks", domain)
+    robots = [("r0", 0.12, f"0.7,0,{START.split(',')[2]}"), ("r1", 0.2, f"0.7,-0.25,{START.split(',')[2]}")]
+    fleet = [f"{name},{h},{pose}" for name, h, pose in robots]
+    keystore.create_enclave(store, "/fleet", keystore.robot_grants(robots=fleet), domain=domain)
+    keystore.create_enclave(store, "/r0/node", keystore.node_grants(namespace="/r0"), domain=domain)
+    keystore.create_enclave(store, "/r1/node", keystore.node_grants(namespace="/r1", follow="/r0"), domain=domain)
+    tau, duration, truth = 3.5, 24.0, tmp_path / "truth.csv"
+    e = secured(domain, store)
+    robot_args = [a for r in fleet for a in ("--robot", r)] + ["--truth", str(truth), "--security-enclave", "/fleet"]
+    robot = subprocess.Popen([*EXE, "sim-robot", *robot_args], env=e, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    nodes = {}
+    try:
+        time.sleep(1.0)
+        for name, h, _ in robots:
+            args = ["node", "--scenario", str(scenario(tmp_path, h)), "--namespace", name, "--duration", str(duration), "--quiet"]
+            args += ["--security-enclave", f"/{name}/node", "--log", str(tmp_path / f"{name}.mcap")]
+            if name == "r1":
+                args += ["--follow", "r0", "--time-gap", str(tau)]
+            nodes[name] = subprocess.Popen([*EXE, *args], env=e, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        results = {name: finish(p, duration + 60) for name, p in nodes.items()}
+    finally:
+        for p in nodes.values():
+            if p.poll() is None:
+                p.kill()
+        robot.send_signal(signal.SIGINT)
+        finish(robot, 30)
+    for name, (rc, _, err) in results.items():
+        assert rc == 0, (name, err[-2000:])
+    assert "following /r0" in results["r1"][1], results["r1"][1]
+    true = pt.read_truth(truth)
+    start = min(t.t[0] for t in true.values())
+    last = (start + 1.0 + duration - 10.0, start + 1.0 + duration)
+    tracking = pt.tracking_against_exact(true["/r1"], true["/r0"], tau, 0.0, *last)
+    print(f"secured follower /r1 against its exact reference over the last 10 s: {tracking}")
+    assert tracking.count > 900 and tracking.rms < 0.005, str(tracking)
+
+
+def test_a_follower_whose_enclave_does_not_grant_the_followed_robots_topics_is_refused_with_exit_2(tmp_path):
+    domain = domain_for("secure-follow-ungranted")
+    store = lab(tmp_path / "ks", domain)
+    keystore.create_enclave(store, "/r1/node", keystore.node_grants(namespace="/r1"), domain=domain)  # no --follow grants
+    args = ["node", "--scenario", str(SCENARIO), "--namespace", "r1", "--follow", "r0", "--time-gap", "3", "--duration", "1"]
+    args += ["--security-enclave", "/r1/node"]
+    run = subprocess.run([*EXE, *args], env=secured(domain, store), capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2, run.stderr
+    line = [x for x in run.stderr.splitlines() if x.startswith("delaytrack: error:")]
+    assert len(line) == 1 and "enclave's permissions do not grant it" in line[0] and "--follow" in line[0], run.stderr

@@ -1206,13 +1206,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("delaytrack: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        if type(e).__name__ != "DDSException" or "NOT_ALLOWED_BY_SECURITY" not in str(e):
+            return _internal_error(e)
+        # A participant whose enclave does not grant a topic it opens: the
+        # keystore does not fit the command, a usage error.
+        print(
+            "delaytrack: error: DDS Security refused a topic this process opens: its enclave's permissions do not grant it; "
+            "make the enclave for this command (delaytrack keystore enclave DIR NAME --role node or sim-robot, with the same "
+            "--namespace, --follow, --robot and topic options; docs/safety.md)",
+            file=sys.stderr,
+        )
+        return 2
     except BaseException as e:
-        # Every bad input is refused above; what remains is a bug (a core
-        # panic is a BaseException): one line, unless the traceback is asked for.
-        if not (isinstance(e, Exception) or type(e).__name__ == "PanicException") or os.environ.get("DELAYTRACK_TRACEBACK"):
-            raise
-        print(f"delaytrack: internal error: {type(e).__name__}: {_one_line(e)} (DELAYTRACK_TRACEBACK=1 shows where)", file=sys.stderr)
-        return 1
+        return _internal_error(e)
+
+
+def _internal_error(e: BaseException) -> int:
+    """What remains once every bad input is refused is a bug (a core panic is
+    a BaseException): one line, unless the traceback is asked for. Called
+    while ``e`` is being handled."""
+    if not (isinstance(e, Exception) or type(e).__name__ == "PanicException") or os.environ.get("DELAYTRACK_TRACEBACK"):
+        raise e
+    print(f"delaytrack: internal error: {type(e).__name__}: {_one_line(e)} (DELAYTRACK_TRACEBACK=1 shows where)", file=sys.stderr)
+    return 1
 
 
 def _config_file(parser: argparse.ArgumentParser, argv: list[str]) -> None:

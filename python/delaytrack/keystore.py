@@ -90,8 +90,17 @@ class Grants:
     role: str = field(default="", compare=False)
 
 
-def node_grants(pose_topic: str | None = None, cmd_topic: str | None = None, *, delay_estimate: bool = True) -> Grants:
-    """The node's topics (:class:`delaytrack.ros.node.ControllerNode`):
+def node_grants(
+    pose_topic: str | None = None,
+    cmd_topic: str | None = None,
+    *,
+    delay_estimate: bool = True,
+    namespace: str = "/",
+    follow: str | None = None,
+    follow_pose_topic: str | None = None,
+) -> Grants:
+    """The node's topics (:class:`delaytrack.ros.node.ControllerNode`),
+    named as it names them in ``namespace`` (:mod:`delaytrack.ros.namespace`):
     it subscribes to the pose topic, the command topic (the watch for a
     second publisher) and :data:`~delaytrack.ros.topics.PATH_TOPIC`; it
     publishes the command topic,
@@ -99,29 +108,90 @@ def node_grants(pose_topic: str | None = None, cmd_topic: str | None = None, *, 
     :data:`~delaytrack.ros.topics.PREDICTED_POSE_TOPIC`, for its followers
     :data:`~delaytrack.ros.follow.COMMAND_TOPIC` and
     :data:`~delaytrack.ros.follow.INPUT_DELAY_TOPIC`, and, with a delay
-    window, :data:`~delaytrack.ros.live_delay.DELAY_ESTIMATE_TOPIC`.
-    Defaults: the node's default topics (:class:`~delaytrack.ros.node.NodeConfig`)."""
-    from delaytrack.ros.names import ros_topic_name
+    window, :data:`~delaytrack.ros.live_delay.DELAY_ESTIMATE_TOPIC`. A
+    follower (``follow``: the followed robot's namespace) also subscribes
+    to that robot's pose topic (``follow_pose_topic``, else the node's pose
+    topic, relative, in its namespace) and to its node's command and delay
+    topics. Defaults: the node's default topics
+    (:class:`~delaytrack.ros.node.NodeConfig`).
+
+    Raises
+    ------
+    KeystoreError
+        A namespace or topic name ROS 2 would refuse, or a follower whose
+        followed pose topic cannot be named (an absolute ``pose_topic``
+        without ``follow_pose_topic``).
+    """
+    from delaytrack.ros.follow import COMMAND_TOPIC, INPUT_DELAY_TOPIC, own_topic
+    from delaytrack.ros.namespace import check_namespace, expand_topic
     from delaytrack.ros.topics import PATH_TOPIC, PREDICTED_POSE_TOPIC, REFERENCE_PATH_TOPIC
 
-    pose = ros_topic_name(pose_topic or DEFAULT_POSE_TOPIC)
-    cmd = ros_topic_name(cmd_topic or DEFAULT_CMD_TOPIC)
-    publish = [cmd, REFERENCE_PATH_TOPIC, PREDICTED_POSE_TOPIC, "/delaytrack/command", "/delaytrack/input_delay"]
-    if delay_estimate:
-        publish.append(DELAY_ESTIMATE_TOPIC)
-    return Grants(tuple(publish), (pose, cmd, PATH_TOPIC), role="node")
+    try:
+        ns = check_namespace(namespace)
+        given = pose_topic or DEFAULT_POSE_TOPIC.lstrip("/")  # the node's own default is relative
+        pose = expand_topic(given, ns)
+        cmd = expand_topic(cmd_topic or DEFAULT_CMD_TOPIC.lstrip("/"), ns)
+        own = [REFERENCE_PATH_TOPIC, PREDICTED_POSE_TOPIC, COMMAND_TOPIC, INPUT_DELAY_TOPIC] + (
+            [DELAY_ESTIMATE_TOPIC] if delay_estimate else []
+        )
+        publish = [cmd, *(own_topic(t, ns) for t in own)]
+        subscribe = [pose, cmd, own_topic(PATH_TOPIC, ns)]
+        if follow is not None:
+            followed = check_namespace(follow, "--follow")
+            if follow_pose_topic is None and given.startswith(("/", "~")):
+                raise KeystoreError(f"--follow {follow}: the followed robot's pose topic cannot be put in its namespace from the absolute "
+                                    f"--pose-topic {given}; give --follow-pose-topic")  # fmt: skip
+            subscribe += [expand_topic(follow_pose_topic or given, followed), own_topic(COMMAND_TOPIC, followed)]
+            subscribe.append(own_topic(INPUT_DELAY_TOPIC, followed))
+    except ValueError as e:  # a NamespaceError or TopicNameError: the message names the rule
+        if isinstance(e, KeystoreError):
+            raise
+        raise KeystoreError(str(e)) from None
+    return Grants(tuple(publish), tuple(subscribe), role="node")
 
 
-def robot_grants(pose_topic: str | None = None, odom_topic: str | None = None, cmd_topic: str | None = None) -> Grants:
+def robot_grants(
+    pose_topic: str | None = None, odom_topic: str | None = None, cmd_topic: str | None = None, *, robots: Iterable[str] = ()
+) -> Grants:
     """The sim-robot's topics (:class:`delaytrack.ros.sim_robot.SimRobot`):
     it publishes the pose and odometry topics and subscribes to the command
-    topic. Defaults: its defaults (:class:`~delaytrack.ros.sim_robot.RobotConfig`)."""
-    from delaytrack.ros.names import ros_topic_name
+    topic. With ``robots`` (the namespaces of a fleet, ``sim-robot --robot``,
+    :mod:`delaytrack.ros.sim_fleet`), each robot's, its relative topics in
+    its namespace. Defaults: its defaults
+    (:class:`~delaytrack.ros.sim_robot.RobotConfig`).
 
-    pose = ros_topic_name(pose_topic or DEFAULT_POSE_TOPIC)
-    odom = ros_topic_name(odom_topic or DEFAULT_ODOM_TOPIC)
-    cmd = ros_topic_name(cmd_topic or DEFAULT_CMD_TOPIC)
-    return Grants((pose, odom), (cmd,), role="sim-robot")
+    Raises
+    ------
+    KeystoreError
+        A namespace or topic name ROS 2 would refuse, or an absolute topic
+        for a fleet (every robot would share it).
+    """
+    from delaytrack.ros.names import ros_topic_name
+    from delaytrack.ros.namespace import check_namespace, expand_topic
+
+    topics = (pose_topic or DEFAULT_POSE_TOPIC, odom_topic or DEFAULT_ODOM_TOPIC, cmd_topic or DEFAULT_CMD_TOPIC)
+    fleet = list(robots)
+    try:
+        if not fleet:
+            pose, odom, cmd = (ros_topic_name(t) for t in topics)
+            return Grants((pose, odom), (cmd,), role="sim-robot")
+        defaults = (DEFAULT_POSE_TOPIC, DEFAULT_ODOM_TOPIC, DEFAULT_CMD_TOPIC)
+        options = (pose_topic, odom_topic, cmd_topic)
+        given = [t if t is not None else d.lstrip("/") for t, d in zip(options, defaults, strict=True)]  # a fleet's defaults are relative
+        for t in given:
+            if t.startswith(("/", "~")):
+                raise KeystoreError(f"with --robot the topics must be relative (each robot's in its namespace), not {t}")
+        publish, subscribe = [], []
+        for name in fleet:
+            ns = check_namespace(name.split(",", 1)[0], "--robot")
+            pose, odom, cmd = (expand_topic(t, ns) for t in given)
+            publish += [pose, odom]
+            subscribe.append(cmd)
+    except ValueError as e:
+        if isinstance(e, KeystoreError):
+            raise
+        raise KeystoreError(str(e)) from None
+    return Grants(tuple(publish), tuple(subscribe), role="sim-robot")
 
 
 #: sros2's default policy (``policy/defaults/policy.xml``): everything allowed.
@@ -537,12 +607,21 @@ def grants_for(role: str, topics: Mapping[str, str | None] | None = None) -> Gra
     """The grants of a role: ``node``, ``sim-robot`` or ``everything``
     (sros2's default policy), with the topic names ``topics`` overrides
     (``pose``, ``cmd``, ``odom``; ``delay_estimate``: ``"off"`` leaves the
-    node's estimate topic out)."""
+    node's estimate topic out; a node's ``namespace``, ``follow`` and
+    ``follow_pose``; a fleet's ``robots``, its namespaces joined by ``;``)."""
     t = dict(topics or {})
     if role == "node":
-        return node_grants(t.get("pose"), t.get("cmd"), delay_estimate=t.get("delay_estimate") != "off")
+        return node_grants(
+            t.get("pose"),
+            t.get("cmd"),
+            delay_estimate=t.get("delay_estimate") != "off",
+            namespace=t.get("namespace") or "/",
+            follow=t.get("follow"),
+            follow_pose_topic=t.get("follow_pose"),
+        )
     if role == "sim-robot":
-        return robot_grants(t.get("pose"), t.get("odom"), t.get("cmd"))
+        robots = [r for r in (t.get("robots") or "").split(";") if r]
+        return robot_grants(t.get("pose"), t.get("odom"), t.get("cmd"), robots=robots)
     if role == "everything":
         return EVERYTHING
     raise KeystoreError(f"unknown role {role!r} (node, sim-robot, everything)")
@@ -588,6 +667,18 @@ def add_parser(sub: Any) -> None:
     enclave.add_argument("--cmd-topic", metavar="TOPIC", help="the command topic of --role node or sim-robot")
     enclave.add_argument("--odom-topic", metavar="TOPIC", help="the odometry topic of --role sim-robot")
     enclave.add_argument("--no-delay-estimate", action="store_true", help="--role node without the delay estimate topic")
+    enclave.add_argument(
+        "--namespace", metavar="NS", help="--role node: the node's --namespace (its relative and private topics go under it)"
+    )
+    enclave.add_argument("--follow", metavar="NAME", help="--role node: the node's --follow (it reads that robot's pose and commands)")
+    enclave.add_argument("--follow-pose-topic", metavar="TOPIC", help="--role node: the node's --follow-pose-topic")
+    enclave.add_argument(
+        "--robot",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="--role sim-robot: a robot of a fleet, as sim-robot --robot names it (NAME, or its NAME,DELAY,X,Y,THETA; repeatable)",
+    )
     enclave.add_argument("--publish", action="append", default=[], metavar="TOPIC", help="publish only these topics (repeatable)")
     enclave.add_argument("--subscribe", action="append", default=[], metavar="TOPIC", help="subscribe only these topics (repeatable)")
     enclave.add_argument("--domain", default=None, metavar="ID", help="the permissions' domain (default: ROS_DOMAIN_ID, else 0, as sros2)")
@@ -622,6 +713,7 @@ def run_command(args: Any) -> int:
         else:
             topics = {"pose": args.pose_topic, "cmd": args.cmd_topic, "odom": args.odom_topic}
             topics["delay_estimate"] = "off" if args.no_delay_estimate else None
+            topics.update(namespace=args.namespace, follow=args.follow, follow_pose=args.follow_pose_topic, robots=";".join(args.robot))
             grants = grants_for(args.role, topics)
     except TopicNameError as e:
         raise KeystoreError(str(e)) from None
