@@ -167,31 +167,24 @@ def robot_grants(
         for a fleet (every robot would share it).
     """
     from delaytrack.ros.names import ros_topic_name
-    from delaytrack.ros.namespace import check_namespace, expand_topic
+    from delaytrack.ros.namespace import check_namespace
+    from delaytrack.ros.sim_fleet import FleetRobot, robot_configs
+    from delaytrack.ros.sim_robot import RobotConfig
 
-    topics = (pose_topic or DEFAULT_POSE_TOPIC, odom_topic or DEFAULT_ODOM_TOPIC, cmd_topic or DEFAULT_CMD_TOPIC)
+    options = (pose_topic, odom_topic, cmd_topic)
+    defaults = (DEFAULT_POSE_TOPIC, DEFAULT_ODOM_TOPIC, DEFAULT_CMD_TOPIC)
     fleet = list(robots)
     try:
         if not fleet:
-            pose, odom, cmd = (ros_topic_name(t) for t in topics)
+            pose, odom, cmd = (ros_topic_name(t or d) for t, d in zip(options, defaults, strict=True))
             return Grants((pose, odom), (cmd,), role="sim-robot")
-        defaults = (DEFAULT_POSE_TOPIC, DEFAULT_ODOM_TOPIC, DEFAULT_CMD_TOPIC)
-        options = (pose_topic, odom_topic, cmd_topic)
-        given = [t if t is not None else d.lstrip("/") for t, d in zip(options, defaults, strict=True)]  # a fleet's defaults are relative
-        for t in given:
-            if t.startswith(("/", "~")):
-                raise KeystoreError(f"with --robot the topics must be relative (each robot's in its namespace), not {t}")
-        publish, subscribe = [], []
-        for name in fleet:
-            ns = check_namespace(name.split(",", 1)[0], "--robot")
-            pose, odom, cmd = (expand_topic(t, ns) for t in given)
-            publish += [pose, odom]
-            subscribe.append(cmd)
-    except ValueError as e:
-        if isinstance(e, KeystoreError):
-            raise
+        # The topics the fleet itself names (its defaults are relative).
+        pose, odom, cmd = (t if t is not None else d.lstrip("/") for t, d in zip(options, defaults, strict=True))
+        members = [FleetRobot(check_namespace(name.split(",", 1)[0], "--robot"), 0.0, (0.0, 0.0, 0.0)) for name in fleet]
+        configs = robot_configs(RobotConfig(), members, (pose, odom, cmd))
+    except ValueError as e:  # a NamespaceError, TopicNameError or FleetError: the message names the rule
         raise KeystoreError(str(e)) from None
-    return Grants(tuple(publish), tuple(subscribe), role="sim-robot")
+    return Grants(tuple(t for c in configs for t in (c.pose_topic, c.odom_topic)), tuple(c.cmd_topic for c in configs), role="sim-robot")
 
 
 #: sros2's default policy (``policy/defaults/policy.xml``): everything allowed.

@@ -9,7 +9,6 @@ window and the least spacing.
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ import numpy as np
 
 from delaytrack import ScenarioError, _core
 from delaytrack.platoon import Platoon
+from delaytrack.platoon_sweep import run_document
 
 #: The most platoons one map runs (a grid of 400 five-robot platoons of
 #: 60 s at 1 ms is 120 million steps: minutes on two cores).
@@ -67,11 +67,8 @@ class StringMap:
 
 
 def _cell_document(document: dict[str, Any], tau: float, h: float) -> dict[str, Any]:
-    doc = copy.deepcopy(document)
-    for f in doc.get("follower", []):
-        f["time_gap"] = tau
-        f.setdefault("delay", {})["input"] = h
-    return doc
+    """The platoon of cell (τ, h): every follower given the gap and the delay."""
+    return run_document(document, {"followers.time_gap": tau, "followers.delay.input": h})
 
 
 def string_map(platoon: Platoon, time_gaps: Sequence[float], delays: Sequence[float], window: float | None = None) -> StringMap:

@@ -353,12 +353,16 @@ impl<Pl: Plant, Pr: Predictor, R: Reference> ClosedLoop<'_, Pl, Pr, R> {
         let mut store = Store::new(q, delay.max(self.predictor.max_lag()) + 2, &r!(y)[p..]);
         // The steps at which the law's target ξd(t + h) jumps (a followed
         // robot's recorded inputs), where the command itself jumps.
-        let target_jumps = target_jump_steps(self.reference.input_jumps(), horizon, dt, grid.steps);
-        let lags = jump_schedule(self.predictor.derivative_jumps(), delay);
-        let jumps = jump_schedule_with(self.predictor.derivative_jumps(), delay, &target_jumps);
+        let Schedule { target_jumps, jumps, mut cubic } = Schedule::new(
+            self.predictor.derivative_jumps(),
+            delay,
+            self.predictor.max_lag(),
+            M::STEPWISE,
+            self.reference,
+            (horizon, dt, grid.steps),
+        );
         let mut next_jump = 0;
         let mut next_target_jump = 0;
-        let mut cubic = CubicSteps::new(&jumps, self.predictor.max_lag(), M::STEPWISE, &lags, self.reference, (horizon, dt, grid.steps));
 
         // The law's targets ξd(t + h) on the half-step grid, sampled a block
         // of `REF_BLOCK` steps at a time: `refs[2s]` for step `i0 + s`,
@@ -492,11 +496,12 @@ fn jump_schedule(mut jumps: Vec<usize>, delay: usize) -> Vec<usize> {
     jumps
 }
 
-/// [`jump_schedule`] with the command's jumps at the steps `target_jumps`
-/// too (where the law's target jumps): each reaches the delayed inputs at
-/// the same lags as the jump at t = 0, and the command itself at once.
-fn jump_schedule_with(lags: Vec<usize>, delay: usize, target_jumps: &[usize]) -> Vec<usize> {
-    let mut jumps = jump_schedule(lags, delay);
+/// The `schedule` of [`jump_schedule`] with the command's jumps at the
+/// steps `target_jumps` too (where the law's target jumps): each reaches the
+/// delayed inputs at the same lags as the jump at t = 0, and the command
+/// itself at once.
+fn jump_schedule_with(schedule: &[usize], target_jumps: &[usize]) -> Vec<usize> {
+    let mut jumps = schedule.to_vec();
     if target_jumps.len() > 1 {
         let reach: Vec<usize> = std::iter::once(0).chain(jumps.iter().copied().filter(|&k| k != usize::MAX)).collect();
         jumps.pop();
@@ -520,6 +525,39 @@ fn target_jump_steps(times: &[f64], horizon: f64, dt: f64, steps: usize) -> Vec<
     out.dedup();
     out.push(usize::MAX);
     out
+}
+
+/// What a loop on `reference` (sampled `horizon` s ahead, on the grid
+/// `(dt, steps)`) schedules once before its first step, each part
+/// computed once for both integrators.
+struct Schedule {
+    /// Where the law's target jumps ([`target_jump_steps`]).
+    target_jumps: Vec<usize>,
+    /// Where a delayed input jumps ([`jump_schedule_with`]).
+    jumps: Vec<usize>,
+    /// Which midpoints interpolate the command.
+    cubic: CubicSteps,
+}
+
+impl Schedule {
+    /// For the predictor's `derivative_jumps` and largest lag `max_lag`,
+    /// the plant's `delay` (steps); `stepwise`: a measurement held over
+    /// each step ([`Measurement::STEPWISE`]).
+    fn new<R: Reference + ?Sized>(
+        derivative_jumps: Vec<usize>,
+        delay: usize,
+        max_lag: usize,
+        stepwise: bool,
+        reference: &R,
+        (horizon, dt, steps): (f64, f64, usize),
+    ) -> Self {
+        let target_jumps = target_jump_steps(reference.input_jumps(), horizon, dt, steps);
+        let lags = jump_schedule(derivative_jumps, delay);
+        let jumps = jump_schedule_with(&lags, &target_jumps);
+        let target_kinks = reference.input_kinks().map(|times| target_jump_steps(times, horizon, dt, steps));
+        let cubic = CubicSteps::new(&jumps, max_lag, stepwise, &lags, &target_jumps, target_kinks.as_deref());
+        Self { target_jumps, jumps, cubic }
+    }
 }
 
 /// The law's targets ξd(t_k + h) of the last `ahead` steps: the observer's
@@ -618,18 +656,19 @@ impl CubicSteps {
 
     /// For `jumps` from [`jump_schedule_with`], the predictor's largest lag
     /// `max_lag` (steps), the loop's own lags `lags` from [`jump_schedule`]
-    /// (a sentinel last), and `reference` sampled `horizon` s ahead on the
-    /// grid `(dt, steps)`; `stepwise`: the law at every midpoint (a
-    /// measurement held over each step, [`Measurement::STEPWISE`]).
-    fn new<R: Reference + ?Sized>(
+    /// (a sentinel last), and the steps where the law's target jumps and
+    /// kinks (each from [`target_jump_steps`]; kinks None: anywhere);
+    /// `stepwise`: the law at every midpoint (a measurement held over each
+    /// step, [`Measurement::STEPWISE`]).
+    fn new(
         jumps: &[usize],
         max_lag: usize,
         stepwise: bool,
         lags: &[usize],
-        reference: &R,
-        (horizon, dt, steps): (f64, f64, usize),
+        target_jumps: &[usize],
+        target_kinks: Option<&[usize]>,
     ) -> Self {
-        let Some(target_kinks) = reference.input_kinks() else {
+        let Some(target_kinks) = target_kinks else {
             return Self::refusing(vec![0], true);
         };
         let mut refused = Self::own(jumps, max_lag);
@@ -640,11 +679,11 @@ impl CubicSteps {
                 refused.extend([c + l, c + l + 1, c + 2 * l, c + 2 * l + 1]);
             }
         };
-        for &c in target_jump_steps(reference.input_jumps(), horizon, dt, steps).iter().filter(|&&c| c != usize::MAX) {
+        for &c in target_jumps.iter().filter(|&&c| c != usize::MAX) {
             refused.extend([c - 1, c, c + 1]);
             spread(c, &mut refused);
         }
-        for &c in target_jump_steps(target_kinks, horizon, dt, steps).iter().filter(|&&c| c != usize::MAX) {
+        for &c in target_kinks.iter().filter(|&&c| c != usize::MAX) {
             refused.extend([c, c + 1]);
             spread(c, &mut refused);
         }

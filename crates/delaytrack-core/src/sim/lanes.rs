@@ -38,9 +38,7 @@ use std::arch::x86_64::*;
 
 mod slope;
 
-use super::{
-    jump_schedule, jump_schedule_with, mid_command, target_jump_steps, CubicSteps, Grid, Observer, PastTargets, Sample, REF_BLOCK,
-};
+use super::{mid_command, Grid, Observer, PastTargets, Sample, Schedule, REF_BLOCK};
 use crate::control::TrackingLaw;
 use crate::error::SimError;
 use crate::model::{Command, Pose};
@@ -533,11 +531,9 @@ unsafe fn run_avx2<L: LastStageLaw, R: Reference, O: Observer>(
     let mut u: Ring<[Command; 3]> = Ring::new(span, [[0.0; 2]; 3]);
     // Where a lane's delayed input reaches the jump at t = 0, or a jump of
     // the command where the law's target jumps (a followed robot's inputs).
-    let target_jumps = target_jump_steps(reference.input_jumps(), horizon, dt, grid.steps);
+    let Schedule { target_jumps, jumps, mut cubic } =
+        Schedule::new(chain.derivative_jumps(), delay, chain.max_lag(), false, reference, (horizon, dt, grid.steps));
     let mut next_target_jump = 0;
-    let jumps = jump_schedule_with(chain.derivative_jumps(), delay, &target_jumps);
-    let lags = jump_schedule(chain.derivative_jumps(), delay);
-    let mut cubic = CubicSteps::new(&jumps, chain.max_lag(), false, &lags, reference, (horizon, dt, grid.steps));
 
     let mut refs = [RefPoint::default(); 2 * REF_BLOCK + 1];
     reference.sample(horizon, half_dt, &mut refs);
