@@ -9,7 +9,7 @@ run test after test on one worker, so that at most two such tests run at
 once and never two with a CPU-bound test beside them until a lane is done:
 they hold real-time bounds (ticks, stops, tracking errors). The lanes
 never share a DDS domain: lane 2 holds only modules whose every domain is
-test_ros.domain_for's (``LANE_2``), which draws those from 201..232
+dds_domains.domain_for's (``LANE_2``), which draws those from 201..232
 (``DELAYTRACK_TEST_DOMAINS``), a range no other test uses; lane 1 holds
 every other real-time module, whatever its domains (1..200 or fixed).
 
@@ -41,7 +41,7 @@ collect_ignore = [] if os.environ.get("DELAYTRACK_SECURE_TESTS") == "1" else ["t
 # A module whose source names one of these opens DDS participants (a
 # domain of its own, a participant, a robot's --domain): a real-time module.
 REALTIME = re.compile(r"domain_for|ROS_DOMAIN_ID|DomainParticipant|--domain")
-# Real-time modules whose every DDS domain is test_ros.domain_for's (none
+# Real-time modules whose every DDS domain is dds_domains.domain_for's (none
 # fixed, none from a copy of it): lane 2, balanced against lane 1 by their
 # durations (pytest --durations=0: about 300 s each on a 2-core machine).
 LANE_2 = frozenset(
@@ -89,7 +89,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item: pytest.Item) -> None:
-    # Before the test's fixtures: the domains test_ros.domain_for draws
+    # Before the test's fixtures: the domains dds_domains.domain_for draws
     # from, under pytest-xdist (a run without it has one test at a time).
     if item.path.name in LANE_2 and "PYTEST_XDIST_WORKER" in os.environ:
         os.environ["DELAYTRACK_TEST_DOMAINS"] = LANE_2_DOMAINS

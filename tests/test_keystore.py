@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from dds_domains import domain_for
+
 ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK = ROOT / "dds" / "loopback.xml"
 os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
@@ -31,11 +33,6 @@ from delaytrack.ros.security import SecurityError  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "turtlebot3.toml"
 SECURITY_VARS = (security.ENABLE, security.STRATEGY, security.KEYSTORE, security.ENCLAVE_OVERRIDE)
-
-
-def domain_for(test: str) -> int:
-    # A domain per test and per run, so parallel runs never hear each other.
-    return 1 + (hash((test, os.getpid())) % 200)
 
 
 @pytest.fixture(autouse=True)

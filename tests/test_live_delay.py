@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 import delaytrack
+from dds_domains import domain_for
 from delaytrack.ros.live_delay import (
     DelayMonitor,
     DelayWindow,
@@ -215,7 +216,7 @@ def test_the_node_adapts_to_a_network_delay_that_changes_mid_run(tmp_path: Path)
     scenario = tmp_path / "h016.toml"
     scenario.write_text(text)
     log = tmp_path / "adapt.mcap"
-    env = dict(os.environ, CYCLONEDDS_URI=f"file://{LOOPBACK}", ROS_DOMAIN_ID="92")
+    env = dict(os.environ, CYCLONEDDS_URI=f"file://{LOOPBACK}", ROS_DOMAIN_ID=str(domain_for("live-delay-adapt")))
     robot = subprocess.Popen(
         [*EXE, "sim-robot", "--initial-pose", "0.7,0.0,1.5707963267948966", "--network-delay", "0.03"]
         + ["--network-delay-change", "15,0.13", "--duration", "56"],

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from dds_domains import domain_for
 from delaytrack import live_view
 from delaytrack.live_view import LiveView, LiveViewError, check_address, parse_address
 
@@ -37,11 +38,6 @@ TOPICS = {
     "/values": "delaytrack.LiveValues",
     "/log": "foxglove.Log",
 }
-
-
-def domain_for(test: str) -> int:
-    # A domain per test and per run, as tests/test_ros.py::domain_for.
-    return 1 + (hash((test, os.getpid())) % 200)
 
 
 def env(domain: int) -> dict[str, str]:

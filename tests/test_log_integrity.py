@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK = ROOT / "dds" / "loopback.xml"
 os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
 
+from dds_domains import domain_for  # noqa: E402
 from delaytrack.logs import log as flightlog  # noqa: E402
 from delaytrack.logs.bag import read_bag  # noqa: E402
 from delaytrack.logs.log import FlightLog, FlightLogData, LogCut, LogError, LogFieldError, read_log  # noqa: E402
@@ -292,7 +293,7 @@ def env(domain: int) -> dict[str, str]:
 
 
 def test_sigkill_of_the_node_leaves_every_message_up_to_the_last_flush(tmp_path):
-    domain = 1 + (hash(("sigkill", os.getpid())) % 200)
+    domain = domain_for("sigkill")
     log = tmp_path / "killed.mcap"
     rate, flush_every = 50, 1.0
     robot = subprocess.Popen(

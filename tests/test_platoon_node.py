@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from dds_domains import domain_for
+
 ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK = ROOT / "dds" / "loopback.xml"
 os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
@@ -38,10 +40,6 @@ def env(domain: int) -> dict[str, str]:
     e["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
     e["ROS_DOMAIN_ID"] = str(domain)
     return e
-
-
-def domain_for(test: str) -> int:
-    return 1 + (hash((test, os.getpid())) % 200)
 
 
 def scenario(directory: Path, delay: float) -> Path:

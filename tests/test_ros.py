@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dds_domains import domain_for
+
 ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK = ROOT / "dds" / "loopback.xml"
 os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
@@ -44,14 +46,6 @@ def env(domain: int) -> dict[str, str]:
     e["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
     e["ROS_DOMAIN_ID"] = str(domain)
     return e
-
-
-def domain_for(test: str) -> int:
-    # A domain per test and per run, so parallel runs never hear each other:
-    # from 1..200, or from the range DELAYTRACK_TEST_DOMAINS names ("201-232"
-    # for the second real-time lane of pytest -n 2: tests/conftest.py).
-    lo, hi = (int(b) for b in os.environ.get("DELAYTRACK_TEST_DOMAINS", "1-200").split("-"))
-    return lo + (hash((test, os.getpid())) % (hi - lo + 1))
 
 
 def test_topic_names_are_mangled_as_ros2_does():

@@ -16,13 +16,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+from dds_domains import domain_for
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_twenty_seconds_under_a_foreign_flood(tmp_path):
     out = tmp_path / "soak.json"
     p = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "soak.py"), "--duration", "20", "--domain", "173", "--out", str(out)],
+        [sys.executable, str(ROOT / "bench" / "soak.py"), "--duration", "20", "--domain", str(domain_for("soak")), "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=180,
