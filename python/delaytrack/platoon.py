@@ -92,6 +92,12 @@ class Platoon:
     def __len__(self) -> int:
         return len(self.names)
 
+    @property
+    def sampled(self) -> bool:
+        """Whether its robots run sampled (``simulation.mode = "sampled"``,
+        every robot's): :mod:`delaytrack.platoon_sampled`."""
+        return bool(self.scenarios[0].mode == "sampled")
+
     def index(self, name: str) -> int:
         """The robot called ``name``'s position in :attr:`names`."""
         try:
@@ -186,11 +192,17 @@ class PlatoonResult:
     ``reference`` column is the robot's own reference (a follower's: the
     followed robot's path, τ later and offset); its ``scenario`` is the
     robot's (a follower's holds the leader's path as its ``[reference]``,
-    which it does not follow).
+    which it does not follow). A sampled platoon's rows are its control
+    ticks (:mod:`delaytrack.platoon_sampled`).
     """
 
     platoon: Platoon
     runs: Mapping[str, SimulationResult]
+    #: A sampled platoon's (else None): each follower's reference as it
+    #: built it from what it received, at each tick, (N, 3) m, m, rad.
+    deployed: Mapping[str, np.ndarray] | None = None
+    #: A sampled platoon's (else None): how many times each follower stopped.
+    stops: Mapping[str, int] | None = None
 
     @property
     def t(self) -> np.ndarray:
@@ -295,6 +307,12 @@ def simulate_platoon(platoon: Platoon | str | os.PathLike[str], record: Iterable
     for name in names or ():
         if not isinstance(name, str):
             raise TypeError(f"record: {name!r} is not a field's name (the fields: {', '.join(FIELDS)})")
+        if name not in FIELDS:
+            raise ValueError(f'record: "{name}" is not a field of a run (the fields: {", ".join(FIELDS)})')
+    if platoon.sampled:
+        from delaytrack.platoon_sampled import simulate_sampled_platoon
+
+        return simulate_sampled_platoon(platoon, names)
     tables = _core.simulate_platoon(platoon._core, names)
     runs = {
         robot: SimulationResult(scenario=s, data=out["table"], fields=out["fields"], stages=out["stages"])

@@ -117,12 +117,6 @@ impl Platoon {
     }
 
     fn build(leader: ValidScenario, tables: &[Value]) -> Result<Self, ConfigError> {
-        if leader.scenario().deploy.mode != SimulationMode::Continuous && !tables.is_empty() {
-            return Err(ConfigError::new(
-                "simulation.mode",
-                "a platoon runs in the continuous loop (\"continuous\"); its deployed form is the node's (docs/platoon.md)",
-            ));
-        }
         // Names and links first, so that a follower may follow one listed
         // after it.
         let mut names = vec![LEADER.to_string()];
@@ -188,6 +182,12 @@ impl Platoon {
                 Some(Robot { name: p.name.clone(), scenario, link: Some(Link { follows: f, time_gap: p.time_gap, offset: p.offset }) });
         }
         Ok(Self { robots: robots.into_iter().map(|r| r.expect("every robot built")).collect(), order })
+    }
+
+    /// Whether its robots run sampled (`simulation.mode = "sampled"`, the
+    /// leader's and so every robot's).
+    pub fn is_sampled(&self) -> bool {
+        self.robots[0].scenario.scenario().deploy.mode == SimulationMode::Sampled
     }
 
     /// The robots: the leader, then the followers in the file's order.
@@ -258,6 +258,14 @@ impl Platoon {
     /// Runs every robot on the continuous loop and records `fields` of
     /// every step: one table per robot, in [`Platoon::robots`]' order.
     pub fn simulate(&self, fields: &[Field]) -> Result<Vec<Table>, SimError> {
+        if self.is_sampled() && self.robots.len() > 1 {
+            // Its followers build their references from what they receive
+            // (docs/platoon.md, "Sampled platoons"): delaytrack.platoon_sampled.
+            return Err(SimError::Config(ConfigError::new(
+                "simulation.mode",
+                "the continuous loop runs a \"continuous\" platoon; a \"sampled\" one runs its robots tick by tick (delaytrack.platoon_sampled)",
+            )));
+        }
         for robot in &self.robots {
             robot.scenario.feasibility().map_err(|e| SimError::Config(named(&robot.name, e)))?;
         }

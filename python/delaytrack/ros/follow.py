@@ -20,23 +20,11 @@ workspace, stamps, speed), and the commands f's node sent, stamped when sent
 (``/f/delaytrack/command``), with the delay from a command's stamp to its
 action (``/f/delaytrack/input_delay``). A pose is placed at its capture
 time (its receipt less its age, the node's monotonic clock). Every
-:data:`UPDATE` s a thread of its own builds f's path:
-
-- up to the newest pose, the poses themselves (one every :data:`SAMPLE_STEP` s);
-- beyond it, f's motion dead-reckoned from the newest pose with the inputs
-  f has applied (a command sent at s acts from s + h_f until the next one
-  does), as far as they are known: to the newest command's stamp + h_f;
-- then :data:`HOLD` s more at the last input, so the spline has no end
-  inside the window the tick reads (never used as known).
-
-Each point is offset by d across f's heading and shifted by τ onto the
-follower's reference clock, and the points go to the core as a timed-samples
-reference (``kind = "samples"``: a quintic spline in t; heading, vd and ωd
-from its derivatives, which equal θ_f and v_f − d·ω_f where v_f − d·ω_f > 0),
-prepared off the tick (:func:`delaytrack._core.prepare_reference`, the GIL
-released), its peaks checked against the robot's limits, and handed to the
-tracker at the tick (``Tracker.set_prepared_reference``, blended from
-t + h_i over :data:`BLEND` s, as a live path is).
+:data:`UPDATE` s a thread of its own builds f's path and the follower's
+reference from them (:class:`delaytrack.followed_motion.FollowedMotion`,
+shared with the sampled platoon), prepared off the tick (the GIL released),
+and hands it to the tracker at the tick (``Tracker.set_prepared_reference``,
+blended from t + h_i over :data:`BLEND` s, as a live path is).
 
 What the poses' age adds to the gap rule: nothing, while f's commands
 arrive. f's motion at t + h_i − τ ≤ t is known from the poses up to the
@@ -58,7 +46,6 @@ the log), resuming as the node does after its own:
 
 from __future__ import annotations
 
-import bisect
 import collections
 import math
 import threading
@@ -70,6 +57,7 @@ from typing import Any
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.types import float64
 
+from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, ReferenceRefused, handover, not_known
 from delaytrack.ros import msgs, raw_take
 from delaytrack.ros.namespace import check_namespace, expand_topic
 from delaytrack.ros.pose_gate import PoseGate
@@ -80,28 +68,8 @@ INPUT_DELAY_TOPIC = "/delaytrack/input_delay"
 #: The log's record of the reference the law acts on, ξd_i(t + h_i), each tick.
 FOLLOW_REFERENCE_TOPIC = "/delaytrack/follow_reference"
 
-#: The thread builds a reference this often, s.
-UPDATE = 0.1
 #: How often the thread takes what arrived, s.
 POLL = 0.02
-#: The blend from one reference to the next, s.
-BLEND = 0.2
-#: Spacing of the points of f's path, s.
-SAMPLE_STEP = 0.02
-#: The path starts this long before t − τ (the log's reference at t and a blend need it), s.
-HISTORY = 1.5
-#: Beyond the known motion, the last input held this long (not known), s.
-HOLD = 0.5
-#: A reference's peaks are checked over this span from t + h, s: the
-#: longest it is used before the next one takes over, with room.
-USED = 1.0
-#: Below this speed along its heading f counts as standing still, m/s.
-REST = 1e-3
-#: While f stands still its path creeps forward along its heading at this
-#: speed, m/s, so that the spline's tangent, the reference's heading, is
-#: f's heading (a path that does not move has none); the creep is taken
-#: back at half f's speed once it moves (:func:`creep`).
-CREEP = 1e-4
 #: The longest time gap, s (the poses kept grow with it).
 MAX_TIME_GAP = 60.0
 #: The largest |offset|, m.
@@ -110,8 +78,6 @@ MAX_OFFSET = 10.0
 MAX_DELAY = 10.0
 #: A command of a larger |ω| is refused, rad/s.
 MAX_TURN_RATE = 100.0
-#: Commands kept (the newest), at most.
-MAX_COMMANDS = 4096
 
 
 class FollowError(ValueError):
@@ -246,19 +212,6 @@ class CommandEcho:
             self.delay_writer.write(Float64(data=seconds))
 
 
-@dataclass(frozen=True)
-class FollowReference:
-    """A reference built from f's motion, ready for the tick: the prepared
-    spline, and how far f's motion is known (reference clock, f's time, s:
-    the follower's reference at ``known + τ``)."""
-
-    reference: Any  # delaytrack._core.PreparedReference
-    known: float
-    first: float  # f's motion known from here (s, reference clock, f's time; -inf: it stood still before)
-    points: int
-    dead_reckoned: float  # s of f's motion dead-reckoned beyond its newest pose
-
-
 @dataclass
 class FollowStats:
     poses: int = 0
@@ -268,62 +221,6 @@ class FollowStats:
     references: int = 0
     references_refused: int = 0
     refused: collections.Counter[str] = field(default_factory=collections.Counter)
-
-
-def creep(c: float, previous: tuple[float, float, float, float], pose: tuple[float, float, float, float]) -> float:
-    """The creep (m) at ``pose`` = (s, x, y, θ) after ``previous``, given
-    ``c`` at it: grown by :data:`CREEP` × dt while f moves slower than
-    :data:`REST` along its heading, taken back at half its speed (never
-    below 0) while it moves."""
-    dt = pose[0] - previous[0]
-    if dt <= 0:
-        return c
-    along = ((pose[1] - previous[1]) * math.cos(pose[3]) + (pose[2] - previous[2]) * math.sin(pose[3])) / dt
-    if abs(along) < REST:
-        return c + CREEP * dt
-    return max(0.0, c - 0.5 * abs(along) * dt)
-
-
-def _crept(c: float, pose: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-    s, x, y, th = pose
-    return s, x + c * math.cos(th), y + c * math.sin(th), th
-
-
-def _arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
-    """The unicycle (1) moved ``dt`` s at constant (v, ω): an arc."""
-    if abs(w) > 1e-12:
-        return x + v / w * (math.sin(th + w * dt) - math.sin(th)), y - v / w * (math.cos(th + w * dt) - math.cos(th)), th + w * dt
-    return x + v * dt * math.cos(th), y + v * dt * math.sin(th), th
-
-
-def dead_reckon(
-    start: tuple[float, float, float, float], commands: list[tuple[float, float, float]], delay: float, until: float, step: float
-) -> list[tuple[float, float, float, float]]:
-    """f's poses (s, x, y, θ) every ``step`` s after ``start`` = (s0, x, y, θ)
-    up to ``until`` (s, inclusive), moved by the inputs applied: command
-    (sent, v, ω) acts from ``sent + delay`` until the next one does; the
-    input at s0 must be known (a command acting by then)."""
-    switches = [(sent + delay, v, w) for sent, v, w in commands]
-    times = [a for a, _, _ in switches]
-    k = bisect.bisect_right(times, start[0]) - 1
-    if k < 0:
-        return []
-    s, x, y, th = start
-    out = []
-    v, w = switches[k][1], switches[k][2]
-    target = s
-    while target + step <= until + 1e-12:
-        target += step
-        while k + 1 < len(switches) and switches[k + 1][0] <= target:
-            a = switches[k + 1][0]
-            x, y, th = _arc(x, y, th, v, w, a - s)
-            s = a
-            k += 1
-            v, w = switches[k][1], switches[k][2]
-        x, y, th = _arc(x, y, th, v, w, target - s)
-        s = target
-        out.append((s, x, y, th))
-    return out
 
 
 class Follower:
@@ -373,13 +270,9 @@ class Follower:
         delay_topic = Topic(participant, dds_topic_name(config.delay_topic), Float64)
         self._delay_reader = DataReader(participant, delay_topic, qos=qos(PATH_QOS, Float64))
         self._lock = threading.Lock()
-        # The thread's own: f's accepted poses (capture on the monotonic clock, x, y, θ) and commands (sent, v, ω).
-        self._poses: collections.deque[tuple[float, float, float, float]] = collections.deque()
-        self._creep: collections.deque[float] = collections.deque()  # the creep at each pose, m
-        #: Whether f stood still at its first two poses (then it is known to have stood there before).
-        self._at_rest_first = False
-        self._first: float | None = None  # the first pose's capture, monotonic s
-        self._commands: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=MAX_COMMANDS)
+        # The thread's own: f's accepted poses (capture on the monotonic
+        # clock), commands (sent) and delay.
+        self.motion = FollowedMotion(config.time_gap, config.offset)
         self._command_source: int | None = None
         self._delay_source: int | None = None
         # Shared with the tick (under the lock).
@@ -387,13 +280,17 @@ class Follower:
         self._events: list[str] = []
         self._newest: float | None = None  # the newest accepted pose's capture (its stamp), monotonic clock
         self._refused: str | None = None  # the newest pose sample's refusal, until one is accepted
-        self.delay: float | None = None  # h_f, s
         #: The reference handed to the tracker, and whether one was.
         self.current: FollowReference | None = None
         self._last_refusal = ""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="delaytrack-follower", daemon=True)
         self._thread.start()
+
+    @property
+    def delay(self) -> float | None:
+        """h_f, s: the delay from f's command's stamp to its action (None: not heard yet)."""
+        return self.motion.delay
 
     @property
     def readers(self) -> list[Any]:
@@ -421,10 +318,7 @@ class Follower:
             warn(message)
         name = self.config.namespace
         if ready is not None:
-            if self.current is None:
-                hand_over(ready.reference, -1e9, 1e-3)
-            else:
-                hand_over(ready.reference, t + h, BLEND)
+            hand_over(ready.reference, *handover(self.current, t, h))
             self.current = ready
         if last is None:
             return f"following {name}: no pose of it yet on {self.config.pose_topic}"
@@ -432,14 +326,10 @@ class Follower:
             return f"followed robot {name}: {refused}"
         if arrival - last > self.pose_timeout:
             return f"followed robot {name}: no pose for {self.pose_timeout:g} s (its newest is {arrival - last:.3f} s old)"
-        if self.current is None:
-            return f"following {name}: no reference built yet"
-        need = t + h - self.config.time_gap
-        if need < self.current.first:
-            return f"followed robot {name}: its motion at t + h - τ is not known (before its first pose, which found it moving)"
-        if need > self.current.known + 1e-9:
-            return f"followed robot {name}: its motion at t + h - τ is not known (known to {self.current.known:.3f} s, needed {need:.3f} s)"
-        return None
+        why = not_known(self.current, t, h, self.config.time_gap)
+        if why is None:
+            return None
+        return f"{'following' if self.current is None else 'followed robot'} {name}: {why}"
 
     def summary(self) -> str:
         """What the follower did, for the node's summary."""
@@ -498,14 +388,7 @@ class Follower:
             self._last_refusal = ""
             self.stats.poses += 1
             accepted = now - (wall - screened.stamp)  # its stamp on the monotonic clock
-            pose = (accepted, screened.x, screened.y, screened.theta)
-            if self._first is None:
-                self._first = accepted
-            elif len(self._poses) == 1 and self._poses[0][0] == self._first and accepted > self._first:
-                moved = math.hypot(pose[1] - self._poses[0][1], pose[2] - self._poses[0][2]) / (accepted - self._first)
-                self._at_rest_first = moved < REST
-            self._creep.append(creep(self._creep[-1], self._poses[-1], pose) if self._poses else 0.0)
-            self._poses.append(pose)
+            self.motion.add_pose(accepted, screened.x, screened.y, screened.theta)
             with self._lock:
                 self._refused = None
         for message in self.gate.events:
@@ -515,11 +398,7 @@ class Follower:
             with self._lock:
                 self._newest = accepted
         self._take_commands(now, wall)
-        # Kept: from t − τ − HISTORY on (f's time), at least the newest two.
-        horizon = now - self.config.time_gap - HISTORY - 1.0
-        while len(self._poses) > 2 and self._poses[0][0] < horizon:
-            self._poses.popleft()
-            self._creep.popleft()
+        self.motion.forget_before(now)
 
     def _take_commands(self, now: float, wall: float) -> None:
         for data, info in raw_take.take_raw(self._delay_reader, 4):
@@ -535,9 +414,9 @@ class Follower:
                 self._say(f"followed robot {self.config.namespace}: input delay {value!r} s refused (a number in [0, {MAX_DELAY:g}] s)")
                 continue
             self._delay_source = source
-            if value != self.delay:
+            if value != self.motion.delay:
                 self._say(f"followed robot {self.config.namespace}: its commands act {value:.3f} s after their stamps")
-            self.delay = value
+            self.motion.delay = value
         for data, info in raw_take.take_raw(self._command_reader, 256):
             source = info.publication_handle & ((1 << 64) - 1)
             if self._command_source is not None and source != self._command_source:
@@ -550,7 +429,7 @@ class Follower:
                 self.stats.undecodable += 1
                 continue
             sent = now - (wall - stamp)  # its stamp on the monotonic clock
-            last = self._commands[-1][0] if self._commands else -math.inf
+            last = self.motion.last_command_sent()
             if not (
                 all(math.isfinite(c) for c in (stamp, v, w))
                 and abs(v) <= self.gate.max_pose_speed
@@ -562,102 +441,21 @@ class Follower:
                 continue
             self._command_source = source
             self.stats.commands += 1
-            self._commands.append((sent, v, w))
-
-    def _path(self, now: float) -> tuple[list[tuple[float, float, float, float]], float, float]:
-        """f's path (monotonic s, x, y, θ), how far it is known (s) and how
-        much of it is dead-reckoned (s)."""
-        points: list[tuple[float, float, float, float]] = []
-        for p, c in zip(self._poses, self._creep, strict=True):
-            if not points or p[0] - points[-1][0] >= SAMPLE_STEP - 1e-9:
-                points.append(_crept(c, p))
-        if self._at_rest_first:
-            # f stood still when its first pose came: it stood there before
-            # (as a platoon starts), creeping as the rest does.
-            s0, x0, y0, th0 = self._poses[0]
-            c0 = self._creep[0]
-            span = max(0.0, s0 - (now - self.config.time_gap - HISTORY - 1.0))
-            n = math.ceil(span / SAMPLE_STEP)
-            before = [_crept(c0 - CREEP * k * SAMPLE_STEP, (s0 - k * SAMPLE_STEP, x0, y0, th0)) for k in range(n, 0, -1)]
-            points = before + points
-        c, raw = self._creep[-1], self._poses[-1]
-        newest = _crept(c, raw)
-        if points[-1] != newest:
-            if newest[0] - points[-1][0] < 0.5 * SAMPLE_STEP and len(points) > 1:
-                points[-1] = newest
-            else:
-                points.append(newest)
-        known = newest[0]
-        dead = 0.0
-        commands = list(self._commands)
-        if self.delay is not None and commands:
-            until = commands[-1][0] + self.delay
-            tail = dead_reckon(raw, commands, self.delay, until, SAMPLE_STEP)
-            if tail:
-                known = until
-                dead = until - newest[0]
-                _, v, w = commands[-1]
-                tail += dead_reckon(tail[-1], [(tail[-1][0] - self.delay, v, w)], self.delay, tail[-1][0] + HOLD, SAMPLE_STEP)
-                previous = raw
-                for pose in tail:  # the creep goes on as it would over poses
-                    c = creep(c, previous, pose)
-                    previous = pose
-                    points.append(_crept(c, pose))
-        if known == newest[0] and len(points) > 1:
-            # No input known past the newest pose: its motion since the pose
-            # before, held (never known; a stop here would bend the spline).
-            (s0, x0, y0, th0), (s1, x1, y1, th1) = self._poses[-2], raw
-            dt = max(s1 - s0, 1e-6)
-            v = math.hypot(x1 - x0, y1 - y0) / dt
-            if math.cos(math.atan2(y1 - y0, x1 - x0) - th1) < 0:
-                v = -v
-            w = math.remainder(th1 - th0, math.tau) / dt
-            previous = raw
-            for pose in dead_reckon(raw, [(s1, v, w)], 0.0, s1 + HOLD, SAMPLE_STEP):
-                c = creep(c, previous, pose)
-                previous = pose
-                points.append(_crept(c, pose))
-        return points, known, dead
+            self.motion.add_command(sent, v, w)
 
     def _update(self, now: float) -> None:
         t0, h, scenario = self._context()
-        if t0 is None or len(self._poses) < 2:
+        if t0 is None or len(self.motion.poses) < 2:
             return
-        from delaytrack._core import prepare_reference
-        from delaytrack.scenario import ScenarioError
-
-        points, known, dead = self._path(now)
-        tau, d = self.config.time_gap, self.config.offset
-        t = [s - t0 + tau for s, _, _, _ in points]
-        x = [px - d * math.sin(th) for _, px, _, th in points]
-        y = [py + d * math.cos(th) for _, _, py, th in points]
         try:
-            prepared = prepare_reference(scenario, {"kind": "samples", "t": t, "x": x, "y": y})
-        except (ScenarioError, ValueError) as e:
+            ready = self.motion.build(now, t0, h, scenario, self.max_linear_speed, self.max_angular_speed)
+        except ReferenceRefused as e:
             self.stats.references_refused += 1
-            self._say(f"followed robot {self.config.namespace}: reference not built ({' '.join(str(e).split())[:200]})")
+            self._say(f"followed robot {self.config.namespace}: {e}")
             return
-        # The span the tick may read before the next reference (a spline's
-        # end, beyond it, bends as ends do).
-        start = now - t0 + h
-        end = min(known - t0 + tau, start + USED)
-        if end > start:
-            peak_v, v_at, peak_w, w_at = prepared.peaks(start, end, 0.005)
-            for what, peak, at, limit, unit in (
-                ("vd", peak_v, v_at, self.max_linear_speed, "m/s"),
-                ("|ωd|", peak_w, w_at, self.max_angular_speed, "rad/s"),
-            ):
-                if not peak <= limit:
-                    self.stats.references_refused += 1
-                    self._say(
-                        f"followed robot {self.config.namespace}: reference refused: its peak {what} = {peak:.4g} {unit} "
-                        f"at t = {at:.3f} s exceeds the robot's limit of {limit:g} {unit}"
-                    )
-                    return
         self.stats.references += 1
         with self._lock:
-            first = -math.inf if self._at_rest_first or self._first is None else self._first - t0
-            self._ready = FollowReference(prepared, known - t0, first, len(points), dead)
+            self._ready = ready
 
 
 def log_reference(log: Any, tracker: Any, t: float, h: float, wall0_ns: int, frame: str, now_ns: int) -> None:

@@ -1,0 +1,179 @@
+"""Sampled platoons (docs/platoon.md, "Sampled platoons"): every robot's
+discrete tracker at the control period, each follower on what it receives
+(delaytrack.platoon_sampled), and the follower's reference built as the
+node's is (delaytrack.followed_motion)."""
+
+from __future__ import annotations
+
+import copy
+import math
+import subprocess
+import sys
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import delaytrack
+from delaytrack import ScenarioError, _core
+from delaytrack.followed_motion import FollowedMotion, _arc, not_known
+from delaytrack.platoon import Platoon, simulate_platoon
+from delaytrack.platoon_sampled import RESUME_TICKS
+from delaytrack.simulate import FeasibilityWarning
+
+ROOT = Path(__file__).resolve().parent.parent
+EXE = [sys.executable, "-m", "delaytrack.cli"]
+COLUMN = ROOT / "scenarios" / "platoon-column.toml"
+
+
+def column(duration: float = 30.0, followers: int = 2) -> dict:
+    """The docs' column, its first ``followers`` followers, sampled at 100 Hz
+    with the Waffle Pi's speed limits (h̄ of every robot a whole number of
+    10 ms ticks)."""
+    doc = tomllib.loads(COLUMN.read_text())
+    doc["follower"] = doc["follower"][:followers]
+    doc["simulation"].update(mode="sampled", control_period=0.01, duration=duration)
+    doc["robot"].update(max_linear_speed=0.26, max_angular_speed=1.82)
+    return doc
+
+
+def run(doc: dict):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FeasibilityWarning)
+        return simulate_platoon(Platoon(doc))
+
+
+@pytest.fixture(scope="module")
+def clean_column():
+    return run(column())
+
+
+def test_the_resume_rule_is_the_nodes():
+    from delaytrack.ros.node import RESUME_TICKS as NODE_RESUME_TICKS
+
+    assert RESUME_TICKS == NODE_RESUME_TICKS
+
+
+def test_a_sampled_platoons_leader_is_its_own_sampled_run(clean_column):
+    # The core's sampled loop (RK4 sub-steps) against this one's exact arcs,
+    # for the same tracker: equal to rounding (measured 5e-13 m).
+    single = delaytrack.simulate(clean_column.platoon.scenarios[0])
+    lead = clean_column.runs["leader"]
+    assert lead.pose.shape == single.pose.shape == (3001, 3)
+    for field in ("pose", "command", "reference", "tracking_error", "prediction", "stage_states", "body"):
+        assert np.max(np.abs(getattr(lead, field) - getattr(single, field))) < 1e-9, field
+
+
+def test_each_follower_builds_its_reference_within_a_micrometre_of_the_exact_and_tracks_it(clean_column):
+    r = clean_column
+    after = r.t >= 10.0
+    for m in r.metrics():
+        deployed, exact = r.deployed[m.name], r.runs[m.name].reference
+        gap = np.hypot(deployed[after, 0] - exact[after, 0], deployed[after, 1] - exact[after, 1])
+        # From the poses and the commands, exact for the ideal plant but for
+        # the spline between its 20 ms points.
+        assert gap.max() < 1e-6, (m.name, gap.max())
+        assert m.rms_error < 5e-3, m  # measured 1.19 and 1.85 mm
+        assert m.min_spacing > 0.05, m  # measured 0.079 and 0.074 m
+        assert r.stops[m.name] == 1  # the start only: nothing of the robot ahead is known before it
+        # Stopped (zero) at the start, until the first reference and the resume rule.
+        assert np.all(r.runs[m.name].command[: RESUME_TICKS + 1] == 0.0)
+
+
+def test_pose_latency_and_losses_leave_the_reference_exact_and_the_run_repeatable():
+    doc = column(20.0)
+    doc["delay"]["jitter"] = 0.01
+    doc["plant"] = {"drop_rate": 0.1, "drop_seed": 4}
+    a, b = run(doc), run(doc)
+    for name in ("r1", "r2"):
+        assert np.array_equal(a.runs[name].data, b.runs[name].data)  # seeded
+        after = a.t >= 10.0
+        deployed, exact = a.deployed[name], a.runs[name].reference
+        assert np.max(np.hypot(deployed[after, 0] - exact[after, 0], deployed[after, 1] - exact[after, 1])) < 1e-6
+    other = copy.deepcopy(doc)
+    other["plant"]["drop_seed"] = 5
+    assert not np.array_equal(run(other).runs["r1"].data, a.runs["r1"].data)
+
+
+def test_a_follower_stops_while_the_robot_ahead_is_not_seen_and_tracks_when_it_is():
+    # The leader's poses mostly lost (95 %): its follower's newest pose of it
+    # is often older than the node's 0.2 s, and it stops each time.
+    doc = column(20.0, followers=1)
+    doc["plant"] = {"drop_rate": 0.95, "drop_seed": 1}
+    doc["follower"][0]["plant"] = {"drop_rate": 0.0}
+    r = run(doc)
+    assert r.stops["r1"] > 5
+    c = r.runs["r1"].command
+    stopped = np.mean((c[:, 0] == 0.0) & (c[:, 1] == 0.0))
+    assert 0.1 < stopped < 0.9, stopped  # measured 0.43
+
+
+def test_the_continuous_loop_refuses_a_sampled_platoon_by_the_key():
+    with pytest.raises(ScenarioError) as e:
+        _core.simulate_platoon(Platoon(column(5.0))._core, None)
+    assert e.value.key == "simulation.mode"
+
+
+@pytest.mark.parametrize(
+    ("change", "key"),
+    [
+        (lambda d: d["plant"].update(lag=0.05), "plant.lag"),
+        (lambda d: d["follower"][0].update(delay={"drift": 0.001}), 'follower "r1": delay.drift'),
+    ],
+)
+def test_what_the_sampled_platoon_does_not_model_is_refused_by_the_key(change, key):
+    doc = column(5.0)
+    doc.setdefault("plant", {})
+    change(doc)
+    with pytest.raises(ScenarioError) as e:
+        run(doc)
+    assert e.value.key == key
+
+
+def test_simulate_runs_a_sampled_platoon_file_and_writes_a_row_per_tick(tmp_path):
+    f = tmp_path / "column.toml"
+    text = COLUMN.read_text().replace("duration = 60.0", 'duration = 6.0\nmode = "sampled"\ncontrol_period = 0.01')
+    f.write_text(text)
+    p = subprocess.run([*EXE, "simulate", str(f), "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    header = (tmp_path / "o" / "trajectory.csv").read_text().split("\n", 1)[0].split(",")
+    data = np.loadtxt(tmp_path / "o" / "trajectory.csv", delimiter=",", skiprows=1)
+    assert data.shape == (601, len(header)) and "r4.x" in header
+    assert sum("follows" in line for line in p.stdout.splitlines()) == 4, p.stdout
+
+
+def test_the_followed_motion_dead_reckons_the_inputs_and_filters_noisy_poses_to_a_tenth():
+    # A unicycle on exact arcs under its commands, each acting 0.12 s after
+    # it is sent; its poses with 1 mm of noise. The filtered poses stay
+    # within 0.2 mm RMS of the truth after 10 s (measured 0.11 mm).
+    motion = FollowedMotion(time_gap=3.0, offset=0.0)
+    motion.delay = 0.12
+    rng = np.random.default_rng(1)
+    pose, sent, errors = (0.7, 0.0, math.pi / 2), [], []
+    for k in range(3000):
+        t = k * 0.01
+        motion.add_pose(t, pose[0] + 0.001 * rng.normal(), pose[1] + 0.001 * rng.normal(), pose[2])
+        errors.append(math.hypot(motion.poses[-1][1] - pose[0], motion.poses[-1][2] - pose[1]))
+        u = (0.1, 0.3 * math.sin(0.2 * t))
+        motion.add_command(t, *u)
+        sent.append(u)
+        v, w = sent[k - 12] if k >= 12 else (0.0, 0.0)
+        pose = _arc(*pose, v, w, 0.01)
+    assert math.sqrt(np.mean(np.square(errors[1000:]))) < 2e-4
+    # Beyond the newest pose, its motion from the commands: to the newest's
+    # time + h, exact (the truth is the pose that the commands still on
+    # their way will carry it to).
+    points, known, dead = motion.path(29.99)
+    assert known == pytest.approx(29.99 + 0.12) and dead == pytest.approx(0.12)
+    truth = pose
+    for k in range(3000, 3011):
+        v, w = sent[k - 12]
+        truth = _arc(*truth, v, w, 0.01)
+    at_known = min(points, key=lambda p: abs(p[0] - 30.11))
+    assert math.hypot(at_known[1] - truth[0], at_known[2] - truth[1]) < 1e-3
+
+
+def test_not_known_names_what_is_missing():
+    assert not_known(None, 1.0, 0.2, 3.0) == "no reference built yet"
