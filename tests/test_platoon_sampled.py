@@ -97,6 +97,26 @@ def test_pose_latency_and_losses_leave_the_reference_exact_and_the_run_repeatabl
     assert not np.array_equal(run(other).runs["r1"].data, a.runs["r1"].data)
 
 
+def test_motion_capture_noise_leaves_the_followers_within_a_few_millimetres():
+    # 1 mm and 5 mrad of noise, 10 ms of latency, 10 % of poses lost, on
+    # every robot. Each follower's poses of the robot ahead are filtered on
+    # its inputs and its start is judged over 0.1 s: measured 1.99 and 1.40 mm
+    # RMS over the last 10 s (1.19 and 1.85 mm clean); without the filter and
+    # with a start judged on two poses, 1.19 m and 0.27 m (references refused
+    # for their turn rates, a wait of τ at the start).
+    doc = column()
+    doc["noise"] = {"position": 0.001, "heading": 0.005, "seed": 3}
+    doc["delay"]["jitter"] = 0.01
+    doc["plant"] = {"drop_rate": 0.1, "drop_seed": 4}
+    r = run(doc)
+    after = r.t >= 10.0
+    for m in r.metrics():
+        assert m.rms_error < 5e-3, m
+        assert r.stops[m.name] == 1, r.stops
+        deployed, exact = r.deployed[m.name], r.runs[m.name].reference
+        assert np.max(np.hypot(deployed[after, 0] - exact[after, 0], deployed[after, 1] - exact[after, 1])) < 1e-3
+
+
 def test_a_follower_stops_while_the_robot_ahead_is_not_seen_and_tracks_when_it_is():
     # The leader's poses mostly lost (95 %): its follower's newest pose of it
     # is often older than the node's 0.2 s, and it stops each time.

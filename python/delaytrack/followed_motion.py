@@ -50,6 +50,15 @@ HOLD = 0.5
 USED = 1.0
 #: Below this speed along its heading f counts as standing still, m/s.
 REST = 1e-3
+#: f's first poses tell whether it stood still (a platoon's start) once
+#: they span this long, s: long enough to average motion capture's noise
+#: (:meth:`FollowedMotion._stood_still`), short beside a start's wait.
+REST_WINDOW = 0.1
+#: f stood still at the start if its poses' means over the first and the
+#: second half of REST_WINDOW are closer than this, m: some 5σ of 1 mm of
+#: noise averaged over five poses; a robot moving at 0.06 m/s or more is
+#: seen moving.
+REST_RADIUS = 3e-3
 #: While f stands still its path creeps forward along its heading at this
 #: speed, m/s, so that the spline's tangent, the reference's heading, is
 #: f's heading (a path that does not move has none); the creep is taken
@@ -57,13 +66,12 @@ REST = 1e-3
 CREEP = 1e-4
 #: Commands kept (the newest), at most.
 MAX_COMMANDS = 4096
-#: Time constant of the pose filter, s: while f's inputs are known, each
-#: pose moves its estimate dt/FILTER_TIME of the way from where f's inputs
-#: carried it (a complementary filter). Motion capture's noise (1 mm) at
-#: 100 Hz, interpolated raw, gives the spline accelerations of metres per
-#: second squared, and turn rates beyond any robot's; the inputs carry the
-#: motion, the poses only correct its drift.
-FILTER_TIME = 3.0
+#: Time scale of the pose filter, s (:meth:`FollowedMotion.add_pose`).
+#: Motion capture's noise (1 mm) at 100 Hz, interpolated raw, gives the
+#: spline accelerations of metres per second squared, and turn rates beyond
+#: any robot's: while f's inputs are known they carry the motion, and the
+#: poses only correct its drift, through a low-pass of their innovations.
+FILTER_TIME = 1.0
 
 Stamped = tuple[float, float, float, float]  # (s, x, y, θ): a pose at its time
 
@@ -150,11 +158,14 @@ class FollowedMotion:
         self.time_gap, self.offset = time_gap, offset
         self.poses: collections.deque[Stamped] = collections.deque()
         self._creep: collections.deque[float] = collections.deque()  # the creep at each pose, m
-        #: Whether f stood still at its first two poses (then it is known to have stood there before).
+        #: Whether f stood still over its first poses (then it is known to
+        #: have stood there before): decided once they span REST_WINDOW.
         self.at_rest_first = False
+        self._rest_decided = False
         self.first: float | None = None  # the first pose's capture, s
         self.commands: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=MAX_COMMANDS)
         self.delay: float | None = None
+        self._innovation = (0.0, 0.0, 0.0)  # the pose filter's low-passed innovation (m, m, rad)
 
     def add_pose(self, capture: float, x: float, y: float, theta: float) -> None:
         """An accepted pose of f, captured at ``capture`` (s), in order:
@@ -162,17 +173,29 @@ class FollowedMotion:
         since the pose before are known."""
         pose = (capture, x, y, theta)
         carried = self._carried(capture)
-        if carried is not None:
-            gain = min(1.0, (capture - self.poses[-1][0]) / FILTER_TIME)
+        if carried is None:
+            self._innovation = (0.0, 0.0, 0.0)
+        else:
+            # The estimate moves with the inputs (``carried``) and by
+            # l / T, l the innovation low-passed at 4 / T: a critically
+            # damped loop, its double pole at -2 / T, whose corrections
+            # are smooth (the spline's second derivative sees them).
+            dt = capture - self.poses[-1][0]
+            a, b = min(1.0, dt / FILTER_TIME), min(1.0, 4.0 * dt / FILTER_TIME)
             _, cx, cy, cth = carried
-            pose = (capture, cx + gain * (x - cx), cy + gain * (y - cy), cth + gain * math.remainder(theta - cth, math.tau))
+            innovation = (x - cx, y - cy, math.remainder(theta - cth, math.tau))
+            lx, ly, lth = (low + b * (new - low) for low, new in zip(self._innovation, innovation, strict=True))
+            self._innovation = (lx, ly, lth)
+            pose = (capture, cx + a * lx, cy + a * ly, cth + a * lth)
         if self.first is None:
             self.first = capture
-        elif len(self.poses) == 1 and self.poses[0][0] == self.first and capture > self.first:
-            moved = math.hypot(x - self.poses[0][1], y - self.poses[0][2]) / (capture - self.first)
-            self.at_rest_first = moved < REST
         self._creep.append(creep(self._creep[-1], self.poses[-1], pose) if self.poses else 0.0)
         self.poses.append(pose)
+        if not self._rest_decided and capture - self.first >= REST_WINDOW:
+            self._rest_decided = True
+            self.at_rest_first = self._stood_still()
+            if self.at_rest_first:
+                self._stand_at_mean()
 
     def _carried(self, until: float) -> Stamped | None:
         """The newest pose moved on to ``until`` (s) by the inputs f applied
@@ -192,6 +215,30 @@ class FollowedMotion:
         acting.reverse()
         moved = dead_reckon(self.poses[-1], acting, self.delay, until, until - s0)
         return moved[-1] if moved else None
+
+    def _stood_still(self) -> bool:
+        """Whether f stood still over its first :data:`REST_WINDOW` s: the
+        mean of its poses in the window's first half and that in its second
+        half less than :data:`REST_RADIUS` apart (or, with a pose or two,
+        the first and the last)."""
+        window = [p for p in self.poses if p[0] <= self.first + REST_WINDOW]  # type: ignore[operator]
+        half = [p for p in window if p[0] < self.first + 0.5 * REST_WINDOW]  # type: ignore[operator]
+        later = window[len(half) :]
+        if not half or not later:
+            half, later = window[:1], window[-1:]
+        ax, ay = sum(p[1] for p in half) / len(half), sum(p[2] for p in half) / len(half)
+        bx, by = sum(p[1] for p in later) / len(later), sum(p[2] for p in later) / len(later)
+        return math.hypot(bx - ax, by - ay) < REST_RADIUS
+
+    def _stand_at_mean(self) -> None:
+        """f stood still over its poses so far: each becomes their mean (its
+        noise averaged out), creeping as a standing robot's path does."""
+        n = len(self.poses)
+        x, y = sum(p[1] for p in self.poses) / n, sum(p[2] for p in self.poses) / n
+        th = math.atan2(sum(math.sin(p[3]) for p in self.poses), sum(math.cos(p[3]) for p in self.poses))
+        first = self.poses[0][0]
+        self.poses = collections.deque((p[0], x, y, th) for p in self.poses)
+        self._creep = collections.deque(CREEP * (p[0] - first) for p in self.poses)
 
     def last_command_sent(self) -> float:
         """When the newest command was sent, s (-inf: none yet)."""
