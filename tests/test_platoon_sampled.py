@@ -100,7 +100,7 @@ def test_pose_latency_and_losses_leave_the_reference_exact_and_the_run_repeatabl
 def test_motion_capture_noise_leaves_the_followers_within_a_few_millimetres():
     # 1 mm and 5 mrad of noise, 10 ms of latency, 10 % of poses lost, on
     # every robot. Each follower's poses of the robot ahead are filtered on
-    # its inputs and its start is judged over 0.1 s: measured 1.99 and 1.40 mm
+    # its inputs and its start is judged over 0.1 s: measured 2.04 and 1.64 mm
     # RMS over the last 10 s (1.19 and 1.85 mm clean); without the filter and
     # with a start judged on two poses, 1.19 m and 0.27 m (references refused
     # for their turn rates, a wait of τ at the start).

@@ -333,7 +333,10 @@ class FollowedMotion:
         x = [px - d * math.sin(th) for _, px, _, th in points]
         y = [py + d * math.cos(th) for _, _, py, th in points]
         try:
-            prepared = prepare_reference(scenario, {"kind": "samples", "t": t, "x": x, "y": y})
+            # f's headings with them: where f backs (or the parallel at d
+            # folds back) the reference backs too, as the exact one does.
+            theta = [th for _, _, _, th in points]
+            prepared = prepare_reference(scenario, {"kind": "samples", "t": t, "x": x, "y": y, "theta": theta})
         except (ScenarioError, ValueError) as e:
             raise ReferenceRefused(f"reference not built ({' '.join(str(e).split())[:200]})") from None
         # The span the tick may read before the next reference (a spline's

@@ -166,16 +166,21 @@ class Samples(_Reference):
     """``[reference]`` of kind ``"samples"``: the path through timed samples
     ``(t, x, y)`` (s, m, m; t increasing; arrays or lists), interpolated by
     a quintic spline in t; at rest on the first sample before it and on the
-    last after it."""
+    last after it. ``theta`` (rad, optional): a heading per sample; the
+    reference then moves along the path in the direction nearer them,
+    backing where the path runs against them (``vd < 0``), and takes them
+    where it is at rest."""
 
     t: tuple[float, ...] = ()
     x: tuple[float, ...] = ()
     y: tuple[float, ...] = ()
+    theta: tuple[float, ...] | None = None
     kind: str = "samples"
 
     def __post_init__(self) -> None:
-        for name in ("t", "x", "y"):
-            object.__setattr__(self, name, tuple(float(v) for v in np.ravel(np.asarray(getattr(self, name), dtype=float))))
+        for name in ("t", "x", "y", "theta"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, tuple(float(v) for v in np.ravel(np.asarray(getattr(self, name), dtype=float))))
 
 
 @dataclass(frozen=True)

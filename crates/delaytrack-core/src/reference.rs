@@ -609,7 +609,17 @@ impl ReferenceSpec {
         ((v.value, v.at), (w.value, w.at))
     }
 
-    /// The largest `vd` and `|ωd|` over `[t0, t1]`, sampled every `dt` s:
+    /// Whether it holds samples with headings (a follower's record of the
+    /// robot ahead), or is handed over to or from such.
+    pub fn headed(&self) -> bool {
+        match self {
+            Self::Samples(s) => s.has_headings(),
+            Self::Joined(j) => j.old.headed() || j.new.headed(),
+            _ => false,
+        }
+    }
+
+    /// The largest `|vd|` and `|ωd|` over `[t0, t1]`, sampled every `dt` s:
     /// each with the first time the path comes within rounding
     /// ([`PEAK_ROUNDING`]) of it, and whether it holds that value over the
     /// whole span (a circle's `vd`: "constant", no time of its own).
@@ -625,7 +635,7 @@ impl ReferenceSpec {
             self.sample(start, dt, &mut block[..len]);
             for (i, r) in block[..len].iter().enumerate() {
                 let t = start + i as f64 * dt;
-                v.add(r.v, t);
+                v.add(r.v.abs(), t); // a backing reference's too (samples with headings, a folding parallel)
                 w.add(r.omega.abs(), t);
             }
             k += len;

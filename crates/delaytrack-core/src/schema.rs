@@ -714,6 +714,17 @@ pub const KEYS: &[KeySpec] = &[
         doc: "the samples' y",
     },
     KeySpec {
+        key: "reference.theta",
+        kind: Kind::Series,
+        default: Default::Depends("none: the path's tangent"),
+        unit: "rad",
+        field: "",
+        sweep: false,
+        only: SAMPLES,
+        doc: "the samples' headings (optional): the reference moves along the path in the direction nearer them, backing where \
+              the path runs against them, and turning to them below 0.02 m/s",
+    },
+    KeySpec {
         key: "predictor.kind",
         kind: Kind::Choice(PREDICTOR_KINDS),
         default: Default::Text("subpredictor"),

@@ -45,7 +45,14 @@ impl Reference for Joined {
             self.new.at(t)
         } else {
             let j = self.jet(t);
-            RefPoint::from_jet([j[0], j[1], j[2], [0.0; 2]])
+            let p = RefPoint::from_jet([j[0], j[1], j[2], [0.0; 2]]);
+            if !(self.old.headed() || self.new.headed()) {
+                return p;
+            }
+            // Samples with headings in the blend: their headings blended too
+            // say the direction (a backing follower's reference backs on).
+            let (a, b) = (self.old.at(t).theta, self.new.at(t).theta);
+            super::samples::toward(p, a + self.weight(t).0 * crate::model::wrap_angle(b - a))
         }
     }
 

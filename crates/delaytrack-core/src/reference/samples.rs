@@ -11,6 +11,14 @@
 //! motion, which a robot would follow by spinning on the spot. Before the
 //! first sample the reference rests on the first point, after the last on
 //! the last.
+//!
+//! Samples may carry headings (`theta`, a follower's record of the robot
+//! ahead: docs/platoon.md, "In the node"). Then of the path's two
+//! directions the reference takes the one nearer the headings, linearly
+//! interpolated: where the path runs against them the robot backs along
+//! it (`θd` the tangent's turned by π, `vd < 0`, as the exact semantics of
+//! a platoon have it where the robot ahead reverses or a parallel path
+//! folds back), and below [`REST_SPEED`] the heading is theirs.
 
 use super::{RefPoint, Reference};
 use crate::error::ConfigError;
@@ -27,6 +35,10 @@ pub const MIN_FILE_ROWS: usize = 6;
 /// The speed below which a sampled path's turn rate is damped, m/s.
 pub const REST_SPEED: f64 = 1e-3;
 
+/// Below this speed a sampled path with headings turns from its tangent to
+/// its headings, by `(vd/HINT_SPEED)²`, m/s.
+pub const HINT_SPEED: f64 = 0.02;
+
 /// The largest CSV file [`Samples::from_csv`] reads, bytes (16 MB: some
 /// 500,000 rows). A larger file, or one that is not a regular file (a
 /// device, a pipe), is refused before it is read, and no more than this
@@ -40,6 +52,8 @@ pub struct Samples {
     /// First and last sample times, s.
     first: f64,
     last: f64,
+    /// The sample times (s) and headings there, unwrapped (rad), if given.
+    headings: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 /// The text of a regular file of at most [`MAX_CSV_BYTES`] bytes.
@@ -84,8 +98,81 @@ impl Samples {
         }
         let points: Vec<[f64; 2]> = x.iter().zip(y).map(|(&a, &b)| [a, b]).collect();
         let curve = PlanarSpline::open(t, &points).map_err(|e| ConfigError::new(key, e.to_string()))?;
-        Ok(Self { curve, first: t[0], last: t[t.len() - 1] })
+        Ok(Self { curve, first: t[0], last: t[t.len() - 1], headings: None })
     }
+
+    /// [`Samples::new`] with a heading (rad) at each sample: the reference
+    /// moves along the path in the direction nearer them (the module's
+    /// docs). Refusals name `key` (a length unlike `t`'s, a heading that
+    /// is not finite).
+    pub fn with_headings(key: &str, t: &[f64], x: &[f64], y: &[f64], theta: &[f64]) -> Result<Self, ConfigError> {
+        let mut s = Self::new(key, t, x, y)?;
+        if theta.len() != t.len() {
+            return Err(ConfigError::new(key, format!("t and theta must have one length, not {} and {}", t.len(), theta.len())));
+        }
+        let mut unwrapped = Vec::with_capacity(theta.len());
+        for (i, &th) in theta.iter().enumerate() {
+            if !th.is_finite() {
+                return Err(ConfigError::new(key, format!("sample {}: theta = {th} is not finite", i + 1)));
+            }
+            let next = match unwrapped.last() {
+                None => th,
+                Some(&prev) => prev + crate::model::wrap_angle(th - prev),
+            };
+            unwrapped.push(next);
+        }
+        s.headings = Some((t.to_vec(), unwrapped));
+        Ok(s)
+    }
+
+    /// The given headings linearly interpolated at `t` (inside the samples), rad.
+    fn heading_at(&self, t: f64) -> Option<f64> {
+        let (times, theta) = self.headings.as_ref()?;
+        let i = times.partition_point(|&s| s <= t).clamp(1, times.len() - 1);
+        let (t0, t1) = (times[i - 1], times[i]);
+        let a = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+        Some(theta[i - 1] + a * (theta[i] - theta[i - 1]))
+    }
+
+    /// Whether headings were given with the samples.
+    pub fn has_headings(&self) -> bool {
+        self.headings.is_some()
+    }
+
+    /// `p` turned to the direction of the given headings at `t` (the
+    /// module's docs); `p` itself without headings.
+    #[inline]
+    fn directed(&self, p: RefPoint, t: f64) -> RefPoint {
+        match self.heading_at(t) {
+            Some(hint) => toward(p, hint),
+            None => p,
+        }
+    }
+}
+
+/// The point `p` of a path (its heading the tangent's, `vd ≥ 0`) moving in
+/// the direction nearer the heading `hint` (rad): backing where the tangent
+/// points against it, and turned from the tangent to `hint` below
+/// [`HINT_SPEED`].
+#[inline]
+pub(crate) fn toward(p: RefPoint, hint: f64) -> RefPoint {
+    {
+        let backs = (p.theta - hint).cos() < 0.0;
+        let (theta, v) = if backs { (p.theta + std::f64::consts::PI, -p.v) } else { (p.theta, p.v) };
+        if p.v >= HINT_SPEED {
+            let (s, c) = if backs { (-p.sin_theta, -p.cos_theta) } else { (p.sin_theta, p.cos_theta) };
+            return RefPoint::with_heading(p.x, p.y, crate::model::wrap_angle(theta), c, s, v, p.omega);
+        }
+        // Slow: the tangent of samples about a stop or a start (a spline
+        // rings about a kink) turns for no motion; the headings hold.
+        let w = (p.v / HINT_SPEED) * (p.v / HINT_SPEED);
+        let heading = hint + w * crate::model::wrap_angle(theta - hint);
+        let (s, c) = heading.sin_cos();
+        RefPoint::with_heading(p.x, p.y, crate::model::wrap_angle(heading), c, s, v, w * p.omega)
+    }
+}
+
+impl Samples {
 
     /// The samples of a CSV file with columns `t, x, y` (s, m, m; further
     /// columns ignored; a first row that is not numbers is a header; blank
@@ -154,14 +241,14 @@ impl Samples {
         let j = self.curve.jet(inside, hint);
         if inside != t {
             // At rest on an end point, heading as the path there.
-            let p = RefPoint::from_jet(j);
+            let p = self.directed(RefPoint::from_jet(j), inside);
             return RefPoint::with_heading(j[0][0], j[0][1], p.theta, p.cos_theta, p.sin_theta, 0.0, 0.0);
         }
         let mut p = RefPoint::from_jet(j);
         if p.v < REST_SPEED {
             p.omega *= (p.v / REST_SPEED) * (p.v / REST_SPEED);
         }
-        p
+        self.directed(p, t)
     }
 }
 
@@ -170,6 +257,12 @@ impl Samples {
     /// clear of rest, [`Samples::at`] elsewhere.
     #[inline]
     fn sample_points(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
+        if self.headings.is_some() {
+            for (k, r) in out.iter_mut().enumerate() {
+                *r = self.at(t0 + k as f64 * dt);
+            }
+            return;
+        }
         let param = |k: usize| {
             let t = t0 + k as f64 * dt;
             (t >= self.first && t <= self.last).then_some((t, 1.0))
@@ -223,5 +316,59 @@ mod tests {
             assert!(e.contains("not a regular file"), "{e}");
         }
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A circle of radius 0.5 m at 0.2 rad/s, counterclockwise, sampled
+    /// every 20 ms for 20 s: `(t, x, y)` and its tangent's heading.
+    fn circle() -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let t: Vec<f64> = (0..=1000).map(|k| k as f64 * 0.02).collect();
+        let x = t.iter().map(|&s| 0.5 * (0.2 * s).cos()).collect();
+        let y = t.iter().map(|&s| 0.5 * (0.2 * s).sin()).collect();
+        let theta = t.iter().map(|&s| 0.2 * s + std::f64::consts::FRAC_PI_2).collect();
+        (t, x, y, theta)
+    }
+
+    #[test]
+    fn headings_along_the_path_change_nothing_and_against_it_make_the_robot_back() {
+        let (t, x, y, theta) = circle();
+        let plain = Samples::new("t", &t, &x, &y).unwrap();
+        let along = Samples::with_headings("theta", &t, &x, &y, &theta).unwrap();
+        // The robot facing backward as it goes (its heading the tangent's + π).
+        let back: Vec<f64> = theta.iter().map(|th| th + std::f64::consts::PI).collect();
+        let backing = Samples::with_headings("theta", &t, &x, &y, &back).unwrap();
+        for k in 50..950 {
+            let s = k as f64 * 0.0201;
+            let (p, a, b) = (plain.at(s), along.at(s), backing.at(s));
+            assert_eq!((a.x, a.y, a.theta, a.v, a.omega), (p.x, p.y, p.theta, p.v, p.omega));
+            // Exact to the spline's error: vd = ±r·ω, ωd = ω, θd = the robot's.
+            assert!((p.v - 0.1).abs() < 1e-6 && (b.v + 0.1).abs() < 1e-6, "{} {}", p.v, b.v);
+            assert!((b.omega - 0.2).abs() < 1e-5, "{}", b.omega);
+            assert!(crate::model::wrap_angle(b.theta - (0.2 * s + 1.5 * std::f64::consts::PI)).abs() < 1e-6);
+            assert!((b.cos_theta - b.theta.cos()).abs() < 1e-12 && (b.sin_theta - b.theta.sin()).abs() < 1e-12);
+            let mut block = [RefPoint::default(); 1];
+            backing.sample(s, 0.01, &mut block);
+            assert_eq!(block[0], b);
+        }
+    }
+
+    #[test]
+    fn below_the_hint_speed_the_headings_hold() {
+        // Standing at the origin with a wobble of a micrometre, facing 1 rad:
+        // the tangent turns every way, the heading is the given one.
+        let t: Vec<f64> = (0..=100).map(|k| k as f64 * 0.02).collect();
+        let x: Vec<f64> = t.iter().map(|&s| 1e-6 * (7.0 * s).sin()).collect();
+        let y: Vec<f64> = t.iter().map(|&s| 1e-6 * (5.0 * s).cos()).collect();
+        let theta = vec![1.0; t.len()];
+        let s = Samples::with_headings("theta", &t, &x, &y, &theta).unwrap();
+        for k in 0..200 {
+            let p = s.at(k as f64 * 0.01 + 0.003);
+            assert!((p.theta - 1.0).abs() < 1e-6 && p.omega.abs() < 1e-6, "{} {}", p.theta, p.omega);
+        }
+        let e = Samples::with_headings("theta", &t, &x, &y, &theta[1..]).unwrap_err().to_string();
+        assert!(e.starts_with("theta: t and theta must have one length"), "{e}");
+        let mut bad = theta.clone();
+        bad[3] = f64::NAN;
+        let e = Samples::with_headings("theta", &t, &x, &y, &bad).unwrap_err().to_string();
+        assert!(e.contains("sample 4: theta = NaN is not finite"), "{e}");
     }
 }

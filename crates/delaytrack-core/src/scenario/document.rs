@@ -200,7 +200,10 @@ fn reference_of(doc: &Document) -> Result<ReferenceSpec, ConfigError> {
         Some("samples") => {
             let series = |key: &str| doc.series(key).ok_or_else(|| ConfigError::new(key, "is missing"));
             let (t, x, y) = (series("reference.t")?, series("reference.x")?, series("reference.y")?);
-            ReferenceSpec::Samples(Arc::new(Samples::new("reference.t", &t, &x, &y)?))
+            ReferenceSpec::Samples(Arc::new(match doc.series("reference.theta") {
+                None => Samples::new("reference.t", &t, &x, &y)?,
+                Some(theta) => Samples::with_headings("reference.theta", &t, &x, &y, &theta)?,
+            }))
         }
         other => return Err(ConfigError::new("reference.kind", format!("unknown value {other:?}"))),
     })
