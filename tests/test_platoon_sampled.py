@@ -197,3 +197,25 @@ def test_the_followed_motion_dead_reckons_the_inputs_and_filters_noisy_poses_to_
 
 def test_not_known_names_what_is_missing():
     assert not_known(None, 1.0, 0.2, 3.0) == "no reference built yet"
+
+
+def test_a_sampled_wedge_backs_through_its_cusps_as_the_exact_one_does():
+    # The wedge's ±0.3 m parallels fold back on the lemniscate (its radius
+    # reaches 0.133 m): there the exact reference backs (vd < 0, θd = θ_f).
+    # The followers' references, built from the headings they receive, back
+    # too: their headings within 0.01 rad of the exact ones (measured 0.000;
+    # built from the points alone, they turned by π at each cusp).
+    doc = tomllib.loads((ROOT / "scenarios" / "platoon-wedge.toml").read_text())
+    doc["simulation"].update(duration=25.0, mode="sampled", control_period=0.01)
+    r = run(doc)
+    after = r.t >= 5.0
+    for name in ("left", "right", "back"):
+        deployed, exact = r.deployed[name], r.runs[name].reference
+        turn = np.abs(np.angle(np.exp(1j * (deployed[after, 2] - exact[after, 2]))))
+        assert turn.max() < 0.01, (name, turn.max())
+    # Somewhere in the run each parallel folds: the exact reference backs there.
+    e = r.runs["left"].reference
+    moving = np.hypot(np.diff(e[:, 0]), np.diff(e[:, 1])) / 0.01
+    heading = np.arctan2(np.diff(e[:, 1]), np.diff(e[:, 0]))
+    backing = (moving > 0.02) & (np.cos(heading - e[1:, 2]) < 0)
+    assert backing.any()
