@@ -219,3 +219,24 @@ def test_a_sampled_wedge_backs_through_its_cusps_as_the_exact_one_does():
     heading = np.arctan2(np.diff(e[:, 1]), np.diff(e[:, 0]))
     backing = (moving > 0.02) & (np.cos(heading - e[1:, 2]) < 0)
     assert backing.any()
+
+
+def test_a_sweep_and_a_map_of_a_sampled_platoon_run_it_tick_by_tick(tmp_path):
+    from delaytrack.platoon_map import string_map
+    from delaytrack.platoon_sweep import run_platoon_chunk
+
+    doc = column(8.0, followers=1)
+    chunk = run_platoon_chunk(doc, [{"followers.time_gap": 1.0}, {"followers.time_gap": 2.0}], None)
+    assert list(chunk["failure"]) == ["", ""]
+    # Each row is the sampled platoon's own summary: its metrics, recomputed.
+    for k, tau in enumerate((1.0, 2.0)):
+        d = copy.deepcopy(doc)
+        d["follower"][0]["time_gap"] = tau
+        m = run(d).metrics(4.0)[0]
+        assert chunk["r1.rms_error"][k] == pytest.approx(m.rms_error, rel=1e-12)
+        assert chunk["string_ratio"][k] == pytest.approx(m.string_ratio, rel=1e-12)
+        assert chunk["min_spacing"][k] == pytest.approx(m.min_spacing, rel=1e-12)
+    grid = string_map(Platoon(doc), [1.0, 2.0], [0.1, 0.2])
+    assert np.all(np.isfinite(grid.string_ratio)), grid.notes
+    # The cell of τ = 2 s and h = 0.2 s is the sweep's second run (r1's own delay is 0.2 s).
+    assert grid.string_ratio[1, 1] == pytest.approx(chunk["string_ratio"][1], rel=1e-12)

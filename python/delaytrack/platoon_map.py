@@ -2,7 +2,8 @@
 docs/platoon.md, "String stability"): the platoon run at every (τ, h) of a
 grid, every follower given the gap τ and the input delay h, its stages the
 least that meets Corollary 1 for h (unless it names its own), the runs side
-by side on the core's thread pool; per cell the largest string ratio
+by side on the core's thread pool (a sampled platoon's one after another,
+:func:`delaytrack.platoon_sweep.summarize_sampled`); per cell the largest string ratio
 ``‖e_i‖₂ / ‖e_f‖₂`` over the followers, the largest RMS error over the last
 window and the least spacing.
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 from delaytrack import ScenarioError, _core
 from delaytrack.platoon import Platoon
-from delaytrack.platoon_sweep import run_document
+from delaytrack.platoon_sweep import run_document, summarize_sampled
 
 #: The most platoons one map runs (a grid of 400 five-robot platoons of
 #: 60 s at 1 ms is 120 million steps: minutes on two cores).
@@ -100,12 +101,16 @@ def string_map(platoon: Platoon, time_gaps: Sequence[float], delays: Sequence[fl
                 notes[(i, j)] = f"refused: τ = {tau:g} s < h = {h:g} s"
                 continue
             try:
-                runs.append(Platoon(_cell_document(platoon.document, float(tau), float(h)))._core)
+                runs.append(Platoon(_cell_document(platoon.document, float(tau), float(h))))
             except ScenarioError as e:  # a follower's own stages that do not split h, say
                 notes[(i, j)] = f"refused: {e}"
                 continue
             cells.append((i, j))
-    for (i, j), result in zip(cells, _core.summarize_platoons(runs, window), strict=True):
+    if platoon.sampled:  # tick by tick in Python, one after another
+        results = [summarize_sampled(p.document, window) for p in runs]
+    else:
+        results = _core.summarize_platoons([p._core for p in runs], window)
+    for (i, j), result in zip(cells, results, strict=True):
         if isinstance(result, str):
             notes[(i, j)] = result
             continue

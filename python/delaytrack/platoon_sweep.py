@@ -21,6 +21,11 @@ A run's row holds, besides its parameters, the platoon's worst cell
 follower's ``NAME.string_ratio`` and ``NAME.min_spacing``), NaN where the
 run failed, and ``failure`` (empty, or why it failed: the closed loop
 diverged, naming the robot and when).
+
+A sampled platoon (``simulation.mode = "sampled"``) is run tick by tick in
+Python (:mod:`delaytrack.platoon_sampled`), the runs of a chunk one after
+another (on Dask, chunks side by side), and summarised as the core
+summarises a continuous one (:func:`summarize_sampled`).
 """
 
 from __future__ import annotations
@@ -130,8 +135,38 @@ def default_window(duration: float) -> float:
     return min(10.0, duration / 2)
 
 
+def summarize_sampled(document: dict[str, Any], window: float) -> list[dict[str, float]] | str:
+    """A sampled platoon run and summarised as the core summarises a
+    continuous one (:func:`delaytrack._core.summarize_platoons`): per robot,
+    ``rms_error`` over the last ``window`` s, ``error_norm``,
+    ``min_spacing`` and ``string_ratio`` (NaN for the leader's last two);
+    or the reason it failed."""
+    from delaytrack.platoon import Platoon
+    from delaytrack.platoon_sampled import simulate_sampled_platoon
+
+    try:
+        result = simulate_sampled_platoon(Platoon(document), ["t", "pose", "reference"])
+        metrics = {m.name: m for m in result.metrics(window)}
+    except ScenarioError as e:
+        return f"refused: {e}"
+    except _core.SimulationError as e:
+        return str(e)
+    t = result.t
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    out = []
+    for name, run in result.runs.items():
+        e = run.position_error()
+        row = {"rms_error": float(np.sqrt(np.mean(e[t >= t[-1] - window] ** 2))), "error_norm": float(np.sqrt(np.sum(e**2) * dt))}
+        m = metrics.get(name)
+        row["min_spacing"] = math.nan if m is None else m.min_spacing
+        row["string_ratio"] = math.nan if m is None else m.string_ratio
+        out.append(row)
+    return out
+
+
 def run_platoon_chunk(document: dict[str, Any], runs: list[dict[str, Any]], tail: float | None) -> dict[str, np.ndarray]:
-    """Runs one chunk of a platoon sweep on the core's thread pool, each run
+    """Runs one chunk of a platoon sweep on the core's thread pool (a
+    sampled platoon's runs in Python, :func:`summarize_sampled`), each run
     ``document`` with its values set, results in the chunk's order (the
     columns of :func:`metric_columns`), each run's RMS taken over its last
     ``tail`` s (None: :func:`default_window` of its duration).
@@ -151,8 +186,12 @@ def run_platoon_chunk(document: dict[str, Any], runs: list[dict[str, Any]], tail
             results[k] = f"refused: {e}"
             continue
         names = names or tuple(p.names)
-        window = default_window(float(p.documents()[0]["simulation"]["duration"])) if tail is None else tail
-        by_window.setdefault(window, []).append((k, p))
+        leader = p.documents()[0]["simulation"]
+        window = default_window(float(leader["duration"])) if tail is None else tail
+        if leader.get("mode") == "sampled":
+            results[k] = summarize_sampled(run_document(document, run), window)
+        else:
+            by_window.setdefault(window, []).append((k, p))
     for window, group in by_window.items():  # one window per call of the core's runner
         for (k, _), result in zip(group, _core.summarize_platoons([p for _, p in group], window), strict=True):
             results[k] = result
