@@ -240,3 +240,31 @@ def test_a_sweep_and_a_map_of_a_sampled_platoon_run_it_tick_by_tick(tmp_path):
     assert np.all(np.isfinite(grid.string_ratio)), grid.notes
     # The cell of τ = 2 s and h = 0.2 s is the sweep's second run (r1's own delay is 0.2 s).
     assert grid.string_ratio[1, 1] == pytest.approx(chunk["string_ratio"][1], rel=1e-12)
+
+
+@pytest.mark.parametrize(("theta", "problem"), [([0.0, 0.0, 0.0], "one length"), ([0.0, math.nan, 0.0, 0.0], "finite")])
+def test_sample_headings_that_do_not_fit_are_refused_by_the_key(theta, problem):
+    from delaytrack.scenario import Samples
+
+    doc = tomllib.loads((ROOT / "scenarios" / "paper.toml").read_text())
+    doc["simulation"]["duration"] = 2.0
+    with pytest.raises(ScenarioError) as e:
+        delaytrack.Scenario(doc, reference=Samples(t=[0, 1, 2, 3], x=[0, 0.1, 0.2, 0.3], y=[0, 0, 0, 0], theta=theta))
+    assert e.value.key == "reference.theta" and problem in str(e.value)
+
+
+def test_a_path_given_backward_with_its_headings_is_driven_backward():
+    # A robot facing +x that backs 0.3 m along x over 6 s: samples with its
+    # heading. Driven sampled, it backs (v < 0) and ends within a few mm.
+    from delaytrack.scenario import Samples
+
+    doc = tomllib.loads((ROOT / "scenarios" / "paper.toml").read_text())
+    doc["simulation"].update(duration=8.0, mode="sampled", control_period=0.01)
+    doc["predictor"]["initial"] = "measured"
+    t = np.linspace(0.0, 10.0, 501)
+    x = -0.05 * np.clip(t - 1.0, 0.0, 6.0)
+    s = delaytrack.Scenario(doc, initial_pose=(0.0, 0.0, 0.0), reference=Samples(t=t, x=x, y=0 * t, theta=0 * t))
+    r = delaytrack.simulate(s)
+    assert np.all(np.abs(r.reference[:, 2]) < 1e-9)  # facing +x throughout
+    assert r.command[(r.t > 2.0) & (r.t < 6.0), 0].max() < 0.0  # backing
+    assert abs(r.pose[-1, 0] - (-0.3)) < 5e-3 and abs(r.pose[-1, 2]) < 0.05, r.pose[-1]
