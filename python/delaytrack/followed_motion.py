@@ -21,10 +21,12 @@ Deployed, f's path is built from what is received (:meth:`FollowedMotion.path`):
   inside the window the tick reads (never used as known).
 
 Each point is offset by d across f's heading and shifted by τ onto the
-follower's reference clock, and the points go to the core as a timed-samples
-reference (``kind = "samples"``: a quintic spline in t; heading, vd and ωd
-from its derivatives, which equal θ_f and v_f − d·ω_f where v_f − d·ω_f > 0),
-its peaks checked against the robot's limits (:meth:`FollowedMotion.build`).
+follower's reference clock, and the points go to the core with f's headings
+as a timed-samples reference (``kind = "samples"`` with ``theta``: a quintic
+spline in t moving in the direction of the headings, so that its heading is
+θ_f and its vd is v_f − d·ω_f, negative where f backs or the parallel folds
+back), its peaks checked against the robot's limits
+(:meth:`FollowedMotion.build`).
 """
 
 from __future__ import annotations
@@ -66,6 +68,9 @@ REST_RADIUS = 3e-3
 CREEP = 1e-4
 #: Commands kept (the newest), at most.
 MAX_COMMANDS = 4096
+#: The pose filter's drift is held within these, m/s and rad/s.
+MAX_DRIFT_SPEED = 0.2
+MAX_DRIFT_TURN = 1.0
 #: Time scale of the pose filter, s (:meth:`FollowedMotion.add_pose`).
 #: Motion capture's noise (1 mm) at 100 Hz, interpolated raw, gives the
 #: spline accelerations of metres per second squared, and turn rates beyond
@@ -91,6 +96,10 @@ class FollowReference:
 
 class ReferenceRefused(ValueError):
     """A reference could not be built, or exceeds the robot's limits (the message says which)."""
+
+
+def _clamp(value: float, bound: float) -> float:
+    return max(-bound, min(bound, value))
 
 
 def creep(c: float, previous: Stamped, pose: Stamped) -> float:
@@ -165,7 +174,10 @@ class FollowedMotion:
         self.first: float | None = None  # the first pose's capture, s
         self.commands: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=MAX_COMMANDS)
         self.delay: float | None = None
-        self._innovation = (0.0, 0.0, 0.0)  # the pose filter's low-passed innovation (m, m, rad)
+        # The pose filter's low-passed innovation (m, m, rad) and its drift
+        # (m/s, m/s, rad/s: what f does beyond its inputs, a clamp or a slip).
+        self._innovation = (0.0, 0.0, 0.0)
+        self._drift = (0.0, 0.0, 0.0)
 
     def add_pose(self, capture: float, x: float, y: float, theta: float) -> None:
         """An accepted pose of f, captured at ``capture`` (s), in order:
@@ -174,19 +186,27 @@ class FollowedMotion:
         pose = (capture, x, y, theta)
         carried = self._carried(capture)
         if carried is None:
-            self._innovation = (0.0, 0.0, 0.0)
+            self._innovation = self._drift = (0.0, 0.0, 0.0)
         else:
-            # The estimate moves with the inputs (``carried``) and by
-            # l / T, l the innovation low-passed at 4 / T: a critically
-            # damped loop, its double pole at -2 / T, whose corrections
-            # are smooth (the spline's second derivative sees them).
+            # The estimate moves with the inputs (``carried``), its drift
+            # b, and by l / T, l the innovation low-passed at 3 / T, b its
+            # integral over 3 T²: a loop with its triple pole at -1 / T,
+            # whose corrections are smooth (the spline's second derivative
+            # sees them) and which follows a steady drift without a lag.
             dt = capture - self.poses[-1][0]
-            a, b = min(1.0, dt / FILTER_TIME), min(1.0, 4.0 * dt / FILTER_TIME)
+            gain, low_pass, drift = min(1.0, dt / FILTER_TIME), min(1.0, 3.0 * dt / FILTER_TIME), dt / (3.0 * FILTER_TIME**2)
             _, cx, cy, cth = carried
+            bx, by, bth = self._drift
+            cx, cy, cth = cx + bx * dt, cy + by * dt, cth + bth * dt
             innovation = (x - cx, y - cy, math.remainder(theta - cth, math.tau))
-            lx, ly, lth = (low + b * (new - low) for low, new in zip(self._innovation, innovation, strict=True))
+            lx, ly, lth = (low + low_pass * (new - low) for low, new in zip(self._innovation, innovation, strict=True))
             self._innovation = (lx, ly, lth)
-            pose = (capture, cx + a * lx, cy + a * ly, cth + a * lth)
+            self._drift = (
+                _clamp(bx + drift * lx, MAX_DRIFT_SPEED),
+                _clamp(by + drift * ly, MAX_DRIFT_SPEED),
+                _clamp(bth + drift * lth, MAX_DRIFT_TURN),
+            )
+            pose = (capture, cx + gain * lx, cy + gain * ly, cth + gain * lth)
         if self.first is None:
             self.first = capture
         self._creep.append(creep(self._creep[-1], self.poses[-1], pose) if self.poses else 0.0)
@@ -203,6 +223,8 @@ class FollowedMotion:
         command acting by then) or there is no pose yet."""
         if not self.poses or self.delay is None or not self.commands or until <= self.poses[-1][0]:
             return None
+        if until > self.commands[-1][0] + self.delay + 1e-9:
+            return None  # past the newest command's action: f's input then is not known
         s0 = self.poses[-1][0]
         # The commands acting over [s0, until]: the last sent by s0 − h_f, and any after it.
         acting: list[tuple[float, float, float]] = []
@@ -219,26 +241,35 @@ class FollowedMotion:
     def _stood_still(self) -> bool:
         """Whether f stood still over its first :data:`REST_WINDOW` s: the
         mean of its poses in the window's first half and that in its second
-        half less than :data:`REST_RADIUS` apart (or, with a pose or two,
-        the first and the last)."""
-        window = [p for p in self.poses if p[0] <= self.first + REST_WINDOW]  # type: ignore[operator]
+        half less than :data:`REST_RADIUS` apart. With fewer than two poses
+        in either half (poses lost, a slow stream) it is not known to have
+        stood still: it counts as moving."""
+        window = self._window()
         half = [p for p in window if p[0] < self.first + 0.5 * REST_WINDOW]  # type: ignore[operator]
         later = window[len(half) :]
-        if not half or not later:
-            half, later = window[:1], window[-1:]
+        if len(half) < 2 or len(later) < 2:
+            return False
         ax, ay = sum(p[1] for p in half) / len(half), sum(p[2] for p in half) / len(half)
         bx, by = sum(p[1] for p in later) / len(later), sum(p[2] for p in later) / len(later)
         return math.hypot(bx - ax, by - ay) < REST_RADIUS
 
     def _stand_at_mean(self) -> None:
-        """f stood still over its poses so far: each becomes their mean (its
-        noise averaged out), creeping as a standing robot's path does."""
-        n = len(self.poses)
-        x, y = sum(p[1] for p in self.poses) / n, sum(p[2] for p in self.poses) / n
-        th = math.atan2(sum(math.sin(p[3]) for p in self.poses), sum(math.cos(p[3]) for p in self.poses))
-        first = self.poses[0][0]
-        self.poses = collections.deque((p[0], x, y, th) for p in self.poses)
-        self._creep = collections.deque(CREEP * (p[0] - first) for p in self.poses)
+        """f stood still over its first :data:`REST_WINDOW` s: each of its
+        poses there becomes their mean (its noise averaged out), creeping as
+        a standing robot's path does."""
+        window = self._window()
+        n = len(window)
+        x, y = sum(p[1] for p in window) / n, sum(p[2] for p in window) / n
+        th = math.atan2(sum(math.sin(p[3]) for p in window), sum(math.cos(p[3]) for p in window))
+        first = window[0][0]
+        for i in range(n):
+            self.poses[i] = (window[i][0], x, y, th)
+            self._creep[i] = CREEP * (window[i][0] - first)
+
+    def _window(self) -> list[Stamped]:
+        """f's poses over its first :data:`REST_WINDOW` s."""
+        assert self.first is not None
+        return [p for p in self.poses if p[0] <= self.first + REST_WINDOW + 1e-9]
 
     def last_command_sent(self) -> float:
         """When the newest command was sent, s (-inf: none yet)."""

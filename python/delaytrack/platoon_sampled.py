@@ -65,9 +65,14 @@ NOISE, DROP, LATENCY = 1, 2, 3
 
 def check_sampled(robot: str, scenario: Scenario) -> None:
     """Refuses what the sampled platoon's plant does not model, by key
-    (``follower "NAME": KEY`` for a follower): a varying plant delay, a
-    wheel-speed drive and a first-order lag (the single sampled run's)."""
+    (``follower "NAME": KEY`` for a follower): a plant delay that is not a
+    whole number of control periods or varies, a wheel-speed drive and a
+    first-order lag (the single sampled run's)."""
     where = "" if robot == "leader" else f'follower "{robot}": '
+    ts = float(scenario.control_period)
+    if abs(scenario.plant_delay / ts - round(scenario.plant_delay / ts)) > 1e-9:
+        key = "delay.input" if scenario.actual_delay is None else "delay.actual"
+        raise scenario_error(f"{where}{key}", f"{scenario.plant_delay:g} s is not a whole number of control periods of {ts:g} s")
     if scenario.delay_change_at is not None:
         raise scenario_error(f"{where}delay.change_at", "a sampled platoon's plants apply a constant delay (a step is a single run's)")
     if scenario.delay_drift:
@@ -108,6 +113,8 @@ class _Robot:
     good: int = 0
     stops: int = 0
     fed: float = -math.inf  # the newest capture of the followed robot taken, s
+    taken: int = 0  # the followed robot's commands taken
+    next_build: float = 0.0  # when the next reference is built, s
     queue: deque[tuple[float, float]] = field(default_factory=deque)
     flight: list[tuple[float, tuple[float, float, float], float]] = field(default_factory=list)  # (stamp, pose, arrival)
     newest: tuple[float, tuple[float, float, float]] | None = None  # own newest arrived sample
@@ -184,7 +191,6 @@ def simulate_sampled_platoon(platoon: Platoon, record: Iterable[str] | None = No
     leader = platoon.scenarios[0]
     ts = float(leader.control_period)
     ticks = round(leader.duration / ts)
-    build_every = max(1, round(UPDATE / ts))
     robots: list[_Robot] = []
     for i, (robot, s, link) in enumerate(zip(platoon.names, platoon.scenarios, platoon.links, strict=True)):
         age = s.fixed_age() if s.timestamps == "fixed-age" else None
@@ -200,7 +206,7 @@ def simulate_sampled_platoon(platoon: Platoon, record: Iterable[str] | None = No
         t = k * ts
         for r in order:
             r.capture(t)
-            u = _follow(r, by_name, t, k % build_every == 0) if r.link is not None else None
+            u = _follow(r, by_name, t) if r.link is not None else None
             if u is None:
                 u = _track(r, t)
             r.sent.append((t, *u))
@@ -252,7 +258,7 @@ def _track(r: _Robot, t: float) -> tuple[float, float]:
     return r.tracker.update(t, pose, stamp)
 
 
-def _follow(r: _Robot, by_name: dict[str, _Robot], t: float, build: bool) -> tuple[float, float] | None:
+def _follow(r: _Robot, by_name: dict[str, _Robot], t: float) -> tuple[float, float] | None:
     """Step 2 and a follower's stops: zero while it must stop (None: track)."""
     assert r.motion is not None
     f = by_name[r.link.follows]
@@ -260,10 +266,15 @@ def _follow(r: _Robot, by_name: dict[str, _Robot], t: float, build: bool) -> tup
         if stamp > r.fed:  # in stamp order: an older one is refused
             r.motion.add_pose(stamp, *pose)
             r.fed = stamp
-    while len(r.motion.commands) < len(f.sent) and f.sent[len(r.motion.commands)][0] < t - 1e-12:
-        r.motion.add_command(*f.sent[len(r.motion.commands)])
+    while r.taken < len(f.sent) and f.sent[r.taken][0] < t - 1e-12:
+        r.motion.add_command(*f.sent[r.taken])
+        r.taken += 1
     r.motion.delay = f.scenario.plant_delay
+    r.motion.forget_before(t)
     h = r.scenario.delay
+    build = t >= r.next_build - 1e-9
+    if build:
+        r.next_build += UPDATE * max(1, math.floor((t - r.next_build) / UPDATE + 1e-9) + 1)
     if build and len(r.motion.poses) >= 2:
         try:
             ready = r.motion.build(t, 0.0, h, r.scenario, *r.limits)

@@ -146,6 +146,7 @@ def summarize_sampled(document: dict[str, Any], window: float) -> list[dict[str,
 
     try:
         result = simulate_sampled_platoon(Platoon(document), ["t", "pose", "reference"])
+        window = min(window, float(result.t[-1]))  # a window past the run's length: the whole run, as the core takes it
         metrics = {m.name: m for m in result.metrics(window)}
     except ScenarioError as e:
         return f"refused: {e}"

@@ -51,8 +51,10 @@ impl Reference for Joined {
             }
             // Samples with headings in the blend: their headings blended too
             // say the direction (a backing follower's reference backs on).
-            let (a, b) = (self.old.at(t).theta, self.new.at(t).theta);
-            super::samples::toward(p, a + self.weight(t).0 * crate::model::wrap_angle(b - a))
+            let (a, b) = (self.old.at(t), self.new.at(t));
+            let (w, dw, _) = self.weight(t);
+            let turn = crate::model::wrap_angle(b.theta - a.theta);
+            super::samples::toward(p, a.theta + w * turn, a.omega + w * (b.omega - a.omega) + dw * turn)
         }
     }
 

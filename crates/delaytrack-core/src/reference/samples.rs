@@ -125,13 +125,15 @@ impl Samples {
         Ok(s)
     }
 
-    /// The given headings linearly interpolated at `t` (inside the samples), rad.
-    fn heading_at(&self, t: f64) -> Option<f64> {
+    /// The given headings linearly interpolated at `t` (inside the samples):
+    /// the heading (rad) and its rate there (rad/s).
+    fn heading_at(&self, t: f64) -> Option<(f64, f64)> {
         let (times, theta) = self.headings.as_ref()?;
         let i = times.partition_point(|&s| s <= t).clamp(1, times.len() - 1);
         let (t0, t1) = (times[i - 1], times[i]);
         let a = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
-        Some(theta[i - 1] + a * (theta[i] - theta[i - 1]))
+        let rate = (theta[i] - theta[i - 1]) / (t1 - t0);
+        Some((theta[i - 1] + a * (theta[i] - theta[i - 1]), rate))
     }
 
     /// Whether headings were given with the samples.
@@ -144,18 +146,19 @@ impl Samples {
     #[inline]
     fn directed(&self, p: RefPoint, t: f64) -> RefPoint {
         match self.heading_at(t) {
-            Some(hint) => toward(p, hint),
+            Some((hint, rate)) => toward(p, hint, rate),
             None => p,
         }
     }
 }
 
 /// The point `p` of a path (its heading the tangent's, `vd ≥ 0`) moving in
-/// the direction nearer the heading `hint` (rad): backing where the tangent
-/// points against it, and turned from the tangent to `hint` below
-/// [`HINT_SPEED`].
+/// the direction nearer the heading `hint` (rad, turning at `rate` rad/s):
+/// backing where the tangent points against it, and turned from the
+/// tangent to `hint` below [`HINT_SPEED`] (`ωd` from the tangent's rate to
+/// `rate` alike: a robot turning on the spot keeps its turn rate).
 #[inline]
-pub(crate) fn toward(p: RefPoint, hint: f64) -> RefPoint {
+pub(crate) fn toward(p: RefPoint, hint: f64, rate: f64) -> RefPoint {
     {
         let backs = (p.theta - hint).cos() < 0.0;
         let (theta, v) = if backs { (p.theta + std::f64::consts::PI, -p.v) } else { (p.theta, p.v) };
@@ -168,7 +171,7 @@ pub(crate) fn toward(p: RefPoint, hint: f64) -> RefPoint {
         let w = (p.v / HINT_SPEED) * (p.v / HINT_SPEED);
         let heading = hint + w * crate::model::wrap_angle(theta - hint);
         let (s, c) = heading.sin_cos();
-        RefPoint::with_heading(p.x, p.y, crate::model::wrap_angle(heading), c, s, v, w * p.omega)
+        RefPoint::with_heading(p.x, p.y, crate::model::wrap_angle(heading), c, s, v, rate + w * (p.omega - rate))
     }
 }
 
@@ -363,6 +366,14 @@ mod tests {
         for k in 0..200 {
             let p = s.at(k as f64 * 0.01 + 0.003);
             assert!((p.theta - 1.0).abs() < 1e-6 && p.omega.abs() < 1e-6, "{} {}", p.theta, p.omega);
+        }
+        // Turning on the spot at 1 rad/s: the heading and its rate are the samples'.
+        let spin: Vec<f64> = t.iter().map(|&s| 1.0 + s).collect();
+        let s = Samples::with_headings("theta", &t, &x, &y, &spin).unwrap();
+        for k in 0..190 {
+            let u = k as f64 * 0.01 + 0.003;
+            let p = s.at(u);
+            assert!((p.theta - (1.0 + u)).abs() < 1e-6 && (p.omega - 1.0).abs() < 1e-6, "{} {}", p.theta, p.omega);
         }
         let e = Samples::with_headings("theta", &t, &x, &y, &theta[1..]).unwrap_err().to_string();
         assert!(e.starts_with("theta: t and theta must have one length"), "{e}");
