@@ -106,6 +106,7 @@ def string_map(platoon: Platoon, time_gaps: Sequence[float], delays: Sequence[fl
                 notes[(i, j)] = f"refused: {e}"
                 continue
             cells.append((i, j))
+    results: list[Any]
     if platoon.sampled:  # tick by tick in Python, one after another
         results = [summarize_sampled(p.document, window) for p in runs]
     else:

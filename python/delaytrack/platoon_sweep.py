@@ -156,8 +156,8 @@ def summarize_sampled(document: dict[str, Any], window: float) -> list[dict[str,
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
     out = []
     for name, run in result.runs.items():
-        e = run.position_error()
-        row = {"rms_error": float(np.sqrt(np.mean(e[t >= t[-1] - window] ** 2))), "error_norm": float(np.sqrt(np.sum(e**2) * dt))}
+        dist = run.position_error()
+        row = {"rms_error": float(np.sqrt(np.mean(dist[t >= t[-1] - window] ** 2))), "error_norm": float(np.sqrt(np.sum(dist**2) * dt))}
         m = metrics.get(name)
         row["min_spacing"] = math.nan if m is None else m.min_spacing
         row["string_ratio"] = math.nan if m is None else m.string_ratio

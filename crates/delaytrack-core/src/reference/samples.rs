@@ -176,7 +176,6 @@ pub(crate) fn toward(p: RefPoint, hint: f64, rate: f64) -> RefPoint {
 }
 
 impl Samples {
-
     /// The samples of a CSV file with columns `t, x, y` (s, m, m; further
     /// columns ignored; a first row that is not numbers is a header; blank
     /// lines and lines starting with `#` are skipped). Refusals name
