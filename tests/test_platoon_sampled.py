@@ -332,3 +332,13 @@ def test_a_sampled_sweeps_window_past_its_runs_end_is_the_whole_run():
 
     rows = summarize_sampled(column(4.0, followers=1), 100.0)
     assert isinstance(rows, list) and math.isfinite(rows[1]["rms_error"]), rows
+
+
+def test_a_sampled_platoon_of_64_robots_runs():
+    # The bound every platoon meets (the continuous one in test_platoon.py).
+    from test_platoon import BASE, follower
+
+    tables = "".join(follower(f"r{i}", "leader" if i == 0 else f"r{i - 1}", "0.5") for i in range(63))
+    text = BASE.replace("step = 0.001", "step = 0.01").replace("[simulation]", '[simulation]\nmode = "sampled"\ncontrol_period = 0.02')
+    r = run(tomllib.loads(text + tables))
+    assert len(r.runs) == 64 and all(run.pose.shape == (101, 3) for run in r.runs.values())
