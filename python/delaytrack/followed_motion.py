@@ -294,9 +294,10 @@ class FollowedMotion:
         for p, c in zip(self.poses, self._creep, strict=True):
             if not points or p[0] - points[-1][0] >= SAMPLE_STEP - 1e-9:
                 points.append(_crept(c, p))
-        if self.at_rest_first:
+        if self.at_rest_first and self.poses[0][0] == self.first:
             # f stood still when its first pose came: it stood there before
-            # (as a platoon starts), creeping as the rest does.
+            # (as a platoon starts), creeping as the rest does (while that
+            # pose is kept: later, the path starts where the poses do).
             s0, x0, y0, th0 = self.poses[0]
             c0 = self._creep[0]
             span = max(0.0, s0 - (now - self.time_gap - HISTORY - 1.0))
