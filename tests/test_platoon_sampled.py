@@ -18,7 +18,7 @@ import pytest
 
 import delaytrack
 from delaytrack import ScenarioError, _core
-from delaytrack.followed_motion import FollowedMotion, _arc, not_known
+from delaytrack.followed_motion import FollowedMotion, arc, not_known
 from delaytrack.platoon import Platoon, simulate_platoon
 from delaytrack.platoon_sampled import RESUME_TICKS
 from delaytrack.simulate import FeasibilityWarning
@@ -180,7 +180,7 @@ def test_the_followed_motion_dead_reckons_the_inputs_and_filters_noisy_poses_to_
         motion.add_command(t, *u)
         sent.append(u)
         v, w = sent[k - 12] if k >= 12 else (0.0, 0.0)
-        pose = _arc(*pose, v, w, 0.01)
+        pose = arc(*pose, v, w, 0.01)
     assert math.sqrt(np.mean(np.square(errors[1000:]))) < 2e-4
     # Beyond the newest pose, its motion from the commands: to the newest's
     # time + h, exact (the truth is the pose that the commands still on
@@ -190,7 +190,7 @@ def test_the_followed_motion_dead_reckons_the_inputs_and_filters_noisy_poses_to_
     truth = pose
     for k in range(3000, 3011):
         v, w = sent[k - 12]
-        truth = _arc(*truth, v, w, 0.01)
+        truth = arc(*truth, v, w, 0.01)
     at_known = min(points, key=lambda p: abs(p[0] - 30.11))
     assert math.hypot(at_known[1] - truth[0], at_known[2] - truth[1]) < 1e-3
 

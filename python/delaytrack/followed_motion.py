@@ -121,7 +121,7 @@ def _crept(c: float, pose: Stamped) -> Stamped:
     return s, x + c * math.cos(th), y + c * math.sin(th), th
 
 
-def _arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
+def arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
     """The unicycle (1) moved ``dt`` s at constant (v, ω): an arc."""
     if abs(w) > 1e-12:
         return x + v / w * (math.sin(th + w * dt) - math.sin(th)), y - v / w * (math.cos(th + w * dt) - math.cos(th)), th + w * dt
@@ -146,11 +146,11 @@ def dead_reckon(start: Stamped, commands: list[tuple[float, float, float]], dela
         target += step
         while k + 1 < len(switches) and switches[k + 1][0] <= target:
             a = switches[k + 1][0]
-            x, y, th = _arc(x, y, th, v, w, a - s)
+            x, y, th = arc(x, y, th, v, w, a - s)
             s = a
             k += 1
             v, w = switches[k][1], switches[k][2]
-        x, y, th = _arc(x, y, th, v, w, target - s)
+        x, y, th = arc(x, y, th, v, w, target - s)
         s = target
         out.append((s, x, y, th))
     return out

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from delaytrack import _core
-from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, ReferenceRefused, handover, not_known
+from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, ReferenceRefused, arc, handover, not_known
 from delaytrack.scenario import Scenario, scenario_error
 
 if TYPE_CHECKING:
@@ -87,14 +87,6 @@ def _bound(limit: float | None) -> float:
     return math.inf if limit is None else float(limit)
 
 
-def arc(pose: tuple[float, float, float], v: float, w: float, dt: float) -> tuple[float, float, float]:
-    """The unicycle (1) moved ``dt`` s from ``pose`` at constant (v, ω): an arc."""
-    x, y, th = pose
-    if abs(w) > 1e-12:
-        return x + v / w * (math.sin(th + w * dt) - math.sin(th)), y - v / w * (math.cos(th + w * dt) - math.cos(th)), th + w * dt
-    return x + v * dt * math.cos(th), y + v * dt * math.sin(th), th
-
-
 @dataclass
 class _Robot:
     """One robot's loop: its plant, sensor, tracker and what it sent."""
@@ -122,6 +114,7 @@ class _Robot:
     poses: list[tuple[float, float, float]] = field(default_factory=list)  # true, at each tick
     applied: list[tuple[float, float]] = field(default_factory=list)  # over each tick
     rows: dict[str, list[Any]] = field(default_factory=dict)
+    recorded: list[str] = field(default_factory=list)  # the fields kept, in FIELDS' order
 
     def __post_init__(self) -> None:
         self.queue.extend([(0.0, 0.0)] * self.lag)
@@ -201,6 +194,11 @@ def simulate_sampled_platoon(platoon: Platoon, record: Iterable[str] | None = No
             r.motion = FollowedMotion(link.time_gap, link.offset)
         robots.append(r)
     by_name = {r.name: r for r in robots}
+    for r in robots:
+        r.recorded = [n for n in FIELDS if n in names]
+        if r.motion is not None:
+            # What the followed robot's node says: its commands act its plant delay after they are sent.
+            r.motion.delay = by_name[r.link.follows].scenario.plant_delay
     order = _order(robots, by_name)
     for k in range(ticks + 1):
         t = k * ts
@@ -217,13 +215,15 @@ def simulate_sampled_platoon(platoon: Platoon, record: Iterable[str] | None = No
             held = r.queue.popleft()
             applied = r.scenario.received(*held) if r.firmware else held
             r.applied.append(applied)
-            r.pose = arc(r.pose, applied[0], applied[1], ts)
+            r.pose = arc(*r.pose, applied[0], applied[1], ts)
             if not all(math.isfinite(c) for c in r.pose):
-                raise _core.SimulationError(f"{r.name}: the state is not finite at t = {t + ts:g} s")
+                error = _core.SimulationError(f"{r.name}: the state is not finite at t = {t + ts:g} s")
+                error.time = t + ts
+                raise error
     runs = {}
-    times = np.arange(ticks + 1) * ts
-    ref = leader.reference_at(times)
-    robots[0].rows["reference"] = list(zip(ref.x, ref.y, ref.theta, strict=True))
+    if "reference" in names:
+        ref = leader.reference_at(np.arange(ticks + 1) * ts)
+        robots[0].rows["reference"] = list(zip(ref.x, ref.y, ref.theta, strict=True))
     for r in robots:
         cols = {n: np.asarray(r.rows[n], dtype=float).reshape(ticks + 1, -1) for n in FIELDS if n in names}
         data = np.hstack([cols[n] for n in FIELDS if n in cols]) if cols else np.empty((ticks + 1, 0))
@@ -269,7 +269,6 @@ def _follow(r: _Robot, by_name: dict[str, _Robot], t: float) -> tuple[float, flo
     while r.taken < len(f.sent) and f.sent[r.taken][0] < t - 1e-12:
         r.motion.add_command(*f.sent[r.taken])
         r.taken += 1
-    r.motion.delay = f.scenario.plant_delay
     r.motion.forget_before(t)
     h = r.scenario.delay
     build = t >= r.next_build - 1e-9
@@ -313,26 +312,42 @@ def _exact_pose(f: _Robot, s: float) -> tuple[float, float, float]:
     if j >= len(f.applied):
         return f.poses[j]
     v, w = f.applied[j]
-    return arc(f.poses[j], v, w, s - j * f.ts)
+    return arc(*f.poses[j], v, w, s - j * f.ts)
 
 
 def _record(r: _Robot, t: float, u: tuple[float, float], by_name: dict[str, _Robot]) -> None:
+    """The row of tick t: the recorded fields (only those), and a
+    follower's deployed reference."""
     r.poses.append(r.pose)
     x, y, th = r.pose
-    if r.link is None:
-        reference = (math.nan, math.nan, math.nan)  # the scenario's, all at once at the end
-    else:
-        fx, fy, fth = _exact_pose(by_name[r.link.follows], t - r.link.time_gap)
-        d = r.link.offset
-        reference = (fx - d * math.sin(fth), fy + d * math.cos(fth), fth)
-    c, s = math.cos(th), math.sin(th)
     rows = r.rows
-    rows["t"].append(t)
-    rows["pose"].append(r.pose)
-    rows["command"].append(u)
-    rows["reference"].append(reference)
-    rows["stage_states"].append(r.tracker.stage_states)
-    rows["tracking_error"].append(r.tracker.tracking_error(t, r.pose))
-    rows["body"].append((x * c + y * s, -x * s + y * c, th))
-    rows["prediction"].append(r.tracker.prediction)
-    rows["deployed"].append(r.tracker.reference(t))
+    for name in r.recorded:
+        if name == "t":
+            rows["t"].append(t)
+        elif name == "pose":
+            rows["pose"].append(r.pose)
+        elif name == "command":
+            rows["command"].append(u)
+        elif name == "reference":
+            rows["reference"].append(_exact_reference(r, t, by_name))
+        elif name == "stage_states":
+            rows["stage_states"].append(r.tracker.stage_states)
+        elif name == "tracking_error":
+            rows["tracking_error"].append(r.tracker.tracking_error(t, r.pose))
+        elif name == "body":
+            c, s = math.cos(th), math.sin(th)
+            rows["body"].append((x * c + y * s, -x * s + y * c, th))
+        elif name == "prediction":
+            rows["prediction"].append(r.tracker.prediction)
+    if r.link is not None:
+        rows["deployed"].append(r.tracker.reference(t))
+
+
+def _exact_reference(r: _Robot, t: float, by_name: dict[str, _Robot]) -> tuple[float, float, float]:
+    """A follower's exact reference at t, from the true motion of the robot
+    it follows (the leader's: NaN here, its scenario's all at once at the end)."""
+    if r.link is None:
+        return (math.nan, math.nan, math.nan)
+    fx, fy, fth = _exact_pose(by_name[r.link.follows], t - r.link.time_gap)
+    d = r.link.offset
+    return (fx - d * math.sin(fth), fy + d * math.cos(fth), fth)

@@ -143,14 +143,21 @@ fn rk4_is_fourth_order_on_a_platoon() {
     assert_fourth_order(&errors);
 }
 
+/// The `[[follower]]` table of f2, 0.3 s behind f1, its delay 0.1 s, with
+/// `extra` keys.
+fn follower_of_f1(extra: &str) -> String {
+    format!(
+        "[[follower]]\nname = \"f2\"\nfollows = \"f1\"\ntime_gap = 0.3\n{extra}\
+         delay.input = 0.1\npredictor.stages = 2\nrobot.initial_pose = [0.9, -0.3, 1.3]\n"
+    )
+}
+
 #[test]
 fn rk4_is_fourth_order_down_a_chain_of_followers() {
     // f2 follows f1, which follows the leader: f2's reference kinks where
     // f1's command does, and f1's both where the leader's does and at its
     // own delays, each carried down the chain by the recorded run.
-    let f2 = "[[follower]]\nname = \"f2\"\nfollows = \"f1\"\ntime_gap = 0.3\noffset = -0.1\n\
-              delay.input = 0.1\npredictor.stages = 2\nrobot.initial_pose = [0.9, -0.3, 1.3]\n";
-    let errors = platoon_errors(&format!("{F1}{f2}"), &[0.005, 0.0025, 0.00125], 0.00015625);
+    let errors = platoon_errors(&format!("{F1}{}", follower_of_f1("offset = -0.1\n")), &[0.005, 0.0025, 0.00125], 0.00015625);
     eprintln!("chain errors over the first 2 s: {errors:?}");
     assert_fourth_order(&errors);
 }
@@ -163,9 +170,7 @@ fn rk4_is_fourth_order_behind_a_follower_whose_command_kinks() {
     // midpoint interpolated across such a kink is off by O(Δ), and the
     // method is then second order about it.
     let f1 = F1.replace("predictor.stages = 2\n", "predictor.kind = \"none\"\npredictor.stages = 1\n");
-    let f2 = "[[follower]]\nname = \"f2\"\nfollows = \"f1\"\ntime_gap = 0.3\n\
-              delay.input = 0.1\npredictor.stages = 2\nrobot.initial_pose = [0.9, -0.3, 1.3]\n";
-    let errors = platoon_errors(&format!("{f1}{f2}"), &[0.005, 0.0025, 0.00125], 0.00015625);
+    let errors = platoon_errors(&format!("{f1}{}", follower_of_f1("")), &[0.005, 0.0025, 0.00125], 0.00015625);
     eprintln!("errors behind a kinking follower over the first 2 s: {errors:?}");
     assert_fourth_order(&errors);
 }
