@@ -27,6 +27,7 @@ os.environ["CYCLONEDDS_URI"] = f"file://{LOOPBACK}"
 from delaytrack.logs.logdata import flight_rows, load_run  # noqa: E402
 from delaytrack.ros import msgs  # noqa: E402
 from delaytrack.ros import platoon_truth as pt  # noqa: E402
+from delaytrack.ros.column_run import ColumnRobot, delayed_scenario, run_column  # noqa: E402
 from delaytrack.ros.names import TopicNameError  # noqa: E402
 from delaytrack.ros.namespace import NamespaceError, check_namespace, expand_topic  # noqa: E402
 
@@ -43,14 +44,8 @@ def env(domain: int) -> dict[str, str]:
 
 
 def scenario(directory: Path, delay: float) -> Path:
-    """scenarios/turtlebot3.toml with input delay ``delay``; 5 stages where
-    3 do not split it into whole 20 ms periods (0.2 s, 0.1 s)."""
-    text = SCENARIO.read_text().replace("input = 0.12 ", f"input = {delay} ")
-    if round(delay / 3 / 0.02, 9) % 1:
-        text = text.replace("stages = 3", "stages = 5")
-    path = directory / f"h{delay}.toml"
-    path.write_text(text)
-    return path
+    """scenarios/turtlebot3.toml with input delay ``delay`` (s)."""
+    return delayed_scenario(SCENARIO, directory, delay)
 
 
 @pytest.mark.parametrize(
@@ -128,45 +123,27 @@ def test_a_column_of_three_tracks_within_5_mm_and_keeps_its_spacing(tmp_path: Pa
     (numpy over the path's 40 s; 0.219 m at 3 s)."""
     domain = domain_for("column")
     tau, d, duration = 3.5, 0.05, 32.0
-    truth = tmp_path / "truth.csv"
-    robots = [("r0", 0.12, f"0.7,0,{HALF_PI}"), ("r1", 0.2, f"0.7,-0.25,{HALF_PI}"), ("r2", 0.1, f"0.65,-0.5,{HALF_PI}")]
-    fleet = [a for name, h, pose in robots for a in ("--robot", f"{name},{h},{pose}")]
-    robot = subprocess.Popen(
-        [*EXE, "sim-robot", *fleet, "--truth", str(truth)], env=env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE
-    )
-    follows = {"r1": ("r0", 0.0), "r2": ("r1", d)}
-    nodes = {}
-    try:
-        time.sleep(1.0)
-        for name, h, _ in robots:
-            args = ["node", "--scenario", str(scenario(tmp_path, h)), "--namespace", name, "--duration", str(duration), "--quiet"]
-            args += ["--log", str(tmp_path / f"{name}.mcap")]
-            if name in follows:
-                args += ["--follow", follows[name][0], "--time-gap", str(tau), "--offset", str(follows[name][1])]
-            nodes[name] = subprocess.Popen([*EXE, *args], env=env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        results = {name: p.communicate(timeout=duration + 60) for name, p in nodes.items()}
-    finally:
-        for p in nodes.values():
-            if p.poll() is None:
-                p.kill()
-        robot.send_signal(signal.SIGINT)
-        robot.communicate(timeout=30)
-    for name, p in nodes.items():
-        assert p.returncode == 0, (name, results[name][1][-2000:])
-    true = pt.read_truth(truth)
-    start = min(t.t[0] for t in true.values())
+    robots = [
+        ColumnRobot("r0", 0.12, f"0.7,0,{HALF_PI}"),
+        ColumnRobot("r1", 0.2, f"0.7,-0.25,{HALF_PI}", "r0"),
+        ColumnRobot("r2", 0.1, f"0.65,-0.5,{HALF_PI}", "r1", d),
+    ]
+    run = run_column(tmp_path, robots, lambda h: scenario(tmp_path, h), duration, tau, env(domain))
+    true = pt.read_truth(run.truth)
     end = min(t.t[-1] for t in true.values())
-    # The nodes ran `duration` s from about a second after the robots: their last 10 s.
-    last = (start + 1.0 + duration - 10.0, start + 1.0 + duration)
+    # From 10 s after the leader's start (its path then reaches the followers,
+    # 3.5 s on); tracking over its last 10 s.
+    since, last = run.leader_started + 10.0, (run.leader_ended - 10.0, run.leader_ended)
+    follows = {r.name: (r.follows, r.offset) for r in robots if r.follows is not None}
     for name, (followed, offset) in follows.items():
         me, f = true["/" + name], true["/" + followed]
         tracking = pt.tracking_against_exact(me, f, tau, offset, *last)
-        deployed, heading = pt.deployed_against_exact(tmp_path / f"{name}.mcap", f, tau, offset, start + 10.0, end)
-        gap = pt.spacing(me, f, start + 10.0, end)
+        deployed, heading = pt.deployed_against_exact(run.logs[name], f, tau, offset, since, end)
+        gap = pt.spacing(me, f, since, end)
         # The follower's summary says what it took in.
-        assert f"following /{followed}" in results[name][0]
+        assert f"following /{followed}" in run.summaries[name]
         assert tracking.count > 900 and tracking.rms < 0.005, (name, str(tracking))
-        # Measured 0.008 and 0.012 mm RMS, 0.07 and 0.08 mm max (bench/platoon_deployed.py).
+        # Measured 0.026-0.040 mm RMS, 0.08-0.10 mm max, three runs (bench/platoon_deployed.py, docs/platoon.md).
         assert deployed.count > 500 and deployed.rms < 1e-4 and heading < 0.01, (name, str(deployed), heading)
         assert gap > 0.2, (name, gap)
 

@@ -376,6 +376,7 @@ def test_a_secured_column_tracks_with_the_grants_the_keystore_makes_for_it(tmp_p
     # column, two robots): each node in an enclave granted its namespaced topics
     # and, for /r1, /r0's pose and commands; the fleet in one granted both robots'.
     from delaytrack.ros import platoon_truth as pt
+    from delaytrack.ros.column_run import ColumnRobot, run_column
     from test_platoon_node import scenario
 
     domain = domain_for("secure-column")
@@ -385,32 +386,21 @@ def test_a_secured_column_tracks_with_the_grants_the_keystore_makes_for_it(tmp_p
     keystore.create_enclave(store, "/fleet", keystore.robot_grants(robots=fleet), domain=domain)
     keystore.create_enclave(store, "/r0/node", keystore.node_grants(namespace="/r0"), domain=domain)
     keystore.create_enclave(store, "/r1/node", keystore.node_grants(namespace="/r1", follow="/r0"), domain=domain)
-    tau, duration, truth = 3.5, 24.0, tmp_path / "truth.csv"
-    e = secured(domain, store)
-    robot_args = [a for r in fleet for a in ("--robot", r)] + ["--truth", str(truth), "--security-enclave", "/fleet"]
-    robot = subprocess.Popen([*EXE, "sim-robot", *robot_args], env=e, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    nodes = {}
-    try:
-        time.sleep(1.0)
-        for name, h, _ in robots:
-            args = ["node", "--scenario", str(scenario(tmp_path, h)), "--namespace", name, "--duration", str(duration), "--quiet"]
-            args += ["--security-enclave", f"/{name}/node", "--log", str(tmp_path / f"{name}.mcap")]
-            if name == "r1":
-                args += ["--follow", "r0", "--time-gap", str(tau)]
-            nodes[name] = subprocess.Popen([*EXE, *args], env=e, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        results = {name: finish(p, duration + 60) for name, p in nodes.items()}
-    finally:
-        for p in nodes.values():
-            if p.poll() is None:
-                p.kill()
-        robot.send_signal(signal.SIGINT)
-        finish(robot, 30)
-    for name, (rc, _, err) in results.items():
-        assert rc == 0, (name, err[-2000:])
-    assert "following /r0" in results["r1"][1], results["r1"][1]
-    true = pt.read_truth(truth)
-    start = min(t.t[0] for t in true.values())
-    last = (start + 1.0 + duration - 10.0, start + 1.0 + duration)
+    tau, duration = 3.5, 24.0
+    column = [ColumnRobot(name, h, pose, None if name == "r0" else "r0") for name, h, pose in robots]
+    run = run_column(
+        tmp_path,
+        column,
+        lambda h: scenario(tmp_path, h),
+        duration,
+        tau,
+        secured(domain, store),
+        sim_args=["--security-enclave", "/fleet"],
+        node_args=lambda name: ["--security-enclave", f"/{name}/node"],
+    )
+    assert "following /r0" in run.summaries["r1"], run.summaries["r1"]
+    true = pt.read_truth(run.truth)
+    last = (run.leader_ended - 10.0, run.leader_ended)
     tracking = pt.tracking_against_exact(true["/r1"], true["/r0"], tau, 0.0, *last)
     print(f"secured follower /r1 against its exact reference over the last 10 s: {tracking}")
     assert tracking.count > 900 and tracking.rms < 0.005, str(tracking)
