@@ -647,10 +647,9 @@ impl CubicSteps {
         kinks.flat_map(|k| [k, k.saturating_add(1), k.saturating_mul(2), k.saturating_mul(2).saturating_add(1)]).chain([0, 1]).collect()
     }
 
-    fn refusing(mut refused: Vec<usize>, stepwise: bool) -> Self {
+    fn refusing(refused: Vec<usize>, stepwise: bool) -> Self {
+        let mut refused = ascending(refused);
         refused.push(usize::MAX);
-        refused.sort_unstable();
-        refused.dedup();
         Self { next_at: refused[0], refused, next: 0, stepwise }
     }
 
@@ -710,6 +709,32 @@ impl CubicSteps {
         self.next += 1;
         self.next_at = self.refused[self.next];
     }
+}
+
+/// `steps` ascending, each once. Through a bitset of the steps where they
+/// lie within a few times their count of each other (a follower deep in a
+/// column refuses some 20 000 steps, which a sort took 2 % of the
+/// column's run to order); sorted otherwise.
+fn ascending(mut steps: Vec<usize>) -> Vec<usize> {
+    let top = steps.iter().copied().max().unwrap_or(0);
+    if top / 64 > 4 * steps.len() + 1024 {
+        steps.sort_unstable();
+        steps.dedup();
+        return steps;
+    }
+    let mut bits = vec![0u64; top / 64 + 1];
+    for &k in &steps {
+        bits[k / 64] |= 1 << (k % 64);
+    }
+    steps.clear();
+    for (w, &word) in bits.iter().enumerate() {
+        let mut rest = word;
+        while rest != 0 {
+            steps.push(64 * w + rest.trailing_zeros() as usize);
+            rest &= rest - 1;
+        }
+    }
+    steps
 }
 
 /// The command at the midpoint of step `i` from the grid commands `u_{i−2}`,
@@ -776,6 +801,21 @@ mod tests {
     use crate::plant::KinematicUnicycle;
     use crate::predictor::{InitialPrediction, SubpredictorChain};
     use crate::reference::Lemniscate;
+
+    proptest::proptest! {
+        #[test]
+        fn refused_steps_come_out_ascending_and_once_as_a_sort_gives_them(
+            steps in proptest::collection::vec(0usize..5000, 0..300),
+            far in proptest::option::of(1usize << 40..1usize << 41),
+        ) {
+            // `far`: one step far past the others, which takes the sort.
+            let steps: Vec<usize> = steps.into_iter().chain(far).collect();
+            let mut sorted = steps.clone();
+            sorted.sort_unstable();
+            sorted.dedup();
+            proptest::prop_assert_eq!(ascending(steps), sorted);
+        }
+    }
 
     struct Count(usize);
 

@@ -134,6 +134,27 @@ impl Recording {
         }
     }
 
+    /// The grid points (step indices, ascending) about which the robot's
+    /// command may kink: the loop evaluates the midpoints of both steps
+    /// whose interpolation stencil holds a kink at `t_c` as an inner node,
+    /// steps c and c + 1 (docs/numerics.md, "Platoons"), so a run of
+    /// evaluated steps a..=b holds kinks at a..b (its last step is the
+    /// neighbour of the one before; a run of one, at a). Taking every
+    /// evaluated step instead would add a neighbour per run, and down a
+    /// chain each follower's evaluations would spread from its own
+    /// neighbours.
+    pub fn kink_steps(&self) -> Vec<usize> {
+        let mut out = Vec::with_capacity(self.evaluated.len());
+        for (j, &k) in self.evaluated.iter().enumerate() {
+            let ends_run = self.evaluated.get(j + 1) != Some(&(k + 1));
+            let starts_run = j == 0 || self.evaluated[j - 1] + 1 != k;
+            if !ends_run || starts_run {
+                out.push(k);
+            }
+        }
+        out
+    }
+
     /// The steps (ascending) at which the robot's command jumps: where the
     /// left limit at `t_k` differs from the value there (t = 0 too, from the
     /// zero history).
@@ -227,7 +248,7 @@ impl Followed {
         // midpoint it evaluated; where most are (a measurement held over
         // each step), the follower evaluates every one too.
         let evaluated = &recording.evaluated;
-        let kinks = (4 * evaluated.len() <= recording.steps()).then(|| evaluated.iter().map(|&k| at(k)).collect());
+        let kinks = (4 * evaluated.len() <= recording.steps()).then(|| recording.kink_steps().into_iter().map(at).collect());
         Self { recording, gap_steps, offset, jumps, kinks }
     }
 
@@ -371,6 +392,22 @@ mod tests {
             worst = worst.max((p.x - (c * 0.3 + s * 0.2)).abs()).max((p.y - (s * 0.3 - c * 0.2)).abs());
         }
         assert!(worst < 1e-13, "{worst:e}");
+    }
+
+    #[test]
+    fn the_kinks_are_the_evaluated_runs_less_each_runs_last_step() {
+        // Evaluated: a kink at t_0 (steps 0, 1), at t_10 (10, 11), a jump at
+        // t_21 (20, 21, 22) and a run of one (40).
+        let mut r = Recording::new(0.1, 1, [0.0; 3], 50);
+        for k in 0..50 {
+            r.push_grid(&[0.0; 3]);
+            r.push_step(&[0.0; 3], [[0.0; 2]; 3], ![0, 1, 10, 11, 20, 21, 22, 40].contains(&k));
+        }
+        assert_eq!(r.kink_steps(), vec![0, 10, 20, 21, 40]);
+        // A follower's kinks are those steps' times, shifted by h_f + τ (1 + 10 steps).
+        let f = Followed::new(Arc::new(r), 10, 0.0);
+        let kinks: Vec<f64> = f.input_kinks().unwrap().iter().map(|t| (t / 0.1).round()).collect();
+        assert_eq!(kinks, vec![11.0, 21.0, 31.0, 32.0, 51.0]);
     }
 
     #[test]
