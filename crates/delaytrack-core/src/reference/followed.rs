@@ -192,14 +192,17 @@ const SMALL_TURN: f64 = 0.01;
 /// (|δ| < [`SMALL_TURN`]): the angle-addition formulas with `sin δ`, `cos δ`
 /// by their Taylor series to δ⁷ and δ⁶ (the next terms, below 0.01⁸/8! ≈
 /// 2.5e-21, are far under a rounding of the result). Multiplications only:
-/// a division would cost more than the sine it saves.
+/// a division would cost more than the sine it saves. Each series is split
+/// in two halves in δ² (Estrin's scheme), so its chain of dependent
+/// operations is short: the recording sits on its robot's step.
 #[inline(always)]
 fn turned(sin: f64, cos: f64, delta: f64) -> (f64, f64) {
-    const S: [f64; 3] = [1.0 / 6.0, 1.0 / 20.0, 1.0 / 42.0];
-    const C: [f64; 3] = [1.0 / 2.0, 1.0 / 12.0, 1.0 / 30.0];
+    const S: [f64; 3] = [1.0 / 6.0, 1.0 / 120.0, 1.0 / 5040.0];
+    const C: [f64; 3] = [1.0 / 2.0, 1.0 / 24.0, 1.0 / 720.0];
     let d2 = delta * delta;
-    let sd = delta * (1.0 - d2 * S[0] * (1.0 - d2 * S[1] * (1.0 - d2 * S[2])));
-    let cd = 1.0 - d2 * C[0] * (1.0 - d2 * C[1] * (1.0 - d2 * C[2]));
+    let d4 = d2 * d2;
+    let sd = delta * ((1.0 - d2 * S[0]) + d4 * (S[1] - d2 * S[2]));
+    let cd = (1.0 - d2 * C[0]) + d4 * (C[1] - d2 * C[2]);
     (sin * cd + cos * sd, cos * cd - sin * sd)
 }
 
@@ -256,11 +259,39 @@ impl Followed {
     /// its left limit there.
     fn point(&self, half: i64, left: bool) -> RefPoint {
         let half = half - 2 * self.gap_steps as i64;
-        let p = self.recording.pose(half);
         let [v, omega] = self.recording.applied(half, left);
-        // d to the left of the robot moving at (v, ω).
+        self.offset_point(&self.recording.pose(half), v, omega)
+    }
+
+    /// The point d to the left of the robot at `p` moving at `(v, ω)`.
+    #[inline(always)]
+    fn offset_point(&self, p: &Placed, v: f64, omega: f64) -> RefPoint {
         let d = self.offset;
         RefPoint::with_heading(p.x - d * p.sin, p.y + d * p.cos, crate::model::wrap_angle(p.theta), p.cos, p.sin, v - d * omega, omega)
+    }
+
+    /// The points at the half steps `k0, k0 + 1, …` of the follower's time
+    /// into `out`: [`Followed::point`] each, read straight from the
+    /// recording where the whole block lies inside it (f's poses recorded
+    /// and its applied inputs commands it computed, past its delay), as it
+    /// does but about f's start and end.
+    fn points(&self, k0: i64, out: &mut [RefPoint]) {
+        let r = &*self.recording;
+        let first = k0 - 2 * self.gap_steps as i64;
+        let last = first + out.len() as i64 - 1;
+        let lead = 2 * r.delay_steps as i64;
+        if first < lead || last >= r.poses.len() as i64 || (last - lead) / 2 >= r.commands.len() as i64 {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = self.point(k0 + j as i64, false);
+            }
+            return;
+        }
+        for (j, o) in out.iter_mut().enumerate() {
+            let half = (first + j as i64) as usize;
+            // Half step 2k (+1) applies the command of step k − h_f/Δ at its start (midpoint).
+            let [v, omega] = r.commands[(half - lead as usize) / 2][half & 1];
+            *o = self.offset_point(&r.poses[half], v, omega);
+        }
     }
 
     /// `t` (s) as a half-step index, where it is one (to within rounding).
@@ -298,11 +329,7 @@ impl Reference for Followed {
 
     fn sample(&self, t0: f64, dt: f64, out: &mut [RefPoint]) {
         match (self.half_index(t0), (dt / (0.5 * self.recording.step) - 1.0).abs() < 1e-9) {
-            (Some(k0), true) => {
-                for (j, o) in out.iter_mut().enumerate() {
-                    *o = self.point(k0 + j as i64, false);
-                }
-            }
+            (Some(k0), true) => self.points(k0, out),
             _ => {
                 for (k, o) in out.iter_mut().enumerate() {
                     *o = self.at(t0 + k as f64 * dt);
@@ -418,6 +445,22 @@ mod tests {
         for (j, o) in out.iter().enumerate() {
             assert_eq!(*o, f.point(40 + j as i64, false));
             assert!((o.y + 0.2).abs() < 1e-15);
+        }
+        // Every block, before f's start, inside, and past its end, of a
+        // recording whose every pose and command slot differs (delay 3 steps).
+        let mut r = Recording::new(0.1, 3, [0.1, 0.2, 0.3], 40);
+        for k in 0..40 {
+            let k = k as f64;
+            r.push_grid(&[k, -k, 0.01 * k]);
+            r.push_step(&[k + 0.5, 0.5 - k, 0.01 * k + 0.005], [[k, 0.1], [k + 0.5, 0.2], [k + 0.9, 0.3]], true);
+        }
+        r.push_grid(&[40.0, -40.0, 0.4]);
+        let f = Followed::new(Arc::new(r), 7, 0.3);
+        for k0 in 0..110 {
+            f.sample(k0 as f64 * 0.05, 0.05, &mut out);
+            for (j, o) in out.iter().enumerate() {
+                assert_eq!(*o, f.point(k0 + j as i64, false), "block {k0}, point {j}");
+            }
         }
     }
 }
