@@ -18,7 +18,7 @@ import pytest
 
 import delaytrack
 from delaytrack import ScenarioError, _core
-from delaytrack.followed_motion import FollowedMotion, arc, not_known
+from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, arc, build_due, not_known
 from delaytrack.platoon import Platoon, simulate_platoon
 from delaytrack.platoon_sampled import RESUME_TICKS
 from delaytrack.simulate import FeasibilityWarning
@@ -197,6 +197,33 @@ def test_the_followed_motion_dead_reckons_the_inputs_and_filters_noisy_poses_to_
 
 def test_not_known_names_what_is_missing():
     assert not_known(None, 1.0, 0.2, 3.0) == "no reference built yet"
+
+
+def test_a_build_is_due_early_only_while_the_reference_runs_short_and_more_is_known():
+    # A reference knowing f's motion to 1.0 s; the law needs t + h - τ.
+    held = FollowReference(None, 1.0, -math.inf, 10, 0.1)
+    t, h, gap = 0.95, 0.2, 0.2  # needs 0.95 now, 0.95 + UPDATE by the next scheduled build
+    assert t + UPDATE + h - gap > held.known
+    assert build_due(held, 1.02, t, h, gap)  # short, and a newer command reaches further
+    assert not build_due(held, 1.0, t, h, gap)  # short, but nothing newer: a build would give the same
+    assert not build_due(held, 1.5, t, h, 3.0)  # a long gap: the schedule's builds reach
+    assert not build_due(None, 1.5, t, h, gap)  # none built, or the last refused: the schedule's
+
+
+def test_a_follower_whose_gap_is_its_own_delay_tracks_behind_a_robot_of_a_short_delay():
+    # τ = h_i = 0.2 s behind a leader of h_f = 0.05 s: a reference built
+    # every UPDATE = 0.1 s knows f's motion only h_f past f's newest
+    # command, and ran out for half of every UPDATE (300 stops, 0.45 m RMS
+    # over the last 10 s of 30 s, before build_due); built again at each
+    # newer command while it runs short, it never runs out.
+    doc = column(30.0, 1)
+    doc["delay"]["input"] = 0.05
+    doc["predictor"].update(stages=1, initial="measured")
+    doc["follower"][0]["time_gap"] = 0.2
+    r = run(doc)
+    rms = {m.name: m.rms_error for m in r.metrics(10.0)}
+    assert r.stops == {"r1": 1}, r.stops  # the start's, before its first reference
+    assert rms["r1"] < 0.012, rms  # 7.4 mm here: its start gap of 0.25 m tracked out, as at τ = 3 s (8.0 mm)
 
 
 def test_a_sampled_wedge_backs_through_its_cusps_as_the_exact_one_does():

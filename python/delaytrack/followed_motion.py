@@ -37,7 +37,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-#: A follower builds a reference this often, s.
+#: A follower builds a reference this often, s; sooner while the one it
+#: holds runs short (:func:`build_due`).
 UPDATE = 0.1
 #: The blend from one reference to the next, s.
 BLEND = 0.2
@@ -279,6 +280,18 @@ class FollowedMotion:
         """A command f sent at ``sent`` (s, not before the last one)."""
         self.commands.append((sent, v, omega))
 
+    def known(self) -> float:
+        """How far f's motion is known now, s (the caller's clock): to its
+        newest command's action (sent + h_f) where its delay is known and
+        that is past its newest pose, else to its newest pose; -inf before
+        a pose. What :meth:`path` would give as known."""
+        if not self.poses:
+            return -math.inf
+        newest = self.poses[-1][0]
+        if self.delay is not None and self.commands:
+            return max(newest, self.commands[-1][0] + self.delay)
+        return newest
+
     def forget_before(self, now: float) -> None:
         """Drops the poses no reference needs after ``now`` (those before
         now − τ − :data:`HISTORY` − 1 s), keeping the newest two."""
@@ -388,6 +401,24 @@ class FollowedMotion:
                     )
         first = -math.inf if self.at_rest_first or self.first is None else self.first - t0
         return FollowReference(prepared, known - t0, first, len(points), dead)
+
+
+def build_due(held: FollowReference | None, known: float, t: float, h: float, time_gap: float) -> bool:
+    """Whether a follower builds its reference before its next scheduled
+    build (:data:`UPDATE` s apart): at reference time ``t`` (s), input delay
+    ``h`` (s), the reference it built last (``held``) would not reach f's
+    motion its law needs by then (at t + UPDATE + h − τ), and f's motion is
+    now known (``known``, s, reference clock) further than ``held`` knew it.
+
+    Without it a gap τ within UPDATE − h_f of h stops the follower for part
+    of every UPDATE: the law needs f's motion up to t + h − τ, and a
+    reference knows it only to the newest command's action, h_f past its
+    sending (docs/platoon.md, "The gap rule, deployed"). Builds come then
+    at most once for each newer pose or command of f; ``held`` None (none
+    built yet, or the last build refused) leaves them to the schedule."""
+    if held is None:
+        return False
+    return t + UPDATE + h - time_gap > held.known and known > held.known + 1e-9
 
 
 def handover(current: FollowReference | None, t: float, h: float) -> tuple[float, float]:
