@@ -199,6 +199,27 @@ def test_not_known_names_what_is_missing():
     assert not_known(None, 1.0, 0.2, 3.0) == "no reference built yet"
 
 
+@pytest.mark.parametrize(
+    ("delay", "sent"),
+    [
+        (0.12, [0.0]),  # no command acting yet by the newest pose (0.05 s): known to the pose
+        (0.02, [0.0, 0.04]),  # the newest acts 0.01 s past the newest pose, under a sample step: the pose
+        (0.12, [-0.2, 0.0, 0.04]),  # acting, and reaching 0.11 s past it: the newest command's action
+        (None, [0.0]),  # its delay not heard yet: the pose
+    ],
+)
+def test_the_motion_known_is_what_the_path_knows(delay, sent):
+    # build_due compares what is known now with what a reference knew: a
+    # known() past the path's would have it build at every poll for nothing.
+    motion = FollowedMotion(time_gap=3.0, offset=0.0)
+    motion.delay = delay
+    for k in range(6):
+        motion.add_pose(0.01 * k, 0.7 + 0.001 * k, 0.0, 0.0)
+    for s in sent:
+        motion.add_command(s, 0.1, 0.0)
+    assert motion.known() == motion.path(0.05)[1]
+
+
 def test_a_build_is_due_early_only_while_the_reference_runs_short_and_more_is_known():
     # A reference knowing f's motion to 1.0 s; the law needs t + h - τ.
     held = FollowReference(None, 1.0, -math.inf, 10, 0.1)

@@ -280,17 +280,25 @@ class FollowedMotion:
         """A command f sent at ``sent`` (s, not before the last one)."""
         self.commands.append((sent, v, omega))
 
+    def _commands_reach(self) -> float | None:
+        """How far f's commands carry its motion past its newest pose, s:
+        the newest command's action (sent + h_f), where they do (its delay
+        known, a command acting by the newest pose, and that action a
+        :data:`SAMPLE_STEP` past it: :func:`dead_reckon`'s first point);
+        None where they do not. Needs a pose."""
+        newest = self.poses[-1][0]
+        if self.delay is None or not self.commands or self.commands[0][0] + self.delay > newest:
+            return None
+        until = self.commands[-1][0] + self.delay
+        return until if newest + SAMPLE_STEP <= until + 1e-12 else None
+
     def known(self) -> float:
-        """How far f's motion is known now, s (the caller's clock): to its
-        newest command's action (sent + h_f) where its delay is known and
-        that is past its newest pose, else to its newest pose; -inf before
-        a pose. What :meth:`path` would give as known."""
+        """How far f's motion is known now, s (the caller's clock): what
+        :meth:`path` gives as known (-inf before a pose)."""
         if not self.poses:
             return -math.inf
-        newest = self.poses[-1][0]
-        if self.delay is not None and self.commands:
-            return max(newest, self.commands[-1][0] + self.delay)
-        return newest
+        reach = self._commands_reach()
+        return self.poses[-1][0] if reach is None else reach
 
     def forget_before(self, now: float) -> None:
         """Drops the poses no reference needs after ``now`` (those before
@@ -326,11 +334,12 @@ class FollowedMotion:
                 points.append(newest)
         known = newest[0]
         dead = 0.0
-        commands = list(self.commands)
-        if self.delay is not None and commands:
-            until = commands[-1][0] + self.delay
+        until = self._commands_reach()
+        if until is not None:
+            assert self.delay is not None
+            commands = list(self.commands)
             tail = dead_reckon(raw, commands, self.delay, until, SAMPLE_STEP)
-            if tail:
+            if tail:  # never empty: _commands_reach's conditions are dead_reckon's
                 known = until
                 dead = until - newest[0]
                 _, v, w = commands[-1]

@@ -104,13 +104,18 @@ class _Lines:
         return "\n".join(self.lines)
 
 
-def _wait_ready(name: str, node: subprocess.Popen[str], stderr: _Lines, timeout: float) -> None:
+def _wait_ready(
+    name: str, node: subprocess.Popen[str], stderr: _Lines, timeout: float, sim: subprocess.Popen[str], sim_stderr: _Lines
+) -> None:
     """Returns once ``node``'s newest status line says it holds a reference
-    (:data:`HOLDS_REFERENCE`)."""
+    (:data:`HOLDS_REFERENCE`); raises :class:`ColumnError` at once if the
+    node or the sim-robot ``sim`` exits first."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if node.poll() is not None:
             raise ColumnError(f"{name}: the node exited ({node.returncode}) before it tracked: {stderr.text()[-2000:]}")
+        if sim.poll() is not None:
+            raise ColumnError(f"the sim-robot exited ({sim.returncode}) before {name} tracked: {sim_stderr.text()[-2000:]}")
         if stderr.lines and any(s in stderr.lines[-1] for s in HOLDS_REFERENCE):
             return
         time.sleep(0.05)
@@ -173,7 +178,7 @@ def run_column(
             node = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             nodes[r.name] = (node, _Lines(node.stdout), _Lines(node.stderr))
             if r.follows is not None and join_after is None:
-                _wait_ready(r.name, node, nodes[r.name][2], ready_timeout)
+                _wait_ready(r.name, node, nodes[r.name][2], ready_timeout, sim, sim_output[1])
         leader = robots[0].name
         nodes[leader][0].wait(timeout=duration + 60)
         ended = time.time()
@@ -189,8 +194,13 @@ def run_column(
         for node, _, _ in nodes.values():
             if node.poll() is None:
                 node.kill()
+                node.wait()
         sim.send_signal(signal.SIGINT)
-        sim.wait(timeout=30)
+        try:
+            sim.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            sim.wait()
         for lines in sim_output:
             lines.text()
     return ColumnRun(truth, logs, summaries, started, ended)
