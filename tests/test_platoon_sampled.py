@@ -18,7 +18,7 @@ import pytest
 
 import delaytrack
 from delaytrack import ScenarioError, _core
-from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, arc, build_due, not_known
+from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, ReferenceRefused, arc, not_known
 from delaytrack.platoon import Platoon, simulate_platoon
 from delaytrack.platoon_sampled import RESUME_TICKS
 from delaytrack.simulate import FeasibilityWarning
@@ -221,14 +221,44 @@ def test_the_motion_known_is_what_the_path_knows(delay, sent):
 
 
 def test_a_build_is_due_early_only_while_the_reference_runs_short_and_more_is_known():
-    # A reference knowing f's motion to 1.0 s; the law needs t + h - τ.
+    # The reference built last knew f's motion to 1.0 s; the law needs t + h - τ.
     held = FollowReference(None, 1.0, -math.inf, 10, 0.1)
     t, h, gap = 0.95, 0.2, 0.2  # needs 0.95 now, 0.95 + UPDATE by the next scheduled build
     assert t + UPDATE + h - gap > held.known
-    assert build_due(held, 1.02, t, h, gap)  # short, and a newer command reaches further
-    assert not build_due(held, 1.0, t, h, gap)  # short, but nothing newer: a build would give the same
-    assert not build_due(held, 1.5, t, h, 3.0)  # a long gap: the schedule's builds reach
-    assert not build_due(None, 1.5, t, h, gap)  # none built, or the last refused: the schedule's
+
+    def motion(known: float | None, time_gap: float = gap) -> FollowedMotion:
+        # f's motion known to its newest pose (no commands), the last build `held`.
+        m = FollowedMotion(time_gap=time_gap, offset=0.0)
+        if known is not None:
+            m.add_pose(known - 0.01, 0.7, 0.0, 0.0)
+            m.add_pose(known, 0.7, 0.0, 0.0)
+            m.last_built = held
+        return m
+
+    assert motion(1.02).build_due(t, 0.0, h)  # short, and a newer pose reaches further
+    assert not motion(1.0).build_due(t, 0.0, h)  # short, but nothing newer: a build would give the same
+    assert not motion(1.5, 3.0).build_due(t, 0.0, h)  # a long gap: the schedule's builds reach
+    refused = motion(1.5)
+    refused.last_built = None
+    assert not refused.build_due(t, 0.0, h)  # none built, or the last refused: the schedule's
+    # On a reference clock with its origin at 100 s of the caller's: the same.
+    shifted = motion(None)
+    shifted.add_pose(101.01, 0.7, 0.0, 0.0)
+    shifted.add_pose(101.02, 0.7, 0.0, 0.0)
+    shifted.last_built = held
+    assert shifted.build_due(100.0 + t, 100.0, h)
+
+
+def test_a_failed_build_forgets_the_reference_built_before():
+    motion = FollowedMotion(time_gap=0.2, offset=0.0)
+    for k in range(20):
+        motion.add_pose(0.01 * k, 0.7 + 0.01 * k, 0.0, 0.0)
+    scenario = delaytrack.load_scenario(ROOT / "scenarios" / "turtlebot3.toml")
+    built = motion.build(0.19, 0.0, 0.12, scenario, 2.0, 2.0)
+    assert motion.last_built is built
+    with pytest.raises(ReferenceRefused):
+        motion.build(0.19, 0.0, 0.12, scenario, 0.01, 2.0)  # f at 1 m/s, over a limit of 0.01 m/s
+    assert motion.last_built is None
 
 
 def test_a_follower_whose_gap_is_its_own_delay_tracks_behind_a_robot_of_a_short_delay():

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from typing import Any
 
 #: A follower builds a reference this often, s; sooner while the one it
-#: holds runs short (:func:`build_due`).
+#: holds runs short (:meth:`FollowedMotion.build_due`).
 UPDATE = 0.1
 #: The blend from one reference to the next, s.
 BLEND = 0.2
@@ -166,6 +166,8 @@ class FollowedMotion:
 
     def __init__(self, time_gap: float, offset: float) -> None:
         self.time_gap, self.offset = time_gap, offset
+        #: The reference the last :meth:`build` made (None: none yet, or refused).
+        self.last_built: FollowReference | None = None
         self.poses: collections.deque[Stamped] = collections.deque()
         self._creep: collections.deque[float] = collections.deque()  # the creep at each pose, m
         #: Whether f stood still over its first poses (then it is known to
@@ -378,6 +380,30 @@ class FollowedMotion:
         ReferenceRefused
             The core refuses the points, or a peak exceeds a limit.
         """
+        self.last_built = None
+        self.last_built = self._build(now, t0, h, scenario, max_linear_speed, max_angular_speed)
+        return self.last_built
+
+    def build_due(self, now: float, t0: float, h: float) -> bool:
+        """Whether the follower builds its reference at ``now`` (s, on the
+        caller's clock; ``t0`` the reference clock's origin on it, ``h`` its
+        input delay, s) before its next scheduled build (:data:`UPDATE` s
+        apart): the reference built last would not reach f's motion the law
+        needs by then (at t + UPDATE + h − τ), and f's motion is known
+        further now (:meth:`known`) than that reference knew it.
+
+        Without it a gap τ within UPDATE − h_f of h stops the follower for
+        part of every UPDATE: the law needs f's motion up to t + h − τ, and a
+        reference knows it only to the newest command's action, h_f past its
+        sending (docs/platoon.md, "The gap rule, deployed"). Builds come then
+        at most once for each newer pose or command of f; none built yet, or
+        the last build refused, leaves them to the schedule."""
+        held = self.last_built
+        if held is None or now - t0 + UPDATE + h - self.time_gap <= held.known:
+            return False
+        return self.known() - t0 > held.known + 1e-9
+
+    def _build(self, now: float, t0: float, h: float, scenario: Any, max_linear_speed: float, max_angular_speed: float) -> FollowReference:
         from delaytrack._core import prepare_reference
         from delaytrack.scenario import ScenarioError
 
@@ -410,24 +436,6 @@ class FollowedMotion:
                     )
         first = -math.inf if self.at_rest_first or self.first is None else self.first - t0
         return FollowReference(prepared, known - t0, first, len(points), dead)
-
-
-def build_due(held: FollowReference | None, known: float, t: float, h: float, time_gap: float) -> bool:
-    """Whether a follower builds its reference before its next scheduled
-    build (:data:`UPDATE` s apart): at reference time ``t`` (s), input delay
-    ``h`` (s), the reference it built last (``held``) would not reach f's
-    motion its law needs by then (at t + UPDATE + h − τ), and f's motion is
-    now known (``known``, s, reference clock) further than ``held`` knew it.
-
-    Without it a gap τ within UPDATE − h_f of h stops the follower for part
-    of every UPDATE: the law needs f's motion up to t + h − τ, and a
-    reference knows it only to the newest command's action, h_f past its
-    sending (docs/platoon.md, "The gap rule, deployed"). Builds come then
-    at most once for each newer pose or command of f; ``held`` None (none
-    built yet, or the last build refused) leaves them to the schedule."""
-    if held is None:
-        return False
-    return t + UPDATE + h - time_gap > held.known and known > held.known + 1e-9
 
 
 def handover(current: FollowReference | None, t: float, h: float) -> tuple[float, float]:

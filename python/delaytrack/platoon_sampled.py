@@ -16,7 +16,7 @@ Per tick k (t_k = k·Ts), robot by robot, each after the one it follows:
    t_k, with the delay from a command's sending to its action (the
    followed robot's plant delay, as its node publishes it); every
    :data:`~delaytrack.followed_motion.UPDATE` s (and sooner while the one
-   it holds runs short, :func:`~delaytrack.followed_motion.build_due`) it
+   it holds runs short, :meth:`~delaytrack.followed_motion.FollowedMotion.build_due`) it
    builds its reference from them (:class:`~delaytrack.followed_motion.FollowedMotion`, the
    node's follower's code) and hands it to its tracker;
 3. the tracker is given the newest own sample arrived by t_k, and its
@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from delaytrack import _core
-from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, ReferenceRefused, arc, build_due, handover, not_known
+from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, ReferenceRefused, arc, handover, not_known
 from delaytrack.scenario import Scenario, scenario_error
 
 if TYPE_CHECKING:
@@ -102,7 +102,6 @@ class _Robot:
     link: Any = None  # platoon.Link, or None for the leader
     motion: FollowedMotion | None = None
     current: FollowReference | None = None
-    built: FollowReference | None = None  # the last build's (None: refused), for followed_motion.build_due
     stopped: str | None = None
     good: int = 0
     stops: int = 0
@@ -276,12 +275,11 @@ def _follow(r: _Robot, by_name: dict[str, _Robot], t: float) -> tuple[float, flo
     scheduled = t >= r.next_build - 1e-9
     if scheduled:
         r.next_build += UPDATE * max(1, math.floor((t - r.next_build) / UPDATE + 1e-9) + 1)
-    if (scheduled or build_due(r.built, r.motion.known(), t, h, r.link.time_gap)) and len(r.motion.poses) >= 2:
+    if (scheduled or r.motion.build_due(t, 0.0, h)) and len(r.motion.poses) >= 2:
         try:
             ready = r.motion.build(t, 0.0, h, r.scenario, *r.limits)
         except ReferenceRefused:
             ready = None
-        r.built = ready
         if ready is not None:
             r.tracker.set_prepared_reference(ready.reference, *handover(r.current, t, h))
             r.current = ready

@@ -22,7 +22,7 @@ action (``/f/delaytrack/input_delay``). A pose is placed at its capture
 time (its receipt less its age, the node's monotonic clock). Every
 :data:`UPDATE` s (and at each newer pose or command of f while the
 reference it built last would run out sooner:
-:func:`delaytrack.followed_motion.build_due`) a thread of its own builds
+:meth:`delaytrack.followed_motion.FollowedMotion.build_due`) a thread of its own builds
 f's path and the follower's reference from them (:class:`delaytrack.followed_motion.FollowedMotion`,
 shared with the sampled platoon), prepared off the tick (the GIL released),
 and hands it to the tracker at the tick (``Tracker.set_prepared_reference``,
@@ -59,7 +59,7 @@ from typing import Any
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.types import float64
 
-from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, ReferenceRefused, build_due, handover, not_known
+from delaytrack.followed_motion import UPDATE, FollowedMotion, FollowReference, ReferenceRefused, handover, not_known
 from delaytrack.ros import msgs, raw_take
 from delaytrack.ros.namespace import check_namespace, expand_topic
 from delaytrack.ros.pose_gate import PoseGate
@@ -277,7 +277,6 @@ class Follower:
         self.motion = FollowedMotion(config.time_gap, config.offset)
         self._command_source: int | None = None
         self._delay_source: int | None = None
-        self._built: FollowReference | None = None  # the last build's (None: refused), for build_due
         # Shared with the tick (under the lock).
         self._ready: FollowReference | None = None
         self._events: list[str] = []
@@ -450,9 +449,10 @@ class Follower:
 
     def _runs_short(self, now: float) -> bool:
         """Whether the reference built last runs out before the next
-        scheduled build and f's motion is known further now (build_due)."""
+        scheduled build and f's motion is known further now
+        (:meth:`FollowedMotion.build_due`)."""
         t0, h, _ = self._context()
-        return t0 is not None and build_due(self._built, self.motion.known() - t0, now - t0, h, self.config.time_gap)
+        return t0 is not None and self.motion.build_due(now, t0, h)
 
     def _update(self, now: float) -> None:
         t0, h, scenario = self._context()
@@ -461,11 +461,9 @@ class Follower:
         try:
             ready = self.motion.build(now, t0, h, scenario, self.max_linear_speed, self.max_angular_speed)
         except ReferenceRefused as e:
-            self._built = None
             self.stats.references_refused += 1
             self._say(f"followed robot {self.config.namespace}: {e}")
             return
-        self._built = ready
         self.stats.references += 1
         with self._lock:
             self._ready = ready
